@@ -1,0 +1,111 @@
+"""Batched SMPL forward on top of ``smplx``, with AGORA's kid template and the rest pelvis J0(betas)."""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+import smplx
+import torch
+
+from . import standin
+from .files import BodyModelError, find_kid_template, find_model_file, model_identity, read_model_file
+
+
+def _to_tensor(x: Any, like: torch.Tensor) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(x) if not torch.is_tensor(x) else x, dtype=like.dtype, device=like.device)
+
+
+class BodyModel(torch.nn.Module):
+    """SMPL of one gender, optionally with the SMIL kid template as 11th shape direction.
+
+    With a kid template every body takes 11 betas: adults have ``betas[:, 10] = 0`` (which gives exactly
+    the adult model), kids use all 11 exactly as smplx's ``age='kid'``. Without one, betas are 10 and
+    an 11th value other than 0 is an error.
+    """
+
+    def __init__(self, arrays: dict[str, Any], gender: str, identity: dict[str, Any],
+                 kid_template_path: str | os.PathLike | None = None) -> None:
+        super().__init__()
+        struct = {k: (v.toarray() if scipy.sparse.issparse(v) else v) for k, v in arrays.items()}
+        kw: dict[str, Any] = {}
+        if kid_template_path is not None:
+            kw = {"age": "kid", "kid_template_path": str(kid_template_path)}
+        with warnings.catch_warnings(), open(os.devnull, "w") as devnull:
+            warnings.simplefilter("ignore")
+            import contextlib
+
+            with contextlib.redirect_stdout(devnull):  # smplx prints a warning on every SMPL load
+                self.smpl = smplx.SMPL(model_path="", data_struct=smplx.utils.Struct(**struct), gender=gender,
+                                       num_betas=10, **kw)
+        self.gender = gender
+        self.identity = dict(identity, gender=gender, kid_template=Path(kid_template_path).name
+                             if kid_template_path else None)
+        self.has_kid = kid_template_path is not None
+        self.faces = np.asarray(self.smpl.faces, dtype=np.int64)
+        # J0(betas) = a + B @ betas, exactly the pelvis smplx regresses from the shaped rest body
+        jreg0 = self.smpl.J_regressor[0]
+        self.register_buffer("_j0_template", jreg0 @ self.smpl.v_template)
+        self.register_buffer("_j0_dirs", torch.einsum("v,vkb->kb", jreg0, self.smpl.shapedirs))
+
+    @property
+    def num_betas(self) -> int:
+        return 11 if self.has_kid else 10
+
+    def _betas(self, betas: Any) -> torch.Tensor:
+        b = _to_tensor(betas, self._j0_template)
+        if b.ndim == 1:
+            b = b[None]
+        if b.shape[1] == self.num_betas:
+            return b
+        if b.shape[1] == 10 and self.has_kid:
+            return torch.cat([b, b.new_zeros(b.shape[0], 1)], 1)
+        if b.shape[1] == 11 and not self.has_kid:
+            if torch.any(b[:, 10] != 0):
+                raise BodyModelError("kid bodies (betas[10] != 0) need the kid template (smpl_kid_template.npy)")
+            return b[:, :10]
+        raise ValueError(f"betas must have 10 or 11 entries, got {b.shape[1]}")
+
+    def rest_pelvis(self, betas: Any) -> torch.Tensor:
+        """J0(betas): pelvis of the shaped body at zero pose and zero transl, (B, 3)."""
+        b = self._betas(betas)
+        return self._j0_template + b @ self._j0_dirs.T
+
+    def forward(self, betas: Any, global_orient: Any, body_pose: Any, transl: Any = None) -> dict[str, torch.Tensor]:
+        """Vertices (B, 6890, 3), joints (B, 45, 3: 24 SMPL + smplx's 21 landmarks), pelvis (B, 3)."""
+        b = self._betas(betas)
+        go = _to_tensor(global_orient, b).reshape(-1, 3)
+        bp = _to_tensor(body_pose, b).reshape(-1, 69)
+        tr = b.new_zeros(go.shape[0], 3) if transl is None else _to_tensor(transl, b).reshape(-1, 3)
+        out = self.smpl(betas=b, global_orient=go, body_pose=bp, transl=tr)
+        return {"vertices": out.vertices, "joints": out.joints, "pelvis": self.rest_pelvis(b) + tr}
+
+
+def load_body_model(smpl_dir: str | os.PathLike | None = None, gender: str = "neutral",
+                    kid_template: str | os.PathLike | bool | None = None) -> BodyModel:
+    """Load SMPL of ``gender`` from ``smpl_dir`` (or ``PMMD_SMPL_DIR``).
+
+    ``kid_template``: a path, ``True`` (find ``smpl_kid_template.npy`` beside the model, error if absent),
+    or ``None``/``False`` (adult-only, 10 betas).
+    """
+    path = find_model_file(smpl_dir, gender)
+    arrays = read_model_file(path)
+    kid_path = None
+    if kid_template is True:
+        kid_path = find_kid_template(smpl_dir)
+        if kid_path is None:
+            raise BodyModelError(f"kid bodies need smpl_kid_template.npy beside the SMPL files in {path.parent}")
+    elif kid_template:
+        kid_path = Path(kid_template)
+        if not kid_path.is_file():
+            raise BodyModelError(f"kid template {kid_path} not found")
+    return BodyModel(arrays, gender, model_identity(path, arrays), kid_path)
+
+
+def standin_body_model(gender: str = "neutral", kid: bool = True) -> BodyModel:
+    """pmmd's stand-in body model (NOT SMPL), for tests and the built-in sample."""
+    return load_body_model(standin.standin_dir(), gender, kid_template=kid or None)

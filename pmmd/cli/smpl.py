@@ -1,0 +1,68 @@
+"""pmmd-smpl: check, convert and generate SMPL-format body model files."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pmmd.body import BodyModelError, convert_to_npz, find_kid_template, find_model_file, load_body_model
+from pmmd.body.files import GENDERS
+from pmmd.body.standin import write_standin
+
+
+def _convert(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for gender in GENDERS:
+        try:
+            src = find_model_file(args.smpl_dir, gender)
+        except BodyModelError as e:
+            print(f"skip {gender}: {e}", file=sys.stderr)
+            continue
+        dst = convert_to_npz(src, out / f"SMPL_{gender.upper()}.npz")
+        print(f"{src} -> {dst}")
+    kid = find_kid_template(args.smpl_dir)
+    if kid is not None:
+        (out / kid.name).write_bytes(kid.read_bytes())
+        print(f"{kid} -> {out / kid.name}")
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    status = 0
+    for gender in GENDERS:
+        try:
+            bm = load_body_model(args.smpl_dir, gender)
+        except BodyModelError as e:
+            print(f"{gender}: {e}")
+            status = 1
+            continue
+        ident = bm.identity
+        tag = " [pmmd stand-in, NOT SMPL]" if ident["standin"] else ""
+        print(f"{gender}: {ident['file']} sha256={ident['sha256'][:16]}…{tag}")
+    print(f"kid template: {find_kid_template(args.smpl_dir) or 'not found (needed for AGORA kids)'}")
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="pmmd-smpl", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("convert", help="write clean .npz files (no chumpy) from the SMPL .pkl files of a folder")
+    c.add_argument("--smpl-dir", help="folder with the SMPL files (default: $PMMD_SMPL_DIR)")
+    c.add_argument("--out", required=True, help="output folder for SMPL_{NEUTRAL,MALE,FEMALE}.npz")
+    k = sub.add_parser("check", help="find and load the neutral, male and female models")
+    k.add_argument("--smpl-dir", help="folder with the SMPL files (default: $PMMD_SMPL_DIR)")
+    s = sub.add_parser("standin", help="write pmmd's stand-in body model (NOT SMPL) in SMPL's file format")
+    s.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    if args.cmd == "convert":
+        return _convert(args)
+    if args.cmd == "check":
+        return _check(args)
+    print(f"wrote the pmmd stand-in body model (NOT SMPL) to {write_standin(args.out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

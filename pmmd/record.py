@@ -1,0 +1,125 @@
+"""The one record type that flows through pmmd: converter -> shard -> reader -> augmentation -> loader.
+
+A record is a plain ``dict`` describing one image and every person in it. Image-level fields are
+scalars or arrays; person-level fields carry a leading person axis ``P`` (``P`` may be 0).
+Converters build records, :class:`pmmd.shards.ShardWriter` stores them, :class:`pmmd.shards.ShardDataset`
+returns them, and augmentations transform them. :func:`validate_record` checks one.
+
+Conventions (docs/conventions.md):
+- camera frame is OpenCV's: x right, y down, z forward, metres;
+- pixel coordinates are continuous with pixel ``(row r, col c)`` covering ``[c, c+1) x [r, r+1)``,
+  so its centre is at ``(c + 0.5, r + 0.5)``; ``K`` maps camera points to these coordinates;
+- SMPL parameters use smplx's names and are camera-frame; ``transl`` is smplx's ``transl`` and
+  ``pelvis`` = J0(betas) + transl is the camera-frame pelvis (the paper's t_gt);
+- ``betas`` always has 11 entries: adults use the first 10 and ``betas[10] = 0``; kids
+  (``is_kid``) use all 11, the 11th weighting the mean-centred SMIL kid template exactly as
+  smplx's ``age='kid'`` (0 = adult template, 1 = kid template).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+NUM_BETAS = 11
+GENDERS = ("neutral", "male", "female")  # stored as int8 index into this tuple
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    shape: tuple  # per-item shape; "J" / "J3" / "H" / "W" are symbolic
+    dtype: str
+    doc: str
+
+
+IMAGE_FIELDS: tuple[Field, ...] = (
+    Field("image", ("H", "W", 3), "uint8", "RGB image at the stored resolution"),
+    Field("K", (3, 3), "float64", "intrinsics for the stored resolution (pixel-corner convention)"),
+    Field("image_size", (2,), "int32", "(H, W) of the stored image"),
+    Field("dataset", (), "str", "dataset name, e.g. 'agora'"),
+    Field("split", (), "str", "split name, e.g. 'train'"),
+    Field("source", (), "str", "source image path relative to the dataset root"),
+    Field("depth", ("H", "W"), "float32", "body-surface z-depth in metres, 0 = background"),
+    Field("instance", ("H", "W"), "uint8", "0 = background, k + 1 = person k of this image"),
+)
+
+PERSON_FIELDS: tuple[Field, ...] = (
+    Field("global_orient", (3,), "float32", "camera-frame root orientation, axis-angle"),
+    Field("body_pose", (69,), "float32", "23 body joints, axis-angle"),
+    Field("betas", (NUM_BETAS,), "float32", "shape; 11th = kid-template weight (0 for adults)"),
+    Field("is_kid", (), "bool", "evaluate with the kid template (11 betas)"),
+    Field("transl", (3,), "float32", "camera-frame smplx transl"),
+    Field("pelvis", (3,), "float32", "camera-frame pelvis J0(betas) + transl, metres"),
+    Field("gender", (), "int8", "index into GENDERS of the body model these parameters are for"),
+    Field("person_id", (), "int32", "index of the person in the source annotation"),
+    Field("joints2d", ("J", 3), "float32", "dataset's own 2D keypoints (x, y, confidence), stored pixels"),
+    Field("joints3d", ("J3", 3), "float32", "dataset's own 3D joints, camera frame, metres"),
+    Field("bbox_body", (4,), "float32", "whole-body box xyxy of the projected mesh, NOT clipped"),
+    Field("bbox_visible", (4,), "float32", "box of the visible pixels xyxy (NaN if none visible)"),
+    Field("truncation", (), "float32", "share of the projected body outside the image"),
+    Field("occlusion", (), "float32", "1 - visible pixels / pixels of the body rendered alone in-image"),
+    Field("visible_pixels", (), "int32", "pixels of the instance map belonging to this person"),
+    Field("occlusion_source", (), "float32", "the dataset's own occlusion figure in [0, 1] (NaN if none)"),
+    Field("is_valid", (), "bool", "the dataset's own validity flag (True where it has none)"),
+    Field("has_smpl", (), "bool", "SMPL parameters are ground truth"),
+    Field("has_transl", (), "bool", "transl / pelvis are metric camera-frame ground truth"),
+    Field("has_joints2d", (), "bool", "joints2d present"),
+    Field("has_joints3d", (), "bool", "joints3d present"),
+    Field("reproj_error", (), "float32", "converter self-check residual in pixels (NaN if not checked)"),
+)
+
+IMAGE_FIELD_NAMES = tuple(f.name for f in IMAGE_FIELDS)
+PERSON_FIELD_NAMES = tuple(f.name for f in PERSON_FIELDS)
+PERSON_FIELD = {f.name: f for f in PERSON_FIELDS}
+
+
+def empty_persons(num_joints2d: int, num_joints3d: int, n: int = 0) -> dict[str, np.ndarray]:
+    """Person arrays for ``n`` persons filled with neutral defaults (NaN for floats where unknown)."""
+    sizes = {"J": num_joints2d, "J3": num_joints3d}
+    out: dict[str, np.ndarray] = {}
+    for f in PERSON_FIELDS:
+        shape = (n,) + tuple(sizes.get(s, s) for s in f.shape)
+        if f.dtype.startswith("float"):
+            fill = 0.0 if f.name in ("global_orient", "body_pose", "betas", "transl", "pelvis") else np.nan
+            out[f.name] = np.full(shape, fill, dtype=f.dtype)
+        elif f.name == "is_valid":
+            out[f.name] = np.ones(shape, dtype=bool)
+        else:
+            out[f.name] = np.zeros(shape, dtype=f.dtype)
+    return out
+
+
+def num_persons(record: dict[str, Any]) -> int:
+    return int(np.asarray(record["global_orient"]).shape[0])
+
+
+def validate_record(record: dict[str, Any]) -> None:
+    """Raise ``ValueError`` naming the first field that is missing or of the wrong shape or dtype."""
+    for f in IMAGE_FIELDS + PERSON_FIELDS:
+        if f.name not in record:
+            raise ValueError(f"record lacks field {f.name!r}")
+    h, w = (int(v) for v in record["image_size"])
+    p = num_persons(record)
+    sizes = {"H": h, "W": w}
+    for f in IMAGE_FIELDS:
+        v = record[f.name]
+        if f.dtype == "str":
+            if not isinstance(v, str):
+                raise ValueError(f"{f.name!r} must be str, got {type(v).__name__}")
+            continue
+        v = np.asarray(v)
+        want = tuple(sizes.get(s, s) for s in f.shape)
+        if v.shape != want or v.dtype != np.dtype(f.dtype):
+            raise ValueError(f"{f.name!r}: expected {want} {f.dtype}, got {v.shape} {v.dtype}")
+    for f in PERSON_FIELDS:
+        v = np.asarray(record[f.name])
+        if v.shape[:1] != (p,) or v.dtype != np.dtype(f.dtype):
+            raise ValueError(f"{f.name!r}: expected leading axis {p} and {f.dtype}, got {v.shape} {v.dtype}")
+        fixed = tuple(s for s in f.shape if isinstance(s, int))
+        if len(v.shape) != 1 + len(f.shape) or (fixed and v.shape[1 + len(f.shape) - len(fixed):] != fixed):
+            raise ValueError(f"{f.name!r}: expected per-person shape {f.shape}, got {v.shape[1:]}")
+    if p and int(np.max(np.asarray(record["instance"]))) > p:
+        raise ValueError("instance map holds an id larger than the number of persons")
