@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 NUM_BETAS = 11
+INSTANCE_UNLABELLED = 255  # instance-map id of a body that is in the image but not among the written persons
 GENDERS = ("neutral", "male", "female")  # stored as int8 index into this tuple
 
 
@@ -43,7 +44,8 @@ IMAGE_FIELDS: tuple[Field, ...] = (
     Field("split", (), "str", "split name, e.g. 'train'"),
     Field("source", (), "str", "source image path relative to the dataset root"),
     Field("depth", ("H", "W"), "float32", "body-surface z-depth in metres, 0 = background"),
-    Field("instance", ("H", "W"), "uint8", "0 = background, k + 1 = person k of this image"),
+    Field("instance", ("H", "W"), "uint8",
+          "0 = background, k + 1 = person k of this image, 255 = a body present but not written (rejected)"),
 )
 
 PERSON_FIELDS: tuple[Field, ...] = (
@@ -121,5 +123,6 @@ def validate_record(record: dict[str, Any]) -> None:
         fixed = tuple(s for s in f.shape if isinstance(s, int))
         if len(v.shape) != 1 + len(f.shape) or (fixed and v.shape[1 + len(f.shape) - len(fixed):] != fixed):
             raise ValueError(f"{f.name!r}: expected per-person shape {f.shape}, got {v.shape[1:]}")
-    if p and int(np.max(np.asarray(record["instance"]))) > p:
+    ids = np.asarray(record["instance"])
+    if ids.size and int(np.max(np.where(ids == INSTANCE_UNLABELLED, 0, ids))) > p:
         raise ValueError("instance map holds an id larger than the number of persons")

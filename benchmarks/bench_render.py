@@ -1,0 +1,119 @@
+"""Speed of pmmd.render.render_bodies: 10 bodies, 832x512, f = 1000 px, bodies at 3-15 m that overlap.
+
+Run: ``.venv/bin/python benchmarks/bench_render.py [--reps 15]``. Prints median ms per render for
+depth + instance alone, with the per-body alone/truncation pass, with 1 and 2 threads, with and without
+back-face culling, and as ratios to bounds measured in the same run: open3d's bare scene build + one
+``cast_rays`` of the same image on the same scene (the floor of any open3d renderer), the bare
+``cast_rays`` on a built scene, and a numpy pass over the H x W image.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import open3d as o3d
+import open3d.core as o3c
+
+from pmmd.render import render_bodies
+from pmmd.render.rays import RayGridCache, check_intrinsics
+
+H, W = 512, 832
+K = np.array([[1000.0, 0.0, W / 2], [0.0, 1000.0, H / 2], [0.0, 0.0, 1.0]])
+
+
+def _rot_x_pi_then_yaw(yaw: float) -> np.ndarray:
+    """Axis-angle of R = Rx(pi) @ Ry(yaw): a y-up body standing in the y-down OpenCV frame."""
+    from scipy.spatial.transform import Rotation
+
+    return (Rotation.from_euler("x", np.pi) * Rotation.from_euler("y", yaw)).as_rotvec()
+
+
+def bodies(n: int = 10, seed: int = 0) -> tuple[list[np.ndarray], np.ndarray, str]:
+    rng = np.random.default_rng(seed)
+    z = np.sort(rng.uniform(3.0, 15.0, n))
+    x = rng.uniform(-0.25, 0.25, n) * z  # within about +-0.4 of the image half-width: bodies overlap
+    y = rng.uniform(0.0, 0.12, n) * z + 0.3
+    try:
+        import torch
+
+        from pmmd.body import standin_body_model
+
+        bm = standin_body_model()
+        nb = int(getattr(bm, "num_betas", 10))
+        with torch.no_grad():
+            out = bm(betas=torch.tensor(rng.normal(0, 0.8, (n, nb)), dtype=torch.float32),
+                     global_orient=torch.tensor(np.stack([_rot_x_pi_then_yaw(a) for a in rng.uniform(-np.pi, np.pi, n)]),
+                                                dtype=torch.float32),
+                     body_pose=torch.tensor(rng.normal(0, 0.15, (n, 69)), dtype=torch.float32),
+                     transl=torch.tensor(np.stack([x, y, z], 1), dtype=torch.float32))
+        verts = [v for v in out["vertices"].numpy()]
+        return verts, np.asarray(bm.faces), "pmmd.body.standin_body_model (6890 vertices, 13776 faces)"
+    except ImportError as e:
+        import trimesh
+
+        m = trimesh.creation.capsule(height=1.2, radius=0.25, count=(84, 84))
+        v0 = m.vertices[:, [0, 2, 1]]  # long axis along y
+        verts = [v0 + [x[i], y[i], z[i]] for i in range(n)]
+        return verts, m.faces, (f"FALLBACK: pmmd.body not importable ({e}); trimesh capsules "
+                                f"({len(v0)} vertices, {len(m.faces)} faces)")
+
+
+def median_ms(fn, reps: int) -> float:
+    fn()  # warm-up (ray grid cache, first-call costs)
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(ts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reps", type=int, default=15)
+    args = ap.parse_args()
+    verts, faces, source = bodies()
+    print(f"bodies: {source}; {len(verts)} bodies at z = "
+          f"{', '.join(f'{v[:, 2].mean():.1f}' for v in verts)} m; image {W}x{H}, f = 1000 px")
+    res = render_bodies(verts, faces, K, (H, W))
+    print("visible px:", res.visible_pixels.tolist())
+    print("occlusion:", np.round(res.occlusion, 3).tolist())
+    print("truncation:", np.round(res.truncation, 3).tolist())
+
+    grid = RayGridCache().get(check_intrinsics(K), H, W)
+    rays = o3c.Tensor.from_numpy(grid)
+    f32 = [o3c.Tensor.from_numpy(np.ascontiguousarray(v, np.float32)) for v in verts]
+    fu = o3c.Tensor.from_numpy(np.ascontiguousarray(faces, np.uint32))
+
+    def build(nt: int):
+        s = o3d.t.geometry.RaycastingScene(nthreads=nt)
+        for v in f32:
+            s.add_triangles(v, fu)
+        return s
+
+    rows = []
+    numpy_ms = median_ms(lambda: np.where(res.depth > 0, res.depth, 0).astype(np.float32), args.reps)
+    for nt in (1, 2):
+        built = build(nt)
+        built.cast_rays(rays[:1], nthreads=nt)
+        cast = median_ms(lambda: built.cast_rays(rays, nthreads=nt), args.reps)
+        floor = median_ms(lambda: build(nt).cast_rays(rays, nthreads=nt), args.reps)
+        rows.append((f"bound: bare cast_rays on a built scene", nt, cast, cast, floor))
+        rows.append((f"bound: bare scene build + cast_rays", nt, floor, cast, floor))
+        for alone in (False, True):
+            for cull in (False, True):
+                ms = median_ms(lambda: render_bodies(verts, faces, K, (H, W), alone=alone, threads=nt,
+                                                     cull_backfaces=cull), args.reps)
+                name = f"render_bodies alone={alone!s:5} cull_backfaces={cull!s:5}"
+                rows.append((name, nt, ms, cast, floor))
+    print(f"\nbound: numpy pass over the {H}x{W} depth map (np.where + astype): {numpy_ms:.2f} ms")
+    print(f"\n{'what':58} {'thr':>3} {'ms':>8} {'/cast':>7} {'/build+cast':>12} {'/numpy':>8}")
+    for name, nt, ms, cast, floor in rows:
+        print(f"{name:58} {nt:>3} {ms:8.1f} {ms / cast:7.2f} {ms / floor:12.2f} {ms / numpy_ms:8.0f}")
+
+
+if __name__ == "__main__":
+    main()
