@@ -1,0 +1,99 @@
+"""``pmmd-inspect PATH...``: summary and distributions of shard folders; ``--verify``; ``--plot out.png``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from rich.console import Console
+from rich.table import Table
+
+from pmmd.shards import inspect as I
+
+
+def _bins_table(title: str, counts: dict[str, int], unit: str = "persons") -> Table:
+    t = Table(title=title, title_justify="left")
+    t.add_column("bin")
+    t.add_column(unit, justify="right")
+    t.add_column("%", justify="right")
+    total = sum(counts.values()) or 1
+    for k, v in counts.items():
+        t.add_row(k, f"{v:,}", f"{100 * v / total:.1f}")
+    return t
+
+
+def _fmt(q: dict) -> str:
+    return "  ".join(f"{k} {v:.1f}" if v is not None else f"{k} -" for k, v in q.items())
+
+
+def render(stats: dict, console: Console) -> None:
+    t = Table(title="Shards", title_justify="left")
+    for c in ("dataset", "split", "shards", "images", "persons", "rejected images", "rejected persons"):
+        t.add_column(c, justify="left" if c in ("dataset", "split") else "right")
+    for g in stats["groups"]:
+        t.add_row(g["dataset"], g["split"], f"{g['shards']:,}", f"{g['images_written']:,}", f"{g['persons_written']:,}",
+                  f"{g['images_rejected']:,}",
+                  f"{g['persons_rejected']:,} (+{g['persons_in_rejected_images']:,} in rejected images)")
+    console.print(t)
+    if stats["reject_reasons"]:
+        r = Table(title="Reject reasons", title_justify="left")
+        for c in ("reason", "images", "persons", "persons in rejected images"):
+            r.add_column(c, justify="left" if c == "reason" else "right")
+        for reason, c in stats["reject_reasons"].items():
+            r.add_row(reason, f"{c.get('images', 0):,}", f"{c.get('persons', 0):,}", f"{c.get('persons_in_images', 0):,}")
+        console.print(r)
+    console.print(_bins_table("Persons per image", stats["persons_per_image"], "images"))
+    d, a = stats["distance_m"], stats["altitude_m"]
+    console.print(_bins_table(f"Pelvis distance |pelvis| (m), {d['persons_with_transl']:,} persons with has_transl",
+                              d["bins"]))
+    console.print(_bins_table(f"Pelvis altitude -pelvis_y (m), {a['persons_with_transl']:,} persons with has_transl",
+                              a["bins"]))
+    b = stats["box_height_px"]
+    console.print(_bins_table("bbox_body height (px): " + _fmt({k: v for k, v in b.items() if k != "bins"}), b["bins"]))
+    console.print(_bins_table("Truncation", stats["truncation"]))
+    console.print(_bins_table("Occlusion", stats["occlusion"]))
+    console.print(f"focal length fx (px): {_fmt(stats['focal_px'])}")
+    console.print(f"horizontal field of view (deg): {_fmt(stats['fov_deg'])}")
+    console.print(f"reprojection error (px): {_fmt(stats['reproj_error_px'])}")
+    sup = ", ".join(f"{k} {v:,}" for k, v in stats["supervision"].items())
+    console.print(f"supervision over {stats['persons']:,} persons: {sup}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="pmmd-inspect", description=__doc__)
+    ap.add_argument("paths", nargs="+", help="shard folders (searched recursively) or shard files")
+    ap.add_argument("--verify", action="store_true", help="check checksums, schema and that every blob decodes")
+    ap.add_argument("--plot", metavar="OUT.png", help="write histograms to this PNG")
+    ap.add_argument("--json", metavar="OUT.json", help="write the statistics as JSON")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    console = Console()
+    progress = not args.no_progress
+    try:
+        stats = I.collect(args.paths, progress=progress)
+    except (FileNotFoundError, ValueError, OSError) as e:
+        console.print(f"[red]cannot read shards:[/red] {e}")
+        return 2
+    render(stats, console)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({k: v for k, v in stats.items() if k != "arrays"}, f, indent=2)
+    if args.plot:
+        I.plot(stats, args.plot)
+        console.print(f"wrote {args.plot}")
+    if args.verify:
+        problems, notes = I.verify(args.paths, progress=progress)
+        for n in notes:
+            console.print(f"[yellow]note:[/yellow] {n}")
+        for p in problems:
+            console.print(f"[red]FAIL[/red] {p}", highlight=False)
+        if problems:
+            console.print(f"[red]verify: {len(problems)} problem(s)[/red]")
+            return 1
+        console.print("[green]verify: OK[/green]")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

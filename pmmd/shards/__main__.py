@@ -1,0 +1,28 @@
+"""``python -m pmmd.shards merge OUT_DIR``: write the manifest once every part of a split run has finished."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from pmmd.shards.manifest import merge
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pmmd.shards")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    m = sub.add_parser("merge", help="check all units are present; write manifest.json and rejects.jsonl")
+    m.add_argument("out_dir")
+    args = ap.parse_args(argv)
+    try:
+        manifest = merge(args.out_dir)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"merge failed: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(manifest["totals"], indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,331 @@
+"""Summaries, distributions, verification and plots of shard folders (the engine behind ``pmmd-inspect``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from pmmd.record import PERSON_FIELDS
+from pmmd.shards import schema as S
+from pmmd.shards.ledger import read_ledger
+from pmmd.shards.manifest import sha256_file
+from pmmd.shards.reader import open_shard, shard_attrs
+from pmmd.shards.writer import decode_jpeg
+
+# PMMD Table 2 bins (metres). Distance = |pelvis|; altitude = -pelvis_y (camera y points down).
+DISTANCE_EDGES = (1.8, 10.3, 18.8, 27.4)
+DISTANCE_LABELS = ("< 1.8", "close 1.8-10.3", "median 10.3-18.8", "far 18.8-27.4", ">= 27.4")
+ALTITUDE_EDGES = (-7.6, -2.1, 3.4, 9.0)
+ALTITUDE_LABELS = ("< -7.6", "low -7.6 to -2.1", "median -2.1 to 3.4", "high 3.4 to 9.0", ">= 9.0")
+PPI_EDGES = (1, 2, 3, 6, 11, 21)
+PPI_LABELS = ("0", "1", "2", "3-5", "6-10", "11-20", "21+")
+BOX_EDGES = (32, 64, 128, 256, 512)
+BOX_LABELS = ("< 32", "32-64", "64-128", "128-256", "256-512", ">= 512")
+FRACTION_EDGES = (0.0, 0.1, 0.3, 0.6)  # bins: 0, (0, .1], (.1, .3], (.3, .6], (.6, 1]
+FRACTION_LABELS = ("0", "(0, 0.1]", "(0.1, 0.3]", "(0.3, 0.6]", "(0.6, 1]")
+
+
+def find_shard_sets(paths: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tuple[Path, list[Path], bool]]:
+    """(folder, shard files, whole folder?) for every folder holding shards under ``paths``; a .h5 is its own set."""
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    sets = []
+    for p in map(Path, paths):
+        if p.is_file():
+            sets.append((p.parent, [p], False))
+        elif p.is_dir():
+            for root, dirs, _ in sorted(os.walk(p)):
+                dirs.sort()
+                files = sorted(Path(root).glob(S.SHARD_GLOB))
+                if files:
+                    sets.append((Path(root), files, True))
+        else:
+            raise FileNotFoundError(f"no shard file or folder at {p}")
+    if not sets:
+        raise FileNotFoundError(f"no {S.SHARD_GLOB} under {[str(p) for p in paths]}")
+    return sets
+
+
+def bin_counts(values: np.ndarray, edges: Sequence[float], labels: Sequence[str]) -> dict[str, int]:
+    """Counts of ``values`` in [-inf, e0), [e0, e1), ..., [e_last, inf); NaN values are left out."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    idx = np.searchsorted(np.asarray(edges, np.float64), v, side="right")
+    return {lab: int(c) for lab, c in zip(labels, np.bincount(idx, minlength=len(labels)))}
+
+
+def fraction_bins(values: np.ndarray) -> dict[str, int]:
+    """Counts of fractions in 0, (0, .1], (.1, .3], (.3, .6], (.6, 1] and NaN."""
+    v = np.asarray(values, np.float64)
+    fin = v[np.isfinite(v)]
+    idx = np.where(fin <= 0, 0, np.searchsorted(np.asarray(FRACTION_EDGES[1:]), fin, side="left") + 1)
+    out = {lab: int(c) for lab, c in zip(FRACTION_LABELS, np.bincount(idx, minlength=len(FRACTION_LABELS)))}
+    out["NaN"] = int(v.size - fin.size)
+    return out
+
+
+def quantiles(values: np.ndarray) -> dict[str, float | None]:
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return dict(min=None, p5=None, median=None, p95=None, max=None)
+    q = np.percentile(v, [0, 5, 50, 95, 100])
+    return dict(zip(("min", "p5", "median", "p95", "max"), (float(x) for x in q)))
+
+
+def collect(paths, *, progress: bool = True) -> dict[str, Any]:
+    """Statistics over all shards under ``paths``; ``arrays`` holds the raw values for plotting."""
+    sets = find_shard_sets(paths)
+    groups: dict[tuple[str, str], dict[str, int]] = defaultdict(lambda: Counter())
+    reasons: dict[str, Counter] = defaultdict(Counter)
+    cols: dict[str, list[np.ndarray]] = defaultdict(list)
+    n_files = sum(len(f) for _, f, _ in sets)
+    bar = tqdm(total=n_files, desc="inspect", unit="shard", disable=not progress)
+    for _, files, _ in sets:
+        for p in files:
+            with open_shard(p) as f:
+                a = shard_attrs(f)
+                rejects = json.loads(f[S.D_REJECTS].asstr()[()])
+                size = f[S.D_SIZE][()]
+                K = f[S.D_K][()]
+                off = f[S.D_PERSON_OFFSETS][()]
+                for k in ("pelvis", "has_transl", "bbox_body", "truncation", "occlusion", "reproj_error",
+                          "is_kid", "has_smpl", "has_joints2d", "has_joints3d"):
+                    cols[k].append(f[f"{S.G_PERSONS}/{k}"][()])
+            g = groups[(a["dataset"], a["split"])]
+            c = a["counts"]
+            g["shards"] += 1
+            for k in ("images_written", "persons_written", "images_rejected", "persons_rejected",
+                      "persons_in_rejected_images"):
+                g[k] += int(c[k])
+            for r in rejects:
+                reasons[r["reason"]]["images" if r["person_id"] is None else "persons"] += 1
+                reasons[r["reason"]]["persons_in_images"] += r["num_persons"]
+            cols["ppi"].append(np.diff(off))
+            cols["fx"].append(K[:, 0, 0])
+            cols["fov"].append(np.degrees(2 * np.arctan2(size[:, 1] / 2, K[:, 0, 0])))
+            bar.update()
+    bar.close()
+    arr = {k: np.concatenate(v) if v else np.zeros(0) for k, v in cols.items()}
+    with_t = arr["has_transl"].astype(bool)
+    pel = arr["pelvis"].reshape(-1, 3)[with_t]
+    dist, alt = np.linalg.norm(pel, axis=1), -pel[:, 1]
+    box = arr["bbox_body"].reshape(-1, 4)
+    arr.update(distance=dist, altitude=alt, box_height=box[:, 3] - box[:, 1])
+    n_persons = int(arr["is_kid"].size)
+    return dict(
+        groups=[dict(dataset=d, split=s, **dict(sorted(g.items()))) for (d, s), g in sorted(groups.items())],
+        reject_reasons={r: dict(c) for r, c in sorted(reasons.items())},
+        persons_per_image=bin_counts(arr["ppi"], PPI_EDGES, PPI_LABELS),
+        distance_m=dict(bins=bin_counts(dist, DISTANCE_EDGES, DISTANCE_LABELS), persons_with_transl=int(with_t.sum())),
+        altitude_m=dict(bins=bin_counts(alt, ALTITUDE_EDGES, ALTITUDE_LABELS), persons_with_transl=int(with_t.sum())),
+        box_height_px=dict(bins=bin_counts(arr["box_height"], BOX_EDGES, BOX_LABELS), **quantiles(arr["box_height"])),
+        truncation=fraction_bins(arr["truncation"]),
+        occlusion=fraction_bins(arr["occlusion"]),
+        focal_px=quantiles(arr["fx"]),
+        fov_deg=quantiles(arr["fov"]),
+        supervision={k: int(arr[k].astype(bool).sum()) for k in ("has_smpl", "has_transl", "has_joints2d",
+                                                               "has_joints3d", "is_kid")},
+        persons=n_persons,
+        reproj_error_px=quantiles(arr["reproj_error"]),
+        arrays=arr,
+    )
+
+
+# ------------------------------------------------------------------------------------------------ verify
+def _check_schema(f, a: dict[str, Any]) -> list[str]:
+    errs = []
+    for key in ("format", "schema_version", "dataset", "split", "num_images", "num_persons", "spec", "unit", "counts"):
+        if key not in a:
+            errs.append(f"attribute {key!r} missing")
+    if errs:
+        return errs
+    n, np_ = int(a["num_images"]), int(a["num_persons"])
+    j2, j3 = int(a["num_joints2d"]), int(a["num_joints3d"])
+    want = {S.D_K: ((n, 3, 3), "float64"), S.D_SIZE: ((n, 2), "int32"), S.D_PERSON_OFFSETS: ((n + 1,), "int64"),
+            S.D_JPEG_OFFSETS: ((n + 1,), "int64"), S.D_MAP_OFFSETS: ((n,), "int64"), S.D_SOURCE: ((n,), None)}
+    for fld in PERSON_FIELDS:
+        want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + S.person_shape(fld.name, j2, j3), fld.dtype)
+    for path, (shape, dtype) in want.items():
+        if path not in f:
+            errs.append(f"dataset {path} missing")
+        elif f[path].shape != shape or (dtype and f[path].dtype != np.dtype(dtype)):
+            errs.append(f"{path}: {f[path].shape} {f[path].dtype}, expected {shape} {dtype}")
+    for path in (S.D_JPEG, S.D_DEPTH, S.D_INSTANCE, S.D_REJECTS):
+        if path not in f:
+            errs.append(f"dataset {path} missing")
+    if errs:
+        return errs
+    po, jo = f[S.D_PERSON_OFFSETS][()], f[S.D_JPEG_OFFSETS][()]
+    if po[0] != 0 or po[-1] != np_ or np.any(np.diff(po) < 0):
+        errs.append("person offsets are not a monotonic 0..num_persons range")
+    if jo[0] != 0 or jo[-1] != f[S.D_JPEG].shape[0] or np.any(np.diff(jo) <= 0):
+        errs.append("jpeg offsets do not cover the blob array")
+    c = a["counts"]
+    if c["images_written"] != n or c["persons_written"] != np_:
+        errs.append("stored counts disagree with the content")
+    rejects = json.loads(f[S.D_REJECTS].asstr()[()])
+    img_rej = [r for r in rejects if r["person_id"] is None]
+    if c["images_rejected"] != len(img_rej) or c["persons_rejected"] != len(rejects) - len(img_rej):
+        errs.append("stored reject counts disagree with the stored rejects")
+    return errs
+
+
+def _check_blobs(f, bar) -> list[str]:
+    errs = []
+    n = int(f.attrs["num_images"])
+    size, po = f[S.D_SIZE][()], f[S.D_PERSON_OFFSETS][()]
+    jo, mo = f[S.D_JPEG_OFFSETS][()], f[S.D_MAP_OFFSETS][()]
+    jpeg, depth, inst = f[S.D_JPEG], f[S.D_DEPTH], f[S.D_INSTANCE]
+    for j in range(n):
+        h, w = (int(v) for v in size[j])
+        try:
+            img = decode_jpeg(jpeg[jo[j] : jo[j + 1]])
+            if img.shape != (h, w, 3):
+                raise ValueError(f"JPEG decodes to {img.shape}, expected {(h, w, 3)}")
+            o = int(mo[j])
+            d, m = depth[o : o + h * w], inst[o : o + h * w]
+            if d.size != h * w or m.size != h * w:
+                raise ValueError("maps are shorter than the image")
+            if d.size and int(d.max()) > round(S.DEPTH_MAX_M * 1000):
+                raise ValueError("depth holds out-of-range values")
+            if m.size and int(m.max()) > int(po[j + 1] - po[j]):
+                raise ValueError("instance map holds an id larger than the number of persons")
+        except Exception as e:  # any decode failure is a finding, not a crash
+            errs.append(f"image {j}: {e}")
+            if len(errs) >= 5:
+                errs.append("(further images not checked)")
+                break
+        bar.update()
+    return errs
+
+
+def verify(paths, *, progress: bool = True) -> tuple[list[str], list[str]]:
+    """Check checksums against the manifest, the schema, counts and that every blob decodes.
+
+    Returns (problems, notes); an empty ``problems`` list means the shards are sound.
+    """
+    problems: list[str] = []
+    notes: list[str] = []
+    sets = find_shard_sets(paths)
+    total = 0
+    for _, files, _ in sets:
+        for p in files:
+            try:
+                with open_shard(p) as f:
+                    total += int(f.attrs["num_images"])
+            except Exception:
+                pass
+    bar = tqdm(total=total, desc="verify", unit="img", disable=not progress)
+    for folder, files, whole in sets:
+        tmp = sorted(folder.glob(".shard-*.h5.tmp"))
+        if tmp:
+            notes.append(f"{folder}: {len(tmp)} temporary file(s) of unfinished or killed writers (ignored by readers)")
+        mpath = folder / S.MANIFEST
+        listed: dict[str, dict] = {}
+        if mpath.exists():
+            manifest = json.loads(mpath.read_text(encoding="utf-8"))
+            listed = {s["file"]: s for s in manifest["shards"]}
+            on_disk = {p.name for p in folder.glob(S.SHARD_GLOB)}
+            for name in sorted(set(listed) - on_disk):
+                problems.append(f"{folder / name}: listed in the manifest but missing")
+            for name in sorted(on_disk - set(listed)):
+                problems.append(f"{folder / name}: not listed in the manifest")
+            problems += _check_ledger(folder, manifest)
+        elif whole:
+            problems.append(f"{folder}: no {S.MANIFEST} (not merged?); checksums not checked")
+        for p in files:
+            if p.name in listed:
+                if sha256_file(p) != listed[p.name]["sha256"]:
+                    problems.append(f"{p}: sha256 differs from the manifest")
+            try:
+                with open_shard(p) as f:
+                    a = shard_attrs(f)
+                    errs = _check_schema(f, a)
+                    if not errs:
+                        errs = _check_blobs(f, bar)
+            except Exception as e:
+                errs = [f"does not open or read: {e}"]
+            problems += [f"{p}: {e}" for e in errs]
+    bar.close()
+    return problems, notes
+
+
+def _check_ledger(folder: Path, manifest: dict[str, Any]) -> list[str]:
+    t = manifest["totals"]
+    errs = []
+    if t["images_seen"] != t["images_written"] + t["images_rejected"]:
+        errs.append(f"{folder}: manifest images do not reconcile (seen != written + rejected)")
+    if t["persons_seen"] != t["persons_written"] + t["persons_rejected"] + t["persons_in_rejected_images"]:
+        errs.append(f"{folder}: manifest persons do not reconcile")
+    lp = folder / manifest.get("ledger", S.LEDGER)
+    if not lp.exists():
+        return errs + [f"{lp}: ledger missing"]
+    rows = read_ledger(lp)
+    n_img = sum(r["person_id"] is None for r in rows)
+    if n_img != t["images_rejected"] or len(rows) - n_img != t["persons_rejected"]:
+        errs.append(f"{lp}: ledger rows disagree with the manifest totals")
+    return errs
+
+
+# -------------------------------------------------------------------------------------------------- plot
+def plot(stats: dict[str, Any], out: str | os.PathLike) -> None:
+    """Write a one-page PNG of histograms: persons per image, distance, altitude, box size, truncation, ..."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = stats["arrays"]
+    fig, axes = plt.subplots(3, 3, figsize=(15, 12))
+    ax = axes.ravel()
+
+    def bars(i, counts: dict[str, int], title: str, color="C0"):
+        ax[i].bar(range(len(counts)), list(counts.values()), color=color)
+        ax[i].set_xticks(range(len(counts)), list(counts.keys()), rotation=30, ha="right", fontsize=8)
+        ax[i].set_title(title)
+        ax[i].set_ylabel("count")
+
+    def hist(i, v, title, xlabel, edges=(), labels=(), log=False):
+        v = np.asarray(v, np.float64)
+        v = v[np.isfinite(v)]
+        if log:
+            v = v[v > 0]
+        if v.size:
+            bins = np.geomspace(v.min(), v.max(), 50) if log and v.min() < v.max() else 50
+            ax[i].hist(v, bins=bins, color="C0")
+        for k, e in enumerate(edges):
+            ax[i].axvline(e, color="C3", ls="--", lw=1)
+        for k, lab in enumerate(labels):  # shade and name the paper's bins
+            ax[i].axvspan(edges[k], edges[k + 1], color=f"C{k + 1}", alpha=0.12, lw=0)
+            ax[i].text((edges[k] + edges[k + 1]) / 2, 0.97, lab, transform=ax[i].get_xaxis_transform(),
+                       ha="center", va="top", fontsize=9)
+        if log:
+            ax[i].set_xscale("log")
+        ax[i].set_title(f"{title} (n={v.size})")
+        ax[i].set_xlabel(xlabel)
+        ax[i].set_ylabel("persons")
+
+    bars(0, stats["persons_per_image"], f"persons per image ({int(a['ppi'].size)} images)")
+    ax[0].set_ylabel("images")
+    hist(1, a["distance"], "pelvis distance |pelvis|", "metres", DISTANCE_EDGES,
+         ("close", "median", "far"))
+    hist(2, a["altitude"], "pelvis altitude -y", "metres (camera y is down)",
+         ALTITUDE_EDGES, ("low", "median", "high"))
+    hist(3, a["box_height"], "bbox_body height", "pixels", log=True)
+    hist(4, a["truncation"], "truncation", "share of body outside the image")
+    hist(5, a["occlusion"], "occlusion", "1 - visible / in-image body pixels")
+    hist(6, a["fx"], "focal length fx", "pixels")
+    ax[6].set_ylabel("images")
+    hist(7, a["reproj_error"], "self-check reprojection error", "pixels")
+    reasons = {r: c.get("images", 0) + c.get("persons", 0) for r, c in stats["reject_reasons"].items()}
+    bars(8, reasons or {"(none)": 0}, "rejects by reason (images + persons)", color="C3")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,56 @@
+"""Rejects: what a converter did not write, and why. Merged into ``rejects.jsonl`` beside the shards."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+
+@dataclass(frozen=True)
+class Reject:
+    """A source image (``person_id is None``) or one person of it that was not written.
+
+    ``reason`` is a short code ('missing_image', 'reprojection', 'behind_camera', ...), ``message`` the details.
+    For a rejected image, ``num_persons`` is how many persons it had that were not already rejected one by one,
+    so that person totals reconcile (see docs/shard-format.md, "Counting rule").
+    """
+
+    source: str
+    reason: str
+    message: str
+    person_id: int | None = None
+    num_persons: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.source, str) or not self.source:
+            raise ValueError("Reject.source must be a non-empty str")
+        if not isinstance(self.reason, str) or not self.reason or any(c.isspace() for c in self.reason):
+            raise ValueError(f"Reject.reason must be a short code without spaces, got {self.reason!r}")
+        if self.person_id is not None and self.num_persons != 0:
+            raise ValueError("a person reject has num_persons = 0")
+        if self.num_persons < 0:
+            raise ValueError("Reject.num_persons must be >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["person_id"] = None if self.person_id is None else int(self.person_id)
+        d["num_persons"] = int(self.num_persons)
+        return d
+
+
+def write_ledger(path: str | Path, rows: Iterable[dict[str, Any]]) -> int:
+    """Write ledger rows as JSON lines (``path`` is written whole; callers make it atomic). Returns the row count."""
+    n = 0
+    with open(path, "w", encoding="utf-8") as f:
+        for row in rows:
+            f.write(json.dumps(row, sort_keys=True, ensure_ascii=False) + "\n")
+            n += 1
+    return n
+
+
+def read_ledger(path: str | Path) -> list[dict[str, Any]]:
+    """Rows of a ``rejects.jsonl``: unit, source, person_id (None for a whole image), reason, message, num_persons."""
+    with open(path, encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.strip()]

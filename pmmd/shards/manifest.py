@@ -1,0 +1,155 @@
+"""``merge``: check a shard folder is complete and write ``manifest.json`` and ``rejects.jsonl`` beside the shards."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+import pmmd
+from pmmd.shards import schema as S
+from pmmd.shards.ledger import write_ledger
+from pmmd.shards.reader import open_shard, shard_attrs
+from pmmd.shards.writer import atomic_publish
+
+COUNT_KEYS = (
+    "images_seen", "images_written", "images_rejected",
+    "persons_seen", "persons_written", "persons_rejected", "persons_in_rejected_images",
+)
+
+
+def sha256_file(path: str | os.PathLike, bufsize: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(bufsize):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def shard_index_of(path: Path) -> int:
+    """``shard-00042.h5`` -> 42."""
+    return int(path.stem.split("-", 1)[1])
+
+
+def format_ranges(indices: list[int]) -> str:
+    """[1, 2, 3, 7] -> '1-3, 7'."""
+    out, run = [], []
+    for i in sorted(indices):
+        if run and i == run[-1] + 1:
+            run.append(i)
+            continue
+        if run:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else f"{run[0]}")
+        run = [i]
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else f"{run[0]}")
+    return ", ".join(out)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
+    atomic_publish(tmp, path)
+
+
+def read_manifest(folder: str | os.PathLike) -> dict[str, Any]:
+    return json.loads((Path(folder) / S.MANIFEST).read_text(encoding="utf-8"))
+
+
+def _error_stats(values: np.ndarray) -> dict[str, Any]:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return dict(count=0, mean=None, median=None, max=None)
+    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)), max=float(v.max()))
+
+
+def merge(out_dir: str | os.PathLike, *, selfcheck: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:
+    """Check every unit 0..n-1 has its shard, then write ``manifest.json`` and ``rejects.jsonl``; return the manifest.
+
+    Raises ``ValueError`` naming the missing units, or shards from different conversions mixed in one folder.
+    """
+    out = Path(out_dir)
+    files = sorted(out.glob(S.SHARD_GLOB))
+    if not files:
+        raise FileNotFoundError(f"no {S.SHARD_GLOB} in {out}")
+    shards, ledger, reproj, seen_sources = [], [], [], Counter()
+    totals: dict[str, Any] = {k: 0 for k in COUNT_KEYS}
+    ref: dict[str, Any] | None = None
+    for p in tqdm(files, desc="merge: reading shards", unit="shard", disable=not progress):
+        with open_shard(p) as f:
+            a = shard_attrs(f)
+            rejects = json.loads(f[S.D_REJECTS].asstr()[()])
+            reproj.append(f[f"{S.G_PERSONS}/reproj_error"][()])
+            seen_sources.update(f[S.D_SOURCE].asstr()[()])
+        seen_sources.update(r["source"] for r in rejects if r["person_id"] is None)
+        key = dict(spec=a["spec"], num_units=a["unit"]["num_units"], units_sha256=a["unit"]["units_sha256"])
+        if ref is None:
+            ref = key
+        elif key != ref:
+            diff = sorted(k for k in key if key[k] != ref[k])
+            raise ValueError(f"{p.name} comes from a different conversion than {files[0].name} (differs in {diff})")
+        idx = shard_index_of(p)
+        if idx != a["unit"]["index"]:
+            raise ValueError(f"{p.name} holds unit {a['unit']['index']}")
+        c = a["counts"]
+        shards.append(dict(
+            file=p.name, unit=idx, unit_label=a["unit"]["label"], images=int(a["num_images"]),
+            persons=int(a["num_persons"]), bytes=p.stat().st_size, sha256=sha256_file(p),
+            **{k: c[k] for k in ("images_rejected", "persons_rejected", "persons_in_rejected_images")},
+        ))
+        ledger.extend(dict(unit=idx, **r) for r in rejects)
+        if c["images_written"] != a["num_images"] or c["persons_written"] != a["num_persons"]:
+            raise ValueError(f"{p.name}: stored counts disagree with its content")
+        for k in COUNT_KEYS:
+            totals[k] += int(c[k])
+    n = ref["num_units"]
+    present = {s["unit"] for s in shards}
+    missing = sorted(set(range(n)) - present)
+    extra = sorted(present - set(range(n)))
+    if missing or extra:
+        raise ValueError(
+            f"{out}: shards incomplete: missing units [{format_ranges(missing)}] of {n}"
+            + (f"; unexpected units [{format_ranges(extra)}]" if extra else "")
+        )
+    dup = sorted(s for s, c in seen_sources.items() if c > 1)
+    if dup:
+        raise ValueError(f"{len(dup)} source images appear in more than one unit (written or rejected), e.g. {dup[:5]}")
+
+    totals["rejects_by_reason"] = dict(sorted(Counter(r["reason"] for r in ledger).items()))
+    if totals["images_seen"] != totals["images_written"] + totals["images_rejected"] or totals["persons_seen"] != (
+        totals["persons_written"] + totals["persons_rejected"] + totals["persons_in_rejected_images"]
+    ):
+        raise ValueError(f"totals do not reconcile: {totals}")
+    spec = ref["spec"]
+    manifest = dict(
+        format="pmmd-shards-manifest",
+        schema_version=S.SCHEMA_VERSION,
+        pmmd_version=pmmd.__version__,
+        dataset=spec["dataset"],
+        split=spec["split"],
+        joints2d_format=spec["joints2d_format"],
+        joints3d_format=spec["joints3d_format"],
+        num_joints2d=spec["num_joints2d"],
+        num_joints3d=spec["num_joints3d"],
+        options={
+            **spec["options"],
+            **{k: spec[k] for k in ("jpeg_quality", "max_long_side", "depth_codec", "instance_codec")},
+        },
+        body_model=spec["body_model"],
+        units=dict(count=n, sha256=ref["units_sha256"]),
+        shards=shards,
+        totals=totals,
+        selfcheck=dict(reproj_error_px=_error_stats(np.concatenate(reproj)), **(selfcheck or {})),
+        ledger=S.LEDGER,
+    )
+    tmp = out / f".{S.LEDGER}.{os.getpid()}.tmp"
+    write_ledger(tmp, ledger)
+    atomic_publish(tmp, out / S.LEDGER)
+    write_json_atomic(out / S.MANIFEST, manifest)
+    return manifest

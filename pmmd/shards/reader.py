@@ -1,0 +1,223 @@
+"""``ShardDataset``: random access over one or more shard folders / files.
+
+Handles are opened lazily per process (re-opened after a fork, dropped on pickling), so one instance can be handed
+to DataLoader workers under fork or spawn. Each shard's index and person arrays are read once per process, on first
+touch; a sample then reads only its JPEG blob and its two map chunks.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import h5py
+import numpy as np
+
+from pmmd.record import PERSON_FIELD_NAMES
+from pmmd.shards import schema as S
+from pmmd.shards.writer import decode_jpeg
+
+
+def shard_files(paths: str | os.PathLike | Sequence[str | os.PathLike]) -> list[Path]:
+    """Shard files named by ``paths``: folders (their ``shard-*.h5``, sorted) and single ``.h5`` files, in order."""
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out.extend(sorted(Path(q) for q in glob.glob(str(p / S.SHARD_GLOB))))
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise FileNotFoundError(f"no shard file or folder at {p}")
+    return out
+
+
+def open_shard(path: str | os.PathLike) -> h5py.File:
+    """Open a shard read-only (no HDF5 file locking: shards are immutable once published)."""
+    f = h5py.File(path, "r", locking=False)
+    if f.attrs.get("format") != S.FORMAT:
+        f.close()
+        raise ValueError(f"{path} is not a pmmd shard")
+    if int(f.attrs["schema_version"]) != S.SCHEMA_VERSION:
+        v = int(f.attrs["schema_version"])
+        f.close()
+        raise ValueError(f"{path}: schema version {v}, this reader reads {S.SCHEMA_VERSION}")
+    return f
+
+
+def shard_attrs(f: h5py.File) -> dict[str, Any]:
+    """A shard's root attributes as Python values (JSON attributes parsed)."""
+    out: dict[str, Any] = {}
+    for k, v in f.attrs.items():
+        v = v.item() if isinstance(v, np.generic) else v
+        out[k] = json.loads(v) if k in ("spec", "unit", "counts") else v
+    return out
+
+
+@dataclass
+class _Shard:
+    """One shard's per-process state: the open file, its blob datasets and everything read once."""
+
+    file: h5py.File | None
+    attrs: dict[str, Any]
+    K: np.ndarray
+    image_size: np.ndarray
+    source: list[str]
+    person_offsets: np.ndarray
+    jpeg_offsets: np.ndarray
+    map_offsets: np.ndarray
+    persons: dict[str, np.ndarray]
+    blobs: dict[str, h5py.Dataset] | None = None
+
+    def datasets(self) -> dict[str, h5py.Dataset]:
+        """The blob datasets of the open file (looked up once per open: name lookups cost ~20 us each)."""
+        if self.blobs is None:
+            self.blobs = {k: self.file[k] for k in (S.D_JPEG, S.D_DEPTH, S.D_INSTANCE)}
+        return self.blobs
+
+
+def load_shard_index(f: h5py.File) -> _Shard:
+    """Read a shard's image index and all its person arrays."""
+    return _Shard(
+        file=f,
+        attrs=shard_attrs(f),
+        K=f[S.D_K][()],
+        image_size=f[S.D_SIZE][()],
+        source=list(f[S.D_SOURCE].asstr()[()]),
+        person_offsets=f[S.D_PERSON_OFFSETS][()],
+        jpeg_offsets=f[S.D_JPEG_OFFSETS][()],
+        map_offsets=f[S.D_MAP_OFFSETS][()],
+        persons={k: f[f"{S.G_PERSONS}/{k}"][()] for k in PERSON_FIELD_NAMES},
+    )
+
+
+class ShardDataset:
+    """Samples of all shards under ``paths``, indexed globally in shard order.
+
+    ``dataset[i]`` is a record dict (pmmd.record fields: ``image`` RGB uint8, ``K``, ``image_size``, ``dataset``,
+    ``split``, ``source``, ``depth`` float32 metres, ``instance`` uint8, person arrays with a leading P axis), plus
+    ``index``, ``joints2d_format`` and ``joints3d_format``. With ``decode_image=False`` it holds ``image_jpeg``
+    (bytes) instead of ``image``; with ``maps=False`` it skips ``depth`` and ``instance``.
+    ``max_open`` bounds the open HDF5 handles per process (index data stays cached).
+    """
+
+    def __init__(
+        self,
+        paths: str | os.PathLike | Sequence[str | os.PathLike],
+        *,
+        decode_image: bool = True,
+        maps: bool = True,
+        max_open: int = 64,
+    ) -> None:
+        self.paths = shard_files(paths)
+        self.decode_image = decode_image
+        self.maps = maps
+        self.max_open = max(1, int(max_open))
+        counts = []
+        for p in self.paths:
+            with open_shard(p) as f:
+                counts.append(int(f.attrs["num_images"]))
+        self.counts = np.asarray(counts, np.int64)
+        self.starts = np.concatenate([[0], np.cumsum(self.counts)]).astype(np.int64)
+        self._reset()
+
+    def _reset(self) -> None:
+        self._pid = os.getpid()
+        self._shards: dict[int, _Shard] = {}
+        self._open: OrderedDict[int, None] = OrderedDict()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for k in ("_pid", "_shards", "_open"):
+            state.pop(k)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._reset()
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """Global index -> (shard number, image number inside the shard)."""
+        i = int(index)
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError(f"index {index} out of range for {len(self)} samples")
+        k = int(np.searchsorted(self.starts, i, side="right")) - 1
+        return k, i - int(self.starts[k])
+
+    def _shard(self, k: int) -> _Shard:
+        if os.getpid() != self._pid:
+            # Forked: handles inherited from the parent must not be used (or closed) here.
+            self._reset()
+        s = self._shards.get(k)
+        if s is None:
+            s = self._shards[k] = load_shard_index(open_shard(self.paths[k]))
+        elif s.file is None:
+            s.file = open_shard(self.paths[k])
+        self._open[k] = None
+        self._open.move_to_end(k)
+        while len(self._open) > self.max_open:
+            old, _ = self._open.popitem(last=False)
+            self._shards[old].file.close()
+            self._shards[old].file = None
+            self._shards[old].blobs = None
+        return s
+
+    def shard_attrs(self, k: int) -> dict[str, Any]:
+        """Attributes of shard ``k`` (dataset, split, joint formats, spec, unit, counts, ...)."""
+        return self._shard(k).attrs
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        k, j = self.locate(index)
+        s = self._shard(k)
+        blobs = s.datasets()
+        a = s.attrs
+        h, w = (int(v) for v in s.image_size[j])
+        out: dict[str, Any] = {
+            "index": int(self.starts[k]) + j,
+            "K": s.K[j].copy(),
+            "image_size": s.image_size[j].copy(),
+            "dataset": a["dataset"],
+            "split": a["split"],
+            "source": s.source[j],
+            "joints2d_format": a["joints2d_format"],
+            "joints3d_format": a["joints3d_format"],
+        }
+        b0, b1 = int(s.jpeg_offsets[j]), int(s.jpeg_offsets[j + 1])
+        blob = np.empty(b1 - b0, np.uint8)
+        if b1 > b0:
+            blobs[S.D_JPEG].read_direct(blob, np.s_[b0:b1])
+        if self.decode_image:
+            out["image"] = decode_jpeg(blob)
+        else:
+            out["image_jpeg"] = blob.tobytes()
+        if self.maps:
+            o = int(s.map_offsets[j])
+            mm = np.empty(h * w, np.uint16)
+            blobs[S.D_DEPTH].read_direct(mm, np.s_[o : o + h * w])
+            out["depth"] = S.decode_depth(mm).reshape(h, w)
+            inst = np.empty(h * w, np.uint8)
+            blobs[S.D_INSTANCE].read_direct(inst, np.s_[o : o + h * w])
+            out["instance"] = inst.reshape(h, w)
+        p0, p1 = int(s.person_offsets[j]), int(s.person_offsets[j + 1])
+        for name in PERSON_FIELD_NAMES:
+            out[name] = s.persons[name][p0:p1].copy()
+        return out
+
+    def close(self) -> None:
+        """Close this process's handles (the dataset stays usable; they reopen on demand)."""
+        if os.getpid() == self._pid:
+            for s in self._shards.values():
+                if s.file is not None:
+                    s.file.close()
+        self._reset()

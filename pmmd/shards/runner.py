@@ -1,0 +1,166 @@
+"""``run_conversion``: units -> shards, resumable, with a process pool and ``--part i/N`` splitting.
+
+A unit (one source annotation file, or N images) becomes ``shard-{index:05d}.h5``, where ``index`` is the unit's
+position in the full ordered list. A unit is finished iff its shard exists (shards are published atomically and
+also hold the unit's rejects and counts), so a resumed run skips finished units and redoes the rest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import multiprocessing as mp
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+from tqdm import tqdm
+
+from pmmd.shards import schema as S
+from pmmd.shards.ledger import Reject
+from pmmd.shards.manifest import merge
+from pmmd.shards.reader import open_shard, shard_attrs
+from pmmd.shards.writer import ShardWriter
+
+ProcessUnit = Callable[[Any], Iterable["dict[str, Any] | Reject"]]
+
+
+def shard_name(index: int) -> str:
+    return f"shard-{index:05d}.h5"
+
+
+def unit_label(unit: Any, limit: int = 300) -> str:
+    """A short, deterministic description of a unit (its ``str`` if a string, else its ``repr``)."""
+    text = unit if isinstance(unit, str) else repr(unit)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def units_fingerprint(units: Sequence[Any]) -> str:
+    """sha256 over the units' labels: shards of one conversion must come from the same ordered unit list."""
+    return hashlib.sha256(json.dumps([unit_label(u, 10**6) for u in units]).encode()).hexdigest()
+
+
+def parse_part(text: str | None) -> tuple[int, int] | None:
+    """'i/N' -> (i, N) with 0 <= i < N; None stays None."""
+    if text is None:
+        return None
+    try:
+        i, n = (int(v) for v in str(text).split("/"))
+    except ValueError:
+        raise ValueError(f"--part must look like i/N, got {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise ValueError(f"--part {text}: need 0 <= i < N")
+    return i, n
+
+
+def add_runner_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--workers``, ``--part`` and ``--mp-context`` to a converter's command line."""
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1: in-process)")
+    parser.add_argument("--part", type=parse_part, default=None, metavar="i/N",
+                        help="convert only units with index %% N == i (e.g. $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT)")
+    parser.add_argument("--mp-context", default="spawn", choices=("spawn", "forkserver", "fork"))
+
+
+def _shard_state(path: Path, spec: S.ShardSpec, index: int, n: int, fingerprint: str) -> bool:
+    """True if ``path`` is a finished shard of this conversion; False if unreadable; ValueError if foreign."""
+    try:
+        with open_shard(path) as f:
+            a = shard_attrs(f)
+    except (OSError, ValueError, KeyError):
+        return False
+    want = dict(spec=json.loads(spec.to_json()), index=index, num_units=n, units_sha256=fingerprint)
+    got = dict(spec=a["spec"], index=a["unit"]["index"], num_units=a["unit"]["num_units"],
+               units_sha256=a["unit"]["units_sha256"])
+    if got != want:
+        diff = sorted(k for k in want if want[k] != got[k])
+        raise ValueError(f"{path} belongs to a different conversion (differs in {diff}); use a fresh output folder")
+    return True
+
+
+def convert_unit(
+    index: int, unit: Any, process_unit: ProcessUnit, out_dir: str, spec: S.ShardSpec, num_units: int,
+    fingerprint: str,
+) -> dict[str, int]:
+    """Run one unit and publish its shard. Top-level so that pool workers can run it."""
+    w = ShardWriter(Path(out_dir) / shard_name(index), spec, unit_index=index, num_units=num_units,
+                    units_sha256=fingerprint, unit_label=unit_label(unit))
+    with w:
+        for item in process_unit(unit):
+            w.add(item)
+    return w.counts()
+
+
+def run_conversion(
+    units: Sequence[Any],
+    process_unit: ProcessUnit,
+    out_dir: str | os.PathLike,
+    spec: S.ShardSpec,
+    *,
+    workers: int = 1,
+    part: tuple[int, int] | str | None = None,
+    mp_context: str = "spawn",
+    selfcheck: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> dict[str, Any] | None:
+    """Convert ``units`` (an ordered list of picklable work units) into shards under ``out_dir``.
+
+    ``process_unit(unit)`` (a picklable top-level callable) yields records and ``Reject``s. Finished units are
+    skipped. ``part=(i, N)`` converts only units with ``index % N == i``. ``workers > 1`` uses a process pool with
+    the ``mp_context`` start method. When every unit's shard exists, ``merge`` writes the manifest and ledger and the
+    manifest is returned; otherwise returns None. An exception in a unit stops the run (finished shards are kept)
+    and is re-raised as ``RuntimeError`` naming the unit.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    units = list(units)
+    n = len(units)
+    part = parse_part(part) if isinstance(part, str) else part
+    fp = units_fingerprint(units)
+    mine = [i for i in range(n) if part is None or i % part[1] == part[0]]
+    todo = [i for i in mine if not ((out / shard_name(i)).exists() and _shard_state(out / shard_name(i), spec, i, n, fp))]
+    for i in todo:  # leftovers of killed runs (a temp name carries host and pid, so only stale ones match here)
+        for stale in out.glob(f".shard-{i:05d}.*.h5.tmp"):
+            stale.unlink(missing_ok=True)
+    done = len(mine) - len(todo)
+    bar = tqdm(total=len(mine), initial=done, desc=f"{spec.dataset}/{spec.split}", unit="unit", disable=not progress)
+    args = lambda i: (i, units[i], process_unit, str(out), spec, n, fp)  # noqa: E731
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for i in todo:
+                try:
+                    convert_unit(*args(i))
+                except Exception as e:
+                    raise RuntimeError(f"unit {i} ({unit_label(units[i])}) failed: {e!r}") from e
+                bar.update()
+        else:
+            _run_pool(todo, args, workers, mp_context, units, bar)
+    finally:
+        bar.close()
+    have = sum((out / shard_name(i)).exists() for i in range(n))
+    if have < n:
+        print(f"{spec.dataset}/{spec.split}: {have} of {n} units converted; once every part has finished run "
+              f"`python -m pmmd.shards merge {out}`")
+        return None
+    return merge(out, selfcheck=selfcheck, progress=progress)
+
+
+def _run_pool(todo: list[int], args, workers: int, mp_context: str, units: Sequence[Any], bar: tqdm) -> None:
+    ctx = mp.get_context(mp_context)
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        pending = {pool.submit(convert_unit, *args(i)): i for i in todo}
+        try:
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    i = pending.pop(fut)
+                    try:
+                        fut.result()
+                    except Exception as e:
+                        raise RuntimeError(f"unit {i} ({unit_label(units[i])}) failed: {e!r}") from e
+                    bar.update()
+        except BaseException:
+            for fut in pending:
+                fut.cancel()  # units already running finish and keep their shards
+            raise

@@ -1,0 +1,132 @@
+"""Shard layout (schema version 1): names, dtypes, codecs and the shard-level spec.
+
+See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import hdf5plugin  # noqa: F401  (registers the codecs; every reader needs it)
+import numpy as np
+
+from pmmd.record import PERSON_FIELDS
+
+FORMAT = "pmmd-shard"
+SCHEMA_VERSION = 1
+SHARD_GLOB = "shard-*.h5"
+MANIFEST = "manifest.json"
+LEDGER = "rejects.jsonl"
+
+# Depth maps are stored as uint16 millimetres; 0 = background, 65535 is never written.
+DEPTH_SCALE = 0.001  # metres per stored unit
+DEPTH_MAX_M = 65.534
+JPEG_BLOB_CHUNK = 1 << 20  # bytes per chunk of the flat JPEG blob array
+
+# HDF5 paths inside a shard.
+G_IMAGES, G_MAPS, G_PERSONS, G_META = "images", "maps", "persons", "meta"
+D_JPEG, D_JPEG_OFFSETS = "images/jpeg", "images/jpeg_offsets"
+D_K, D_SIZE, D_SOURCE, D_PERSON_OFFSETS = "images/K", "images/image_size", "images/source", "images/person_offsets"
+D_DEPTH, D_INSTANCE, D_MAP_OFFSETS = "maps/depth", "maps/instance", "maps/offsets"
+D_REJECTS = "meta/rejects"
+
+MAP_CODECS = ("zstd", "lz4", "none")
+
+# Person arrays store bools as HDF5 enums (h5py's default), everything else with record.py's dtype.
+PERSON_DTYPES = {f.name: np.dtype(f.dtype) for f in PERSON_FIELDS}
+
+
+def map_filter(codec: str) -> dict[str, Any]:
+    """h5py ``create_dataset`` keyword arguments for a per-pixel map codec."""
+    if codec == "zstd":
+        return dict(hdf5plugin.Zstd(clevel=3))
+    if codec == "lz4":
+        return dict(hdf5plugin.LZ4())
+    if codec == "none":
+        return {}
+    raise ValueError(f"unknown map codec {codec!r}; expected one of {MAP_CODECS}")
+
+
+def person_shape(name: str, num_joints2d: int, num_joints3d: int) -> tuple[int, ...]:
+    """Per-person shape of a person field for a shard with the given joint counts."""
+    sizes = {"J": num_joints2d, "J3": num_joints3d}
+    f = next(f for f in PERSON_FIELDS if f.name == name)
+    return tuple(sizes.get(s, s) for s in f.shape)
+
+
+def encode_depth(depth: np.ndarray) -> np.ndarray:
+    """float32 metres -> uint16 millimetres (round half to even); ValueError where it cannot be stored."""
+    d = np.asarray(depth, dtype=np.float32)
+    if not np.all(np.isfinite(d)):
+        raise ValueError("depth map holds NaN or inf (background must be 0)")
+    lo, hi = float(d.min(initial=0.0)), float(d.max(initial=0.0))
+    if lo < 0:
+        raise ValueError(f"depth map holds a negative depth ({lo:.4f} m)")
+    if hi > DEPTH_MAX_M:
+        raise ValueError(f"depth {hi:.3f} m exceeds the storable maximum {DEPTH_MAX_M} m (uint16 millimetres)")
+    mm = np.rint(d * np.float32(1000.0))
+    if np.any((mm == 0) & (d > 0)):
+        raise ValueError("depth map holds a positive depth below 0.5 mm, which would read back as background")
+    return mm.astype(np.uint16)
+
+
+def decode_depth(mm: np.ndarray) -> np.ndarray:
+    """uint16 millimetres -> float32 metres."""
+    return np.multiply(mm, np.float32(DEPTH_SCALE), dtype=np.float32)
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys and no whitespace, so equal content gives equal bytes."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+@dataclass(frozen=True)
+class ShardSpec:
+    """Shard-level attributes shared by every shard of one conversion (one dataset split).
+
+    ``body_model`` identifies the body model the parameters were fitted / checked with: a dict with at least
+    ``name``, ``sha256`` (of the model file) and ``standin`` (True for a stand-in, not the licensed model).
+    ``options`` is free-form JSON recorded in every shard and the manifest.
+    """
+
+    dataset: str
+    split: str
+    joints2d_format: str
+    joints3d_format: str
+    num_joints2d: int
+    num_joints3d: int
+    jpeg_quality: int = 95
+    max_long_side: int | None = 1280
+    depth_codec: str = "lz4"  # measured: decodes a 1280x720 map in ~0.5 ms; zstd ~0.9 ms, 35 % smaller
+    instance_codec: str = "zstd"
+    options: dict = field(default_factory=dict)
+    body_model: dict | None = None
+
+    def __post_init__(self) -> None:
+        if not (1 <= int(self.jpeg_quality) <= 100):
+            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+        for name in ("depth_codec", "instance_codec"):
+            if getattr(self, name) not in MAP_CODECS:
+                raise ValueError(f"{name} must be one of {MAP_CODECS}, got {getattr(self, name)!r}")
+        if self.num_joints2d < 0 or self.num_joints3d < 0:
+            raise ValueError("joint counts must be >= 0")
+        if self.body_model is not None:
+            missing = {"name", "sha256", "standin"} - set(self.body_model)
+            if missing:
+                raise ValueError(f"body_model lacks {sorted(missing)}")
+            if not isinstance(self.body_model["standin"], bool):
+                raise ValueError("body_model['standin'] must be a bool")
+        canonical_json(self.options)  # must be JSON-serialisable
+
+    def to_json(self) -> str:
+        return canonical_json(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "ShardSpec":
+        return cls(**json.loads(text))
+
+    def sha256(self) -> str:
+        return hashlib.sha256(self.to_json().encode()).hexdigest()

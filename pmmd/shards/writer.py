@@ -1,0 +1,279 @@
+"""``ShardWriter``: stream records and rejects into one HDF5 shard, made visible atomically on ``close``."""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import cv2
+import h5py
+import numpy as np
+
+import pmmd
+from pmmd.record import PERSON_FIELD_NAMES, num_persons, validate_record
+from pmmd.shards import schema as S
+from pmmd.shards.ledger import Reject
+
+JPEG_READ_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+
+
+def temp_path_for(path: Path) -> Path:
+    """Hidden temporary name beside ``path``; never matches ``shard-*.h5``."""
+    return path.with_name(f".{path.stem}.{socket.gethostname()}-{os.getpid()}.h5.tmp")
+
+
+def fsync_dir(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_publish(tmp: Path, final: Path) -> None:
+    """fsync ``tmp``, rename it to ``final`` and fsync the folder, so ``final`` is either absent or complete."""
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, final)
+    fsync_dir(final.parent)
+
+
+def decode_jpeg(buf: bytes | np.ndarray) -> np.ndarray:
+    """JPEG bytes -> H x W x 3 uint8 RGB (EXIF orientation ignored: the raw pixel grid)."""
+    bgr = cv2.imdecode(np.frombuffer(buf, np.uint8), JPEG_READ_FLAGS)
+    if bgr is None:
+        raise ValueError("JPEG does not decode")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=bgr)
+
+
+def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("cv2.imencode failed")
+    return buf.tobytes()
+
+
+class ShardWriter:
+    """Write one shard: ``add(record_or_reject)`` repeatedly, then ``close()`` (or use as a context manager).
+
+    Records follow ``pmmd.record``; a record may carry ``image_jpeg`` (bytes of a JPEG that decodes to exactly the
+    stored image), stored as is. Nothing appears at ``path`` until ``close`` has written, fsync'd and renamed the
+    temporary file; an exception inside the ``with`` block deletes the temporary file instead.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        spec: S.ShardSpec,
+        *,
+        unit_index: int = 0,
+        num_units: int = 1,
+        units_sha256: str = "",
+        unit_label: str = "",
+    ) -> None:
+        self.path = Path(path)
+        self.spec = spec
+        self._unit = dict(index=int(unit_index), num_units=int(num_units), units_sha256=units_sha256, label=unit_label)
+        self._tmp = temp_path_for(self.path)
+        self._f: h5py.File | None = h5py.File(self._tmp, "w")
+        self._jpeg = self._f.create_dataset(
+            S.D_JPEG, shape=(0,), maxshape=(None,), dtype=np.uint8, chunks=(S.JPEG_BLOB_CHUNK,)
+        )
+        self._jpeg_offsets = [0]
+        self._depth: h5py.Dataset | None = None
+        self._instance: h5py.Dataset | None = None
+        self._map_chunk = 0
+        self._map_offsets: list[int] = []
+        self._map_len = 0
+        self._K: list[np.ndarray] = []
+        self._size: list[np.ndarray] = []
+        self._source: list[str] = []
+        self._source_set: set[str] = set()
+        self._person_offsets = [0]
+        self._persons: dict[str, list[np.ndarray]] = {k: [] for k in PERSON_FIELD_NAMES}
+        self._rejects: list[Reject] = []
+        self.closed = False
+
+    # ------------------------------------------------------------------ adding
+    def add(self, item: dict[str, Any] | Reject) -> None:
+        """Write a record or note a reject."""
+        if isinstance(item, Reject):
+            self.reject(item)
+        elif isinstance(item, dict):
+            self.write(item)
+        else:
+            raise TypeError(f"expected a record dict or a Reject, got {type(item).__name__}")
+
+    def reject(self, reject: Reject) -> None:
+        self._check_open()
+        self._rejects.append(reject)
+
+    def write(self, record: dict[str, Any]) -> None:
+        """Validate and append one record."""
+        self._check_open()
+        jpeg, record = self._jpeg_bytes(record)
+        validate_record(record)
+        sp = self.spec
+        src = record["source"]
+        for key in ("dataset", "split"):
+            if record[key] != getattr(sp, key):
+                raise ValueError(f"{src}: record {key} {record[key]!r} != shard {key} {getattr(sp, key)!r}")
+        p = num_persons(record)
+        j2, j3 = np.asarray(record["joints2d"]).shape[1], np.asarray(record["joints3d"]).shape[1]
+        if (j2, j3) != (sp.num_joints2d, sp.num_joints3d):
+            raise ValueError(f"{src}: joints2d/joints3d have J={j2}, J3={j3}; the shard has {sp.num_joints2d}, {sp.num_joints3d}")
+        h, w = (int(v) for v in record["image_size"])
+        if sp.max_long_side is not None and max(h, w) > sp.max_long_side:
+            raise ValueError(f"{src}: stored long side {max(h, w)} exceeds max_long_side {sp.max_long_side}")
+        if src in self._source_set:
+            raise ValueError(f"{src}: written twice to one shard")
+        depth_mm = S.encode_depth(record["depth"])
+        if jpeg is None:
+            jpeg = encode_jpeg(np.ascontiguousarray(record["image"]), sp.jpeg_quality)
+
+        n0 = self._jpeg_offsets[-1]
+        self._jpeg.resize((n0 + len(jpeg),))
+        self._jpeg[n0:] = np.frombuffer(jpeg, np.uint8)
+        self._jpeg_offsets.append(n0 + len(jpeg))
+        self._append_maps(depth_mm.ravel(), np.asarray(record["instance"]).ravel())
+        self._K.append(np.asarray(record["K"], np.float64))
+        self._size.append(np.asarray(record["image_size"], np.int32))
+        self._source.append(src)
+        self._source_set.add(src)
+        self._person_offsets.append(self._person_offsets[-1] + p)
+        for k in PERSON_FIELD_NAMES:
+            self._persons[k].append(np.asarray(record[k]))
+
+    def _jpeg_bytes(self, record: dict[str, Any]) -> tuple[bytes | None, dict[str, Any]]:
+        """The pass-through JPEG (checked to decode to the record's image), and a record holding ``image``."""
+        if "image_jpeg" not in record:
+            return None, record
+        jpeg = bytes(record["image_jpeg"])
+        decoded = decode_jpeg(jpeg)
+        if "image" in record and not np.array_equal(np.asarray(record["image"]), decoded):
+            raise ValueError(f"{record.get('source')}: image_jpeg does not decode to the record's image")
+        return jpeg, {**record, "image": decoded}
+
+    def _append_maps(self, depth: np.ndarray, instance: np.ndarray) -> None:
+        # Each map starts on a chunk boundary and fills whole chunks (zero padded), so reading one map
+        # decompresses only its own chunks. The chunk length is the first map's pixel count.
+        if self._depth is None:
+            self._map_chunk = int(depth.size) or 1
+            self._depth, self._instance = self._create_maps(self._map_chunk)
+        c = self._map_chunk
+        n = max(1, -(-depth.size // c)) * c
+        start = self._map_len
+        self._map_offsets.append(start)
+        self._map_len = start + n
+        for ds, arr in ((self._depth, depth), (self._instance, instance)):
+            if arr.size != n:
+                arr = np.concatenate([arr, np.zeros(n - arr.size, arr.dtype)])
+            ds.resize((self._map_len,))
+            ds[start:] = arr
+
+    def _create_maps(self, chunk: int) -> tuple[h5py.Dataset, h5py.Dataset]:
+        kw = dict(shape=(0,), maxshape=(None,), chunks=(chunk,))
+        depth = self._f.create_dataset(S.D_DEPTH, dtype=np.uint16, **kw, **S.map_filter(self.spec.depth_codec))
+        inst = self._f.create_dataset(S.D_INSTANCE, dtype=np.uint8, **kw, **S.map_filter(self.spec.instance_codec))
+        return depth, inst
+
+    # ---------------------------------------------------------------- finishing
+    def counts(self) -> dict[str, int]:
+        """Seen / written / rejected counts so far (the counting rule of docs/shard-format.md)."""
+        img_rej = [r for r in self._rejects if r.person_id is None]
+        per_rej = [r for r in self._rejects if r.person_id is not None]
+        c = dict(
+            images_written=len(self._source),
+            images_rejected=len(img_rej),
+            persons_written=int(self._person_offsets[-1]),
+            persons_rejected=len(per_rej),
+            persons_in_rejected_images=sum(r.num_persons for r in img_rej),
+        )
+        c["images_seen"] = c["images_written"] + c["images_rejected"]
+        c["persons_seen"] = c["persons_written"] + c["persons_rejected"] + c["persons_in_rejected_images"]
+        return c
+
+    def _check_rejects(self) -> None:
+        written = self._source_set
+        rejected = Counter(r.source for r in self._rejects if r.person_id is None)
+        dup = written.intersection(rejected) | {s for s, c in rejected.items() if c > 1}
+        if dup:
+            raise ValueError(f"images both written and rejected, or rejected twice: {sorted(dup)[:5]}")
+        known = written | set(rejected)
+        orphans = sorted({r.source for r in self._rejects if r.person_id is not None} - known)
+        if orphans:
+            raise ValueError(f"person rejects for images neither written nor rejected: {orphans[:5]}")
+
+    def close(self) -> dict[str, int]:
+        """Finish the shard: write index arrays and attributes, fsync, rename. Returns ``counts()``."""
+        self._check_open()
+        self._check_rejects()
+        f, sp = self._f, self.spec
+        n = len(self._source)
+        if self._depth is None:
+            self._create_maps(1)
+        f.create_dataset(S.D_JPEG_OFFSETS, data=np.asarray(self._jpeg_offsets, np.int64))
+        f.create_dataset(S.D_MAP_OFFSETS, data=np.asarray(self._map_offsets, np.int64).reshape(n))
+        f.create_dataset(S.D_K, data=np.asarray(self._K, np.float64).reshape(n, 3, 3))
+        f.create_dataset(S.D_SIZE, data=np.asarray(self._size, np.int32).reshape(n, 2))
+        f.create_dataset(S.D_SOURCE, data=np.asarray(self._source, dtype=object), dtype=h5py.string_dtype())
+        f.create_dataset(S.D_PERSON_OFFSETS, data=np.asarray(self._person_offsets, np.int64))
+        for k in PERSON_FIELD_NAMES:
+            shape = (0,) + S.person_shape(k, sp.num_joints2d, sp.num_joints3d)
+            parts = self._persons[k]
+            data = np.concatenate(parts, axis=0) if parts else np.zeros(shape, S.PERSON_DTYPES[k])
+            f.create_dataset(f"{S.G_PERSONS}/{k}", data=data.astype(S.PERSON_DTYPES[k], copy=False))
+        rejects = S.canonical_json([r.to_dict() for r in self._rejects])
+        f.create_dataset(S.D_REJECTS, data=rejects, dtype=h5py.string_dtype())
+        counts = self.counts()
+        attrs = dict(
+            format=S.FORMAT,
+            schema_version=S.SCHEMA_VERSION,
+            pmmd_version=pmmd.__version__,
+            dataset=sp.dataset,
+            split=sp.split,
+            joints2d_format=sp.joints2d_format,
+            joints3d_format=sp.joints3d_format,
+            num_joints2d=sp.num_joints2d,
+            num_joints3d=sp.num_joints3d,
+            num_images=n,
+            num_persons=counts["persons_written"],
+            map_chunk=self._map_chunk,
+            spec=sp.to_json(),
+            unit=S.canonical_json(self._unit),
+            counts=S.canonical_json(counts),
+        )
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        f.close()
+        self._f = None
+        atomic_publish(self._tmp, self.path)
+        self.closed = True
+        return counts
+
+    def abort(self) -> None:
+        """Drop the temporary file; nothing is published."""
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        self._tmp.unlink(missing_ok=True)
+        self.closed = True
+
+    def _check_open(self) -> None:
+        if self._f is None:
+            raise RuntimeError("ShardWriter is closed")
+
+    def __enter__(self) -> "ShardWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+        elif not self.closed:
+            self.close()

@@ -1,0 +1,110 @@
+"""Helpers for tests/test_shards_*.py: deterministic synthetic units, importable by spawned workers and children."""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any, Iterator
+
+import numpy as np
+
+from pmmd.shards import Reject, ShardDataset, ShardSpec
+from pmmd.shards.synthetic import synthetic_record
+
+J2, J3 = 5, 4
+SPEC = ShardSpec(
+    dataset="synthetic", split="train", joints2d_format="test_j5", joints3d_format="test_j4",
+    num_joints2d=J2, num_joints3d=J3, jpeg_quality=90, max_long_side=128,
+    options={"note": "test"}, body_model={"name": "standin", "sha256": "0" * 64, "standin": True},
+)
+
+
+def make_units(n: int = 6, images: int = 3) -> list[str]:
+    return [f"unit-{k:02d}:{images}" for k in range(n)]
+
+
+def unit_items(unit: str) -> Iterator[dict[str, Any] | Reject]:
+    """Records and rejects of a unit; a pure function of the unit's name.
+
+    Every 3rd unit has no image at all written (all rejected); in other units image 1 is rejected and image 0 loses
+    its person 0 to a person reject (written with the remaining persons).
+    """
+    name, n = unit.split(":")
+    k = int(name.split("-")[1])
+    rng = np.random.default_rng(1000 + k)
+    for i in range(int(n)):
+        src = f"{name}/img{i}.jpg"
+        p = int(rng.integers(0, 4))
+        h, w = (48, 64) if i % 2 == 0 else (64, 40)
+        rec = synthetic_record(rng, h, w, p + 1, num_joints2d=J2, num_joints3d=J3, source=src)
+        if k % 3 == 2:
+            yield Reject(src, "missing_image", f"{src} is not on disk", num_persons=p + 1)
+        elif i == 1:
+            yield Reject(src, "behind_camera", "all persons behind the camera", num_persons=p + 1)
+        elif i == 0:
+            yield Reject(src, "reprojection", "reprojection error 9.1 px", person_id=0)
+            keep = slice(1, None)
+            for f in rec:
+                if isinstance(rec[f], np.ndarray) and f not in ("image", "K", "image_size", "depth", "instance"):
+                    rec[f] = rec[f][keep]
+            rec["instance"] = np.where(rec["instance"] <= 1, 0, rec["instance"] - 1).astype(np.uint8)
+            yield rec
+        else:
+            yield rec
+
+
+def expected_totals(units: list[str]) -> dict[str, int]:
+    t = dict(images_seen=0, images_written=0, images_rejected=0, persons_seen=0, persons_written=0,
+             persons_rejected=0, persons_in_rejected_images=0)
+    for u in units:
+        for item in unit_items(u):
+            if isinstance(item, Reject):
+                if item.person_id is None:
+                    t["images_rejected"] += 1
+                    t["persons_in_rejected_images"] += item.num_persons
+                else:
+                    t["persons_rejected"] += 1
+            else:
+                t["images_written"] += 1
+                t["persons_written"] += int(item["global_orient"].shape[0])
+    t["images_seen"] = t["images_written"] + t["images_rejected"]
+    t["persons_seen"] = t["persons_written"] + t["persons_rejected"] + t["persons_in_rejected_images"]
+    return t
+
+
+def process_unit(unit: str) -> list[dict[str, Any] | Reject]:
+    return list(unit_items(unit))
+
+
+def slow_process_unit(unit: str) -> Iterator[dict[str, Any] | Reject]:
+    delay = float(os.environ.get("PMMD_TEST_DELAY", "0.15"))
+    for item in unit_items(unit):
+        time.sleep(delay)
+        yield item
+
+
+def failing_process_unit(unit: str) -> Iterator[dict[str, Any] | Reject]:
+    if unit.startswith("unit-03"):
+        raise KeyError("boom in unit 3")
+    yield from unit_items(unit)
+
+
+def content(path) -> list[dict[str, Any]]:
+    """Decoded samples (and shard attributes) of a folder, for comparing runs."""
+    ds = ShardDataset(path)
+    out = [ds[i] for i in range(len(ds))]
+    for k in range(len(ds.paths)):
+        a = dict(ds.shard_attrs(k))
+        out.append({"attrs": a, "file": ds.paths[k].name})
+    return out
+
+
+def assert_same_content(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.keys() == y.keys()
+        for k in x:
+            if isinstance(x[k], np.ndarray):
+                assert x[k].dtype == y[k].dtype and np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind == "f"), k
+            else:
+                assert x[k] == y[k], k
