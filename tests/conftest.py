@@ -13,3 +13,16 @@ def standin_model():
     from pmmd.body import standin_body_model
 
     return standin_body_model("neutral", kid=True)
+
+
+@pytest.fixture(scope="session")
+def agora_sample(tmp_path_factory):
+    """Shard folder of the converted built-in AGORA sample (``pmmd-prepare agora --sample``), made once per session.
+
+    The AGORA-format source data it was converted from is in ``<folder>/agora_sample_data``.
+    """
+    from pmmd.cli.prepare import main
+
+    out = tmp_path_factory.mktemp("agora_sample")
+    assert main(["agora", "--sample", "--out", str(out), "--no-progress"]) == 0
+    return out

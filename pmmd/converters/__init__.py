@@ -1,0 +1,23 @@
+"""Dataset converters: raw release files -> pmmd shards.
+
+Each converter module exposes ``add_arguments(parser)`` (its ``pmmd-prepare <name>`` options), ``run(args) -> int``
+and a one-line ``HELP``. ``pmmd-prepare`` imports a converter only when it is asked for, so registering one is
+one line below (name -> module path). Shared machinery lives in :mod:`pmmd.converters.common`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+CONVERTERS: dict[str, str] = {
+    "agora": "pmmd.converters.agora",
+    "3dpw": "pmmd.converters.pw3d",
+}
+
+
+def load_converter(name: str) -> ModuleType:
+    """The converter module registered as ``name``."""
+    if name not in CONVERTERS:
+        raise KeyError(f"unknown converter {name!r}; known: {', '.join(sorted(CONVERTERS))}")
+    return importlib.import_module(CONVERTERS[name])

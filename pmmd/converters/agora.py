@@ -1,0 +1,475 @@
+"""``pmmd-prepare agora``: AGORA (SMPL camera dataframes + SMPL fits) -> pmmd shards, with a reprojection self-check.
+
+Per image: the camera is chosen from the image file name (agora_format.FIXED_CAMERAS, else the dataframe's camX/camY/
+camZ/camYaw with the ground-plane offset); each person's SMPL fit (scan-local frame) is moved into the camera frame
+with R = Rx(pitch) Ry(Yaw - 90 - camYaw) diag(1, -1, -1), t = Rx(pitch) Ry(-camYaw) (p_body - p_cam), pelvis-aware
+(pmmd.geometry.rigid_transform_smpl); the neutral SMPL model with the kid template (kids: 11 betas, adults: 10, an
+adult's 11th beta dropped as the official code does) poses it; the converted joints projected with the stored K are
+compared with the dataframe's ``gt_joints_2d`` (the self-check). See datasets/agora.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import pandas as pd
+
+from pmmd.converters import agora_format as F
+from pmmd.converters import common as C
+from pmmd.geometry import project, resize_K, rigid_transform_smpl
+from pmmd.record import GENDERS, NUM_BETAS
+from pmmd.shards import Reject, ShardSpec, add_runner_arguments, run_conversion
+
+HELP = "AGORA (SMPL camera dataframes, SMPL fits, 1280x720 or 3840x2160 PNGs); --sample for the built-in sample"
+DATASET = "agora"
+SPLITS = ("train", "validation")
+DATAFRAME_DIRS = ("camera_dataframe_smpl", "{split}_SMPL/SMPL", "{split}_SMPL", "SMPL", "Cam_smpl", "Cam/SMPL",
+                  "gt_dataframe_smpl", "dataframe_smpl", ".")
+IMAGE_DIRS = ("images/{split}", "images", "images_{res}/{split}", "images_{res}", "{res}/{split}", "{res}", "{split}",
+              "{split}_images_{res}", ".")
+FIT_DIRS = (".", "GT_fits")
+KID_TEMPLATE = "smpl_kid_template.npy"
+KID_TEMPLATE_DIRS = (".", "utils", "smpl_gt")
+
+DEFAULTS: dict[str, Any] = dict(  # documented in datasets/agora.md and pipelines/prepare_agora.yaml
+    split="train", image_res="1280x720", max_long_side=C.DEFAULT_MAX_LONG_SIDE, jpeg_quality=95,
+    images_per_unit=64, reproj_threshold=2.0, require_valid=True, min_occlusion=0.0, max_occlusion=90.0,
+    min_joints_in_image=8, count_joints=25, workers=1,
+)
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything a worker needs; small and picklable (body model and dataframes are loaded lazily per process)."""
+
+    root: str
+    split: str
+    dataframes: tuple[tuple[str, str], ...]  # (name, path)
+    smpl_dir: str | None
+    kid_template: str
+    fit_dirs: tuple[str, ...]
+    image_dirs: tuple[str, ...]
+    image_res: str
+    max_long_side: int | None
+    reproj_threshold: float  # px at 1280 x 720, scaled with the stored width
+    require_valid: bool
+    min_occlusion: float
+    max_occlusion: float
+    min_joints_in_image: int
+    count_joints: int
+    threads: int = 0  # torch and ray-casting threads per worker process (0: all cores)
+
+
+# ---------------------------------------------------------------------------------------------- discovery
+def _natural(p: Path) -> list:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
+
+
+def find_dataframes(root: Path, split: str, dataframe_dir: str | None = None) -> list[Path]:
+    """``{split}_*_withjv.pkl`` files of the SMPL camera dataframe, in natural order (train_2 before train_10)."""
+    dirs = [Path(dataframe_dir)] if dataframe_dir else [root / d.format(split=split) for d in DATAFRAME_DIRS]
+    for d in dirs:
+        files = sorted(d.glob(f"{split}_*_withjv.pkl"), key=_natural) if d.is_dir() else []
+        if files:
+            return files
+    raise FileNotFoundError(
+        f"no {split}_*_withjv.pkl (AGORA SMPL camera dataframes) in {', '.join(str(d) for d in dirs)}; "
+        "download 'Camera dataframe (with SMPL joints and vertices)' from agora.is.tue.mpg.de (datasets/agora.md)")
+
+
+def find_kid_template(root: Path, smpl_dir: str | None, explicit: str | None) -> Path:
+    if explicit:
+        p = Path(explicit)
+        if not p.is_file():
+            raise FileNotFoundError(f"kid template {p} not found")
+        return p
+    cands = [root / d / KID_TEMPLATE for d in KID_TEMPLATE_DIRS]
+    if smpl_dir:
+        cands += [Path(smpl_dir) / KID_TEMPLATE, Path(smpl_dir) / "smpl" / KID_TEMPLATE]
+    for p in cands:
+        if p.is_file():
+            return p
+    raise FileNotFoundError(f"{KID_TEMPLATE} (AGORA download) not found in {', '.join(map(str, cands))}; "
+                            "pass --kid-template")
+
+
+def image_dirs(root: Path, split: str, image_res: str, explicit: str | None) -> tuple[str, ...]:
+    if explicit:
+        return (str(explicit),)
+    res = image_res
+    out = []
+    for d in IMAGE_DIRS:
+        p = root / d.format(split=split, res=res)
+        if p.is_dir() and str(p) not in out:
+            out.append(str(p))
+    return tuple(out)
+
+
+def check_columns(df: pd.DataFrame, path: Path) -> list[str]:
+    """Raise ValueError naming missing required columns or the SMPL-X dataframe; return unknown extra columns."""
+    missing = [c for c in F.REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"{path}: required column(s) {missing} missing (columns: {list(df.columns)})")
+    for j in df["gt_joints_2d"]:
+        if len(j):
+            n = np.asarray(j[0]).shape[0]
+            if n != F.NUM_JOINTS:
+                kind = " (the SMPL-X dataframe: use the SMPL one, 'Camera dataframe with SMPL joints')" if n == 127 else ""
+                raise ValueError(f"{path}: gt_joints_2d has {n} joints, expected {F.NUM_JOINTS}{kind}")
+            break
+    return list(df.attrs.get("pmmd_extra_columns", [c for c in df.columns if c not in F.KNOWN_COLUMNS]))
+
+
+# ------------------------------------------------------------------------------------------ worker caches
+_DF_CACHE: dict[str, pd.DataFrame] = {}
+_IMAGE_INDEX: dict[tuple, dict[str, Path]] = {}
+
+
+def _dataframe(path: str) -> pd.DataFrame:
+    df = _DF_CACHE.get(path)
+    if df is None:
+        with C.Timer("read_dataframe"):
+            df = pd.read_pickle(path)
+            if not isinstance(df, pd.DataFrame):
+                raise ValueError(f"{path} holds a {type(df).__name__}, not a pandas DataFrame")
+            extra = [str(c) for c in df.columns if c not in F.KNOWN_COLUMNS]
+            df = df[[c for c in df.columns if c in F.KNOWN_COLUMNS and c != "gt_verts"]]
+            df.attrs["pmmd_extra_columns"] = extra
+        _DF_CACHE.clear()  # one dataframe per process: units are ordered by dataframe
+        _DF_CACHE[path] = df
+    return df
+
+
+def _image_index(dirs: tuple[str, ...]) -> dict[str, Path]:
+    """File name -> path of every PNG under the image folders (first folder wins for a repeated name)."""
+    idx = _IMAGE_INDEX.get(dirs)
+    if idx is None:
+        idx = {}
+        for d in dirs:
+            for dirpath, _, files in os.walk(d):
+                for f in files:
+                    if f.endswith(".png"):
+                        idx.setdefault(f, Path(dirpath) / f)
+        _IMAGE_INDEX[dirs] = idx
+    return idx
+
+
+def _body_model(job: Job):
+    return C.cached_body_model(job.smpl_dir, "neutral", kid_template=job.kid_template)
+
+
+# --------------------------------------------------------------------------------------------- conversion
+def make_units(job: Job, images_per_unit: int) -> list[str]:
+    """'<dataframe>:<first row>:<end row>' for consecutive blocks of rows of every dataframe, in order."""
+    units = []
+    for name, path in job.dataframes:
+        n = len(_dataframe(path))
+        units += [f"{name}:{s}:{min(n, s + images_per_unit)}" for s in range(0, n, images_per_unit)]
+    return units
+
+
+def process_unit(job: Job, unit: str) -> Iterator[dict[str, Any] | Reject]:
+    """Records and rejects of the dataframe rows of ``unit``."""
+    name, start, stop = unit.rsplit(":", 2)
+    if job.threads:
+        C.set_torch_threads(job.threads)
+    df = _dataframe(dict(job.dataframes)[name])
+    for i in range(int(start), int(stop)):
+        yield from process_row(job, df.iloc[i])
+
+
+def _source(job: Job, path: Path | None, file_name: str) -> str:
+    if path is None:
+        return f"images/{job.split}/{file_name}"
+    try:
+        return str(path.relative_to(job.root))
+    except ValueError:
+        return str(path)
+
+
+def _lists(row: pd.Series) -> tuple[int, str | None]:
+    """Number of persons of a row, or an error message when its per-person lists disagree."""
+    lens = {c: len(row[c]) for c in F.PER_PERSON_COLUMNS}
+    n = lens["gt_path_smpl"]
+    bad = {c: v for c, v in lens.items() if v != n}
+    return n, (f"per-person columns have different lengths: {lens}" if bad else None)
+
+
+def process_row(job: Job, row: pd.Series) -> Iterator[dict[str, Any] | Reject]:
+    file_name = F.image_file_name(row["imgPath"], job.image_res)
+    path = _image_index(job.image_dirs).get(file_name)
+    source = _source(job, path, file_name)
+    try:
+        p, err = _lists(row)
+    except TypeError as e:
+        yield Reject(source, "bad_row", f"per-person columns are not lists: {e}")
+        return
+    if err:
+        yield Reject(source, "bad_row", err, num_persons=p)
+        return
+    try:
+        if path is None:
+            raise C.ImageError("missing_image", f"{file_name} not found under {', '.join(job.image_dirs) or job.root}")
+        image, src_size = C.load_image(path, job.max_long_side)
+    except C.ImageError as e:
+        yield Reject(source, e.reason, str(e), num_persons=p)
+        return
+    want = F.IMAGE_RES[job.image_res]
+    if src_size != want:
+        yield Reject(source, "bad_image_size", f"image is {src_size[1]}x{src_size[0]}, expected {job.image_res}",
+                     num_persons=p)
+        return
+    try:
+        cam = F.camera_for_image(file_name, row["camX"], row["camY"], row["camZ"], row["camYaw"])
+    except (TypeError, ValueError) as e:
+        yield Reject(source, "bad_row", f"camera columns: {e}", num_persons=p)
+        return
+    h, w = image.shape[:2]
+    K = resize_K(F.intrinsics(cam, src_size), src_size, (h, w))
+    bodies = _bodies(job, row, cam, p, (h, w))
+    model = _body_model(job)
+    threshold = job.reproj_threshold * w / F.SIZE_720[1]
+    check = functools.partial(_reprojection_check, K=K, threshold=threshold)
+    record, rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=job.split, source=source,
+                                     min_joints_in_image=job.min_joints_in_image, count_joints=job.count_joints,
+                                     check=check, threads=job.threads or None)
+    yield record
+    yield from rejects
+
+
+def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, int]) -> C.Bodies:
+    """Camera-frame SMPL parameters and dataset fields of the p persons of a row."""
+    h, w = size
+    z = lambda *s: np.zeros((p,) + s)  # noqa: E731
+    b = C.Bodies(person_id=np.arange(p), betas=z(NUM_BETAS), global_orient=z(3), body_pose=z(69), transl=z(3),
+                 is_kid=np.zeros(p, bool), gender=np.full(p, GENDERS.index("neutral"), np.int8),
+                 joints2d=np.full((p, F.NUM_JOINTS, 3), np.nan), joints3d=np.full((p, F.NUM_JOINTS, 3), np.nan),
+                 occlusion_source=np.full(p, np.nan), is_valid=np.ones(p, bool))
+    fits: list[tuple[int, dict, np.ndarray, np.ndarray]] = []
+    for k in range(p):
+        try:
+            j2 = np.asarray(row["gt_joints_2d"][k], float).reshape(F.NUM_JOINTS, 2)
+            b.joints2d[k, :, :2] = j2 * (w / F.SIZE_4K[1], h / F.SIZE_4K[0])
+            b.joints2d[k, :, 2] = 1.0
+            b.joints3d[k] = np.asarray(row["gt_joints_3d"][k], float).reshape(F.NUM_JOINTS, 3)
+            occ = float(row["occlusion"][k])
+            b.occlusion_source[k] = occ / 100.0
+            b.is_valid[k] = bool(row["isValid"][k])
+            b.is_kid[k] = bool(row["kid"][k])
+            R, t = F.fit_to_camera(cam, float(row["Yaw"][k]),
+                                   np.array([row["X"][k], row["Y"][k], row["Z"][k]], float))
+        except (TypeError, ValueError) as e:
+            b.reject[k] = ("bad_row", f"person {k}: {e}")
+            continue
+        if job.require_valid and not b.is_valid[k]:
+            b.filtered[k] = ("invalid", f"isValid is False (occlusion {occ:g} %)")
+        elif not (job.min_occlusion <= occ <= job.max_occlusion):
+            b.filtered[k] = ("occlusion_range", f"occlusion {occ:g} % outside [{job.min_occlusion:g}, "
+                                                f"{job.max_occlusion:g}]")
+        try:
+            fit = F.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
+        except F.FitError as e:
+            b.reject[k] = (e.reason, str(e))
+            continue
+        betas = np.zeros(NUM_BETAS)
+        if b.is_kid[k]:
+            if fit["betas"].size < NUM_BETAS:
+                b.reject[k] = ("bad_fit", f"kid fit has {fit['betas'].size} betas, expected 11")
+                continue
+            betas[:] = fit["betas"][:NUM_BETAS]
+        else:
+            betas[:10] = fit["betas"][:10]  # the official evaluation slices adults to 10 betas
+        b.betas[k] = betas
+        fits.append((k, fit, R, t))
+    if fits:
+        ks = [f[0] for f in fits]
+        j0 = _body_model(job).rest_pelvis(b.betas[ks]).double().numpy()
+        for (k, fit, R, t), j in zip(fits, j0):
+            go, tr, _ = rigid_transform_smpl(fit["global_orient"], fit["transl"], j, R, t)
+            b.global_orient[k], b.transl[k], b.body_pose[k] = go, tr, fit["body_pose"]
+    return b
+
+
+def _fit_path(job: Job, gt_path: str) -> Path:
+    rel = gt_path[:-4] + ".pkl" if gt_path.endswith(".obj") else gt_path
+    for d in job.fit_dirs:
+        p = Path(d) / rel
+        if p.is_file():
+            return p
+    return Path(job.fit_dirs[0]) / rel
+
+
+def _reprojection_check(posed: C.Posed, bodies: C.Bodies, *, K: np.ndarray, threshold: float) -> list:
+    """Per posed body: the largest distance (stored pixels) between its projected joints and gt_joints_2d."""
+    uv = project(posed.joints[:, : F.NUM_JOINTS], K)
+    gt = bodies.joints2d[posed.index, :, :2]
+    err = np.linalg.norm(uv - gt, axis=-1).max(-1)
+    out = []
+    for k, e in zip(posed.index, err):
+        bodies.reproj_error[k] = e
+        if not np.isfinite(e) or e > threshold:
+            out.append(("reprojection", f"converted joints are {e:.2f} px from gt_joints_2d (max over joints), "
+                                        f"threshold {threshold:.2f} px"))
+        else:
+            out.append(None)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- self-check
+def joints3d_residuals(out_dir: str | Path, job: Job) -> np.ndarray:
+    """Per written person: max distance (m) between the joints of the stored camera-frame parameters and the
+    dataframe's gt_joints_3d, recomputed from the shards (so it also covers float32 storage)."""
+    from pmmd.shards.reader import open_shard
+
+    model = _body_model(job)
+    res = []
+    for shard in sorted(Path(out_dir).glob("shard-*.h5")):
+        with open_shard(shard) as f:
+            g = f["persons"]
+            arr = {k: g[k][()] for k in ("betas", "global_orient", "body_pose", "transl", "joints3d")}
+        if len(arr["betas"]):
+            j = C.pose_bodies(model, arr["betas"], arr["global_orient"], arr["body_pose"], arr["transl"])["joints"]
+            res.append(np.linalg.norm(j - arr["joints3d"], axis=-1).max(-1))
+    return np.concatenate(res) if res else np.zeros(0)
+
+
+def _stats(v: np.ndarray) -> dict[str, Any]:
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return dict(count=0, mean=None, median=None, max=None)
+    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)), max=float(v.max()))
+
+
+# ------------------------------------------------------------------------------------------------------ CLI
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    d = DEFAULTS
+    ap.add_argument("--root", help="AGORA folder (layout: datasets/agora.md)")
+    ap.add_argument("--split", choices=SPLITS, default=d["split"])
+    ap.add_argument("--smpl-dir", help="folder with SMPL_NEUTRAL.pkl (default $PMMD_SMPL_DIR)")
+    ap.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
+    ap.add_argument("--image-res", choices=tuple(F.IMAGE_RES), default=d["image_res"],
+                    help="which release images to read (default %(default)s)")
+    ap.add_argument("--max-long-side", type=int, default=d["max_long_side"],
+                    help="stored long side; larger images are downscaled (default %(default)s)")
+    ap.add_argument("--jpeg-quality", type=int, default=d["jpeg_quality"])
+    ap.add_argument("--images-per-unit", type=int, default=d["images_per_unit"],
+                    help="images per shard / work unit (default %(default)s)")
+    ap.add_argument("--reproj-threshold", type=float, default=d["reproj_threshold"],
+                    help="self-check: reject persons whose joints are farther than this from gt_joints_2d, in pixels "
+                         "at 1280x720, scaled with the stored width (default %(default)s)")
+    ap.add_argument("--require-valid", action=argparse.BooleanOptionalAction, default=d["require_valid"],
+                    help="reject persons with isValid False (default: yes)")
+    ap.add_argument("--min-occlusion", type=float, default=d["min_occlusion"], help="percent (default %(default)s)")
+    ap.add_argument("--max-occlusion", type=float, default=d["max_occlusion"],
+                    help="reject persons whose dataframe occlusion exceeds this, percent (default %(default)s)")
+    ap.add_argument("--min-joints-in-image", type=int, default=d["min_joints_in_image"],
+                    help="reject persons with fewer of the first --count-joints projected joints inside the image "
+                         "(default %(default)s, the official training value)")
+    ap.add_argument("--count-joints", type=int, default=d["count_joints"], help="(default %(default)s)")
+    ap.add_argument("--dataframe-dir", help="folder of the {split}_*_withjv.pkl files (default: searched)")
+    ap.add_argument("--image-dir", help="folder holding the images, searched recursively (default: searched)")
+    ap.add_argument("--fits-dir", help="folder the gt_path_smpl paths are relative to (default: --root)")
+    ap.add_argument("--kid-template", help="smpl_kid_template.npy (default: searched in --root and --smpl-dir)")
+    ap.add_argument("--sample", action="store_true",
+                    help="write the built-in sample (stand-in bodies, NOT SMPL) under --out and convert it")
+    ap.add_argument("--sample-images", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--no-progress", action="store_true")
+    add_runner_arguments(ap)
+
+
+def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]:
+    """Job, dataframe-derived notes (unknown columns), and the options recorded in the manifest."""
+    root = Path(args.root).expanduser().resolve()
+    if not root.is_dir():
+        raise FileNotFoundError(f"--root {root} is not a folder")
+    dfs = find_dataframes(root, args.split, args.dataframe_dir)
+    extra: dict[str, list[str]] = {}
+    for p in dfs:
+        cols = check_columns(_dataframe(str(p)), p)
+        if cols:
+            extra[p.name] = cols
+    kid = find_kid_template(root, args.smpl_dir, args.kid_template)
+    fit_dirs = (str(Path(args.fits_dir)),) if args.fits_dir else tuple(str(root / d) for d in FIT_DIRS)
+    dirs = image_dirs(root, args.split, args.image_res, args.image_dir)
+    job = Job(root=str(root), split=args.split, dataframes=tuple((p.name, str(p)) for p in dfs),
+              smpl_dir=str(args.smpl_dir) if args.smpl_dir else None, kid_template=str(kid), fit_dirs=fit_dirs,
+              image_dirs=dirs, image_res=args.image_res, max_long_side=args.max_long_side,
+              reproj_threshold=args.reproj_threshold, require_valid=args.require_valid,
+              min_occlusion=args.min_occlusion, max_occlusion=args.max_occlusion,
+              min_joints_in_image=args.min_joints_in_image, count_joints=args.count_joints,
+              threads=C.worker_threads(args.workers) if args.workers > 1 else 0)
+    import hashlib
+
+    options = dict(
+        image_res=job.image_res, images_per_unit=args.images_per_unit, reproj_threshold_px_at_1280=job.reproj_threshold,
+        require_valid=job.require_valid, occlusion_range_percent=[job.min_occlusion, job.max_occlusion],
+        min_joints_in_image=job.min_joints_in_image, count_joints=job.count_joints,
+        dataframes=[n for n, _ in job.dataframes], extra_columns=extra,
+        kid_template=dict(file=kid.name, sha256=hashlib.sha256(kid.read_bytes()).hexdigest()),
+        body_model_use="neutral SMPL for every person; kids: kid template, 11 betas; adults: betas[:10]",
+        camera="by image file name: hdri, cam00-cam03, ag2, else dataframe camX/camY/camZ/camYaw + ground plane "
+               "(0, -1.7, 0) m; sensor 36 x 20.25 mm; principal point W/2, H/2 (pixel-corner convention, no shift)",
+        joints2d="gt_joints_2d (4K pixels) scaled by stored W/3840, H/2160; confidence 1",
+        reproj_error="max over the 45 joints of |project(K, converted joints) - joints2d|, stored pixels",
+    )
+    return job, list(extra), options
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sample:
+        from pmmd.body.standin import standin_dir
+        from pmmd.converters.agora_sample import write_sample
+
+        data = Path(args.out) / "agora_sample_data"
+        write_sample(data, **({"num_images": args.sample_images} if args.sample_images else {}))
+        args.root, args.split = str(data), "train"
+        args.smpl_dir = args.smpl_dir or str(standin_dir())
+    if not args.root:
+        print("pmmd-prepare agora: --root is required (or --sample)", file=sys.stderr)
+        return 2
+    manifest = convert(args)
+    if manifest is None:
+        return 0
+    t = manifest["totals"]
+    sc = manifest["selfcheck"]
+    r2, r3 = sc["reproj_error_px"], sc["joints3d_error_m"]
+    print(f"agora/{args.split}: {t['images_written']} of {t['images_seen']} images, {t['persons_written']} of "
+          f"{t['persons_seen']} persons written; rejects {json.dumps(t['rejects_by_reason'])}")
+    if r2["count"]:
+        print(f"self-check: reprojection px mean {r2['mean']:.2e} median {r2['median']:.2e} max {r2['max']:.2e}; "
+              f"3D joints m max {r3['max']:.2e}")
+    if manifest["body_model"]["standin"]:
+        print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
+    print(f"manifest: {Path(args.out) / 'manifest.json'}")
+    return 0
+
+
+def convert(args: argparse.Namespace) -> dict[str, Any] | None:
+    """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
+    from pmmd.shards.manifest import read_manifest, write_json_atomic
+
+    job, _, options = build_job(args)
+    model = _body_model(job)
+    spec = ShardSpec(dataset=DATASET, split=job.split, joints2d_format="agora_smpl45", joints3d_format="agora_smpl45",
+                     num_joints2d=F.NUM_JOINTS, num_joints3d=F.NUM_JOINTS, jpeg_quality=args.jpeg_quality,
+                     max_long_side=job.max_long_side, options=options,
+                     body_model=model.identity)
+    units = make_units(job, args.images_per_unit)
+    selfcheck = dict(reproj_threshold_px_at_1280=job.reproj_threshold)
+    manifest = run_conversion(units, functools.partial(process_unit, job), args.out, spec, workers=args.workers,
+                              part=args.part, mp_context=args.mp_context, selfcheck=selfcheck,
+                              progress=not args.no_progress)
+    if manifest is None:
+        return None
+    manifest["selfcheck"]["joints3d_error_m"] = _stats(joints3d_residuals(args.out, job))
+    write_json_atomic(Path(args.out) / "manifest.json", manifest)
+    return read_manifest(args.out)

@@ -1,0 +1,311 @@
+"""Shared converter machinery: camera-frame SMPL parameters of all bodies of one image in, a pmmd record out.
+
+A converter reads its dataset, brings every body of an image into the OpenCV camera frame (smplx parameter names,
+11 betas), and hands them to :func:`build_record` as :class:`Bodies`. ``build_record``
+
+1. poses the bodies with the body model (batched, no grad),
+2. applies the standard person rejects, in this order: ``nan_params`` (non-finite parameters), ``behind_camera``
+   (a vertex at z < 1 mm), ``too_far`` (a vertex beyond the depth map's range), the converter's own ``check``
+   (e.g. a reprojection self-check), ``outside_image`` (no pixel of the image sees the body), ``few_joints_in_image``
+   (fewer than ``min_joints_in_image`` of the first ``count_joints`` projected joints inside the image), and then the
+   converter's ``filtered`` reasons (dataset validity flags),
+3. renders every renderable body of the image in one pass (rejected bodies too: they occlude the others) and fills
+   the render-derived person fields; written persons get instance ids k + 1, bodies that are rendered but not
+   written get :data:`pmmd.record.INSTANCE_UNLABELLED` (255),
+4. returns the record and one :class:`pmmd.shards.Reject` per rejected person.
+
+Bodies rejected before posing (``Bodies.reject``: missing or broken parameter files) and bodies behind the camera or
+too far are not rendered. Body models are cached per process (:func:`cached_body_model`), so converters create them
+lazily inside workers and never pickle them into units.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+import torch
+
+from pmmd.body import BodyModel, load_body_model
+from pmmd.geometry import project
+from pmmd.geometry.projection import MIN_DEPTH
+from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, empty_persons
+from pmmd.render import render_bodies
+from pmmd.shards import Reject
+from pmmd.shards.schema import DEPTH_MAX_M
+
+DEFAULT_MAX_LONG_SIDE = 1280
+TIMES: dict[str, float] = defaultdict(float)  # seconds per stage in this process (benchmarks read it)
+
+
+class ImageError(Exception):
+    """An image that cannot be used; ``reason`` is the reject code ('missing_image', 'unreadable_image', ...)."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class Timer:
+    """``with Timer('render'):`` adds the block's wall time to ``TIMES['render']``."""
+
+    def __init__(self, stage: str) -> None:
+        self.stage = stage
+
+    def __enter__(self) -> "Timer":
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        TIMES[self.stage] += time.perf_counter() - self.t0
+
+
+# ---------------------------------------------------------------------------------------------------- images
+def stored_size(height: int, width: int, max_long_side: int | None) -> tuple[int, int]:
+    """(H, W) an image of ``height`` x ``width`` is stored at: scaled down (never up) to the long-side cap."""
+    if not max_long_side or max(height, width) <= max_long_side:
+        return int(height), int(width)
+    s = max_long_side / max(height, width)
+    return max(1, round(height * s)), max(1, round(width * s))
+
+
+def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
+               ) -> tuple[np.ndarray, tuple[int, int]]:
+    """RGB uint8 image at the stored resolution and the (H, W) of the file.
+
+    Raises :class:`ImageError` ('missing_image', 'unreadable_image'). Downscaling uses ``cv2.INTER_AREA``, which is
+    pixel-area aligned, so K and 2D points scale by exactly (W'/W, H'/H) (docs/conventions.md).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ImageError("missing_image", f"image file not found: {p}")
+    with Timer("png_decode"):
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+    if bgr is None:
+        raise ImageError("unreadable_image", f"image does not decode: {p}")
+    h, w = bgr.shape[:2]
+    H, W = stored_size(h, w, max_long_side)
+    with Timer("resize"):
+        if (H, W) != (h, w):
+            bgr = cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return rgb, (h, w)
+
+
+def worker_threads(workers: int) -> int:
+    """Threads per worker process so that ``workers`` processes share this machine's cores."""
+    from pmmd.render.raycast import default_threads
+
+    return max(1, default_threads() // max(1, workers))
+
+
+def set_torch_threads(n: int) -> None:
+    """Limit torch's intra-op threads once per process (a pool of workers must not oversubscribe the cores)."""
+    if torch.get_num_threads() != n:
+        torch.set_num_threads(n)
+
+
+# ------------------------------------------------------------------------------------------------ body model
+_MODELS: dict[tuple, BodyModel] = {}
+
+
+def cached_body_model(smpl_dir: str | os.PathLike | None, gender: str = "neutral",
+                      kid_template: str | os.PathLike | bool | None = None) -> BodyModel:
+    """:func:`pmmd.body.load_body_model`, loaded once per process."""
+    key = (str(smpl_dir), gender, str(kid_template))
+    m = _MODELS.get(key)
+    if m is None:
+        m = _MODELS[key] = load_body_model(smpl_dir, gender, kid_template=kid_template)
+    return m
+
+
+def pose_bodies(model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
+                transl: np.ndarray, batch_size: int = 64) -> dict[str, np.ndarray]:
+    """Vertices (P, V, 3), joints (P, J, 3) and pelvis (P, 3) as float64 numpy, in batches without grad."""
+    n = len(betas)
+    out: dict[str, list[np.ndarray]] = {"vertices": [], "joints": [], "pelvis": []}
+    with Timer("body_model"), torch.no_grad():
+        for s in range(0, n, batch_size):
+            r = model(betas[s:s + batch_size], global_orient[s:s + batch_size], body_pose[s:s + batch_size],
+                      transl[s:s + batch_size])
+            for k in out:
+                out[k].append(r[k].double().numpy())
+    nv, nj = model.smpl.v_template.shape[0], 45
+    empty = {"vertices": (0, nv, 3), "joints": (0, nj, 3), "pelvis": (0, 3)}
+    return {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in out.items()}
+
+
+# ---------------------------------------------------------------------------------------------------- record
+@dataclass
+class Bodies:
+    """All P bodies of one source image, camera frame, in the record's names and shapes (see pmmd.record).
+
+    ``reject[k]``: (reason, message) decided before posing (e.g. a missing parameter file); such a body is neither
+    posed nor rendered and its parameters may hold anything. ``filtered[k]``: a dataset filter's (reason, message);
+    the body is still posed and rendered (instance 255). ``reproj_error`` may be filled by the converter's check.
+    """
+
+    person_id: np.ndarray  # (P,) int
+    betas: np.ndarray  # (P, 11)
+    global_orient: np.ndarray  # (P, 3)
+    body_pose: np.ndarray  # (P, 69)
+    transl: np.ndarray  # (P, 3)
+    is_kid: np.ndarray  # (P,) bool
+    gender: np.ndarray  # (P,) int8 index into pmmd.record.GENDERS
+    joints2d: np.ndarray  # (P, J2, 3) stored pixels + confidence
+    joints3d: np.ndarray  # (P, J3, 3) camera frame, metres
+    occlusion_source: np.ndarray  # (P,) in [0, 1] or NaN
+    is_valid: np.ndarray  # (P,) bool
+    has_smpl: bool = True
+    has_transl: bool = True
+    has_joints2d: bool = True
+    has_joints3d: bool = True
+    reject: list = field(default_factory=list)
+    filtered: list = field(default_factory=list)
+    reproj_error: np.ndarray | None = None  # (P,) pixels, NaN if unchecked
+
+    def __post_init__(self) -> None:
+        p = len(self.person_id)
+        self.reject = list(self.reject) or [None] * p
+        self.filtered = list(self.filtered) or [None] * p
+        if self.reproj_error is None:
+            self.reproj_error = np.full(p, np.nan)
+        if self.betas.shape[-1] != NUM_BETAS:
+            raise ValueError(f"Bodies.betas must have {NUM_BETAS} entries, got {self.betas.shape}")
+
+    def __len__(self) -> int:
+        return len(self.person_id)
+
+
+@dataclass
+class Posed:
+    """Bodies posed by :func:`build_record`; arrays are indexed by ``index`` (positions in :class:`Bodies`)."""
+
+    index: np.ndarray  # (Q,) positions of the posed bodies in Bodies
+    vertices: np.ndarray  # (Q, V, 3) camera frame
+    joints: np.ndarray  # (Q, J, 3)
+    pelvis: np.ndarray  # (Q, 3)
+
+
+Check = Callable[[Posed, Bodies], "list[tuple[str, str] | None]"]
+
+
+def joints_in_image(uv: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """Per body, how many points (P, J, 2) lie in the closed image rectangle [0, W] x [0, H]."""
+    h, w = image_size
+    ok = np.isfinite(uv).all(-1) & (uv[..., 0] >= 0) & (uv[..., 0] <= w) & (uv[..., 1] >= 0) & (uv[..., 1] <= h)
+    return ok.sum(-1)
+
+
+def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`pose_bodies` of the bodies at ``idx``; with one model per body, batched per model."""
+    sel = lambda i: (bodies.betas[i], bodies.global_orient[i], bodies.body_pose[i], bodies.transl[i])  # noqa: E731
+    if not isinstance(model, (list, tuple)):
+        return pose_bodies(model, *sel(idx))
+    groups: dict[int, list[int]] = {}
+    for q, k in enumerate(idx):
+        groups.setdefault(id(model[k]), []).append(q)
+    out = pose_bodies(model[0], *sel(idx[:0]))  # empty arrays of the right trailing shapes
+    out = {k: np.zeros((len(idx),) + v.shape[1:]) for k, v in out.items()}
+    for qs in groups.values():
+        r = pose_bodies(model[idx[qs[0]]], *sel(idx[qs]))
+        for k, v in r.items():
+            out[k][qs] = v
+    return out
+
+
+_CLOSED: dict[tuple[int, tuple[int, ...]], bool] = {}
+
+
+def is_closed(faces: np.ndarray) -> bool:
+    """Every edge shared by exactly two faces (cached per faces array). Back-face culling is exact only then
+    (SMPL's and the stand-in's meshes are closed); it halves the render's scene build."""
+    key = (faces.__array_interface__["data"][0], faces.shape)
+    if key not in _CLOSED:
+        e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
+        _, counts = np.unique(e, axis=0, return_counts=True)
+        _CLOSED[key] = bool((counts == 2).all())
+    return _CLOSED[key]
+
+
+def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyModel | list[BodyModel]", *,
+                 dataset: str, split: str, source: str, min_joints_in_image: int = 0, count_joints: int = 25,
+                 check: Check | None = None, threads: int | None = None) -> tuple[dict[str, Any], list[Reject]]:
+    """The record of one image (written persons only) and a Reject for every other person; see the module doc.
+
+    ``threads``: ray-casting threads (default: all cores of the process; a pool passes cores / workers).
+
+    ``model``: one body model for every body, or a list with one per body (e.g. 3DPW's gendered actors; the
+    models must share the faces, as SMPL's genders do).
+    """
+    h, w = image.shape[:2]
+    p = len(bodies)
+    reason: list[tuple[str, str] | None] = list(bodies.reject)
+    params = np.concatenate([bodies.betas, bodies.global_orient, bodies.body_pose, bodies.transl], 1)
+    for k in range(p):
+        if reason[k] is None and not np.isfinite(params[k]).all():
+            reason[k] = ("nan_params", "SMPL parameters hold NaN or inf")
+    idx = np.array([k for k in range(p) if reason[k] is None], dtype=np.int64)
+    posed = _pose_selected(model, bodies, idx)
+    verts = posed["vertices"]
+    for q, k in enumerate(idx):
+        zmin, zmax = float(verts[q, :, 2].min()), float(verts[q, :, 2].max())
+        if zmin < MIN_DEPTH:
+            reason[k] = ("behind_camera", f"body reaches z = {zmin:.3f} m (behind or at the camera)")
+        elif zmax > DEPTH_MAX_M:
+            reason[k] = ("too_far", f"body reaches z = {zmax:.2f} m, beyond the depth map's {DEPTH_MAX_M} m")
+    keep = np.array([reason[k] is None for k in idx], dtype=bool)
+    posed_ok = Posed(idx[keep], verts[keep], posed["joints"][keep], posed["pelvis"][keep])
+    if check is not None and len(posed_ok.index):
+        for k, r in zip(posed_ok.index, check(posed_ok, bodies)):
+            if r is not None and reason[k] is None:
+                reason[k] = r
+
+    # Render every body that is in front of the camera, rejected by a check or not: it occludes the others.
+    with Timer("render"):
+        faces = (model[0] if isinstance(model, (list, tuple)) else model).faces
+        res = render_bodies(posed_ok.vertices, faces, K, (h, w), alone=True, threads=threads,
+                            cull_backfaces=is_closed(faces))
+    uv = project(posed_ok.joints[:, :count_joints], K) if len(posed_ok.index) else np.zeros((0, count_joints, 2))
+    n_in = joints_in_image(uv, (h, w))
+    for q, k in enumerate(posed_ok.index):
+        if reason[k] is not None:
+            continue
+        if res.alone_pixels[q] == 0:
+            reason[k] = ("outside_image", "no pixel of the image sees the body")
+        elif n_in[q] < min_joints_in_image:
+            reason[k] = ("few_joints_in_image",
+                         f"{n_in[q]} of the first {count_joints} joints in the image, fewer than {min_joints_in_image}")
+        elif bodies.filtered[k] is not None:
+            reason[k] = bodies.filtered[k]
+
+    written_q = np.array([q for q, k in enumerate(posed_ok.index) if reason[k] is None], dtype=np.int64)
+    lut = np.full(len(posed_ok.index) + 1, INSTANCE_UNLABELLED, np.uint8)
+    lut[0] = 0
+    lut[written_q + 1] = np.arange(1, len(written_q) + 1)
+    instance = lut[res.instance]
+
+    wk = posed_ok.index[written_q]
+    out = empty_persons(bodies.joints2d.shape[1], bodies.joints3d.shape[1], len(wk))
+    for name in ("global_orient", "body_pose", "betas", "transl", "is_kid", "gender", "person_id", "joints2d",
+                 "joints3d", "occlusion_source", "is_valid", "reproj_error"):
+        out[name][:] = np.asarray(getattr(bodies, name))[wk]
+    out["pelvis"][:] = posed_ok.pelvis[written_q]
+    out["bbox_body"][:] = res.bbox_body[written_q]
+    out["bbox_visible"][:] = res.bbox_visible[written_q]
+    out["truncation"][:] = res.truncation[written_q]
+    out["occlusion"][:] = res.occlusion[written_q]
+    out["visible_pixels"][:] = res.visible_pixels[written_q]
+    for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
+        out[name][:] = bool(getattr(bodies, name))
+    record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
+                  split=split, source=source, depth=res.depth, instance=instance, **out)
+    rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
+               if r is not None]
+    return record, rejects
