@@ -1,0 +1,84 @@
+"""Speed of the augmented loaders: Step-2 (512 x 832) and Step-1 crops (256 x 256), per worker.
+
+Run: ``.venv/bin/python benchmarks/bench_augment.py [SHARDS] [--n 48]`` (default: the built-in AGORA sample,
+converted into a temporary folder). Prints samples/s in-process (1 thread, as in a worker) and through a
+torch DataLoader with 2 workers (per worker = total / 2), for maps "render" (exact) and "warp", each as a
+ratio to JPEG-decoding the same stored images alone in the same process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import cv2
+import numpy as np
+import torch
+
+from pmmd.augment import load_config
+from pmmd.data import Step1CropDataset, Step2Dataset, collate, worker_init
+from pmmd.shards import ShardDataset
+
+
+def jpeg_rate(shards, n: int) -> float:
+    d = ShardDataset(shards, decode_image=False, maps=False)
+    blobs = [np.frombuffer(d[i % len(d)]["image_jpeg"], np.uint8) for i in range(min(n, len(d)))]
+    t = time.perf_counter()
+    for k in range(n):
+        cv2.imdecode(blobs[k % len(blobs)], cv2.IMREAD_COLOR)
+    return n / (time.perf_counter() - t)
+
+
+def in_process(ds, n: int) -> float:
+    ds[0]
+    t = time.perf_counter()
+    for k in range(n):
+        ds[k % len(ds)]
+    return n / (time.perf_counter() - t)
+
+
+def loader(ds, n: int, workers: int = 2) -> float:
+    dl = torch.utils.data.DataLoader(ds, batch_size=1, shuffle=False, num_workers=workers, collate_fn=collate,
+                                     worker_init_fn=worker_init, persistent_workers=False, prefetch_factor=2)
+    it = iter(dl)
+    for _ in range(workers):  # workers started and warm
+        next(it)
+    t = time.perf_counter()
+    got = 0
+    for _ in it:
+        got += 1
+        if got >= n:
+            break
+    return got / (time.perf_counter() - t)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("shards", nargs="?")
+    ap.add_argument("--n", type=int, default=48)
+    args = ap.parse_args()
+    shards = args.shards
+    if shards is None:
+        from pmmd.cli.prepare import main as prepare
+
+        shards = os.path.join(tempfile.mkdtemp(prefix="pmmd-bench-"), "agora")
+        prepare(["agora", "--sample", "--out", shards])
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    jpeg = jpeg_rate(shards, 200)
+    print(f"JPEG decode of the stored images alone: {jpeg:.0f} images/s (1 thread)")
+    for name, cls, step in (("Step-2 512x832", Step2Dataset, 2), ("Step-1 crops 256x256", Step1CropDataset, 1)):
+        for maps in ("render", "warp"):
+            cfg = load_config(None, step)
+            cfg["maps"] = maps
+            ds = cls(shards, cfg)
+            r1 = in_process(ds, args.n)
+            r2 = loader(ds, args.n) / 2
+            print(f"{name:22s} maps={maps:6s}: {r1:6.1f} samples/s in-process, {r2:6.1f} /s per worker "
+                  f"(DataLoader, 2 workers); JPEG decode is {jpeg / r1:5.1f}x / {jpeg / r2:5.1f}x faster")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Body models for the augmentation: which model the shards were made with, loaded lazily per process."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from pmmd.record import GENDERS
+
+
+class BodyModels:
+    """One :class:`pmmd.body.BodyModel` per gender, loaded on first use in this process (never pickled).
+
+    ``body_model``: the shard spec's ``body_model`` dict (``standin`` True selects pmmd's stand-in);
+    ``smpl_dir``: where the licensed SMPL files are for real shards (else ``PMMD_SMPL_DIR``).
+    """
+
+    def __init__(self, body_model: dict | None = None, smpl_dir: str | os.PathLike | None = None) -> None:
+        self.body_model = dict(body_model or {"standin": True})
+        self.smpl_dir = smpl_dir
+        self._models: dict[str, Any] = {}
+        self._pid = os.getpid()
+
+    def __getstate__(self) -> dict:
+        return {"body_model": self.body_model, "smpl_dir": self.smpl_dir}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(**state)
+
+    @property
+    def standin(self) -> bool:
+        return bool(self.body_model.get("standin", False))
+
+    def get(self, gender: str):
+        if os.getpid() != self._pid:
+            self._models, self._pid = {}, os.getpid()
+        m = self._models.get(gender)
+        if m is None:
+            from pmmd.body import load_body_model, standin_body_model
+
+            if self.standin:
+                m = standin_body_model(gender, kid=True)
+            else:
+                try:
+                    m = load_body_model(self.smpl_dir, gender, kid_template=True)
+                except Exception:  # no kid template beside the files: adults only
+                    m = load_body_model(self.smpl_dir, gender)
+            self._models[gender] = m.eval()
+        return m
+
+    def faces(self) -> np.ndarray:
+        return self.get("neutral").faces
+
+    @torch.no_grad()
+    def forward(self, rec: dict[str, Any], which: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Vertices (P', 6890, 3) and joints (P', 45, 3), float64, of the record's persons ``which`` (default all)."""
+        idx = np.arange(len(rec["global_orient"])) if which is None else np.asarray(which, int)
+        verts = np.zeros((len(idx), 6890, 3))
+        joints = np.zeros((len(idx), 45, 3))
+        g = np.asarray(rec["gender"])[idx]
+        for gi in np.unique(g):
+            sel = np.flatnonzero(g == gi)
+            k = idx[sel]
+            out = self.get(GENDERS[int(gi)])(rec["betas"][k], rec["global_orient"][k], rec["body_pose"][k],
+                                              rec["transl"][k])
+            verts[sel] = out["vertices"].double().numpy()
+            joints[sel] = out["joints"].double().numpy()
+        return {"vertices": verts, "joints": joints}
+
+
+def body_models_for(dataset, smpl_dir: str | os.PathLike | None = None) -> BodyModels:
+    """The body models named by the first shard of a :class:`pmmd.shards.ShardDataset`."""
+    spec = dataset.shard_attrs(0).get("spec", {}) if len(dataset.paths) else {}
+    return BodyModels(spec.get("body_model") or {"standin": True}, smpl_dir)

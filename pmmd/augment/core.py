@@ -1,0 +1,209 @@
+"""The augmentation state carried on a record, the exact point/K updates, and the final resampling.
+
+Geometric ops change the record's K, 2D points and SMPL parameters at once (exactly) and only *compose*
+their image-space map into ``rec["_A"]`` (3x3, pixel-corner convention, stored image -> current canvas).
+:func:`finish` then resamples image, depth and instance once with the composed map and recomputes what
+depends on the pixels: visible boxes and pixel counts, truncation against the new canvas, and whole-body
+boxes where an op invalidated them (flip, rotation) from the body model.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
+
+from .warp import is_identity, warp_depth_instance, warp_image, warp_nearest
+
+IMAGE_KEYS = ("image", "depth", "instance")
+
+
+def begin(record: dict[str, Any]) -> dict[str, Any]:
+    """A working copy of a reader record (arrays copied) with the identity map pending."""
+    rec = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in record.items()}
+    rec["K"] = np.asarray(rec["K"], np.float64)
+    h, w = (int(v) for v in rec["image_size"])
+    rec["_A"] = np.eye(3)
+    rec["_src_size"] = (h, w)
+    rec["_stale_boxes"] = False
+    rec["_ops"] = []
+    rec.setdefault("augment", {})
+    return rec
+
+
+def size_of(rec: dict[str, Any]) -> tuple[int, int]:
+    return int(rec["image_size"][0]), int(rec["image_size"][1])
+
+
+def apply_points(M: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Apply a 3x3 affine to (..., 2) points."""
+    xy = np.asarray(xy, float)
+    return xy @ M[:2, :2].T + M[:2, 2]
+
+
+def transform_boxes(M: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """xyxy boxes through an axis-aligned affine (a box of transformed corners for anything else)."""
+    b = np.asarray(boxes, float)
+    corners = np.stack([b[:, [0, 1]], b[:, [2, 1]], b[:, [0, 3]], b[:, [2, 3]]], 1)
+    c = apply_points(M, corners)
+    return np.concatenate([c.min(1), c.max(1)], -1)
+
+
+def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], *, K: np.ndarray | None = None,
+                 stale_boxes: bool = False) -> None:
+    """Record an image-space map ``M`` (current canvas -> a new canvas of ``new_size``).
+
+    By default the 3D scene stays put and ``K' = M K`` (valid for scale + translation, the exact image-space
+    ops). Ops that also move the scene (flip, rotation) pass their own ``K`` and update SMPL / 3D fields
+    themselves. 2D joints move as points; whole-body boxes move exactly for axis-aligned maps without
+    flip, and are marked for recomputation from the mesh otherwise (``stale_boxes``).
+    """
+    M = np.asarray(M, float)
+    rec["_A"] = M @ rec["_A"]
+    rec["K"] = M @ rec["K"] if K is None else np.asarray(K, float)
+    rec["image_size"] = np.array(new_size, np.int32)
+    j = rec["joints2d"]
+    if j.size:
+        rec["joints2d"] = np.concatenate([apply_points(M, j[..., :2]), j[..., 2:]], -1).astype(j.dtype)
+    if len(rec["bbox_body"]):
+        rec["bbox_body"] = transform_boxes(M, rec["bbox_body"]).astype(np.float32)
+    rec["_stale_boxes"] = rec["_stale_boxes"] or stale_boxes
+
+
+def select_persons(rec: dict[str, Any], keep: np.ndarray) -> None:
+    """Keep persons ``keep`` (bool (P,) or indices), renumbering the (already resampled) instance map."""
+    p = len(rec["global_orient"])
+    idx = np.flatnonzero(keep) if np.asarray(keep).dtype == bool else np.asarray(keep, int)
+    if len(idx) == p and np.array_equal(idx, np.arange(p)):
+        return
+    for name in PERSON_FIELD_NAMES:
+        rec[name] = rec[name][idx]
+    lut = np.zeros(256, np.uint8)
+    lut[INSTANCE_UNLABELLED] = INSTANCE_UNLABELLED
+    lut[idx + 1] = np.arange(1, len(idx) + 1)
+    # a dropped body that still has pixels becomes "present but not a target"
+    dropped = np.setdiff1d(np.arange(p), idx)
+    lut[dropped + 1] = INSTANCE_UNLABELLED
+    rec["instance"] = lut[rec["instance"]]
+
+
+def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Visible boxes [cmin, rmin, cmax+1, rmax+1] (NaN if none) and visible pixel counts of bodies 1..p."""
+    boxes = np.full((p, 4), np.nan, np.float32)
+    for k, sl in enumerate(ndimage.find_objects(instance, max_label=p)):
+        if sl is not None:
+            boxes[k] = (sl[1].start, sl[0].start, sl[1].stop, sl[0].stop)
+    counts = np.bincount(instance.ravel(), minlength=256)[1:p + 1].astype(np.int32)
+    return boxes, counts
+
+
+def _render_maps(rec: dict[str, Any], verts: np.ndarray, faces: np.ndarray, warped: tuple | None) -> None:
+    """Depth and instance of the labelled bodies rendered for the new view (exact by construction); pixels of
+    unlabelled bodies (255, no parameters) come from the warped maps where they are in front. Only the pixels
+    of the bodies' box union are cast (a mesh projects inside its vertices' box), with the same rays."""
+    from pmmd.geometry import crop_K
+    from pmmd.render import render_bodies
+
+    h, w = size_of(rec)
+    depth, inst = np.zeros((h, w), np.float32), np.zeros((h, w), np.uint8)
+    b = rec["bbox_body"].astype(np.float64)
+    on = np.flatnonzero(np.isfinite(b).all(1) & (b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h))
+    if len(on):
+        b = b[on]
+        x0, y0 = max(0, math.floor(b[:, 0].min())), max(0, math.floor(b[:, 1].min()))
+        x1, y1 = min(w, math.ceil(b[:, 2].max())), min(h, math.ceil(b[:, 3].max()))
+        if x1 > x0 and y1 > y0:
+            # back-face culling halves the scene build; exact for closed meshes such as SMPL's (docs/rendering.md)
+            r = render_bodies(verts[on], faces, crop_K(rec["K"], x0, y0), (y1 - y0, x1 - x0), alone=False,
+                              threads=1, cull_backfaces=True)
+            lut = np.zeros(256, np.uint8)
+            lut[1:len(on) + 1] = on + 1
+            depth[y0:y1, x0:x1], inst[y0:y1, x0:x1] = r.depth, lut[r.instance]
+    if warped is not None:
+        wd, wi = warped
+        un = (wi == INSTANCE_UNLABELLED) & ((inst == 0) | (wd < depth))
+        depth, inst = np.where(un, wd, depth), np.where(un, wi, inst)
+    rec["depth"], rec["instance"] = depth.astype(np.float32), inst.astype(np.uint8)
+
+
+def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render", truncation_samples: int = 64,
+           drop_outside: bool = True, min_visible_pixels: int = 0, focus: int | None = None) -> dict[str, Any]:
+    """Resample the image (and maps) with the composed map, refresh the pixel-derived person fields, drop
+    persons that left the canvas, and return the record (``augment`` holds what was applied).
+
+    ``maps``: ``"render"`` re-renders depth and instance of the labelled bodies for the new view from their
+    SMPL parameters (exact); ``"warp"`` resamples the stored maps (ids nearest, depth bilinear in 1/z inside a
+    body; see docs/augmentation.md for its measured error). ``focus``: keep only this person (Step-1 crops;
+    every other body becomes "present, not a target", id 255).
+    """
+    if maps not in ("render", "warp"):
+        raise ValueError("maps must be 'render' or 'warp'")
+    h, w = size_of(rec)
+    A, src = rec.pop("_A"), rec.pop("_src_size")
+    p = len(rec["global_orient"])
+    moved = not is_identity(A, src, (h, w))
+    if moved:
+        rec["image"] = warp_image(rec["image"], A, (h, w), pad_value)
+        rec["valid"] = warp_nearest(np.ones(src, np.uint8), A, (h, w)).astype(bool)
+    else:
+        rec["valid"] = np.ones((h, w), bool)
+    has_maps = "depth" in rec
+    render = has_maps and maps == "render" and moved and p > 0
+    warped = None
+    if has_maps and moved and (not render or (rec["instance"] == INSTANCE_UNLABELLED).any()):
+        warped = warp_depth_instance(rec["depth"], rec["instance"], A, (h, w))
+        rec["depth"], rec["instance"] = warped
+    rec["augment"]["A"] = A
+    rec["augment"]["maps"] = "render" if render else ("warp" if moved and has_maps else "stored")
+    rec["augment"]["ops"] = rec["_ops"]  # photometric ops append after this
+    need = np.zeros(p, bool) if not rec.pop("_stale_boxes") else np.ones(p, bool)
+    box = rec["bbox_body"].astype(np.float64)
+
+    def where(b):
+        inside = (b[:, 0] >= 0) & (b[:, 1] >= 0) & (b[:, 2] <= w) & (b[:, 3] <= h)
+        outside = (b[:, 2] <= 0) | (b[:, 3] <= 0) | (b[:, 0] >= w) | (b[:, 1] >= h)
+        return inside, outside
+
+    inside, outside = where(box)
+    partial = ~inside & ~outside & np.isfinite(box).all(1)
+    if focus is not None:  # Step-1: only the focus person's figures matter
+        only = np.arange(p) == int(focus)
+        need, partial = need & only, partial & only
+    if p and (need.any() or partial.any() or render):
+        if bodies is None:
+            raise ValueError("this augmentation needs the body model (pass bodies=BodyModels(...))")
+        which = np.arange(p) if render else np.flatnonzero(need | partial)
+        cached = rec.pop("_verts", None)
+        verts = cached[which] if cached is not None else bodies.forward(rec, which)["vertices"]
+        from .truncation import boxes_and_truncation
+
+        sel = need[which] | partial[which]
+        b, t = boxes_and_truncation(verts[sel], bodies.faces(), rec["K"], (h, w), truncation_samples)
+        ws = which[sel]
+        box[ws] = np.where(need[ws, None], b, box[ws])
+        rec["bbox_body"] = box.astype(np.float32)
+        rec["truncation"][ws] = t
+        inside, outside = where(box)
+        if render:
+            _render_maps(rec, verts, bodies.faces(), warped)
+    rec.pop("_verts", None)
+    rec["truncation"][inside] = 0.0
+    rec["truncation"][outside] = 1.0
+    if has_maps:
+        rec["bbox_visible"], rec["visible_pixels"] = visible_stats(rec["instance"], p)
+    if focus is not None:
+        select_persons(rec, [int(focus)])
+        return rec
+    keep = np.ones(p, bool)
+    if drop_outside:
+        keep &= ~outside
+    if min_visible_pixels > 0:
+        keep &= rec["visible_pixels"] >= min_visible_pixels
+    if not keep.all():
+        rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
+        select_persons(rec, keep)
+    return rec

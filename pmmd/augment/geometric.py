@@ -1,0 +1,220 @@
+"""Geometric ops: horizontal flip, in-plane rotation, 3D padding (scale + shift + pad to the canvas) and the
+Step-1 square crop. Each samples its parameters, applies them exactly to K / points / SMPL at once and
+composes its image map for the one final resampling (:func:`pmmd.augment.core.finish`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pmmd.geometry import CANONICAL_FOCAL, flip_K, rigid_transform_smpl
+from pmmd.geometry.rotation import rot_z
+
+from .core import image_affine, size_of
+from .tables import keypoint_permutation, mirror_smpl_pose
+
+
+def _exact_boxes(rec: dict[str, Any]) -> bool:
+    """Recompute whole-body boxes from the mesh now if a body model is at hand; else leave them stale."""
+    bodies = rec.get("_bodies")
+    if bodies is None or not len(rec["global_orient"]):
+        rec["_stale_boxes"] = True
+        return False
+    from pmmd.geometry import whole_body_box
+
+    verts = bodies.forward(rec)["vertices"]
+    rec["_verts"] = verts  # the mesh of the current parameters, reused by finish()
+    rec["bbox_body"] = whole_body_box(verts, rec["K"]).astype(np.float32)
+    return True
+
+
+class HorizontalFlip:
+    """Mirror image and scene: u' = W - u, X' = -X; SMPL pose mirrored (left/right swapped, axis-angle
+    (x, y, z) -> (x, -y, -z)), pelvis mirrored and transl' = pelvis' - J0(betas); keypoints mirrored and
+    swapped by format; whole-body boxes recomputed from the mirrored-parameter mesh."""
+
+    def __init__(self, p: float = 0.5) -> None:
+        self.p = float(p)
+
+    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+        if rng.random() >= self.p:
+            return
+        apply_flip(rec)
+
+
+def apply_flip(rec: dict[str, Any]) -> None:
+    h, w = size_of(rec)
+    rec["_verts"] = None
+    M = np.array([[-1.0, 0, w], [0, 1.0, 0], [0, 0, 1.0]])
+    image_affine(rec, M, (h, w), K=flip_K(rec["K"], w))
+    p2 = keypoint_permutation(rec.get("joints2d_format", ""), rec["joints2d"].shape[1])
+    rec["joints2d"] = rec["joints2d"][:, p2]
+    j3 = rec["joints3d"]
+    p3 = keypoint_permutation(rec.get("joints3d_format", ""), j3.shape[1])
+    rec["joints3d"] = (j3[:, p3] * np.array([-1, 1, 1], j3.dtype)).astype(j3.dtype)
+    rec["global_orient"], rec["body_pose"] = mirror_smpl_pose(rec["global_orient"], rec["body_pose"])
+    j0 = rec["pelvis"].astype(np.float64) - rec["transl"]
+    pel = rec["pelvis"] * np.array([-1, 1, 1], np.float32)
+    rec["transl"] = (pel - j0).astype(np.float32)
+    rec["pelvis"] = pel
+    b = rec["bbox_body"]  # the mirrored box; replaced by the exact one of the mirrored parameters
+    _exact_boxes(rec)
+    rec["_ops"].append({"op": "flip", "width": w, "exact_boxes": not rec["_stale_boxes"], "mirrored_box": b})
+
+
+class InPlaneRotation:
+    """Rotate the image by an angle in [-max_deg, max_deg] about the principal point: a camera roll, i.e.
+    X' = R_z X applied pelvis-aware to SMPL and to 3D joints; K is unchanged. Exact for fx = fy, no skew."""
+
+    def __init__(self, p: float = 0.0, max_deg: float = 15.0) -> None:
+        self.p, self.max_deg = float(p), float(max_deg)
+
+    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+        if rng.random() >= self.p:
+            return
+        apply_rotation(rec, float(rng.uniform(-self.max_deg, self.max_deg)))
+
+
+def apply_rotation(rec: dict[str, Any], deg: float) -> None:
+    K = rec["K"]
+    if abs(K[0, 0] - K[1, 1]) > 1e-9 * K[0, 0] or K[0, 1] != 0:
+        raise ValueError("in-plane rotation is a camera roll only for fx = fy and zero skew")
+    R = rot_z(deg)
+    rec["_verts"] = None
+    c = K[:2, 2]
+    M = np.eye(3)
+    M[:2, :2] = R[:2, :2]
+    M[:2, 2] = c - R[:2, :2] @ c
+    image_affine(rec, M, size_of(rec), K=K)
+    go, tr, pel = rigid_transform_smpl(rec["global_orient"], rec["transl"], rec["pelvis"].astype(np.float64)
+                                       - rec["transl"], R, np.zeros(3))
+    rec["global_orient"], rec["transl"], rec["pelvis"] = (go.astype(np.float32), tr.astype(np.float32),
+                                                          pel.astype(np.float32))
+    rec["joints3d"] = (rec["joints3d"] @ R.T).astype(np.float32)
+    _exact_boxes(rec)
+    rec["_ops"].append({"op": "rotate", "deg": deg, "exact_boxes": not rec["_stale_boxes"]})
+
+
+class Padding3D:
+    """The paper's global 3D padding, as an exact image-space placement onto the training canvas.
+
+    The stored image is first fitted to the canvas (``s_fit = min(Wc / W, Hc / H)``). With probability ``p``
+    it is then scaled by ``r`` in ``scale`` and shifted to a random valid position: every *kept* body (box,
+    or pelvis with ``keep: pelvis``, inside the stored image and visible) must end inside the canvas by
+    ``margin`` pixels, with canonical-focal depth ``z f0 / (s f)`` inside ``depth_range``, and the image must
+    cover at least ``min_image_overlap`` of the canvas along each axis (when it can). The valid scales and
+    offsets are intervals, computed analytically and sampled uniformly; where none exists the image is fitted
+    and centred (``fallback``). Otherwise (probability 1 - p) the image is fitted and centred.
+    """
+
+    def __init__(self, size=(512, 832), p: float = 0.5, scale=(0.8, 1.2), margin: float = 0.0, keep: str = "box",
+                 depth_range=(1.0, 40.0), min_image_overlap: float = 0.5, f0: float = CANONICAL_FOCAL) -> None:
+        if keep not in ("box", "pelvis"):
+            raise ValueError("keep must be 'box' or 'pelvis'")
+        self.size = (int(size[0]), int(size[1]))
+        self.p, self.scale, self.margin, self.keep = float(p), tuple(map(float, scale)), float(margin), keep
+        self.depth_range, self.min_image_overlap, self.f0 = tuple(map(float, depth_range)), float(min_image_overlap), float(f0)
+
+    def kept(self, rec: dict[str, Any]) -> np.ndarray:
+        h, w = size_of(rec)
+        box = rec["bbox_body"].astype(np.float64)
+        pel = rec["pelvis"].astype(np.float64)
+        ok = np.isfinite(box).all(1) & (pel[:, 2] > 0)
+        if self.keep == "box":
+            ok &= (box[:, 0] >= 0) & (box[:, 1] >= 0) & (box[:, 2] <= w) & (box[:, 3] <= h)
+        else:
+            uv = pel[:, :2] / np.where(ok, pel[:, 2], 1)[:, None] @ rec["K"][:2, :2].T + rec["K"][:2, 2]
+            ok &= (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] <= w) & (uv[:, 1] <= h)
+        if "visible_pixels" in rec:
+            ok &= rec["visible_pixels"] > 0
+        return ok
+
+    def extents(self, rec: dict[str, Any], kept: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P', 2) low and high image points that must end inside the canvas."""
+        if self.keep == "box":
+            b = rec["bbox_body"][kept].astype(np.float64)
+            return b[:, :2], b[:, 2:]
+        pel = rec["pelvis"][kept].astype(np.float64)
+        uv = (pel @ rec["K"].T)[:, :2] / pel[:, 2:3]
+        return uv, uv
+
+    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+        h, w = size_of(rec)
+        hc, wc = self.size
+        s_fit = min(wc / w, hc / h)
+        fired = bool(rng.random() < self.p)
+        info: dict[str, Any] = {"op": "padding3d", "fired": fired, "fallback": False, "s_fit": s_fit}
+        s, tx, ty = s_fit, (wc - s_fit * w) / 2, (hc - s_fit * h) / 2
+        if fired:
+            placed = self.sample(rec, rng, s_fit)
+            if placed is None:
+                info["fallback"] = True
+            else:
+                s, tx, ty = placed
+        M = np.array([[s, 0, tx], [0, s, ty], [0, 0, 1.0]])
+        image_affine(rec, M, (hc, wc))
+        info.update(scale=s, rel_scale=s / s_fit, offset=(tx, ty))
+        rec["_ops"].append(info)
+
+    def sample(self, rec: dict[str, Any], rng: np.random.Generator, s_fit: float):
+        h, w = size_of(rec)
+        hc, wc = self.size
+        m = self.margin
+        lo, hi = self.scale[0] * s_fit, self.scale[1] * s_fit
+        kept = self.kept(rec)
+        f = float(rec["K"][0, 0] + rec["K"][1, 1]) / 2
+        if kept.any():
+            z = rec["pelvis"][kept, 2].astype(np.float64)
+            zmin, zmax = self.depth_range
+            lo = max(lo, float(np.max(z * self.f0 / (f * zmax))))
+            hi = min(hi, float(np.min(z * self.f0 / (f * zmin))))
+            a, b = self.extents(rec, kept)
+            span = b.max(0) - a.min(0)
+            for ax, room in ((0, wc - 2 * m), (1, hc - 2 * m)):
+                if room < 0:
+                    return None
+                if span[ax] > 0:
+                    hi = min(hi, room / span[ax])
+        if lo > hi:
+            return None
+        s = float(rng.uniform(lo, hi))
+        offs = []
+        for ax, (n_src, n_dst) in enumerate(((w, wc), (h, hc))):
+            ov = self.min_image_overlap * min(s * n_src, n_dst)
+            t_lo, t_hi = ov - s * n_src, n_dst - ov
+            if kept.any():
+                b_lo = float(np.max(m - s * a[:, ax]))
+                b_hi = float(np.min(n_dst - m - s * b[:, ax]))
+                if b_lo > b_hi + 1e-9:
+                    return None
+                if max(t_lo, b_lo) <= min(t_hi, b_hi):
+                    t_lo, t_hi = max(t_lo, b_lo), min(t_hi, b_hi)
+                else:  # the bodies rule: the image may cover less of the canvas
+                    t_lo, t_hi = b_lo, max(b_lo, b_hi)
+            offs.append(float(rng.uniform(t_lo, t_hi)))
+        return s, offs[0], offs[1]
+
+
+class SquareCrop:
+    """The paper's Step-1 single-person crop: a square of side ``context * max(box w, box h)`` centred on the
+    focus person's whole-body box (aspect ratio kept, out-of-image area padded), resized to ``size``. Optional
+    jitter: side x ``scale`` range, centre shifted by up to ``shift`` x side. Other bodies become
+    "present, not a target" (instance 255)."""
+
+    def __init__(self, size: int = 256, context: float = 1.2, scale=(1.0, 1.0), shift: float = 0.0) -> None:
+        self.size, self.context, self.scale, self.shift = int(size), float(context), tuple(map(float, scale)), float(shift)
+
+    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+        k = int(rec["_focus"])
+        x0, y0, x1, y1 = rec["bbox_body"][k].astype(np.float64)
+        side = max(x1 - x0, y1 - y0) * self.context * float(rng.uniform(*self.scale))
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        if self.shift > 0:
+            cx += float(rng.uniform(-self.shift, self.shift)) * side
+            cy += float(rng.uniform(-self.shift, self.shift)) * side
+        s = self.size / side
+        M = np.array([[s, 0, self.size / 2 - s * cx], [0, s, self.size / 2 - s * cy], [0, 0, 1.0]])
+        rec["_focus_keep"] = k  # finish() keeps only this person, after rendering every body
+        image_affine(rec, M, (self.size, self.size))
+        rec["_ops"].append({"op": "square_crop", "person": k, "centre": (cx, cy), "side": side, "scale": s})

@@ -1,0 +1,80 @@
+"""A pipeline of ops built from a YAML config (pipelines/augment_step*.yaml), seeded per sample."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pmmd.geometry import CANONICAL_FOCAL
+
+from .core import begin, finish
+from .geometric import HorizontalFlip, InPlaneRotation, Padding3D, SquareCrop
+from .photometric import ColorJitter, SyntheticOcclusion
+from .targets import add_canonical
+
+OPS = {c.__name__: c for c in (HorizontalFlip, InPlaneRotation, Padding3D, SquareCrop, ColorJitter,
+                               SyntheticOcclusion)}
+PHOTOMETRIC = (ColorJitter, SyntheticOcclusion)
+PIPELINES_DIR = Path(__file__).resolve().parents[2] / "pipelines"
+
+
+def sample_rng(seed: int, epoch: int, index: int, sub: int = 0) -> np.random.Generator:
+    """The generator of one sample: a pure function of (seed, epoch, index, sub), so any worker count gives
+    the same augmentation."""
+    return np.random.default_rng([int(seed), int(epoch), int(index), int(sub)])
+
+
+def load_config(config: str | os.PathLike | dict | None, step: int = 2) -> dict[str, Any]:
+    """A config dict from a dict, a YAML path, a name in ``pipelines/`` (``augment_step2``) or the default."""
+    if isinstance(config, dict):
+        return dict(config)
+    if config is None:
+        config = f"augment_step{step}"
+    p = Path(config)
+    if not p.exists():
+        p = PIPELINES_DIR / (str(config) if str(config).endswith(".yaml") else f"{config}.yaml")
+    with open(p) as f:
+        return yaml.safe_load(f)
+
+
+class Pipeline:
+    """Geometric ops (exact, one final resampling), then photometric ops, then canonical-focal targets."""
+
+    def __init__(self, config: dict[str, Any] | str | os.PathLike | None = None, bodies=None) -> None:
+        self.config = load_config(config)
+        self.bodies = bodies
+        self.geometric, self.photometric = [], []
+        for spec in self.config.get("ops", []):
+            spec = dict(spec)
+            cls = OPS.get(spec.pop("type"))
+            if cls is None:
+                raise ValueError(f"unknown op {spec!r}; known: {sorted(OPS)}")
+            op = cls(**spec)
+            (self.photometric if isinstance(op, PHOTOMETRIC) else self.geometric).append(op)
+        self.f0 = float(self.config.get("canonical_focal", CANONICAL_FOCAL))
+        pad = self.config.get("pad_value", 0)
+        self.pad_value = tuple(pad) if isinstance(pad, (list, tuple)) else pad
+        self.finish_kw = dict(truncation_samples=int(self.config.get("truncation_samples", 64)),
+                              drop_outside=bool(self.config.get("drop_outside", True)),
+                              min_visible_pixels=int(self.config.get("min_visible_pixels", 0)),
+                              maps=str(self.config.get("maps", "render")))
+
+    def __call__(self, record: dict[str, Any], rng: np.random.Generator, focus: int | None = None) -> dict[str, Any]:
+        rec = begin(record)
+        rec["_bodies"] = self.bodies
+        if focus is not None:
+            rec["_focus"] = int(focus)
+        for op in self.geometric:
+            op(rec, rng)
+        rec.pop("_bodies")
+        rec.pop("_focus", None)
+        finish(rec, self.bodies, pad_value=self.pad_value, focus=rec.pop("_focus_keep", None), **self.finish_kw)
+        for op in self.photometric:
+            op(rec, rng)
+        rec.pop("_ops")
+        add_canonical(rec, self.f0)
+        return rec

@@ -1,0 +1,244 @@
+"""Exactness of pmmd.augment on the built-in AGORA sample (stand-in bodies), over many random seeds."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pmmd.augment import (BodyModels, Pipeline, apply_flip, apply_rotation, begin, body_models_for, finish,
+                          keypoint_permutation, sample_rng)
+from pmmd.augment.tables import COCO18_PERM, SMPL24_PERM, SMPL45_PERM
+from pmmd.geometry import project, whole_body_box
+from pmmd.render import render_bodies
+from pmmd.shards import ShardDataset
+
+SEEDS = range(3)
+
+
+@pytest.fixture(scope="session")
+def shards(request, tmp_path_factory):
+    """The converted built-in AGORA sample: the ``agora_sample`` fixture when conftest has it, else made here."""
+    try:
+        return request.getfixturevalue("agora_sample")
+    except pytest.FixtureLookupError:
+        from pmmd.cli.prepare import main
+
+        out = tmp_path_factory.mktemp("agsample")
+        assert main(["agora", "--sample", "--out", str(out)]) == 0
+        return out
+
+
+@pytest.fixture(scope="session")
+def ds(shards):
+    return ShardDataset(shards)
+
+
+@pytest.fixture(scope="session")
+def bodies(ds):
+    return body_models_for(ds)
+
+
+def step2(maps="render", flip=0.5, pad=1.0, rot=0.0, **pad_kw):
+    return {"maps": maps, "ops": [{"type": "HorizontalFlip", "p": flip}, {"type": "InPlaneRotation", "p": rot},
+                                  {"type": "Padding3D", "p": pad, **pad_kw}]}
+
+
+def interior(inst: np.ndarray, k: int = 5) -> np.ndarray:
+    ker = np.ones((k, k), np.uint8)
+    return (cv2.erode(inst, ker) == cv2.dilate(inst, ker)) & (inst > 0) & (inst < 255)
+
+
+def smooth(depth: np.ndarray, k: int = 5, tol: float = 0.1) -> np.ndarray:
+    ker = np.ones((k, k), np.uint8)
+    return (cv2.dilate(depth, ker) - cv2.erode(depth, ker)) < tol
+
+
+def augmented(ds, bodies, cfg, seeds=SEEDS):
+    pipe = Pipeline(cfg, bodies)
+    for i in range(len(ds)):
+        rec = ds[i]
+        for s in seeds:
+            yield rec, pipe(rec, sample_rng(7, s, i))
+
+
+def flipped(out) -> bool:
+    return any(o["op"] == "flip" for o in out["augment"]["ops"])
+
+
+def test_boxes_and_joints_reproject(ds, bodies):
+    n_flip = n_fired = 0
+    flip_joint_err = []
+    for rec, out in augmented(ds, bodies, step2(rot=0.3)):
+        if not len(out["pelvis"]):
+            continue
+        fw = bodies.forward(out)
+        box = whole_body_box(fw["vertices"], out["K"])
+        assert np.abs(box - out["bbox_body"]).max() < 0.01
+        j = np.abs(project(fw["joints"], out["K"]) - out["joints2d"][..., :2]).max()
+        moved_scene = flipped(out) or any(o["op"] == "rotate" for o in out["augment"]["ops"])
+        if flipped(out):
+            n_flip += 1
+            flip_joint_err.append(j)
+        if not flipped(out):  # image-space ops and the camera roll are exact for the dataset's own joints
+            assert j < 0.01, out["augment"]["ops"]
+        n_fired += any(o.get("fired") for o in out["augment"]["ops"])
+        assert moved_scene or np.allclose(out["pelvis"], rec["pelvis"][np.isin(rec["person_id"], out["person_id"])])
+    assert n_flip > 0 and n_fired > 0
+    # The stand-in's template is not mirror-symmetric: the mirrored-parameter joints differ from the mirrored
+    # stored joints by its asymmetry (a few mm, about 1-2 px here); documented in docs/augmentation.md.
+    assert max(flip_joint_err) < 4.0
+
+
+def test_depth_and_instance_match_a_fresh_render(ds, bodies):
+    for _, out in augmented(ds, bodies, step2(), seeds=range(2)):
+        if not len(out["pelvis"]):
+            continue
+        fw = bodies.forward(out)
+        r = render_bodies(fw["vertices"], bodies.faces(), out["K"], tuple(out["image_size"]), alone=False)
+        ok = interior(r.instance) & (out["instance"] < 255)
+        assert ok.sum() > 100
+        assert np.abs(out["depth"] - r.depth)[ok].max() < 1e-3
+        assert (out["instance"][ok] == r.instance[ok]).all()
+        _, counts = np.unique(np.r_[out["instance"][out["instance"] < 255], np.arange(len(out["pelvis"]) + 1)],
+                              return_counts=True)
+        assert np.array_equal(counts[1:] - 1, out["visible_pixels"])
+
+
+def test_warped_depth_error_is_measured(ds, bodies):
+    """maps: warp resamples the stored maps; honest figures against a fresh render (docs/augmentation.md)."""
+    errs = []
+    for _, out in augmented(ds, bodies, step2(maps="warp", flip=0.0), seeds=range(2)):
+        fw = bodies.forward(out)
+        r = render_bodies(fw["vertices"], bodies.faces(), out["K"], tuple(out["image_size"]), alone=False)
+        ok = interior(r.instance) & smooth(r.depth) & (out["instance"] == r.instance)
+        errs.append(np.abs(out["depth"] - r.depth)[ok])
+    e = np.concatenate(errs)
+    assert np.median(e) < 0.5e-3  # the stored maps are whole millimetres
+    assert np.percentile(e, 99) < 2e-3
+
+
+def test_flip_twice_is_identity(ds, bodies):
+    for i in range(len(ds)):
+        rec = ds[i]
+        a = begin(rec)
+        a["_bodies"] = bodies
+        apply_flip(a)
+        a.pop("_bodies")
+        a = finish(a, bodies, maps="warp")
+        a["image_size"] = np.asarray(a["image_size"])
+        b = begin(a)
+        b["_bodies"] = bodies
+        apply_flip(b)
+        b.pop("_bodies")
+        b = finish(b, bodies, maps="warp")
+        for k in ("global_orient", "body_pose", "betas", "pelvis", "is_kid", "person_id", "visible_pixels"):
+            assert np.array_equal(b[k], rec[k]), k
+        assert np.abs(b["transl"] - rec["transl"]).max() < 1e-6
+        assert np.array_equal(b["K"], rec["K"])
+        for k in ("joints2d", "joints3d"):
+            assert np.abs(b[k] - rec[k]).max() < 1e-4, k
+        assert np.abs(b["bbox_body"] - rec["bbox_body"]).max() < 1e-3
+        for k in ("image", "depth", "instance"):
+            assert np.array_equal(b[k], rec[k]), k
+        assert np.array_equal(b["bbox_visible"], rec["bbox_visible"], equal_nan=True)
+
+
+def test_canonical_focal_scale_is_z_over_s(ds, bodies):
+    plain = Pipeline({"ops": [{"type": "Padding3D", "p": 0.0}]}, bodies)
+    fired = Pipeline({"ops": [{"type": "Padding3D", "p": 1.0}]}, bodies)
+    for i in range(len(ds)):
+        rec = ds[i]
+        for s in SEEDS:
+            a, b = plain(rec, sample_rng(0, s, i)), fired(rec, sample_rng(0, s, i))
+            pad = b["augment"]["ops"][0]
+            assert not pad["fallback"]
+            ia, ib = (np.isin(a["person_id"], b["person_id"]), np.isin(b["person_id"], a["person_id"]))
+            za, zb = a["pelvis_canonical"][ia, 2].astype(np.float64), b["pelvis_canonical"][ib, 2].astype(np.float64)
+            np.testing.assert_allclose(zb, za / pad["rel_scale"], rtol=1e-6)
+            # the canonical pelvis lies on the pelvis' pixel ray of the augmented image
+            uv = project(b["pelvis"].astype(np.float64), b["K"])
+            np.testing.assert_allclose(project(b["pelvis_canonical"].astype(np.float64), b["K_canonical"]), uv, atol=1e-3)
+
+
+def test_padding3d_keeps_bodies_valid(ds, bodies):
+    margin, zr = 4.0, (2.0, 30.0)
+    pipe = Pipeline(step2(flip=0.0, margin=margin, depth_range=zr), bodies)
+    from pmmd.augment import Padding3D
+
+    op = Padding3D(margin=margin, depth_range=zr)
+    for i in range(len(ds)):
+        rec = ds[i]
+        kept_ids = rec["person_id"][op.kept(dict(rec, K=np.asarray(rec["K"], float)))]
+        for s in range(4):
+            out = pipe(rec, sample_rng(1, s, i))
+            pad = out["augment"]["ops"][0]
+            if pad["fallback"]:
+                continue
+            b = out["bbox_body"][np.isin(out["person_id"], kept_ids)]
+            assert len(b) == len(kept_ids)
+            assert (b[:, :2] >= margin - 1e-3).all() and (b[:, 2] <= 832 - margin + 1e-3).all()
+            assert (b[:, 3] <= 512 - margin + 1e-3).all()
+            z = out["pelvis_canonical"][np.isin(out["person_id"], kept_ids), 2]
+            assert ((z >= zr[0] - 1e-4) & (z <= zr[1] + 1e-4)).all()
+            assert 0.8 - 1e-9 <= pad["rel_scale"] <= 1.2 + 1e-9
+    impossible = Pipeline(step2(flip=0.0, depth_range=(0.1, 0.2)), bodies)(ds[0], sample_rng(0, 0, 0))
+    pad = impossible["augment"]["ops"][0]
+    assert pad["fired"] and pad["fallback"] and pad["rel_scale"] == 1.0
+
+
+def test_truncation_matches_the_renderer(ds, bodies):
+    n = 0
+    for _, out in augmented(ds, bodies, step2(flip=0.0, scale=(1.2, 1.2), min_image_overlap=0.0, keep="pelvis")):
+        cut = (out["truncation"] > 0) & (out["truncation"] < 1)
+        if not cut.any():
+            continue
+        fw = bodies.forward(out)
+        r = render_bodies(fw["vertices"], bodies.faces(), out["K"], tuple(out["image_size"]))
+        assert np.abs(out["truncation"] - r.truncation).max() < 0.02
+        n += int(cut.sum())
+    assert n > 0
+
+
+def test_step1_crops_keep_aspect_and_layout(shards, bodies):
+    from pmmd.data import Step1CropDataset
+
+    cfg = {"maps": "render", "ops": [{"type": "SquareCrop", "size": 256, "context": 1.2}]}
+    d = Step1CropDataset(shards, cfg)
+    assert len(d) > 10
+    for c in range(0, len(d), 3):
+        i, k = d.items[c]
+        src = d.shards[int(i)]["bbox_body"][k].astype(np.float64)
+        rec = d.record(c)
+        assert rec["image"].shape == (256, 256, 3) and len(rec["pelvis"]) == 1
+        b = rec["bbox_body"][0].astype(np.float64)
+        w, h = b[2] - b[0], b[3] - b[1]
+        np.testing.assert_allclose(w / h, (src[2] - src[0]) / (src[3] - src[1]), rtol=1e-4)
+        np.testing.assert_allclose(max(w, h), 256 / 1.2, rtol=1e-5)
+        np.testing.assert_allclose((b[:2] + b[2:]) / 2, (128, 128), atol=0.01)
+        fw = d.bodies.forward(rec)
+        assert np.abs(whole_body_box(fw["vertices"], rec["K"])[0] - b).max() < 0.01
+        assert set(np.unique(rec["instance"])) <= {0, 1, 255}
+
+
+def test_rotation_moves_scene_exactly(ds, bodies):
+    rec = ds[1]
+    a = begin(rec)
+    a["_bodies"] = bodies
+    apply_rotation(a, 17.0)
+    a.pop("_bodies")
+    a = finish(a, bodies)
+    fw = bodies.forward(a)
+    np.testing.assert_allclose(project(fw["joints"], a["K"]), a["joints2d"][..., :2], atol=0.01)
+    v0 = bodies.forward(rec)["vertices"]
+    from pmmd.geometry.rotation import rot_z
+
+    np.testing.assert_allclose(fw["vertices"], v0 @ rot_z(17.0).T, atol=2e-5)
+
+
+def test_swap_tables_are_involutions():
+    for perm in (SMPL24_PERM, SMPL45_PERM, COCO18_PERM):
+        assert np.array_equal(perm[perm], np.arange(len(perm))) and not np.array_equal(perm, np.arange(len(perm)))
+    assert list(SMPL45_PERM[24:29]) == [24, 26, 25, 28, 27]
+    with pytest.raises(ValueError):
+        keypoint_permutation("unknown_format", 5)

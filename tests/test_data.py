@@ -1,0 +1,51 @@
+"""pmmd.data: target dict, collate, per-sample seeding independent of the worker count."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pmmd.data import Step1CropDataset, Step2Dataset, collate, worker_init
+
+from test_augment import shards  # noqa: F401  (session fixture)
+
+
+def test_step2_targets_and_collate(shards):  # noqa: F811
+    d = Step2Dataset(shards)
+    img, t = d[0]
+    assert img.dtype == torch.uint8 and img.shape == (3, 512, 832)
+    p = len(t["boxes"])
+    assert t["masks"].shape == (p, 512, 832) and t["depth"].shape == (512, 832)
+    for k, shape in {"global_orient": (p, 3), "body_pose": (p, 69), "betas": (p, 11), "transl_canonical": (p, 3),
+                     "pelvis_canonical": (p, 3), "joints2d": (p, 45, 3), "labels": (p,)}.items():
+        assert tuple(t[k].shape) == shape, k
+    assert torch.equal(t["masks"].sum((1, 2)).to(torch.int32), t["visible_pixels"])
+    images, targets = collate([d[0], d[1]])
+    assert images.shape == (2, 3, 512, 832) and len(targets) == 2
+
+
+def test_same_samples_with_any_worker_count(shards):  # noqa: F811
+    d = Step2Dataset(shards, seed=3)
+    d.set_epoch(2)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in a worker: torch's float32 sums depend on the thread count in the last bit
+    try:
+        ref = [d[i] for i in range(4)]
+    finally:
+        torch.set_num_threads(threads)
+    dl = torch.utils.data.DataLoader(d, batch_size=2, num_workers=2, collate_fn=collate, worker_init_fn=worker_init)
+    got = [x for images, targets in dl for x in zip(images, targets)]
+    for (ia, ta), (ib, tb) in zip(ref, got):
+        assert torch.equal(ia, ib)
+        for k in ("boxes", "depth", "instance", "joints2d", "transl_canonical"):
+            assert torch.equal(ta[k], tb[k]), k
+    d.set_epoch(3)
+    assert not all(torch.equal(d[i][0], ref[i][0]) for i in range(4))
+
+
+def test_step1_items(shards):  # noqa: F811
+    d = Step1CropDataset(shards)
+    img, t = d[0]
+    assert img.shape == (3, 256, 256) and len(t["boxes"]) == 1
+    assert t["augment"]["source_person"] == int(d.items[0][1])
+    assert np.isfinite(t["pelvis_canonical"].numpy()).all()
