@@ -47,7 +47,9 @@ def unit_items(unit: str) -> Iterator[dict[str, Any] | Reject]:
             for f in rec:
                 if isinstance(rec[f], np.ndarray) and f not in ("image", "K", "image_size", "depth", "instance"):
                     rec[f] = rec[f][keep]
-            rec["instance"] = np.where(rec["instance"] <= 1, 0, rec["instance"] - 1).astype(np.uint8)
+            # the rejected person stays in the maps as a rendered-but-unwritten body (INSTANCE_UNLABELLED)
+            inst = rec["instance"]
+            rec["instance"] = np.where(inst == 0, 0, np.where(inst == 1, 255, inst - 1)).astype(np.uint8)
             yield rec
         else:
             yield rec

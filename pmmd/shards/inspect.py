@@ -11,7 +11,7 @@ from typing import Any, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from pmmd.record import PERSON_FIELDS
+from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELDS
 from pmmd.shards import schema as S
 from pmmd.shards.ledger import read_ledger
 from pmmd.shards.manifest import sha256_file
@@ -195,7 +195,7 @@ def _check_blobs(f, bar) -> list[str]:
                 raise ValueError("maps are shorter than the image")
             if d.size and int(d.max()) > round(S.DEPTH_MAX_M * 1000):
                 raise ValueError("depth holds out-of-range values")
-            if m.size and int(m.max()) > int(po[j + 1] - po[j]):
+            if m.size and int(np.where(m == INSTANCE_UNLABELLED, 0, m).max()) > int(po[j + 1] - po[j]):
                 raise ValueError("instance map holds an id larger than the number of persons")
         except Exception as e:  # any decode failure is a finding, not a crash
             errs.append(f"image {j}: {e}")
