@@ -1,0 +1,304 @@
+"""``pmmd-prepare 3dpw``: 3DPW sequence files -> shards with camera-frame SMPL *including* the translation.
+
+Per frame k of a sequence, every tracked actor's world-frame ``poses``/``trans`` are moved into the camera with
+``cam_poses[k]`` (world -> camera) about the pelvis J0(betas[:10]) of the actor's gendered model (or the neutral
+one, ``--model neutral``), all actors are rendered together, and ``poses2d`` becomes ``joints2d``. Validity is the
+official evaluation's (``campose_valid`` and ``poses2d`` not all zero), kept per person in ``is_valid``;
+``--validity official`` (default) writes only valid person-frames, ``campose`` drops only camera-invalid ones
+(SPIN's protocol), ``all`` writes every person-frame. See datasets/3dpw.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from pmmd.body import BodyModelError, standin_dir
+from pmmd.geometry import project, scale_K
+from pmmd.record import GENDERS, NUM_BETAS
+from pmmd.shards import Reject, ShardSpec, add_runner_arguments, run_conversion
+
+from . import common as C
+from . import pw3d_format as F
+
+HELP = "3DPW (sequenceFiles/*.pkl + imageFiles) -> shards, camera-frame SMPL with translation"
+DATASET = "3dpw"
+MODELS = ("gendered", "neutral")
+VALIDITY = ("official", "campose", "all")
+DEFAULT_FRAMES_PER_UNIT = 500
+
+
+@dataclass(frozen=True)
+class Options:
+    """Everything a worker needs; picklable, small."""
+
+    root: str
+    split: str
+    smpl_dir: str | None
+    model: str = "gendered"
+    validity: str = "official"
+    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+
+
+def model_gender(opts: Options, gender: str) -> str:
+    """Body model used for an actor of ``gender`` ('male' / 'female')."""
+    return gender if opts.model == "gendered" else "neutral"
+
+
+def list_units(root: str | os.PathLike, split: str, frames_per_unit: int = DEFAULT_FRAMES_PER_UNIT
+               ) -> list[tuple[str, int, int]]:
+    """(sequence file relative to root, first frame, end frame) in name then frame order; reads every file once,
+    so a broken file (missing key, wrong shape) fails here, before any conversion."""
+    units = []
+    for path in F.sequence_files(root, split):
+        n = F.load_sequence(path).num_frames
+        rel = path.relative_to(root).as_posix()
+        units += [(rel, s, min(n, s + frames_per_unit)) for s in range(0, n, frames_per_unit)]
+    return units
+
+
+def camera_frame(seq: F.Sequence, opts: Options, frames: slice | np.ndarray) -> dict[str, np.ndarray]:
+    """Camera-frame parameters of every actor at ``frames``: arrays (A, F, ...) with NaN where inputs are NaN."""
+    a = seq.num_actors
+    poses, trans, cams = seq.poses[:, frames], seq.trans[:, frames], seq.cam_poses[frames]
+    nf = cams.shape[0]
+    go = np.full((a, nf, 3), np.nan)
+    transl, pelvis = go.copy(), go.copy()
+    for i in range(a):
+        model = C.cached_body_model(opts.smpl_dir, model_gender(opts, seq.genders[i]))
+        j0 = model.rest_pelvis(seq.betas[i]).double().numpy()[0]
+        ok = np.isfinite(poses[i]).all(-1) & np.isfinite(trans[i]).all(-1) & np.isfinite(cams).all((-1, -2))
+        if ok.any():
+            go[i, ok], transl[i, ok], pelvis[i, ok] = F.camera_frame_params(j0, poses[i, ok], trans[i, ok], cams[ok])
+    return {"global_orient": go, "body_pose": poses[..., 3:], "transl": transl, "pelvis": pelvis}
+
+
+def reproj_median(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Per body, median pixel distance between projected COCO-18 model joints (P, 45, 3) and confident
+    OpenPose joints (P, 18, 3); NaN where none is confident."""
+    coco = np.einsum("cj,pjk->pck", F.coco18_regressor(joints.shape[1]), joints)
+    d = np.linalg.norm(project(coco, K) - joints2d[..., :2], axis=-1)
+    d = np.where(joints2d[..., 2] > F.COCO18_CONF_MIN, d, np.nan)
+    out = np.full(len(d), np.nan)
+    has = np.isfinite(d).any(-1)
+    out[has] = np.nanmedian(d[has], axis=-1)
+    return out
+
+
+def _reproj_check(K: np.ndarray):
+    def check(posed: C.Posed, bodies: C.Bodies) -> list:
+        bodies.reproj_error[posed.index] = reproj_median(posed.joints, bodies.joints2d[posed.index], K)
+        return [None] * len(posed.index)
+    return check
+
+
+def _bodies(seq: F.Sequence, opts: Options, cam: dict[str, np.ndarray], valid: np.ndarray, k: int, q: int,
+            sx: float, sy: float) -> C.Bodies:
+    """Bodies of frame ``k``; ``cam`` holds :func:`camera_frame` of the unit, ``q`` is k's position in it,
+    ``valid`` the sequence's official validity (A, N)."""
+    a = seq.num_actors
+    betas = np.zeros((a, NUM_BETAS))
+    betas[:, :10] = seq.betas
+    j2d = F.pmmd_joints2d(seq.poses2d[:, k])
+    j2d[..., 0] *= sx
+    j2d[..., 1] *= sy
+    valid = valid[:, k]
+    filtered = [None] * a
+    for i in range(a if opts.validity != "all" else 0):
+        if not seq.campose_valid[i, k]:
+            filtered[i] = ("campose_invalid", f"campose_valid[{i}][{k}] is 0 (camera not aligned to the image)")
+        elif not valid[i] and opts.validity == "official":
+            filtered[i] = ("no_poses2d", f"poses2d[{i}][{k}] is all zero (fewer than 6 OpenPose joints)")
+    return C.Bodies(
+        person_id=np.arange(a), betas=betas, global_orient=cam["global_orient"][:, q],
+        body_pose=cam["body_pose"][:, q], transl=cam["transl"][:, q], is_kid=np.zeros(a, bool),
+        gender=np.array([GENDERS.index(model_gender(opts, g)) for g in seq.genders], np.int8),
+        joints2d=j2d, joints3d=F.world_to_camera(seq.joint_positions[:, k], seq.cam_poses[k]),
+        occlusion_source=np.full(a, np.nan), is_valid=valid, filtered=filtered,
+    )
+
+
+@dataclass(frozen=True)
+class ProcessUnit:
+    """``process_unit`` for :func:`pmmd.shards.run_conversion` (picklable: options only, models load lazily)."""
+
+    opts: Options
+
+    def __call__(self, unit: tuple[str, int, int]) -> Iterator[dict[str, Any] | Reject]:
+        rel, start, stop = unit
+        o = self.opts
+        seq = F.load_sequence(Path(o.root) / rel)
+        models = [C.cached_body_model(o.smpl_dir, model_gender(o, g)) for g in seq.genders]
+        cam = camera_frame(seq, o, slice(start, stop))
+        valid = seq.valid()
+        K0 = F.pmmd_intrinsics(seq.K)
+        for q, k in enumerate(range(start, stop)):
+            src = F.image_path(seq.name, k)
+            try:
+                image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
+            except C.ImageError as e:
+                yield Reject(src, e.reason, str(e), num_persons=seq.num_actors)
+                continue
+            h, w = image.shape[:2]
+            K = scale_K(K0, w / w0, h / h0)
+            bodies = _bodies(seq, o, cam, valid, k, q, w / w0, h / h0)
+            record, rejects = C.build_record(image, K, bodies, models, dataset=DATASET, split=o.split, source=src,
+                                             check=_reproj_check(K))
+            yield record
+            yield from rejects
+
+
+def _stats(v: np.ndarray) -> dict[str, Any]:
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return dict(count=0, mean=None, median=None, p90=None, max=None)
+    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)),
+                p90=float(np.percentile(v, 90)), max=float(v.max()))
+
+
+def shard_residuals(out_dir: str | os.PathLike, opts: Options) -> dict[str, np.ndarray]:
+    """Per written person, recomputed from the shards (so float32 storage is covered): ``joints3d_mm``, the mean
+    over the 24 joints of |SMPL joints of the stored parameters - joints3d (cam_poses . jointPositions)|, and
+    ``reproj_px`` (the stored reproj_error)."""
+    from pmmd.shards.reader import open_shard
+
+    r3, r2 = [], []
+    for shard in sorted(Path(out_dir).glob("shard-*.h5")):
+        with open_shard(shard) as f:
+            g = f["persons"]
+            arr = {k: g[k][()] for k in ("betas", "global_orient", "body_pose", "transl", "joints3d", "gender",
+                                         "reproj_error")}
+        for gi in np.unique(arr["gender"]):
+            m = arr["gender"] == gi
+            model = C.cached_body_model(opts.smpl_dir, GENDERS[gi])
+            j = C.pose_bodies(model, *(arr[k][m] for k in ("betas", "global_orient", "body_pose", "transl")))["joints"]
+            r3.append(1000 * np.linalg.norm(j[:, :24] - arr["joints3d"][m], axis=-1).mean(-1))
+        r2.append(arr["reproj_error"])
+    cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
+    return {"joints3d_mm": cat(r3), "reproj_px": cat(r2)}
+
+
+def selfcheck(out_dir: str | os.PathLike, opts: Options) -> dict[str, Any]:
+    """The manifest's 3DPW self-check figures (see datasets/3dpw.md, "Self-checks")."""
+    r = shard_residuals(out_dir, opts)
+    return {
+        "joint_positions_mm": dict(_stats(r["joints3d_mm"]), what="per person: mean over the 24 SMPL joints of "
+                                   "|joints of the stored camera-frame parameters - cam_poses . jointPositions|"),
+        "poses2d_px": dict(_stats(r["reproj_px"]), conf_min=F.COCO18_CONF_MIN,
+                           what="per person: median over OpenPose COCO-18 joints with confidence > conf_min of "
+                                "|projected model joint - poses2d|, stored pixels; OpenPose and SMPL joints differ "
+                                "by definition, so a few pixels are expected on real data"),
+    }
+
+
+def body_model_identity(opts: Options, genders: set[str]) -> dict[str, Any]:
+    """ShardSpec.body_model: the models used, by gender."""
+    files = {g: C.cached_body_model(opts.smpl_dir, g).identity for g in sorted(genders)}
+    first = next(iter(files.values()))
+    return {"name": first["name"], "standin": any(f["standin"] for f in files.values()),
+            "sha256": "+".join(f["sha256"] for f in files.values()),
+            "files": {g: {"file": f["file"], "sha256": f["sha256"]} for g, f in files.items()}}
+
+
+def make_spec(opts: Options, args: argparse.Namespace, units: list) -> ShardSpec:
+    genders = {"male", "female"} if opts.model == "gendered" else {"neutral"}
+    return ShardSpec(
+        dataset=DATASET, split=opts.split, joints2d_format="openpose_coco18", joints3d_format="smpl24_jointPositions",
+        num_joints2d=18, num_joints3d=24, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
+        body_model=body_model_identity(opts, genders),
+        options={
+            "model": opts.model, "validity": opts.validity, "frames_per_unit": args.frames_per_unit,
+            "sample": bool(args.sample), "sequences": sorted({u[0] for u in units}),
+            "body_model_use": "gendered SMPL of `genders` per actor" if opts.model == "gendered" else
+                              "neutral SMPL for every actor (not the model jointPositions were made with)",
+            "betas": "betas[:10] of the sequence file, betas[10] = 0",
+            "camera": "cam_poses (world -> camera) applied to the parameters about J0(betas) of the model used",
+            "pixel_offset": F.PIXEL_OFFSET,
+            "pixels": "cam_intrinsics cx, cy and poses2d x, y + 0.5 (3DPW / OpenPose put pixel centres at integers)",
+            "joints2d": "poses2d transposed to (18, 3) x, y, confidence, OpenPose COCO-18 order; undetected = 0",
+            "joints3d": "jointPositions (24 SMPL joints of the gendered model) moved by cam_poses",
+            "images": "frame k = imageFiles/<sequence>/image_{k:05d}.jpg (not img_frame_ids, which count 60 Hz)",
+        },
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--root", help="3DPW folder holding sequenceFiles/ and imageFiles/")
+    p.add_argument("--split", choices=F.SPLITS, help="release split (folder name; 'validation', not 'val')")
+    p.add_argument("--smpl-dir", help="SMPL folder (male + female for --model gendered, neutral for --model "
+                                      "neutral; default $PMMD_SMPL_DIR)")
+    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
+    p.add_argument("--model", choices=MODELS, default="gendered",
+                   help="body model of the ground truth: each actor's gendered SMPL (default; the official evaluation "
+                        "and jointPositions use it) or neutral (J0 and joints then differ from jointPositions)")
+    p.add_argument("--validity", choices=VALIDITY, default="official",
+                   help="official (default, 3dpw-eval): write only person-frames with campose_valid and non-zero "
+                        "poses2d, rejecting the others as 'campose_invalid' / 'no_poses2d'; campose (SPIN's test "
+                        "set): reject only campose_invalid; all: write every person-frame. is_valid always holds "
+                        "the official flag")
+    p.add_argument("--frames-per-unit", type=int, default=DEFAULT_FRAMES_PER_UNIT,
+                   help="frames per shard / work unit (default %(default)s)")
+    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
+                   help="stored long side; larger images are downscaled (default %(default)s)")
+    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--sample", action="store_true",
+                   help="write pmmd's 3DPW-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
+    p.add_argument("--no-progress", action="store_true")
+    add_runner_arguments(p)
+
+
+def convert(args: argparse.Namespace) -> dict[str, Any] | None:
+    """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
+    from pmmd.shards.manifest import read_manifest, write_json_atomic
+
+    if args.frames_per_unit < 1:
+        raise ValueError(f"--frames-per-unit must be >= 1, got {args.frames_per_unit}")
+    opts = Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
+                   model=args.model, validity=args.validity, max_long_side=args.max_long_side)
+    units = list_units(opts.root, opts.split, args.frames_per_unit)
+    spec = make_spec(opts, args, units)
+    manifest = run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
+                              mp_context=args.mp_context, progress=not args.no_progress)
+    if manifest is None:
+        return None
+    manifest["selfcheck"].update(selfcheck(args.out, opts))
+    write_json_atomic(Path(args.out) / "manifest.json", manifest)
+    return read_manifest(args.out)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sample:
+        from .pw3d_sample import write_sample
+
+        data = Path(args.out) / "3dpw_sample_data"
+        write_sample(data)
+        args.root, args.split = str(data), args.split or "train"
+        args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
+    if not args.root or not args.split:
+        print("pmmd-prepare 3dpw: --root and --split are required (or --sample)", file=sys.stderr)
+        return 2
+    try:
+        manifest = convert(args)
+    except (ValueError, FileNotFoundError, BodyModelError) as e:  # Pw3dFormatError is a ValueError
+        print(f"pmmd-prepare 3dpw: {e}", file=sys.stderr)
+        return 2
+    if manifest is None:
+        return 0
+    t, sc = manifest["totals"], manifest["selfcheck"]
+    r3, r2 = sc["joint_positions_mm"], sc["poses2d_px"]
+    print(f"3dpw/{args.split}: {t['images_written']} of {t['images_seen']} images, {t['persons_written']} of "
+          f"{t['persons_seen']} person-frames written; rejects {json.dumps(t['rejects_by_reason'])}")
+    if r3["count"]:
+        print(f"self-check: jointPositions residual mm mean {r3['mean']:.2e} max {r3['max']:.2e}; "
+              f"poses2d residual px median {r2['median']:.2f} p90 {r2['p90']:.2f}")
+    if manifest["body_model"]["standin"]:
+        print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
+    print(f"manifest: {Path(args.out) / 'manifest.json'}")
+    return 0
