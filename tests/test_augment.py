@@ -242,3 +242,58 @@ def test_swap_tables_are_involutions():
     assert list(SMPL45_PERM[24:29]) == [24, 26, 25, 28, 27]
     with pytest.raises(ValueError):
         keypoint_permutation("unknown_format", 5)
+
+
+def test_warp_depth_is_exact_on_a_plane_and_never_blends_a_jump():
+    """maps: warp interpolates 1/z (exact for a planar facet) and takes nearest across a depth jump, even
+    inside one body."""
+    from pmmd.augment.warp import warp_depth_instance
+
+    h, w = 120, 160
+    v, u = np.mgrid[0:h, 0:w] + 0.5
+    depth = (1.0 / (0.2 + 0.0004 * u + 0.0003 * v)).astype(np.float32)  # a sloped plane: 1/z affine in pixels
+    inst = np.ones((h, w), np.uint8)
+    A = np.array([[0.63, 0, 3.3], [0, 0.63, 1.7], [0, 0, 1.0]])
+    d, i = warp_depth_instance(depth, inst, A, (80, 110))
+    vv, uu = np.mgrid[0:80, 0:110] + 0.5
+    src = np.linalg.inv(A) @ np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])
+    truth = (1.0 / (0.2 + 0.0004 * src[0] + 0.0003 * src[1])).reshape(80, 110)
+    inside = (src[0] > 1) & (src[0] < w - 1) & (src[1] > 1) & (src[1] < h - 1)
+    assert np.abs(d - truth).reshape(-1)[inside].max() < 1e-5 * truth.max()
+    step = depth.copy()
+    step[:, 80:] += 0.3  # a self-occlusion step inside the same body
+    d, _ = warp_depth_instance(step, inst, A, (80, 110))
+    near_jump = np.abs(src[0] - 80) < 1.5
+    lo = truth.reshape(-1)[near_jump & inside]
+    got = d.reshape(-1)[near_jump & inside]
+    assert (np.minimum(np.abs(got - lo), np.abs(got - lo - 0.3)) < 0.01).all()  # one side or the other
+
+
+def test_color_jitter_matches_a_float_reference():
+    from pmmd.augment import ColorJitter
+
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    valid = np.zeros((40, 50), bool)
+    valid[5:35, 4:46] = True
+    gray_w = np.array([0.299, 0.587, 0.114])
+    for s in range(20):
+        rec = {"image": img.copy(), "valid": valid, "_ops": []}
+        ColorJitter(p=1.0, hue=0.0)(rec, np.random.default_rng(s))
+        g = np.random.default_rng(s)
+        g.random()
+        fac = [g.uniform(0.8, 1.2), g.uniform(0.8, 1.2), g.uniform(0.8, 1.2), g.uniform(-0.0, 0.0)]
+        x = img.astype(np.float64)
+        for op in g.permutation(4):
+            if op == 0:
+                x = x * fac[0]
+            elif op == 1:
+                m = x[valid].mean()
+                x = (x - m) * fac[1] + m
+            elif op == 2:
+                gr = (x @ gray_w)[..., None]
+                x = (x - gr) * fac[2] + gr
+        ref = np.clip(np.rint(x), 0, 255)
+        out = rec["image"].astype(np.float64)
+        assert np.abs(out - ref)[valid].max() <= 1 and (out != ref)[valid].mean() < 1e-3
+        assert np.array_equal(rec["image"][~valid], img[~valid])

@@ -104,25 +104,38 @@ def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]
 def _render_maps(rec: dict[str, Any], verts: np.ndarray, faces: np.ndarray, warped: tuple | None) -> None:
     """Depth and instance of the labelled bodies rendered for the new view (exact by construction); pixels of
     unlabelled bodies (255, no parameters) come from the warped maps where they are in front. Only the pixels
-    of the bodies' box union are cast (a mesh projects inside its vertices' box), with the same rays."""
-    from pmmd.geometry import crop_K
-    from pmmd.render import render_bodies
+    inside some body's box are cast (a mesh projects inside its vertices' box), with the rays, scene (back-face
+    culled: exact for closed meshes such as SMPL's, docs/rendering.md) and depth (t along d_z = 1 rays) of
+    :func:`pmmd.render.render_bodies`."""
+    import open3d as o3d
+    import open3d.core as o3c
+
+    from pmmd.render.raycast import _front_faces
+    from pmmd.render.rays import rays_from_points
 
     h, w = size_of(rec)
     depth, inst = np.zeros((h, w), np.float32), np.zeros((h, w), np.uint8)
     b = rec["bbox_body"].astype(np.float64)
     on = np.flatnonzero(np.isfinite(b).all(1) & (b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h))
-    if len(on):
-        b = b[on]
-        x0, y0 = max(0, math.floor(b[:, 0].min())), max(0, math.floor(b[:, 1].min()))
-        x1, y1 = min(w, math.ceil(b[:, 2].max())), min(h, math.ceil(b[:, 3].max()))
-        if x1 > x0 and y1 > y0:
-            # back-face culling halves the scene build; exact for closed meshes such as SMPL's (docs/rendering.md)
-            r = render_bodies(verts[on], faces, crop_K(rec["K"], x0, y0), (y1 - y0, x1 - x0), alone=False,
-                              threads=1, cull_backfaces=True)
-            lut = np.zeros(256, np.uint8)
-            lut[1:len(on) + 1] = on + 1
-            depth[y0:y1, x0:x1], inst[y0:y1, x0:x1] = r.depth, lut[r.instance]
+    cast = np.zeros((h, w), bool)
+    for x0, y0, x1, y1 in b[on]:
+        cast[max(0, math.floor(y0)):min(h, math.ceil(y1)), max(0, math.floor(x0)):min(w, math.ceil(x1))] = True
+    pix = np.flatnonzero(cast)
+    if len(pix):
+        f = np.ascontiguousarray(faces, np.uint32)
+        scene = o3d.t.geometry.RaycastingScene(nthreads=1)
+        lut = np.zeros(len(on) + 2, np.uint8)  # last entry: misses
+        for k in on:
+            v = np.ascontiguousarray(verts[k], np.float32)
+            fk = _front_faces(v, f)
+            if len(fk):
+                lut[scene.add_triangles(o3c.Tensor.from_numpy(v), o3c.Tensor.from_numpy(fk))] = k + 1
+        r, c = np.divmod(pix, w)
+        hit = scene.cast_rays(o3c.Tensor.from_numpy(rays_from_points(rec["K"], c + 0.5, r + 0.5)), nthreads=1)
+        gid = hit["geometry_ids"].numpy()
+        miss = gid == o3d.t.geometry.RaycastingScene.INVALID_ID
+        inst.ravel()[pix] = lut[np.where(miss, len(lut) - 1, gid)]
+        depth.ravel()[pix] = np.where(miss, np.float32(0), hit["t_hit"].numpy())
     if warped is not None:
         wd, wi = warped
         un = (wi == INSTANCE_UNLABELLED) & ((inst == 0) | (wd < depth))

@@ -8,9 +8,21 @@ import cv2
 import numpy as np
 
 
+_GRAY = np.array([0.299, 0.587, 0.114])
+
+
 class ColorJitter:
     """Brightness, contrast and saturation factors in [1 - x, 1 + x] and a hue shift in [-hue, hue] (fraction
-    of the colour circle), in random order, on the valid (non-padded) pixels."""
+    of the colour circle), in random order, on the valid (non-padded) pixels.
+
+    brightness: x -> b x; contrast: x -> c (x - m) + m with m the mean over valid pixels and channels of the
+    current image; saturation: x -> s x + (1 - s) gray(x) (gray = 0.299 R + 0.587 G + 0.114 B); hue: the
+    uint8 HSV hue channel (0..179) shifted by round(h 180), cyclically. Computed on uint8 with one colour
+    transform per run of brightness/contrast/saturation: those three are affine colour maps (saturation
+    commutes with the per-value affine ones, and the contrast mean follows from the channel means in closed
+    form), so a run is a single 3x4 matrix (a lookup table when it has no saturation), rounded to uint8 once;
+    the hue step is a uint8 HSV table lookup on the image rounded to uint8 (skipped when the shift rounds to 0).
+    """
 
     def __init__(self, p: float = 0.8, brightness: float = 0.2, contrast: float = 0.2, saturation: float = 0.2,
                  hue: float = 0.02) -> None:
@@ -19,26 +31,65 @@ class ColorJitter:
     def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
         if rng.random() >= self.p:
             return
-        img = rec["image"].astype(np.float32)
-        valid = rec["valid"]
         fac = {"b": rng.uniform(1 - self.b, 1 + self.b), "c": rng.uniform(1 - self.c, 1 + self.c),
                "s": rng.uniform(1 - self.s, 1 + self.s), "h": rng.uniform(-self.h, self.h)}
-        for op in rng.permutation(4):
-            if op == 0:
-                img *= fac["b"]
-            elif op == 1:
-                mean = float(img[valid].mean()) if valid.any() else 0.0
-                img = (img - mean) * fac["c"] + mean
-            elif op == 2:
-                gray = img @ np.array([0.299, 0.587, 0.114], np.float32)
-                img = (img - gray[..., None]) * fac["s"] + gray[..., None]
-            elif self.h > 0:
-                hsv = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_RGB2HSV)
-                hsv[..., 0] = ((hsv[..., 0].astype(np.int32) + int(round(fac["h"] * 180))) % 180).astype(np.uint8)
-                img = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB).astype(np.float32)
-        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        rec["image"] = np.where(valid[..., None], out, rec["image"])
+        order = rng.permutation(4)
+        img = np.ascontiguousarray(rec["image"])
+        valid = rec["valid"]
+        mask = None if valid.all() else valid.view(np.uint8)
+        out = img
+        run: list[int] = []
+        for op in list(order) + [None]:
+            if op is None or (op == 3 and self.h > 0):
+                if run:
+                    out = _affine_run(out, run, fac, mask)
+                    run = []
+                if op is not None:
+                    out = _hue_shift(out, int(round(fac["h"] * 180)))
+            elif op != 3:
+                run.append(int(op))
+        if out is not img:
+            if mask is None:
+                rec["image"] = out
+            else:
+                cv2.copyTo(out, mask, img)
+                rec["image"] = img
         rec["_ops"].append({"op": "color_jitter", **{k: float(v) for k, v in fac.items()}})
+
+
+def _affine_run(img: np.ndarray, run: list[int], fac: dict[str, float], mask: np.ndarray | None) -> np.ndarray:
+    """Brightness (0), contrast (1), saturation (2) in the order of ``run`` as one colour map, rounded once."""
+    # per-channel means over the valid pixels, carried through the ops in closed form (float64)
+    mean = np.array(cv2.mean(img, mask=mask)[:3]) if 1 in run else np.zeros(3)
+    M, t = np.eye(3), np.zeros(3)  # x -> M x + t
+    for op in run:
+        if op == 0:
+            a, b = fac["b"], 0.0
+        elif op == 1:
+            m = float(mean.mean())
+            a, b = fac["c"], (1.0 - fac["c"]) * m
+        else:
+            S = fac["s"] * np.eye(3) + (1.0 - fac["s"]) * np.outer(np.ones(3), _GRAY)
+            M, t, mean = S @ M, S @ t, S @ mean
+            continue
+        M, t, mean = a * M, a * t + b, a * mean + b
+    if 2 not in run:  # per-value map: a lookup table
+        lut = np.clip(np.rint(M[0, 0] * np.arange(256) + t[0]), 0, 255).astype(np.uint8)
+        return cv2.LUT(img, lut)
+    # float32 transform, rounded and saturated once (cv2.transform on uint8 is fixed point: off by one level on
+    # a few % of pixels)
+    f = cv2.transform(np.float32(img), np.concatenate([M, t[:, None]], 1).astype(np.float32))
+    return cv2.addWeighted(f, 1.0, f, 0.0, 0.0, dtype=cv2.CV_8U)
+
+
+def _hue_shift(img: np.ndarray, shift: int) -> np.ndarray:
+    if shift % 180 == 0:
+        return img
+    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+    lut = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, 1)
+    lut[:180, 0] = (np.arange(180) + shift) % 180
+    hsv = cv2.LUT(hsv, lut.reshape(256, 1, 3))
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
 
 class SyntheticOcclusion:

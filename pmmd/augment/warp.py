@@ -62,28 +62,55 @@ def warp_nearest(m: np.ndarray, A: np.ndarray, size: tuple[int, int], pad_value=
                           borderValue=border)
 
 
-def interior(instance: np.ndarray) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood is one body (nonzero id): a bilinear footprint around them sees no
-    silhouette."""
-    k = np.ones((3, 3), np.uint8)
-    return (cv2.erode(instance, k) == cv2.dilate(instance, k)) & (instance > 0)
+#: largest max/min depth ratio - 1 of the 4 source pixels a bilinear sample may blend (a bigger spread is a
+#: depth jump, e.g. an arm in front of the torso, and gets nearest like a silhouette). A smooth surface at
+#: slope theta spreads by about sqrt(2) tan(theta) / f per pixel: 0.5 % passes 75 degrees at f = 1000 px.
+DEPTH_JUMP = 0.005
 
 
-def warp_depth_instance(depth: np.ndarray, instance: np.ndarray, A: np.ndarray, size: tuple[int, int]
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Instance ids by nearest neighbour; depth interpolated bilinearly in 1/z inside a body (exact for
-    every planar facet seen through one pixel footprint) and by nearest neighbour where the footprint
-    touches a silhouette, so depth is never blended across bodies or with the background."""
+def warp_depth_instance(depth: np.ndarray, instance: np.ndarray, A: np.ndarray, size: tuple[int, int],
+                        depth_jump: float = DEPTH_JUMP) -> tuple[np.ndarray, np.ndarray]:
+    """Instance ids by nearest neighbour. Depth at each output pixel centre's source position by bilinear
+    interpolation of 1/z (float64) when its 4 source neighbours are one body (the output pixel's id) with a
+    depth spread (max/min - 1) below ``depth_jump``; by nearest neighbour elsewhere (silhouettes and depth
+    jumps), so depth is never blended across bodies, with the background or across a self-occlusion. For a
+    planar facet 1/z is affine in the pixel coordinates, so this is exact inside a triangle and close across
+    neighbouring, nearly coplanar ones (measured in docs/augmentation.md)."""
     inst = warp_nearest(instance, A, size)
     near = warp_nearest(depth, A, size)
     if pixel_exact(A):
         return near, inst
-    inv = np.zeros_like(depth)
-    np.divide(1.0, depth, out=inv, where=depth > 0)
-    h, w = int(size[0]), int(size[1])
-    inv_w = cv2.warpAffine(inv, to_cv(A), (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                           borderValue=0)
-    ok = warp_nearest(interior(instance).astype(np.uint8), A, size).astype(bool) & (inv_w > 0)
-    out = near.copy()
-    out[ok] = 1.0 / inv_w[ok]
-    return out.astype(np.float32), inst
+    sh, sw = depth.shape
+    w = int(size[1])
+    idx = np.flatnonzero(inst.ravel())
+    if not len(idx):
+        return near, inst
+    r, c = np.divmod(idx, w)
+    # source position of the output pixel centres, pixel-centre coordinates (source pixel (i, j) at (j, i))
+    Ai = np.linalg.inv(np.asarray(A, float))
+    uc, vc = c + 0.5, r + 0.5
+    xs = Ai[0, 0] * uc + Ai[0, 1] * vc + Ai[0, 2] - 0.5
+    ys = Ai[1, 0] * uc + Ai[1, 1] * vc + Ai[1, 2] - 0.5
+    x0, y0 = np.floor(xs), np.floor(ys)
+    fx, fy = xs - x0, ys - y0
+    x0, y0 = x0.astype(np.intp), y0.astype(np.intp)
+    inb = (x0 >= 0) & (y0 >= 0) & (x0 < sw - 1) & (y0 < sh - 1)
+    idx, x0, y0, fx, fy = idx[inb], x0[inb], y0[inb], fx[inb], fy[inb]
+    i00 = y0 * sw + x0
+    corners = (i00, i00 + 1, i00 + sw, i00 + sw + 1)
+    ids = instance.ravel()
+    zs = depth.ravel()
+    me = inst.ravel()[idx]
+    ok = np.ones(len(idx), bool)
+    for q in corners:
+        ok &= ids[q] == me
+    z = [zs[q].astype(np.float64) for q in corners]
+    zmin = np.minimum(np.minimum(z[0], z[1]), np.minimum(z[2], z[3]))
+    zmax = np.maximum(np.maximum(z[0], z[1]), np.maximum(z[2], z[3]))
+    ok &= (zmin > 0) & (zmax <= zmin * (1.0 + depth_jump))
+    gx, gy = 1.0 - fx, 1.0 - fy
+    with np.errstate(divide="ignore"):
+        inv = gx * gy / z[0] + fx * gy / z[1] + gx * fy / z[2] + fx * fy / z[3]
+    out = near.ravel().copy()
+    out[idx[ok]] = 1.0 / inv[ok]
+    return out.reshape(near.shape), inst
