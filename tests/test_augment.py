@@ -13,7 +13,7 @@ from pmmd.geometry import project, whole_body_box
 from pmmd.render import render_bodies
 from pmmd.shards import ShardDataset
 
-SEEDS = range(3)
+SEEDS = range(6)  # x 8 sample images = 48 independent draws per property
 
 
 @pytest.fixture(scope="session")
@@ -91,7 +91,7 @@ def test_boxes_and_joints_reproject(ds, bodies):
 
 
 def test_depth_and_instance_match_a_fresh_render(ds, bodies):
-    for _, out in augmented(ds, bodies, step2(), seeds=range(2)):
+    for _, out in augmented(ds, bodies, step2(), seeds=range(4)):
         if not len(out["pelvis"]):
             continue
         fw = bodies.forward(out)
