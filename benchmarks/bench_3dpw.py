@@ -4,7 +4,7 @@ Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 30] [--size 1920x1080
 x ``--frames`` frames (two actors each, 3DPW's portrait size by default, one unit per sequence) with pmmd's sample
 writer, then times, each in a fresh process as a user would run it:
 
-- the whole conversion (imports, unit listing, conversion, merge, self-check) with ``--workers 1`` and ``2``;
+- the whole conversion (imports, unit listing, conversion with its self-checks, merge) with ``--workers 1`` and ``2``;
 - the start-up alone (imports + loading the male and female body models), to give steady-state frames/s;
 - decoding the same JPEGs alone (cv2.imread, one process), and the ratio decode / convert.
 

@@ -84,7 +84,7 @@ def main() -> None:
         dt = _convert(root, out, w, per_unit)
         results[w] = len(pngs) / dt
         steady = _steady_state(out, w)
-        print(f"convert --workers {w}: {results[w]:6.2f} images/s ({dt:.1f} s incl. merge and the 3D self-check); "
+        print(f"convert --workers {w}: {results[w]:6.2f} images/s ({dt:.1f} s incl. merge); "
               f"{decode_ips / results[w]:.1f}x the time of decoding the PNGs alone; steady state after worker start-up "
               f"{steady:.2f} images/s ({decode_ips / steady:.1f}x)")
         if w == 1:

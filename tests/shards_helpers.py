@@ -110,3 +110,15 @@ def assert_same_content(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> Non
                 assert x[k].dtype == y[k].dtype and np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind == "f"), k
             else:
                 assert x[k] == y[k], k
+
+
+def threads_process_unit(unit: str) -> Iterator[dict[str, Any] | Reject]:
+    """One record whose source names the threads this process uses: torch, pmmd's default (ray casting), OpenCV."""
+    import cv2
+    import torch
+
+    from pmmd.threads import default_threads
+
+    rng = np.random.default_rng(0)
+    src = f"{unit}/torch{torch.get_num_threads()}-pmmd{default_threads()}-cv{cv2.getNumThreads()}.jpg"
+    yield synthetic_record(rng, 16, 16, 1, num_joints2d=J2, num_joints3d=J3, source=src)

@@ -136,9 +136,36 @@ def test_transl_keeps_the_pelvis_offset(sample, official):
 
 def test_selfcheck_residuals_in_manifest(official):
     sc = read_manifest(official)["selfcheck"]
-    assert sc["joint_positions_mm"]["count"] == read_manifest(official)["totals"]["persons_written"]
-    assert sc["joint_positions_mm"]["max"] < 0.01  # float32 round-off only
-    assert 0.2 < sc["poses2d_px"]["median"] < 1.5  # the sample's 0.5 px detection noise
+    assert sc["joints3d_error_m"]["count"] == read_manifest(official)["totals"]["persons_written"]
+    assert sc["joints3d_error_m"]["max"] < 1e-5  # metres: float32 round-off only
+    assert "24 SMPL joints" in sc["joints3d_error_m"]["what"] and sc["reproj_error_px"]["conf_min"] == 0.3
+    assert 0.2 < sc["reproj_error_px"]["median"] < 1.5  # the sample's 0.5 px detection noise
+    assert all(np.all(r["joints3d_error"] < 1e-5) for r in records(official))
+
+
+def test_manual_merge_after_parts_reproduces_the_selfcheck(sample, official, tmp_path):
+    """Two --part runs, then ``pmmd.shards.merge`` (manifest deleted): the same self-check as a one-go run."""
+    from pmmd.body import standin_dir
+    from pmmd.shards import merge
+
+    ap = argparse.ArgumentParser()
+    pw3d.add_arguments(ap)
+    runs = []
+    for part in ("0/2", "1/2"):
+        args = ap.parse_args(["--root", str(sample), "--out", str(tmp_path), "--split", "train", "--no-progress",
+                              "--part", part, "--frames-per-unit", "3", "--smpl-dir", str(standin_dir())])
+        runs.append(pw3d.convert(args))
+    assert runs[0] is None and runs[1] is not None  # the run completing the set merges
+    (tmp_path / "manifest.json").unlink()
+    m = merge(tmp_path, progress=False)
+    assert read_manifest(tmp_path) == m
+    ref = read_manifest(official)["selfcheck"]
+    assert m["selfcheck"].keys() == ref.keys()
+    for key, fig in ref.items():  # other units, same persons: same figures up to summation order
+        num = {k: v for k, v in fig.items() if isinstance(v, float)}
+        assert {k: v for k, v in m["selfcheck"][key].items() if k not in num} == {k: v for k, v in fig.items()
+                                                                                 if k not in num}, key
+        assert {k: m["selfcheck"][key][k] for k in num} == pytest.approx(num, rel=1e-6), key
 
 
 def test_records_fields(sample, official):
@@ -204,7 +231,7 @@ def test_neutral_model_option_is_recorded_and_visible_in_the_residual(sample, tm
     m = convert(sample, tmp_path, "--split", "test", "--model", "neutral")
     assert m["options"]["model"] == "neutral" and set(m["body_model"]["files"]) == {"neutral"}
     assert all(set(r["gender"]) == {0} for r in records(tmp_path))
-    assert m["selfcheck"]["joint_positions_mm"]["mean"] > 5.0
+    assert m["selfcheck"]["joints3d_error_m"]["mean"] > 5e-3
 
 
 def test_swapped_genders_are_detected(sample, tmp_path):
@@ -216,9 +243,9 @@ def test_swapped_genders_are_detected(sample, tmp_path):
     with open(data / "sequenceFiles" / "test" / f"{spec.name}.pkl", "wb") as f:
         pickle.dump(d, f, protocol=2)
     (data / "imageFiles").symlink_to(sample / "imageFiles")
-    ok = convert(sample, tmp_path / "ok", "--split", "test")["selfcheck"]["joint_positions_mm"]
-    bad = convert(data, tmp_path / "bad", "--split", "test")["selfcheck"]["joint_positions_mm"]
-    assert ok["max"] < 0.01 and bad["mean"] > 5.0
+    ok = convert(sample, tmp_path / "ok", "--split", "test")["selfcheck"]["joints3d_error_m"]
+    bad = convert(data, tmp_path / "bad", "--split", "test")["selfcheck"]["joints3d_error_m"]
+    assert ok["max"] < 1e-5 and bad["mean"] > 5e-3  # metres
 
 
 # ------------------------------------------------------------------------------------------- bad inputs
@@ -236,7 +263,7 @@ def test_bad_inputs_give_their_reject_reasons(tmp_path):
     assert (f"imageFiles/{name}/image_00002.jpg", "unreadable_image", None) in rows
     assert (f"imageFiles/{name}/image_00003.jpg", "nan_params", 0) in rows
     assert (f"imageFiles/{name}/image_00004.jpg", "behind_camera", 1) in rows
-    assert m["selfcheck"]["joint_positions_mm"]["max"] < 0.01
+    assert m["selfcheck"]["joints3d_error_m"]["max"] < 1e-5
 
 
 def test_missing_key_names_key_and_file(sample, tmp_path, capsys):
@@ -272,7 +299,7 @@ def test_downscaled_images_scale_K_and_joints(sample, tmp_path):
     assert tuple(r["image_size"]) == (270, 480)
     K = np.asarray(d["cam_intrinsics"])
     np.testing.assert_allclose(r["K"][0], [K[0, 0] / 2, 0, (K[0, 2] + 0.5) / 2])
-    assert m["selfcheck"]["poses2d_px"]["median"] < 0.75  # the 0.5 px noise, halved
+    assert m["selfcheck"]["reproj_error_px"]["median"] < 0.75  # the 0.5 px noise, halved
     assert json.loads(json.dumps(m["options"]))["max_long_side"] == 480
 
 

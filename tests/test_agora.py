@@ -18,6 +18,7 @@ from pmmd.body import load_body_model
 from pmmd.body.standin import standin_dir
 from pmmd.cli.prepare import build_parser, parse_args
 from pmmd.converters import agora
+from pmmd.converters import common as C
 from pmmd.converters import agora_format as F
 from pmmd.converters.agora_sample import SCENES
 from pmmd.record import INSTANCE_UNLABELLED
@@ -83,13 +84,17 @@ def test_sample_converts_with_every_camera_and_near_zero_residual(agora_sample):
     assert t["images_written"] == len(SCENES) and t["persons_written"] >= 40
     r2 = m["selfcheck"]["reproj_error_px"]
     assert r2["count"] == t["persons_written"] and r2["max"] < 0.01
-    assert m["selfcheck"]["joints3d_error_m"]["max"] < 1e-4
+    r3 = m["selfcheck"]["joints3d_error_m"]
+    # mean over the 45 joints < 2e-6 m bounds every joint's distance by 45 x 2e-6 < 1e-4 m
+    assert r3["count"] == t["persons_written"] and r3["max"] < 2e-6
+    assert "45 joints" in r3["what"] and m["selfcheck"]["reproj_error_px"]["threshold_px_at_1280"] == 2.0
     assert m["body_model"]["standin"] is True and "NOT SMPL" in m["body_model"]["name"]
     assert t["rejects_by_reason"] == {"invalid": 1, "outside_image": 1}
     recs = _records(agora_sample)
     kinds = {F.camera_for_image(Path(r["source"]).name, 0, 0, 0, 0).kind for r in recs}
     assert kinds == ALL_KINDS
     assert all(np.all(r["reproj_error"] < 0.01) for r in recs)
+    assert all(np.all(r["joints3d_error"] < 2e-6) for r in recs)
     dist = np.concatenate([np.linalg.norm(r["pelvis"], axis=1) for r in recs])
     assert dist.min() < 2.5 and dist.max() > 20
 
@@ -258,6 +263,27 @@ def test_wrong_convention_shows_up_as_tens_of_pixels(agora_sample, tmp_path, mon
     px = [float(r["message"].split(" px")[0].split()[-1]) for r in bad]
     assert min(px) > 2.0 and np.median(px) > 10.0
     _reconciles(m)
+
+
+def test_manual_merge_reproduces_the_manifest_and_its_selfcheck(agora_sample, tmp_path):
+    """``python -m pmmd.shards merge`` (after --part runs) knows everything run_conversion's merge knew."""
+    from pmmd.shards.__main__ import main as shards_main
+
+    out = tmp_path / "copy"
+    out.mkdir()
+    for p in agora_sample.glob("shard-*.h5"):
+        shutil.copy(p, out / p.name)
+    assert shards_main(["merge", str(out)]) == 0
+    assert read_manifest(out) == read_manifest(agora_sample)
+    assert (out / "rejects.jsonl").read_text() == (agora_sample / "rejects.jsonl").read_text()
+
+
+def test_wrong_model_shows_up_in_the_3d_selfcheck(agora_sample, tmp_path, monkeypatch):
+    """The male model where the dataframe's joints come from the neutral one: the 3D residual shows centimetres."""
+    monkeypatch.setattr(agora, "_body_model", lambda job: C.cached_body_model(job.smpl_dir, "male",
+                                                                               kid_template=job.kid_template))
+    m = _convert(_data(agora_sample), tmp_path / "male", "--reproj-threshold", "1000", "--min-joints-in-image", "0")
+    assert m["selfcheck"]["joints3d_error_m"]["median"] > 5e-3
 
 
 def test_crash_keeps_finished_shards_and_resumes(agora_sample, tmp_path, monkeypatch):

@@ -61,9 +61,36 @@ def test_ledger_and_manifest_reconcile(reference):
     assert manifest["totals"]["rejects_by_reason"] == {"behind_camera": 4, "missing_image": 6, "reprojection": 4}
     assert len(manifest["shards"]) == 6 and sum(s["images"] for s in manifest["shards"]) == t["images_written"]
     assert manifest["body_model"]["standin"] is True and manifest["options"]["jpeg_quality"] == 90
-    rs = manifest["selfcheck"]["reproj_error_px"]
-    assert rs["count"] > 0 and rs["max"] >= rs["median"]
+    for key in ("reproj_error_px", "joints3d_error_m"):
+        rs = manifest["selfcheck"][key]
+        assert rs["count"] > 0 and rs["max"] >= rs["p90"] >= rs["median"], key
     assert json.loads((out / "manifest.json").read_text()) == manifest
+
+
+def test_pool_workers_share_the_cores(tmp_path):
+    from pmmd.threads import available_cores, default_threads
+
+    n = max(1, available_cores() // 2)
+    run_conversion(["a", "b"], H.threads_process_unit, tmp_path / "w2", H.SPEC, workers=2, progress=False)
+    sources = {ShardDataset(tmp_path / "w2")[i]["source"].split("/")[1] for i in range(2)}
+    assert sources == {f"torch{n}-pmmd{n}-cv{n}.jpg"}
+    run_conversion(["a"], H.threads_process_unit, tmp_path / "w1", H.SPEC, workers=1, progress=False)
+    assert f"pmmd{available_cores()}-" in ShardDataset(tmp_path / "w1")[0]["source"]  # in-process: every core
+    assert default_threads() == available_cores()
+
+
+def test_selfcheck_description_travels_in_the_spec_to_a_manual_merge(tmp_path):
+    from dataclasses import replace
+
+    spec = replace(H.SPEC, selfcheck={"joints3d_error_m": {"what": "mean over 4 joints, m"}, "note": 1})
+    run_conversion(H.make_units(2), H.process_unit, tmp_path, spec, progress=False)
+    first = json.loads((tmp_path / "manifest.json").read_text())
+    (tmp_path / "manifest.json").unlink()
+    sc = merge(tmp_path, progress=False)["selfcheck"]
+    assert sc == first["selfcheck"] and sc["note"] == 1 and sc["joints3d_error_m"]["what"] == "mean over 4 joints, m"
+    assert sc["joints3d_error_m"]["count"] > 0 and "what" not in sc["reproj_error_px"]
+    with pytest.raises(ValueError, match="merge computes"):
+        replace(H.SPEC, selfcheck={"reproj_error_px": {"max": 1.0}})
 
 
 def _wait_for(cond, timeout=60.0):

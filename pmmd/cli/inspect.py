@@ -23,8 +23,8 @@ def _bins_table(title: str, counts: dict[str, int], unit: str = "persons") -> Ta
     return t
 
 
-def _fmt(q: dict) -> str:
-    return "  ".join(f"{k} {v:.1f}" if v is not None else f"{k} -" for k, v in q.items())
+def _fmt(q: dict, spec: str = ".1f") -> str:
+    return "  ".join(f"{k} {v:{spec}}" if v is not None else f"{k} -" for k, v in q.items())
 
 
 def render(stats: dict, console: Console) -> None:
@@ -56,6 +56,7 @@ def render(stats: dict, console: Console) -> None:
     console.print(f"focal length fx (px): {_fmt(stats['focal_px'])}")
     console.print(f"horizontal field of view (deg): {_fmt(stats['fov_deg'])}")
     console.print(f"reprojection error (px): {_fmt(stats['reproj_error_px'])}")
+    console.print(f"3D joint error (m): {_fmt(stats['joints3d_error_m'], '.2e')}")
     sup = ", ".join(f"{k} {v:,}" for k, v in stats["supervision"].items())
     console.print(f"supervision over {stats['persons']:,} persons: {sup}")
 

@@ -5,7 +5,8 @@ camZ/camYaw with the ground-plane offset); each person's SMPL fit (scan-local fr
 with R = Rx(pitch) Ry(Yaw - 90 - camYaw) diag(1, -1, -1), t = Rx(pitch) Ry(-camYaw) (p_body - p_cam), pelvis-aware
 (pmmd.geometry.rigid_transform_smpl); the neutral SMPL model with the kid template (kids: 11 betas, adults: 10, an
 adult's 11th beta dropped as the official code does) poses it; the converted joints projected with the stored K are
-compared with the dataframe's ``gt_joints_2d`` (the self-check). See datasets/agora.md.
+compared with the dataframe's ``gt_joints_2d`` (the self-check, ``reproj_error``) and the converted 45 joints with its
+``gt_joints_3d`` (``joints3d_error``). See datasets/agora.md.
 """
 
 from __future__ import annotations
@@ -66,7 +67,6 @@ class Job:
     max_occlusion: float
     min_joints_in_image: int
     count_joints: int
-    threads: int = 0  # torch and ray-casting threads per worker process (0: all cores)
 
 
 # ---------------------------------------------------------------------------------------------- discovery
@@ -180,8 +180,6 @@ def make_units(job: Job, images_per_unit: int) -> list[str]:
 def process_unit(job: Job, unit: str) -> Iterator[dict[str, Any] | Reject]:
     """Records and rejects of the dataframe rows of ``unit``."""
     name, start, stop = unit.rsplit(":", 2)
-    if job.threads:
-        C.set_torch_threads(job.threads)
     df = _dataframe(dict(job.dataframes)[name])
     for i in range(int(start), int(stop)):
         yield from process_row(job, df.iloc[i])
@@ -241,7 +239,7 @@ def process_row(job: Job, row: pd.Series) -> Iterator[dict[str, Any] | Reject]:
     check = functools.partial(_reprojection_check, K=K, threshold=threshold)
     record, rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=job.split, source=source,
                                      min_joints_in_image=job.min_joints_in_image, count_joints=job.count_joints,
-                                     check=check, threads=job.threads or None)
+                                     check=check, check_joints3d=True)
     yield record
     yield from rejects
 
@@ -324,31 +322,6 @@ def _reprojection_check(posed: C.Posed, bodies: C.Bodies, *, K: np.ndarray, thre
     return out
 
 
-# ---------------------------------------------------------------------------------------------- self-check
-def joints3d_residuals(out_dir: str | Path, job: Job) -> np.ndarray:
-    """Per written person: max distance (m) between the joints of the stored camera-frame parameters and the
-    dataframe's gt_joints_3d, recomputed from the shards (so it also covers float32 storage)."""
-    from pmmd.shards.reader import open_shard
-
-    model = _body_model(job)
-    res = []
-    for shard in sorted(Path(out_dir).glob("shard-*.h5")):
-        with open_shard(shard) as f:
-            g = f["persons"]
-            arr = {k: g[k][()] for k in ("betas", "global_orient", "body_pose", "transl", "joints3d")}
-        if len(arr["betas"]):
-            j = C.pose_bodies(model, arr["betas"], arr["global_orient"], arr["body_pose"], arr["transl"])["joints"]
-            res.append(np.linalg.norm(j - arr["joints3d"], axis=-1).max(-1))
-    return np.concatenate(res) if res else np.zeros(0)
-
-
-def _stats(v: np.ndarray) -> dict[str, Any]:
-    v = v[np.isfinite(v)]
-    if not v.size:
-        return dict(count=0, mean=None, median=None, max=None)
-    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)), max=float(v.max()))
-
-
 # ------------------------------------------------------------------------------------------------------ CLI
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     d = DEFAULTS
@@ -405,8 +378,7 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
               image_dirs=dirs, image_res=args.image_res, max_long_side=args.max_long_side,
               reproj_threshold=args.reproj_threshold, require_valid=args.require_valid,
               min_occlusion=args.min_occlusion, max_occlusion=args.max_occlusion,
-              min_joints_in_image=args.min_joints_in_image, count_joints=args.count_joints,
-              threads=C.worker_threads(args.workers) if args.workers > 1 else 0)
+              min_joints_in_image=args.min_joints_in_image, count_joints=args.count_joints)
     import hashlib
 
     options = dict(
@@ -419,7 +391,6 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
         camera="by image file name: hdri, cam00-cam03, ag2, else dataframe camX/camY/camZ/camYaw + ground plane "
                "(0, -1.7, 0) m; sensor 36 x 20.25 mm; principal point W/2, H/2 (pixel-corner convention, no shift)",
         joints2d="gt_joints_2d (4K pixels) scaled by stored W/3840, H/2160; confidence 1",
-        reproj_error="max over the 45 joints of |project(K, converted joints) - joints2d|, stored pixels",
     )
     return job, list(extra), options
 
@@ -446,7 +417,7 @@ def run(args: argparse.Namespace) -> int:
           f"{t['persons_seen']} persons written; rejects {json.dumps(t['rejects_by_reason'])}")
     if r2["count"]:
         print(f"self-check: reprojection px mean {r2['mean']:.2e} median {r2['median']:.2e} max {r2['max']:.2e}; "
-              f"3D joints m max {r3['max']:.2e}")
+              f"3D joints m mean {r3['mean']:.2e} max {r3['max']:.2e}")
     if manifest["body_model"]["standin"]:
         print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
     print(f"manifest: {Path(args.out) / 'manifest.json'}")
@@ -455,21 +426,25 @@ def run(args: argparse.Namespace) -> int:
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    from pmmd.shards.manifest import read_manifest, write_json_atomic
-
     job, _, options = build_job(args)
     model = _body_model(job)
     spec = ShardSpec(dataset=DATASET, split=job.split, joints2d_format="agora_smpl45", joints3d_format="agora_smpl45",
                      num_joints2d=F.NUM_JOINTS, num_joints3d=F.NUM_JOINTS, jpeg_quality=args.jpeg_quality,
                      max_long_side=job.max_long_side, options=options,
-                     body_model=model.identity)
+                     body_model=model.identity, selfcheck=selfcheck_spec(job.reproj_threshold))
     units = make_units(job, args.images_per_unit)
-    selfcheck = dict(reproj_threshold_px_at_1280=job.reproj_threshold)
-    manifest = run_conversion(units, functools.partial(process_unit, job), args.out, spec, workers=args.workers,
-                              part=args.part, mp_context=args.mp_context, selfcheck=selfcheck,
-                              progress=not args.no_progress)
-    if manifest is None:
-        return None
-    manifest["selfcheck"]["joints3d_error_m"] = _stats(joints3d_residuals(args.out, job))
-    write_json_atomic(Path(args.out) / "manifest.json", manifest)
-    return read_manifest(args.out)
+    return run_conversion(units, functools.partial(process_unit, job), args.out, spec, workers=args.workers,
+                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress)
+
+
+def selfcheck_spec(reproj_threshold: float) -> dict[str, Any]:
+    """ShardSpec.selfcheck: what AGORA's self-check figures compare (merge adds their statistics)."""
+    return dict(
+        reproj_error_px=dict(
+            what="per person: max over the 45 joints of |project(K, joints of the converted parameters) - "
+                 "joints2d (gt_joints_2d scaled)|, stored pixels",
+            threshold_px_at_1280=reproj_threshold),
+        joints3d_error_m=dict(
+            what="per person: mean over the 45 joints (24 SMPL + 21 smplx landmarks) of |joints of the stored "
+                 "(float32) camera-frame parameters - joints3d (gt_joints_3d)|, metres"),
+    )

@@ -3,7 +3,9 @@
 A converter reads its dataset, brings every body of an image into the OpenCV camera frame (smplx parameter names,
 11 betas), and hands them to :func:`build_record` as :class:`Bodies`. ``build_record``
 
-1. poses the bodies with the body model (batched, no grad),
+1. poses the bodies with the body model (batched, no grad) from their parameters as stored (float32), and, where
+   the converter says ``joints3d`` are the model's first J3 joints (``check_joints3d``), fills the 3D self-check
+   ``joints3d_error`` (:func:`joints3d_error`),
 2. applies the standard person rejects, in this order: ``nan_params`` (non-finite parameters), ``behind_camera``
    (a vertex at z < 1 mm), ``too_far`` (a vertex beyond the depth map's range), the converter's own ``check``
    (e.g. a reprojection self-check), ``outside_image`` (no pixel of the image sees the body), ``few_joints_in_image``
@@ -35,7 +37,7 @@ import torch
 from pmmd.body import BodyModel, load_body_model
 from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH
-from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, empty_persons
+from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
 from pmmd.render import render_bodies
 from pmmd.shards import Reject
 from pmmd.shards.schema import DEPTH_MAX_M
@@ -98,19 +100,6 @@ def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_
     return rgb, (h, w)
 
 
-def worker_threads(workers: int) -> int:
-    """Threads per worker process so that ``workers`` processes share this machine's cores."""
-    from pmmd.render.raycast import default_threads
-
-    return max(1, default_threads() // max(1, workers))
-
-
-def set_torch_threads(n: int) -> None:
-    """Limit torch's intra-op threads once per process (a pool of workers must not oversubscribe the cores)."""
-    if torch.get_num_threads() != n:
-        torch.set_num_threads(n)
-
-
 # ------------------------------------------------------------------------------------------------ body model
 _MODELS: dict[tuple, BodyModel] = {}
 
@@ -148,7 +137,8 @@ class Bodies:
 
     ``reject[k]``: (reason, message) decided before posing (e.g. a missing parameter file); such a body is neither
     posed nor rendered and its parameters may hold anything. ``filtered[k]``: a dataset filter's (reason, message);
-    the body is still posed and rendered (instance 255). ``reproj_error`` may be filled by the converter's check.
+    the body is still posed and rendered (instance 255). ``reproj_error`` may be filled by the converter's check;
+    ``joints3d_error`` is filled by :func:`build_record` (``check_joints3d``).
     """
 
     person_id: np.ndarray  # (P,) int
@@ -169,6 +159,7 @@ class Bodies:
     reject: list = field(default_factory=list)
     filtered: list = field(default_factory=list)
     reproj_error: np.ndarray | None = None  # (P,) pixels, NaN if unchecked
+    joints3d_error: np.ndarray | None = None  # (P,) metres, NaN if unchecked
 
     def __post_init__(self) -> None:
         p = len(self.person_id)
@@ -176,6 +167,8 @@ class Bodies:
         self.filtered = list(self.filtered) or [None] * p
         if self.reproj_error is None:
             self.reproj_error = np.full(p, np.nan)
+        if self.joints3d_error is None:
+            self.joints3d_error = np.full(p, np.nan)
         if self.betas.shape[-1] != NUM_BETAS:
             raise ValueError(f"Bodies.betas must have {NUM_BETAS} entries, got {self.betas.shape}")
 
@@ -203,9 +196,29 @@ def joints_in_image(uv: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     return ok.sum(-1)
 
 
+def joints3d_error(joints: np.ndarray, joints3d: np.ndarray) -> np.ndarray:
+    """The 3D self-check per body: mean over joints of |joints - joints3d| (metres), for model joints (P, >= J3, 3)
+    against a dataset's (P, J3, 3), compared joint for joint over the first J3; joints where ``joints3d`` is not
+    finite are left out, NaN where none is."""
+    j3 = np.asarray(joints3d, np.float64)
+    d = np.linalg.norm(np.asarray(joints)[:, : j3.shape[1]] - j3, axis=-1)
+    ok = np.isfinite(d)
+    n = ok.sum(-1)
+    with np.errstate(invalid="ignore"):
+        return np.where(n > 0, np.where(ok, d, 0.0).sum(-1) / np.maximum(n, 1), np.nan)
+
+
+def _stored(x: np.ndarray, name: str) -> np.ndarray:
+    """A parameter array as the shard stores it (record dtype), so that what is posed is what is written."""
+    with np.errstate(over="ignore"):  # a value beyond float32's range becomes inf (then nan_params)
+        return np.asarray(x).astype(PERSON_FIELD[name].dtype)
+
+
 def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np.ndarray) -> dict[str, np.ndarray]:
-    """:func:`pose_bodies` of the bodies at ``idx``; with one model per body, batched per model."""
-    sel = lambda i: (bodies.betas[i], bodies.global_orient[i], bodies.body_pose[i], bodies.transl[i])  # noqa: E731
+    """:func:`pose_bodies` of the bodies at ``idx`` from their stored (float32) parameters; with one model per
+    body, batched per model."""
+    sel = lambda i: tuple(_stored(getattr(bodies, n)[i], n)  # noqa: E731
+                          for n in ("betas", "global_orient", "body_pose", "transl"))
     if not isinstance(model, (list, tuple)):
         return pose_bodies(model, *sel(idx))
     groups: dict[int, list[int]] = {}
@@ -236,10 +249,13 @@ def is_closed(faces: np.ndarray) -> bool:
 
 def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyModel | list[BodyModel]", *,
                  dataset: str, split: str, source: str, min_joints_in_image: int = 0, count_joints: int = 25,
-                 check: Check | None = None, threads: int | None = None) -> tuple[dict[str, Any], list[Reject]]:
+                 check: Check | None = None, check_joints3d: bool = False) -> tuple[dict[str, Any], list[Reject]]:
     """The record of one image (written persons only) and a Reject for every other person; see the module doc.
 
-    ``threads``: ray-casting threads (default: all cores of the process; a pool passes cores / workers).
+    ``check_joints3d``: ``bodies.joints3d`` are the body model's first J3 output joints (e.g. AGORA's 45, 3DPW's
+    24 SMPL joints), so ``joints3d_error`` = :func:`joints3d_error` of the joints posed from the stored parameters
+    against the stored ``joints3d`` is filled for every posed body (recomputable from the shard alone); otherwise it
+    stays NaN.
 
     ``model``: one body model for every body, or a list with one per body (e.g. 3DPW's gendered actors; the
     models must share the faces, as SMPL's genders do).
@@ -247,7 +263,8 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     h, w = image.shape[:2]
     p = len(bodies)
     reason: list[tuple[str, str] | None] = list(bodies.reject)
-    params = np.concatenate([bodies.betas, bodies.global_orient, bodies.body_pose, bodies.transl], 1)
+    params = np.concatenate([_stored(getattr(bodies, n), n) for n in ("betas", "global_orient", "body_pose", "transl")],
+                            1)
     for k in range(p):
         if reason[k] is None and not np.isfinite(params[k]).all():
             reason[k] = ("nan_params", "SMPL parameters hold NaN or inf")
@@ -262,6 +279,9 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
             reason[k] = ("too_far", f"body reaches z = {zmax:.2f} m, beyond the depth map's {DEPTH_MAX_M} m")
     keep = np.array([reason[k] is None for k in idx], dtype=bool)
     posed_ok = Posed(idx[keep], verts[keep], posed["joints"][keep], posed["pelvis"][keep])
+    if check_joints3d and len(posed_ok.index):
+        bodies.joints3d_error[posed_ok.index] = joints3d_error(
+            posed_ok.joints, _stored(bodies.joints3d[posed_ok.index], "joints3d"))
     if check is not None and len(posed_ok.index):
         for k, r in zip(posed_ok.index, check(posed_ok, bodies)):
             if r is not None and reason[k] is None:
@@ -270,8 +290,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     # Render every body that is in front of the camera, rejected by a check or not: it occludes the others.
     with Timer("render"):
         faces = (model[0] if isinstance(model, (list, tuple)) else model).faces
-        res = render_bodies(posed_ok.vertices, faces, K, (h, w), alone=True, threads=threads,
-                            cull_backfaces=is_closed(faces))
+        res = render_bodies(posed_ok.vertices, faces, K, (h, w), alone=True, cull_backfaces=is_closed(faces))
     uv = project(posed_ok.joints[:, :count_joints], K) if len(posed_ok.index) else np.zeros((0, count_joints, 2))
     n_in = joints_in_image(uv, (h, w))
     for q, k in enumerate(posed_ok.index):
@@ -294,7 +313,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     wk = posed_ok.index[written_q]
     out = empty_persons(bodies.joints2d.shape[1], bodies.joints3d.shape[1], len(wk))
     for name in ("global_orient", "body_pose", "betas", "transl", "is_kid", "gender", "person_id", "joints2d",
-                 "joints3d", "occlusion_source", "is_valid", "reproj_error"):
+                 "joints3d", "occlusion_source", "is_valid", "reproj_error", "joints3d_error"):
         out[name][:] = np.asarray(getattr(bodies, name))[wk]
     out["pelvis"][:] = posed_ok.pelvis[written_q]
     out["bbox_body"][:] = res.bbox_body[written_q]

@@ -150,52 +150,19 @@ class ProcessUnit:
             K = scale_K(K0, w / w0, h / h0)
             bodies = _bodies(seq, o, cam, valid, k, q, w / w0, h / h0)
             record, rejects = C.build_record(image, K, bodies, models, dataset=DATASET, split=o.split, source=src,
-                                             check=_reproj_check(K))
+                                             check=_reproj_check(K), check_joints3d=True)
             yield record
             yield from rejects
 
 
-def _stats(v: np.ndarray) -> dict[str, Any]:
-    v = v[np.isfinite(v)]
-    if not v.size:
-        return dict(count=0, mean=None, median=None, p90=None, max=None)
-    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)),
-                p90=float(np.percentile(v, 90)), max=float(v.max()))
-
-
-def shard_residuals(out_dir: str | os.PathLike, opts: Options) -> dict[str, np.ndarray]:
-    """Per written person, recomputed from the shards (so float32 storage is covered): ``joints3d_mm``, the mean
-    over the 24 joints of |SMPL joints of the stored parameters - joints3d (cam_poses . jointPositions)|, and
-    ``reproj_px`` (the stored reproj_error)."""
-    from pmmd.shards.reader import open_shard
-
-    r3, r2 = [], []
-    for shard in sorted(Path(out_dir).glob("shard-*.h5")):
-        with open_shard(shard) as f:
-            g = f["persons"]
-            arr = {k: g[k][()] for k in ("betas", "global_orient", "body_pose", "transl", "joints3d", "gender",
-                                         "reproj_error")}
-        for gi in np.unique(arr["gender"]):
-            m = arr["gender"] == gi
-            model = C.cached_body_model(opts.smpl_dir, GENDERS[gi])
-            j = C.pose_bodies(model, *(arr[k][m] for k in ("betas", "global_orient", "body_pose", "transl")))["joints"]
-            r3.append(1000 * np.linalg.norm(j[:, :24] - arr["joints3d"][m], axis=-1).mean(-1))
-        r2.append(arr["reproj_error"])
-    cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
-    return {"joints3d_mm": cat(r3), "reproj_px": cat(r2)}
-
-
-def selfcheck(out_dir: str | os.PathLike, opts: Options) -> dict[str, Any]:
-    """The manifest's 3DPW self-check figures (see datasets/3dpw.md, "Self-checks")."""
-    r = shard_residuals(out_dir, opts)
-    return {
-        "joint_positions_mm": dict(_stats(r["joints3d_mm"]), what="per person: mean over the 24 SMPL joints of "
-                                   "|joints of the stored camera-frame parameters - cam_poses . jointPositions|"),
-        "poses2d_px": dict(_stats(r["reproj_px"]), conf_min=F.COCO18_CONF_MIN,
-                           what="per person: median over OpenPose COCO-18 joints with confidence > conf_min of "
-                                "|projected model joint - poses2d|, stored pixels; OpenPose and SMPL joints differ "
-                                "by definition, so a few pixels are expected on real data"),
-    }
+SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck: what the figures compare (datasets/3dpw.md, "Self-checks")
+    "joints3d_error_m": dict(what="per person: mean over the 24 SMPL joints of |joints of the stored (float32) "
+                                  "camera-frame parameters - joints3d (cam_poses . jointPositions)|, metres"),
+    "reproj_error_px": dict(what="per person: median over OpenPose COCO-18 joints with confidence > conf_min of "
+                                 "|projected model joint - poses2d|, stored pixels; OpenPose and SMPL joints differ "
+                                 "by definition, so a few pixels are expected on real data",
+                            conf_min=F.COCO18_CONF_MIN),
+}
 
 
 def body_model_identity(opts: Options, genders: set[str]) -> dict[str, Any]:
@@ -213,6 +180,7 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list) -> ShardSpec
         dataset=DATASET, split=opts.split, joints2d_format="openpose_coco18", joints3d_format="smpl24_jointPositions",
         num_joints2d=18, num_joints3d=24, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
         body_model=body_model_identity(opts, genders),
+        selfcheck=SELFCHECK,
         options={
             "model": opts.model, "validity": opts.validity, "frames_per_unit": args.frames_per_unit,
             "sample": bool(args.sample), "sequences": sorted({u[0] for u in units}),
@@ -256,21 +224,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    from pmmd.shards.manifest import read_manifest, write_json_atomic
-
     if args.frames_per_unit < 1:
         raise ValueError(f"--frames-per-unit must be >= 1, got {args.frames_per_unit}")
     opts = Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
                    model=args.model, validity=args.validity, max_long_side=args.max_long_side)
     units = list_units(opts.root, opts.split, args.frames_per_unit)
     spec = make_spec(opts, args, units)
-    manifest = run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
-                              mp_context=args.mp_context, progress=not args.no_progress)
-    if manifest is None:
-        return None
-    manifest["selfcheck"].update(selfcheck(args.out, opts))
-    write_json_atomic(Path(args.out) / "manifest.json", manifest)
-    return read_manifest(args.out)
+    return run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
+                          mp_context=args.mp_context, progress=not args.no_progress)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -292,12 +253,13 @@ def run(args: argparse.Namespace) -> int:
     if manifest is None:
         return 0
     t, sc = manifest["totals"], manifest["selfcheck"]
-    r3, r2 = sc["joint_positions_mm"], sc["poses2d_px"]
+    r3, r2 = sc["joints3d_error_m"], sc["reproj_error_px"]
     print(f"3dpw/{args.split}: {t['images_written']} of {t['images_seen']} images, {t['persons_written']} of "
           f"{t['persons_seen']} person-frames written; rejects {json.dumps(t['rejects_by_reason'])}")
     if r3["count"]:
-        print(f"self-check: jointPositions residual mm mean {r3['mean']:.2e} max {r3['max']:.2e}; "
-              f"poses2d residual px median {r2['median']:.2f} p90 {r2['p90']:.2f}")
+        p2 = f"median {r2['median']:.2f} p90 {r2['p90']:.2f}" if r2["count"] else "none (no confident joints)"
+        print(f"self-check: jointPositions residual m mean {r3['mean']:.2e} max {r3['max']:.2e}; "
+              f"poses2d residual px {p2}")
     if manifest["body_model"]["standin"]:
         print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
     print(f"manifest: {Path(args.out) / 'manifest.json'}")

@@ -14,7 +14,6 @@ instance maps. The per-body "alone" figures reuse that scene (see docs/rendering
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +22,7 @@ import open3d.core as o3c
 from scipy import ndimage
 
 from ..geometry.projection import whole_body_box
+from ..threads import default_threads  # noqa: F401  (re-exported: the renderer's default thread count)
 from .rays import RayGridCache, check_intrinsics, rays_from_points
 
 _INVALID = o3d.t.geometry.RaycastingScene.INVALID_ID
@@ -40,14 +40,6 @@ class RenderResult:
     bbox_visible: np.ndarray  # (P, 4) float32 xyxy of visible pixels [cmin, rmin, cmax+1, rmax+1]; NaN if none
     truncation: np.ndarray  # (P,) float32 share of the silhouette outside the image; NaN if not computed/z <= 0
     bbox_body: np.ndarray  # (P, 4) float32 xyxy of the projected vertices, unclipped; NaN if any z <= 0
-
-
-def default_threads() -> int:
-    """CPU cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _as_bodies(vertices) -> list[np.ndarray]:
@@ -111,8 +103,8 @@ def _visible_boxes(instance: np.ndarray, p: int) -> np.ndarray:
 class RayRenderer:
     """Reusable renderer: keeps the ray grids per (K, H, W) and the thread setting.
 
-    ``threads``: open3d ray-casting threads (default: the cores this process may use; use 1 inside
-    DataLoader workers). ``cull_backfaces``: drop triangles facing away from the camera before building the
+    ``threads``: open3d ray-casting threads (default: :func:`pmmd.threads.default_threads`, i.e. the cores this
+    process may use, or its share of them inside a conversion pool; use 1 inside DataLoader workers). ``cull_backfaces``: drop triangles facing away from the camera before building the
     scene (about 2x faster to build); exact only for closed meshes without inverted regions, which SMPL
     bodies are. ``truncation_samples``: the outside-the-image grid has at most this many rays per side.
     """

@@ -96,7 +96,7 @@ def collect(paths, *, progress: bool = True) -> dict[str, Any]:
                 K = f[S.D_K][()]
                 off = f[S.D_PERSON_OFFSETS][()]
                 for k in ("pelvis", "has_transl", "bbox_body", "truncation", "occlusion", "reproj_error",
-                          "is_kid", "has_smpl", "has_joints2d", "has_joints3d"):
+                          "joints3d_error", "is_kid", "has_smpl", "has_joints2d", "has_joints3d"):
                     cols[k].append(f[f"{S.G_PERSONS}/{k}"][()])
             g = groups[(a["dataset"], a["split"])]
             c = a["counts"]
@@ -134,6 +134,7 @@ def collect(paths, *, progress: bool = True) -> dict[str, Any]:
                                                                "has_joints3d", "is_kid")},
         persons=n_persons,
         reproj_error_px=quantiles(arr["reproj_error"]),
+        joints3d_error_m=quantiles(arr["joints3d_error"]),
         arrays=arr,
     )
 

@@ -62,30 +62,47 @@ def read_manifest(folder: str | os.PathLike) -> dict[str, Any]:
     return json.loads((Path(folder) / S.MANIFEST).read_text(encoding="utf-8"))
 
 
-def _error_stats(values: np.ndarray) -> dict[str, Any]:
-    v = values[np.isfinite(values)]
+def error_stats(values: np.ndarray) -> dict[str, Any]:
+    """count / mean / median / p90 / max of the finite values (None where there are none)."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
     if v.size == 0:
-        return dict(count=0, mean=None, median=None, max=None)
-    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)), max=float(v.max()))
+        return dict(dict.fromkeys(S.SELFCHECK_STATS), count=0)
+    return dict(count=int(v.size), mean=float(v.mean()), median=float(np.median(v)), p90=float(np.percentile(v, 90)),
+                max=float(v.max()))
 
 
-def merge(out_dir: str | os.PathLike, *, selfcheck: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:
+def selfcheck_summary(spec: dict[str, Any], figures: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The manifest's ``selfcheck``: statistics of every per-person self-check field (``figures``: manifest key ->
+    values over the written persons) with the spec's description of that figure, plus the spec's other entries."""
+    desc = spec.get("selfcheck", {})
+    out = {k: v for k, v in desc.items() if k not in S.SELFCHECK_FIELDS}
+    for key, values in figures.items():
+        out[key] = dict(error_stats(values), **desc.get(key, {}))
+    return out
+
+
+def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any]:
     """Check every unit 0..n-1 has its shard, then write ``manifest.json`` and ``rejects.jsonl``; return the manifest.
 
-    Raises ``ValueError`` naming the missing units, or shards from different conversions mixed in one folder.
+    Everything in the manifest comes from the shards (the self-check descriptions from their spec), so a manual
+    ``python -m pmmd.shards merge OUT`` after ``--part`` runs writes the same manifest as the run that completes the
+    set. Raises ``ValueError`` naming the missing units, or shards from different conversions mixed in one folder.
     """
     out = Path(out_dir)
     files = sorted(out.glob(S.SHARD_GLOB))
     if not files:
         raise FileNotFoundError(f"no {S.SHARD_GLOB} in {out}")
-    shards, ledger, reproj, seen_sources = [], [], [], Counter()
+    shards, ledger, seen_sources = [], [], Counter()
+    figures: dict[str, list[np.ndarray]] = {k: [] for k in S.SELFCHECK_FIELDS}
     totals: dict[str, Any] = {k: 0 for k in COUNT_KEYS}
     ref: dict[str, Any] | None = None
     for p in tqdm(files, desc="merge: reading shards", unit="shard", disable=not progress):
         with open_shard(p) as f:
             a = shard_attrs(f)
             rejects = json.loads(f[S.D_REJECTS].asstr()[()])
-            reproj.append(f[f"{S.G_PERSONS}/reproj_error"][()])
+            for key, name in S.SELFCHECK_FIELDS.items():
+                figures[key].append(f[f"{S.G_PERSONS}/{name}"][()])
             seen_sources.update(f[S.D_SOURCE].asstr()[()])
         seen_sources.update(r["source"] for r in rejects if r["person_id"] is None)
         key = dict(spec=a["spec"], num_units=a["unit"]["num_units"], units_sha256=a["unit"]["units_sha256"])
@@ -145,7 +162,7 @@ def merge(out_dir: str | os.PathLike, *, selfcheck: dict[str, Any] | None = None
         units=dict(count=n, sha256=ref["units_sha256"]),
         shards=shards,
         totals=totals,
-        selfcheck=dict(reproj_error_px=_error_stats(np.concatenate(reproj)), **(selfcheck or {})),
+        selfcheck=selfcheck_summary(spec, {k: np.concatenate(v) for k, v in figures.items()}),
         ledger=S.LEDGER,
     )
     tmp = out / f".{S.LEDGER}.{os.getpid()}.tmp"

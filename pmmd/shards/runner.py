@@ -3,6 +3,9 @@
 A unit (one source annotation file, or N images) becomes ``shard-{index:05d}.h5``, where ``index`` is the unit's
 position in the full ordered list. A unit is finished iff its shard exists (shards are published atomically and
 also hold the unit's rejects and counts), so a resumed run skips finished units and redoes the rest.
+
+Threads: an in-process run (``workers=1``) uses every core; a pool of N workers gives each worker
+``max(1, cores // N)`` threads for torch, OpenCV and ray casting (:func:`pmmd.threads.set_process_threads`).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from pmmd.shards.ledger import Reject
 from pmmd.shards.manifest import merge
 from pmmd.shards.reader import open_shard, shard_attrs
 from pmmd.shards.writer import ShardWriter
+from pmmd.threads import set_process_threads, threads_per_worker
 
 ProcessUnit = Callable[[Any], Iterable["dict[str, Any] | Reject"]]
 
@@ -101,16 +105,15 @@ def run_conversion(
     workers: int = 1,
     part: tuple[int, int] | str | None = None,
     mp_context: str = "spawn",
-    selfcheck: dict[str, Any] | None = None,
     progress: bool = True,
 ) -> dict[str, Any] | None:
     """Convert ``units`` (an ordered list of picklable work units) into shards under ``out_dir``.
 
     ``process_unit(unit)`` (a picklable top-level callable) yields records and ``Reject``s. Finished units are
     skipped. ``part=(i, N)`` converts only units with ``index % N == i``. ``workers > 1`` uses a process pool with
-    the ``mp_context`` start method. When every unit's shard exists, ``merge`` writes the manifest and ledger and the
-    manifest is returned; otherwise returns None. An exception in a unit stops the run (finished shards are kept)
-    and is re-raised as ``RuntimeError`` naming the unit.
+    the ``mp_context`` start method, each worker limited to ``max(1, cores // workers)`` threads. When every unit's
+    shard exists, ``merge`` writes the manifest and ledger and the manifest is returned; otherwise returns None. An
+    exception in a unit stops the run (finished shards are kept) and is re-raised as ``RuntimeError`` naming the unit.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -143,12 +146,14 @@ def run_conversion(
         print(f"{spec.dataset}/{spec.split}: {have} of {n} units converted; once every part has finished run "
               f"`python -m pmmd.shards merge {out}`")
         return None
-    return merge(out, selfcheck=selfcheck, progress=progress)
+    return merge(out, progress=progress)
 
 
 def _run_pool(todo: list[int], args, workers: int, mp_context: str, units: Sequence[Any], bar: tqdm) -> None:
     ctx = mp.get_context(mp_context)
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+    n = min(workers, len(todo))
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=set_process_threads,
+                             initargs=(threads_per_worker(n),)) as pool:
         pending = {pool.submit(convert_unit, *args(i)): i for i in todo}
         try:
             while pending:

@@ -1,4 +1,4 @@
-"""Shard layout (schema version 1): names, dtypes, codecs and the shard-level spec.
+"""Shard layout (schema version 2): names, dtypes, codecs and the shard-level spec.
 
 See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: person field joints3d_error, ShardSpec.selfcheck
 SHARD_GLOB = "shard-*.h5"
 MANIFEST = "manifest.json"
 LEDGER = "rejects.jsonl"
@@ -37,6 +37,10 @@ MAP_CODECS = ("zstd", "lz4", "none")
 
 # Person arrays store bools as HDF5 enums (h5py's default), everything else with record.py's dtype.
 PERSON_DTYPES = {f.name: np.dtype(f.dtype) for f in PERSON_FIELDS}
+
+# Converter self-check figures: manifest ``selfcheck`` key -> per-person field summarised there by merge.
+SELFCHECK_FIELDS = {"reproj_error_px": "reproj_error", "joints3d_error_m": "joints3d_error"}
+SELFCHECK_STATS = ("count", "mean", "median", "p90", "max")
 
 
 def map_filter(codec: str) -> dict[str, Any]:
@@ -89,7 +93,9 @@ class ShardSpec:
 
     ``body_model`` identifies the body model the parameters were fitted / checked with: a dict with at least
     ``name``, ``sha256`` (of the model file) and ``standin`` (True for a stand-in, not the licensed model).
-    ``options`` is free-form JSON recorded in every shard and the manifest.
+    ``options`` is free-form JSON recorded in every shard and the manifest. ``selfcheck`` describes the converter's
+    self-check figures (what is compared, thresholds); merge copies it into the manifest's ``selfcheck``, where
+    an entry named like a figure of :data:`SELFCHECK_FIELDS` (a dict) is added to that figure's statistics.
     """
 
     dataset: str
@@ -104,6 +110,7 @@ class ShardSpec:
     instance_codec: str = "zstd"
     options: dict = field(default_factory=dict)
     body_model: dict | None = None
+    selfcheck: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (1 <= int(self.jpeg_quality) <= 100):
@@ -120,6 +127,12 @@ class ShardSpec:
             if not isinstance(self.body_model["standin"], bool):
                 raise ValueError("body_model['standin'] must be a bool")
         canonical_json(self.options)  # must be JSON-serialisable
+        canonical_json(self.selfcheck)
+        for key in SELFCHECK_FIELDS:
+            desc = self.selfcheck.get(key, {})
+            if not isinstance(desc, dict) or set(desc) & set(SELFCHECK_STATS):
+                raise ValueError(f"selfcheck[{key!r}] must be a dict describing the figure, without the keys "
+                                 f"{SELFCHECK_STATS} (merge computes those)")
 
     def to_json(self) -> str:
         return canonical_json(asdict(self))

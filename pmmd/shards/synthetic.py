@@ -69,6 +69,8 @@ def synthetic_record(
         p[name] = rng.random(num_persons) < 0.8
     p["reproj_error"] = rng.uniform(0, 2, num_persons).astype(np.float32)
     p["reproj_error"][::3] = np.nan
+    p["joints3d_error"] = rng.uniform(0, 0.05, num_persons).astype(np.float32)
+    p["joints3d_error"][1::3] = np.nan
     return dict(
         image=np.clip(img, 0, 255).astype(np.uint8),
         K=K,
