@@ -101,8 +101,8 @@ def main() -> None:
         built.cast_rays(rays[:1], nthreads=nt)
         cast = median_ms(lambda: built.cast_rays(rays, nthreads=nt), args.reps)
         floor = median_ms(lambda: build(nt).cast_rays(rays, nthreads=nt), args.reps)
-        rows.append((f"bound: bare cast_rays on a built scene", nt, cast, cast, floor))
-        rows.append((f"bound: bare scene build + cast_rays", nt, floor, cast, floor))
+        rows.append(("bound: bare cast_rays on a built scene", nt, cast, cast, floor))
+        rows.append(("bound: bare scene build + cast_rays", nt, floor, cast, floor))
         for alone in (False, True):
             for cull in (False, True):
                 ms = median_ms(lambda: render_bodies(verts, faces, K, (H, W), alone=alone, threads=nt,

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pmmd.augment import (BodyModels, Pipeline, apply_flip, apply_rotation, begin, body_models_for, finish,
+from pmmd.augment import (Pipeline, apply_flip, apply_rotation, begin, body_models_for, finish,
                           keypoint_permutation, sample_rng)
 from pmmd.augment.tables import COCO18_PERM, SMPL24_PERM, SMPL45_PERM
 from pmmd.geometry import project, whole_body_box

@@ -1,4 +1,3 @@
-import io
 import os
 import pickle
 import shutil
@@ -10,7 +9,7 @@ import pytest
 import scipy.sparse
 import torch
 
-from pmmd.body import (BodyModelError, UnsafePickleError, convert_to_npz, find_model_file, load_body_model,
+from pmmd.body import (BodyModelError, UnsafePickleError, find_model_file, load_body_model,
                        load_model_pickle, read_model_file, standin_dir)
 from pmmd.body import standin as S
 from pmmd.body.files import candidate_names

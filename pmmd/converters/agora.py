@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import re
 import sys
@@ -410,17 +409,10 @@ def run(args: argparse.Namespace) -> int:
     manifest = convert(args)
     if manifest is None:
         return 0
-    t = manifest["totals"]
-    sc = manifest["selfcheck"]
-    r2, r3 = sc["reproj_error_px"], sc["joints3d_error_m"]
-    print(f"agora/{args.split}: {t['images_written']} of {t['images_seen']} images, {t['persons_written']} of "
-          f"{t['persons_seen']} persons written; rejects {json.dumps(t['rejects_by_reason'])}")
-    if r2["count"]:
-        print(f"self-check: reprojection px mean {r2['mean']:.2e} median {r2['median']:.2e} max {r2['max']:.2e}; "
-              f"3D joints m mean {r3['mean']:.2e} max {r3['max']:.2e}")
-    if manifest["body_model"]["standin"]:
-        print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
-    print(f"manifest: {Path(args.out) / 'manifest.json'}")
+    r2, r3 = manifest["selfcheck"]["reproj_error_px"], manifest["selfcheck"]["joints3d_error_m"]
+    line = (f"reprojection px mean {r2['mean']:.2e} median {r2['median']:.2e} max {r2['max']:.2e}; "
+            f"3D joints m mean {r3['mean']:.2e} max {r3['max']:.2e}") if r2["count"] else None
+    C.print_summary(manifest, args.out, f"agora/{args.split}", line)
     return 0
 
 

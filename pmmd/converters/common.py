@@ -328,3 +328,19 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
                if r is not None]
     return record, rejects
+
+
+def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: str, selfcheck_line: str | None,
+                  what: str = "persons") -> None:
+    """The closing lines of a converter CLI: totals, rejects, the self-check, a stand-in warning, the manifest."""
+    import json
+
+    t = manifest["totals"]
+    print(f"{label}: {t['images_written']} of {t['images_seen']} images, {t['persons_written']} of "
+          f"{t['persons_seen']} {what} written; rejects {json.dumps(t['rejects_by_reason'])}")
+    if selfcheck_line:
+        print(f"self-check: {selfcheck_line}")
+    if manifest["body_model"]["standin"]:
+        print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
+    print(f"manifest: {Path(out_dir) / 'manifest.json'}")
+

@@ -11,7 +11,6 @@ official evaluation's (``campose_valid`` and ``poses2d`` not all zero), kept per
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from dataclasses import dataclass
@@ -252,15 +251,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if manifest is None:
         return 0
-    t, sc = manifest["totals"], manifest["selfcheck"]
-    r3, r2 = sc["joints3d_error_m"], sc["reproj_error_px"]
-    print(f"3dpw/{args.split}: {t['images_written']} of {t['images_seen']} images, {t['persons_written']} of "
-          f"{t['persons_seen']} person-frames written; rejects {json.dumps(t['rejects_by_reason'])}")
+    r3, r2 = manifest["selfcheck"]["joints3d_error_m"], manifest["selfcheck"]["reproj_error_px"]
+    line = None
     if r3["count"]:
         p2 = f"median {r2['median']:.2f} p90 {r2['p90']:.2f}" if r2["count"] else "none (no confident joints)"
-        print(f"self-check: jointPositions residual m mean {r3['mean']:.2e} max {r3['max']:.2e}; "
-              f"poses2d residual px {p2}")
-    if manifest["body_model"]["standin"]:
-        print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
-    print(f"manifest: {Path(args.out) / 'manifest.json'}")
+        line = f"jointPositions residual m mean {r3['mean']:.2e} max {r3['max']:.2e}; poses2d residual px {p2}"
+    C.print_summary(manifest, args.out, f"3dpw/{args.split}", line, what="person-frames")
     return 0
