@@ -39,14 +39,14 @@ class BodyModels:
             self._models, self._pid = {}, os.getpid()
         m = self._models.get(gender)
         if m is None:
-            from pmmd.body import load_body_model, standin_body_model
+            from pmmd.body import BodyModelError, load_body_model, standin_body_model
 
             if self.standin:
                 m = standin_body_model(gender, kid=True)
             else:
                 try:
                     m = load_body_model(self.smpl_dir, gender, kid_template=True)
-                except Exception:  # no kid template beside the files: adults only
+                except BodyModelError:  # no kid template beside the files: adults only
                     m = load_body_model(self.smpl_dir, gender)
             self._models[gender] = m.eval()
         return m

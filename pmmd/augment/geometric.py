@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.geometry import CANONICAL_FOCAL, flip_K, rigid_transform_smpl
+from pmmd.geometry import CANONICAL_FOCAL, flip_K, project, rigid_transform_smpl
 from pmmd.geometry.rotation import rot_z
 
 from .core import image_affine, size_of
@@ -135,8 +135,7 @@ class Padding3D:
         if self.keep == "box":
             b = rec["bbox_body"][kept].astype(np.float64)
             return b[:, :2], b[:, 2:]
-        pel = rec["pelvis"][kept].astype(np.float64)
-        uv = (pel @ rec["K"].T)[:, :2] / pel[:, 2:3]
+        uv = project(rec["pelvis"][kept], rec["K"])
         return uv, uv
 
     def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:

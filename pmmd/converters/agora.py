@@ -130,6 +130,7 @@ def check_columns(df: pd.DataFrame, path: Path) -> list[str]:
 
 # ------------------------------------------------------------------------------------------ worker caches
 _DF_CACHE: dict[str, pd.DataFrame] = {}
+_DF_ROWS: dict[str, int] = {}  # rows of every dataframe read in this process (make_units needs no second read)
 _IMAGE_INDEX: dict[tuple, dict[str, Path]] = {}
 
 
@@ -145,6 +146,7 @@ def _dataframe(path: str) -> pd.DataFrame:
             df.attrs["pmmd_extra_columns"] = extra
         _DF_CACHE.clear()  # one dataframe per process: units are ordered by dataframe
         _DF_CACHE[path] = df
+        _DF_ROWS[path] = len(df)
     return df
 
 
@@ -171,7 +173,7 @@ def make_units(job: Job, images_per_unit: int) -> list[str]:
     """'<dataframe>:<first row>:<end row>' for consecutive blocks of rows of every dataframe, in order."""
     units = []
     for name, path in job.dataframes:
-        n = len(_dataframe(path))
+        n = _DF_ROWS[path] if path in _DF_ROWS else len(_dataframe(path))
         units += [f"{name}:{s}:{min(n, s + images_per_unit)}" for s in range(0, n, images_per_unit)]
     return units
 

@@ -143,18 +143,17 @@ def load_sequence(path: str | os.PathLike) -> Sequence:
         per["poses2d"].append(_array(data, "poses2d", path, i, (n, 3, 18)).transpose(0, 2, 1))
         per["jointPositions"].append(_array(data, "jointPositions", path, i, (n, 72)).reshape(n, 24, 3))
         per["campose_valid"].append(_array(data, "campose_valid", path, i, (n,)))
-    empty = {"poses": (72,), "trans": (3,), "poses2d": (18, 3), "jointPositions": (24, 3)}
 
-    def stack(k: str) -> np.ndarray:
-        return np.stack(per[k]).astype(np.float64) if a else np.zeros((0, n) + empty[k])
+    def stack(k: str) -> np.ndarray:  # a >= 1 (checked above)
+        return np.stack(per[k]).astype(np.float64)
 
     return Sequence(
         path=path, name=_as_str(data["sequence"]), genders=[GENDER_CODES[g] for g in genders],
-        betas=np.stack([b[:10] for b in per["betas"]]) if a else np.zeros((0, 10)),
+        betas=np.stack([b[:10] for b in per["betas"]]),
         betas_len=[int(b.size) for b in per["betas"]],
         poses=stack("poses"), trans=stack("trans"), poses2d=stack("poses2d"), joint_positions=stack("jointPositions"),
         cam_poses=cam,
-        campose_valid=(np.stack(per["campose_valid"]) != 0) if a else np.zeros((0, n), bool),
+        campose_valid=np.stack(per["campose_valid"]) != 0,
         K=_array(data, "cam_intrinsics", path, None, (3, 3)).astype(np.float64),
     )
 
