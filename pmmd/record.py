@@ -81,12 +81,27 @@ PERSON_FIELD_NAMES = tuple(f.name for f in PERSON_FIELDS)
 PERSON_FIELD = {f.name: f for f in PERSON_FIELDS}
 
 
+def _shape(f: Field, sizes: dict[str, int]) -> tuple[int, ...]:
+    """``f.shape`` with its symbolic sizes ("J", "J3", "H", "W") replaced from ``sizes``."""
+    return tuple(sizes.get(s, s) for s in f.shape)
+
+
+def person_shape(name: str, num_joints2d: int, num_joints3d: int) -> tuple[int, ...]:
+    """Per-person shape of person field ``name`` for the given joint counts."""
+    return _shape(PERSON_FIELD[name], {"J": num_joints2d, "J3": num_joints3d})
+
+
+def max_instance_id(instance: np.ndarray) -> int:
+    """Largest person id (k + 1) in an instance map, ignoring background and INSTANCE_UNLABELLED; 0 if none."""
+    ids = np.asarray(instance)
+    return int(np.max(np.where(ids == INSTANCE_UNLABELLED, 0, ids), initial=0))
+
+
 def empty_persons(num_joints2d: int, num_joints3d: int, n: int = 0) -> dict[str, np.ndarray]:
     """Person arrays for ``n`` persons filled with neutral defaults (NaN for floats where unknown)."""
-    sizes = {"J": num_joints2d, "J3": num_joints3d}
     out: dict[str, np.ndarray] = {}
     for f in PERSON_FIELDS:
-        shape = (n,) + tuple(sizes.get(s, s) for s in f.shape)
+        shape = (n,) + person_shape(f.name, num_joints2d, num_joints3d)
         if f.dtype.startswith("float"):
             fill = 0.0 if f.name in ("global_orient", "body_pose", "betas", "transl", "pelvis") else np.nan
             out[f.name] = np.full(shape, fill, dtype=f.dtype)
@@ -116,7 +131,7 @@ def validate_record(record: dict[str, Any]) -> None:
                 raise ValueError(f"{f.name!r} must be str, got {type(v).__name__}")
             continue
         v = np.asarray(v)
-        want = tuple(sizes.get(s, s) for s in f.shape)
+        want = _shape(f, sizes)
         if v.shape != want or v.dtype != np.dtype(f.dtype):
             raise ValueError(f"{f.name!r}: expected {want} {f.dtype}, got {v.shape} {v.dtype}")
     for f in PERSON_FIELDS:
@@ -126,6 +141,5 @@ def validate_record(record: dict[str, Any]) -> None:
         fixed = tuple(s for s in f.shape if isinstance(s, int))
         if len(v.shape) != 1 + len(f.shape) or (fixed and v.shape[1 + len(f.shape) - len(fixed):] != fixed):
             raise ValueError(f"{f.name!r}: expected per-person shape {f.shape}, got {v.shape[1:]}")
-    ids = np.asarray(record["instance"])
-    if ids.size and int(np.max(np.where(ids == INSTANCE_UNLABELLED, 0, ids))) > p:
+    if max_instance_id(record["instance"]) > p:
         raise ValueError("instance map holds an id larger than the number of persons")

@@ -29,19 +29,21 @@ def test_world_to_camera_smpl_moves_every_vertex_rigidly(standin_model, seed):
     go, bp, tr = rng.normal(size=(n, 3)), 0.4 * rng.normal(size=(n, 69)), rng.normal(size=(n, 3)) * 3
     R, t = _random_rotation(rng), rng.normal(size=3) * 5
     t64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
-    bm = standin_model.double()
-    world = bm(betas=t64(betas), global_orient=t64(go), body_pose=t64(bp), transl=t64(tr))
-    j0 = bm.rest_pelvis(t64(betas)).numpy()
-    go_c, tr_c, pelvis_c = rigid_transform_smpl(go, tr, j0, R, t)
-    cam = bm(betas=t64(betas), global_orient=t64(go_c), body_pose=t64(bp), transl=t64(tr_c))
+    bm = standin_model.double()  # in place: the session's model goes back to float32 whatever happens here
+    try:
+        world = bm(betas=t64(betas), global_orient=t64(go), body_pose=t64(bp), transl=t64(tr))
+        j0 = bm.rest_pelvis(t64(betas)).numpy()
+        go_c, tr_c, pelvis_c = rigid_transform_smpl(go, tr, j0, R, t)
+        cam = bm(betas=t64(betas), global_orient=t64(go_c), body_pose=t64(bp), transl=t64(tr_c))
+        # the classic bug, transl_c = R transl + t, is visibly wrong
+        naive = bm(betas=t64(betas), global_orient=t64(go_c), body_pose=t64(bp), transl=t64(tr @ R.T + t))
+    finally:
+        standin_model.float()
     expected = world["vertices"].numpy() @ R.T + t
     assert np.abs(cam["vertices"].numpy() - expected).max() < 1e-5
     np.testing.assert_allclose(pelvis_c, world["pelvis"].numpy() @ R.T + t, atol=1e-9)
     np.testing.assert_allclose(cam["pelvis"].numpy(), pelvis_c, atol=1e-9)
-    # the classic bug, transl_c = R transl + t, is visibly wrong
-    naive = bm(betas=t64(betas), global_orient=t64(go_c), body_pose=t64(bp), transl=t64(tr @ R.T + t))
     assert np.abs(naive["vertices"].numpy() - expected).max() > 1e-2
-    standin_model.float()
 
 
 def _blob(h, w, u, v, sigma=6.0):

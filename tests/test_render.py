@@ -327,7 +327,7 @@ def test_alone_false_and_reuse():
     grid = r._rays.get(K, H, W)
     r.render([m.vertices], m.faces, K, (H, W))
     assert r._rays.get(K, H, W) is grid  # ray grid cached per (K, H, W)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="at most 255 bodies"):
         render_bodies([m.vertices] * 256, m.faces, K, (H, W))
 
 

@@ -159,7 +159,7 @@ def test_writer_checks_long_side_cap_and_passthrough_jpeg(tmp_path):
         write(tmp_path / "shard-00000.h5", [r], spec=spec)
     r = records(1)[0]
     r["image_jpeg"] = cv2.imencode(".jpg", np.zeros((10, 10, 3), np.uint8))[1].tobytes()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="image_jpeg does not decode to the record's image"):
         write(tmp_path / "shard-00001.h5", [r])
 
 

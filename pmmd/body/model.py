@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
 from pathlib import Path
@@ -37,8 +38,6 @@ class BodyModel(torch.nn.Module):
             kw = {"age": "kid", "kid_template_path": str(kid_template_path)}
         with warnings.catch_warnings(), open(os.devnull, "w") as devnull:
             warnings.simplefilter("ignore")
-            import contextlib
-
             with contextlib.redirect_stdout(devnull):  # smplx prints a warning on every SMPL load
                 self.smpl = smplx.SMPL(model_path="", data_struct=smplx.utils.Struct(**struct), gender=gender,
                                        num_betas=10, **kw)

@@ -23,7 +23,7 @@ def whole_body_box(vertices: np.ndarray, K: np.ndarray) -> np.ndarray:
     if v.ndim == 2:
         v = v[None]
     out = np.full((v.shape[0], 4), np.nan)
-    ok = (v[..., 2] >= MIN_DEPTH).all(-1)
+    ok = in_front(v)
     if ok.any():
         uv = project(v[ok], K)
         out[ok] = np.concatenate([uv.min(1), uv.max(1)], -1)

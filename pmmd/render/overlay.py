@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from .raycast import _faces_per_body
 from .rays import check_intrinsics
 
 EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2"
@@ -29,7 +30,7 @@ _a, _b = np.radians(25.0), np.radians(-20.0)
 _LIGHT_TILT = np.array([[1, 0, 0, 0], [0, np.cos(_a), -np.sin(_a), 0], [0, np.sin(_a), np.cos(_a), 0], [0, 0, 0, 1]]) @ \
     np.array([[np.cos(_b), 0, np.sin(_b), 0], [0, 1, 0, 0], [-np.sin(_b), 0, np.cos(_b), 0], [0, 0, 0, 1]])
 
-_state: dict = {"renderer": None, "pid": None, "inherited": False}
+_state: dict = {"renderer": None, "inherited": False}
 
 
 def _after_fork_in_child() -> None:
@@ -63,7 +64,7 @@ def _renderer(w: int, h: int):
             r = pyrender.OffscreenRenderer(w, h)
         except Exception as e:
             raise RuntimeError(f"cannot create an EGL OpenGL context ({type(e).__name__}: {e}); {_EGL_HINT}") from e
-        _state.update(renderer=r, pid=os.getpid())
+        _state["renderer"] = r
     else:
         r.viewport_width, r.viewport_height = w, h
     return pyrender, r
@@ -103,12 +104,10 @@ def render_layers(vertices, faces, K: np.ndarray, image_size: tuple[int, int],
     cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=znear, zfar=zfar)
     scene.add(cam, pose=cv_to_gl)
     scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=cv_to_gl @ _LIGHT_TILT)
-    shared = isinstance(faces, np.ndarray) and faces.ndim == 2
-    per_faces = [faces] * len(bodies) if shared else list(faces)
-    for v, f, c in zip(bodies, per_faces, _colors(colors, len(bodies))):
+    for v, f, c in zip(bodies, _faces_per_body(faces, bodies), _colors(colors, len(bodies))):
         mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=(*c, 1.0), metallicFactor=0.0,
                                                  roughnessFactor=0.7, alphaMode="OPAQUE")
-        tm = trimesh.Trimesh(v, np.asarray(f), process=False)
+        tm = trimesh.Trimesh(v, f, process=False)
         scene.add(pyrender.Mesh.from_trimesh(tm, material=mat, smooth=True))
     color, depth = r.render(scene)
     return np.ascontiguousarray(color[..., :3]), depth.astype(np.float32)

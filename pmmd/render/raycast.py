@@ -22,7 +22,7 @@ import open3d.core as o3c
 from scipy import ndimage
 
 from ..geometry.projection import whole_body_box
-from ..threads import default_threads  # noqa: F401  (re-exported: the renderer's default thread count)
+from ..threads import default_threads
 from .rays import RayGridCache, check_intrinsics, rays_from_points
 
 _INVALID = o3d.t.geometry.RaycastingScene.INVALID_ID
@@ -38,8 +38,8 @@ class RenderResult:
     alone_pixels: np.ndarray  # (P,) int64, pixels of body k rendered alone inside the image; -1 if not computed
     occlusion: np.ndarray  # (P,) float32, 1 - visible / alone; NaN where alone == 0 or not computed
     bbox_visible: np.ndarray  # (P, 4) float32 xyxy of visible pixels [cmin, rmin, cmax+1, rmax+1]; NaN if none
-    truncation: np.ndarray  # (P,) float32 share of the silhouette outside the image; NaN if not computed/z <= 0
-    bbox_body: np.ndarray  # (P, 4) float32 xyxy of the projected vertices, unclipped; NaN if any z <= 0
+    truncation: np.ndarray  # (P,) float32 share of the silhouette outside the image; NaN if not computed / no bbox_body
+    bbox_body: np.ndarray  # (P, 4) float32 xyxy of the projected vertices, unclipped; NaN if any z < MIN_DEPTH
 
 
 def _as_bodies(vertices) -> list[np.ndarray]:
@@ -149,11 +149,11 @@ class RayRenderer:
         for gid, label in lut_list.items():
             lut[gid] = label
 
-        grid = self._rays.get(K, h, w)
         if not lut_list:  # every body empty
             if alone:
                 res.alone_pixels[:] = 0
             return res
+        grid = self._rays.get(K, h, w)
         hit = scene.cast_rays(o3c.Tensor.from_numpy(grid), nthreads=self.threads)
         gid = hit["geometry_ids"].numpy().reshape(h, w)
         miss = gid == _INVALID

@@ -11,7 +11,7 @@ from typing import Any, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELDS
+from pmmd.record import PERSON_FIELDS, max_instance_id, person_shape
 from pmmd.shards import schema as S
 from pmmd.shards.ledger import read_ledger
 from pmmd.shards.manifest import sha256_file
@@ -152,7 +152,7 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
     want = {S.D_K: ((n, 3, 3), "float64"), S.D_SIZE: ((n, 2), "int32"), S.D_PERSON_OFFSETS: ((n + 1,), "int64"),
             S.D_JPEG_OFFSETS: ((n + 1,), "int64"), S.D_MAP_OFFSETS: ((n,), "int64"), S.D_SOURCE: ((n,), None)}
     for fld in PERSON_FIELDS:
-        want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + S.person_shape(fld.name, j2, j3), fld.dtype)
+        want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + person_shape(fld.name, j2, j3), fld.dtype)
     for path, (shape, dtype) in want.items():
         if path not in f:
             errs.append(f"dataset {path} missing")
@@ -196,7 +196,7 @@ def _check_blobs(f, bar) -> list[str]:
                 raise ValueError("maps are shorter than the image")
             if d.size and int(d.max()) > round(S.DEPTH_MAX_M * 1000):
                 raise ValueError("depth holds out-of-range values")
-            if m.size and int(np.where(m == INSTANCE_UNLABELLED, 0, m).max()) > int(po[j + 1] - po[j]):
+            if max_instance_id(m) > int(po[j + 1] - po[j]):
                 raise ValueError("instance map holds an id larger than the number of persons")
         except Exception as e:  # any decode failure is a finding, not a crash
             errs.append(f"image {j}: {e}")

@@ -135,7 +135,7 @@ def run_conversion(
                 try:
                     convert_unit(*args(i))
                 except Exception as e:
-                    raise RuntimeError(f"unit {i} ({unit_label(units[i])}) failed: {e!r}") from e
+                    raise _unit_failed(i, units[i], e) from e
                 bar.update()
         else:
             _run_pool(todo, args, workers, mp_context, units, bar)
@@ -147,6 +147,10 @@ def run_conversion(
               f"`python -m pmmd.shards merge {out}`")
         return None
     return merge(out, progress=progress)
+
+
+def _unit_failed(index: int, unit: Any, error: Exception) -> RuntimeError:
+    return RuntimeError(f"unit {index} ({unit_label(unit)}) failed: {error!r}")
 
 
 def _run_pool(todo: list[int], args, workers: int, mp_context: str, units: Sequence[Any], bar: tqdm) -> None:
@@ -163,7 +167,7 @@ def _run_pool(todo: list[int], args, workers: int, mp_context: str, units: Seque
                     try:
                         fut.result()
                     except Exception as e:
-                        raise RuntimeError(f"unit {i} ({unit_label(units[i])}) failed: {e!r}") from e
+                        raise _unit_failed(i, units[i], e) from e
                     bar.update()
         except BaseException:
             for fut in pending:

@@ -54,13 +54,6 @@ def map_filter(codec: str) -> dict[str, Any]:
     raise ValueError(f"unknown map codec {codec!r}; expected one of {MAP_CODECS}")
 
 
-def person_shape(name: str, num_joints2d: int, num_joints3d: int) -> tuple[int, ...]:
-    """Per-person shape of a person field for a shard with the given joint counts."""
-    sizes = {"J": num_joints2d, "J3": num_joints3d}
-    f = next(f for f in PERSON_FIELDS if f.name == name)
-    return tuple(sizes.get(s, s) for s in f.shape)
-
-
 def encode_depth(depth: np.ndarray) -> np.ndarray:
     """float32 metres -> uint16 millimetres (round half to even); ValueError where it cannot be stored."""
     d = np.asarray(depth, dtype=np.float32)

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 
 import pmmd
-from pmmd.record import PERSON_FIELD_NAMES, num_persons, validate_record
+from pmmd.record import PERSON_FIELD_NAMES, num_persons, person_shape, validate_record
 from pmmd.shards import schema as S
 from pmmd.shards.ledger import Reject
 
@@ -25,8 +25,9 @@ def temp_path_for(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{socket.gethostname()}-{os.getpid()}.h5.tmp")
 
 
-def fsync_dir(directory: Path) -> None:
-    fd = os.open(directory, os.O_RDONLY)
+def fsync_path(path: Path) -> None:
+    """fsync a file or folder by path."""
+    fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
@@ -35,13 +36,9 @@ def fsync_dir(directory: Path) -> None:
 
 def atomic_publish(tmp: Path, final: Path) -> None:
     """fsync ``tmp``, rename it to ``final`` and fsync the folder, so ``final`` is either absent or complete."""
-    fd = os.open(tmp, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    fsync_path(tmp)
     os.replace(tmp, final)
-    fsync_dir(final.parent)
+    fsync_path(final.parent)
 
 
 def decode_jpeg(buf: bytes | np.ndarray) -> np.ndarray:
@@ -225,7 +222,7 @@ class ShardWriter:
         f.create_dataset(S.D_SOURCE, data=np.asarray(self._source, dtype=object), dtype=h5py.string_dtype())
         f.create_dataset(S.D_PERSON_OFFSETS, data=np.asarray(self._person_offsets, np.int64))
         for k in PERSON_FIELD_NAMES:
-            shape = (0,) + S.person_shape(k, sp.num_joints2d, sp.num_joints3d)
+            shape = (0,) + person_shape(k, sp.num_joints2d, sp.num_joints3d)
             parts = self._persons[k]
             data = np.concatenate(parts, axis=0) if parts else np.zeros(shape, S.PERSON_DTYPES[k])
             f.create_dataset(f"{S.G_PERSONS}/{k}", data=data.astype(S.PERSON_DTYPES[k], copy=False))
