@@ -235,6 +235,16 @@ def test_missing_required_column_is_a_clear_error(agora_sample, tmp_path):
     assert main(["agora", "--root", str(root), "--smpl-dir", str(standin_dir()), "--out", str(tmp_path / "o2")]) == 1
 
 
+def test_missing_smpl_model_is_a_clear_error_not_a_traceback(agora_sample, tmp_path, capsys):
+    from pmmd.cli.prepare import main
+
+    rc = main(["agora", "--root", str(_data(agora_sample)), "--smpl-dir", str(tmp_path / "nosmpl"),
+               "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "SMPL_NEUTRAL.pkl" in err and "smpl.is.tue.mpg.de" in err
+    assert not list(tmp_path.glob("o/shard-*.h5"))  # nothing half-written
+
+
 def test_smplx_dataframe_is_refused(agora_sample, tmp_path):
     root = tmp_path / "smplx"
     shutil.copytree(_data(agora_sample), root, ignore=shutil.ignore_patterns("*.png", "smpl_gt"))

@@ -11,6 +11,7 @@ import os
 import sys
 from typing import Any
 
+from pmmd.body import BodyModelError
 from pmmd.converters import CONVERTERS, load_converter
 
 
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     mod = load_converter(args.dataset)
     try:
         return int(mod.run(args) or 0)
-    except (FileNotFoundError, ValueError) as e:
+    except (FileNotFoundError, ValueError, BodyModelError) as e:  # bad input: a clear message, no traceback
         print(f"pmmd-prepare {args.dataset}: {e}", file=sys.stderr)
         return 1
 
