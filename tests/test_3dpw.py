@@ -313,3 +313,22 @@ def test_pmmd_prepare_cli_sample_with_config(tmp_path):
     m = read_manifest(out)
     assert m["dataset"] == "3dpw" and m["split"] == "validation" and m["body_model"]["standin"]
     assert (out / "3dpw_sample_data" / "sequenceFiles" / "validation" / "outdoors_sample_00.pkl").is_file()
+
+
+def test_training_loaders_read_3dpw_shards(official):
+    """Step-2 and Step-1 loaders over 3DPW shards (OpenPose joints flipped with their own table, frames whose actors
+    were all rejected carry only unlabelled pixels): every sample's mesh still reprojects onto its box."""
+    from pmmd.data import Step1CropDataset, Step2Dataset
+    from pmmd.geometry import project
+
+    ds = Step2Dataset(official, {"maps": "render", "ops": [{"type": "HorizontalFlip", "p": 0.5},
+                                                           {"type": "Padding3D", "p": 1.0}]})
+    flipped = 0
+    for i in range(len(ds)):
+        rec = ds.record(i)
+        flipped += any(o["op"] == "flip" for o in rec["augment"]["ops"])
+        for k in range(len(rec["global_orient"])):
+            v = ds.bodies.forward(rec, np.array([k]))["vertices"][0].astype(np.float64)
+            uv = project(v, rec["K"])
+            np.testing.assert_allclose(np.r_[uv.min(0), uv.max(0)], rec["bbox_body"][k], atol=0.01)
+    assert flipped and len(Step1CropDataset(official, "augment_step1")[0][1]["boxes"]) >= 1

@@ -236,6 +236,20 @@ def test_rotation_moves_scene_exactly(ds, bodies):
     np.testing.assert_allclose(fw["vertices"], v0 @ rot_z(17.0).T, atol=2e-5)
 
 
+def test_image_with_only_unlabelled_bodies(ds, bodies):
+    """3DPW writes frames whose persons were all rejected: no person rows, their pixels 255 in the maps."""
+    from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
+
+    rec = dict(ds[0])
+    for k in PERSON_FIELD_NAMES:
+        rec[k] = rec[k][:0]
+    rec["instance"] = np.where(rec["instance"] > 0, INSTANCE_UNLABELLED, 0).astype(np.uint8)
+    for maps in ("render", "warp"):
+        out = Pipeline(step2(maps=maps), bodies)(rec, sample_rng(0, 0, 0))
+        assert len(out["global_orient"]) == 0 and out["bbox_visible"].shape == (0, 4)
+        assert (out["instance"] == INSTANCE_UNLABELLED).any() and set(np.unique(out["instance"])) <= {0, 255}
+
+
 def test_swap_tables_are_involutions():
     for perm in (SMPL24_PERM, SMPL45_PERM, COCO18_PERM):
         assert np.array_equal(perm[perm], np.arange(len(perm))) and not np.array_equal(perm, np.arange(len(perm)))

@@ -13,9 +13,9 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
+from pmmd.render.raycast import visible_boxes
 
 from .warp import is_identity, warp_depth_instance, warp_image, warp_nearest
 
@@ -93,10 +93,7 @@ def select_persons(rec: dict[str, Any], keep: np.ndarray) -> None:
 
 def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
     """Visible boxes [cmin, rmin, cmax+1, rmax+1] (NaN if none) and visible pixel counts of bodies 1..p."""
-    boxes = np.full((p, 4), np.nan, np.float32)
-    for k, sl in enumerate(ndimage.find_objects(instance, max_label=p)):
-        if sl is not None:
-            boxes[k] = (sl[1].start, sl[0].start, sl[1].stop, sl[0].stop)
+    boxes = visible_boxes(instance, p)
     counts = np.bincount(instance.ravel(), minlength=256)[1:p + 1].astype(np.int32)
     return boxes, counts
 

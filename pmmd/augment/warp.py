@@ -109,7 +109,7 @@ def warp_depth_instance(depth: np.ndarray, instance: np.ndarray, A: np.ndarray, 
     zmax = np.maximum(np.maximum(z[0], z[1]), np.maximum(z[2], z[3]))
     ok &= (zmin > 0) & (zmax <= zmin * (1.0 + depth_jump))
     gx, gy = 1.0 - fx, 1.0 - fy
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # background corners (z = 0) are masked by ``ok``
         inv = gx * gy / z[0] + fx * gy / z[1] + gx * fy / z[2] + fx * fy / z[3]
     out = near.ravel().copy()
     out[idx[ok]] = 1.0 / inv[ok]

@@ -92,8 +92,11 @@ def project_boxes(bodies: list[np.ndarray], K: np.ndarray) -> np.ndarray:
     return out
 
 
-def _visible_boxes(instance: np.ndarray, p: int) -> np.ndarray:
+def visible_boxes(instance: np.ndarray, p: int) -> np.ndarray:
+    """Boxes [cmin, rmin, cmax+1, rmax+1] of the pixels of ids 1..p in an instance map (NaN if none)."""
     out = np.full((p, 4), np.nan, dtype=np.float32)
+    if p == 0:  # find_objects reads max_label=0 as "no limit"
+        return out
     for k, sl in enumerate(ndimage.find_objects(instance, max_label=p)):
         if sl is not None:
             out[k] = (sl[1].start, sl[0].start, sl[1].stop, sl[0].stop)
@@ -160,7 +163,7 @@ class RayRenderer:
         res.instance = lut[np.where(miss, len(lut) - 1, gid)]
         res.depth = np.where(miss, np.float32(0), hit["t_hit"].numpy().reshape(h, w)).astype(np.float32)
         res.visible_pixels = np.bincount(res.instance.ravel(), minlength=p + 1)[1:].astype(np.int64)
-        res.bbox_visible = _visible_boxes(res.instance, p)
+        res.bbox_visible = visible_boxes(res.instance, p)
         if alone:
             self._alone(scene, lut, grid, K, h, w, bodies, res)
         return res
