@@ -11,7 +11,7 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
-from pmmd.geometry import whole_body_box
+from pmmd.geometry.projection import box_outside_share, box_truncation, whole_body_box
 from pmmd.render.rays import rays_from_points
 
 
@@ -23,13 +23,9 @@ def boxes_and_truncation(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
     trunc = np.full(len(boxes), np.nan, np.float32)
     f = np.ascontiguousarray(faces, np.uint32)
     for k, (x0, y0, x1, y1) in enumerate(boxes):
-        if not np.isfinite(x0):
-            continue
-        if x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h:
-            trunc[k] = 0.0
-            continue
-        if x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:
-            trunc[k] = 1.0
+        decided = box_truncation(boxes[k], (h, w))
+        if decided is not None:
+            trunc[k] = decided
             continue
         u = x0 + (np.arange(n) + 0.5) * (x1 - x0) / n
         v = y0 + (np.arange(n) + 0.5) * (y1 - y0) / n
@@ -44,6 +40,5 @@ def boxes_and_truncation(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
         if total:
             trunc[k] = float((hit & out).sum()) / total
         else:  # too thin to be sampled: the box's share outside the canvas
-            inside = max(0.0, min(x1, w) - max(x0, 0)) * max(0.0, min(y1, h) - max(y0, 0))
-            trunc[k] = 1.0 - inside / max((x1 - x0) * (y1 - y0), 1e-12)
+            trunc[k] = box_outside_share(boxes[k], (h, w))
     return boxes, trunc

@@ -34,3 +34,27 @@ def in_front(vertices: np.ndarray) -> np.ndarray:
     """Per body (P,): every vertex is at z >= MIN_DEPTH."""
     v = np.asarray(vertices, float)
     return (v[..., 2] >= MIN_DEPTH).all(-1)
+
+
+def box_truncation(box: np.ndarray, image_size: tuple[int, int]) -> float | None:
+    """Truncation decided by the whole-body box alone: 0 inside the image, 1 wholly outside, NaN without a box;
+    None when the box straddles the border (the silhouette must be sampled)."""
+    x0, y0, x1, y1 = (float(b) for b in box)
+    h, w = image_size
+    if np.isnan(x0):
+        return float("nan")
+    if x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h:
+        return 0.0
+    if x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:
+        return 1.0
+    return None
+
+
+def box_outside_share(box: np.ndarray, image_size: tuple[int, int]) -> float:
+    """Share of the box's area outside the image: the truncation fallback for bodies too thin to be sampled."""
+    x0, y0, x1, y1 = (float(b) for b in box)
+    h, w = image_size
+    inside = max(0.0, min(x1, w) - max(x0, 0)) * max(0.0, min(y1, h) - max(y0, 0))
+    area = (x1 - x0) * (y1 - y0)
+    return 1.0 - inside / area if area > 0 else float("nan")
+

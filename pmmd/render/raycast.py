@@ -21,7 +21,7 @@ import open3d as o3d
 import open3d.core as o3c
 from scipy import ndimage
 
-from ..geometry.projection import whole_body_box
+from ..geometry.projection import box_outside_share, box_truncation, whole_body_box
 from ..threads import default_threads
 from .rays import RayGridCache, check_intrinsics, rays_from_points
 
@@ -218,12 +218,9 @@ class RayRenderer:
         n = self.truncation_samples
         for k in range(p):
             x0, y0, x1, y1 = box[k]
-            if np.isnan(x0):
-                continue
-            if x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h:
-                out[k] = 0.0
-            elif x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:
-                out[k] = 1.0
+            decided = box_truncation(box[k], (h, w))
+            if decided is not None:
+                out[k] = decided
             else:
                 bw, bh = x1 - x0, y1 - y0
                 step = max(1.0, math.sqrt(bw * bh) / n)
@@ -247,10 +244,7 @@ class RayRenderer:
             if total > 0:
                 out[k] = outside_area[k] / total
             else:  # too small to be sampled: fall back to the box's share outside the image
-                x0, y0, x1, y1 = box[k]
-                inside = max(0.0, min(x1, w) - max(x0, 0)) * max(0.0, min(y1, h) - max(y0, 0))
-                area = (x1 - x0) * (y1 - y0)
-                out[k] = 1.0 - inside / area if area > 0 else np.nan
+                out[k] = box_outside_share(box[k], (h, w))
         return out
 
 
