@@ -24,7 +24,7 @@ from pathlib import Path
 
 _CONVERT = """
 import sys
-from pmmd.converters import pw3d
+from pmmd.converters.pw3d import command as pw3d
 if __name__ == "__main__":
     import argparse
     ap = argparse.ArgumentParser(); pw3d.add_arguments(ap)
@@ -32,7 +32,8 @@ if __name__ == "__main__":
 """
 _STARTUP = """
 from pmmd.body import standin_dir
-from pmmd.converters import common as C, pw3d
+from pmmd.converters import common as C
+from pmmd.converters.pw3d import command as pw3d
 for g in ("male", "female"):
     C.cached_body_model(standin_dir(), g)
 """
@@ -56,8 +57,8 @@ def main() -> None:
 
     from pmmd.body import standin_dir
     from pmmd.converters import common as C
-    from pmmd.converters import pw3d
-    from pmmd.converters.pw3d_sample import SampleSequence, write_sample
+    from pmmd.converters.pw3d import command as pw3d
+    from pmmd.converters.pw3d.sample import SampleSequence, write_sample
 
     tmp = Path(tempfile.mkdtemp(prefix="bench3dpw-"))
     seqs = tuple(SampleSequence("train", f"bench_sequence_{i:02d}", (h, w), args.frames, ("m", "f"),

@@ -24,9 +24,9 @@ import cv2  # noqa: E402
 
 from pmmd.body.standin import standin_dir  # noqa: E402
 from pmmd.cli.prepare import parse_args  # noqa: E402
-from pmmd.converters import agora  # noqa: E402
+from pmmd.converters.agora import command as agora  # noqa: E402
 from pmmd.converters import common as C  # noqa: E402
-from pmmd.converters.agora_sample import write_sample  # noqa: E402
+from pmmd.converters.agora.sample import write_sample  # noqa: E402
 
 
 def _convert(root: Path, out: Path, workers: int, per_unit: int, renderer: str) -> float:

@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pmmd.converters import load_converter, pw3d
-from pmmd.converters.pw3d_format import Pw3dFormatError
-from pmmd.converters.pw3d_sample import BAD_SEQUENCE, SEQUENCES, write_sample
+from pmmd.converters import load_converter
+from pmmd.converters.pw3d import command as pw3d
+from pmmd.converters.pw3d.reader import Pw3dFormatError
+from pmmd.converters.pw3d.sample import BAD_SEQUENCE, SEQUENCES, write_sample
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
 
 

@@ -16,10 +16,10 @@ import yaml
 from pmmd.body import load_body_model
 from pmmd.body.standin import standin_dir
 from pmmd.cli.prepare import build_parser, parse_args
-from pmmd.converters import agora
+from pmmd.converters.agora import command as agora
 from pmmd.converters import common as C
-from pmmd.converters import agora_format as F
-from pmmd.converters.agora_sample import SCENES
+from pmmd.converters.agora import reader as F
+from pmmd.converters.agora.sample import SCENES
 from pmmd.record import INSTANCE_UNLABELLED
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
 

@@ -16,9 +16,10 @@ import pandas as pd
 import pytest
 
 from pmmd.body import standin_dir
-from pmmd.converters import agora, pw3d
+from pmmd.converters.agora import command as agora
+from pmmd.converters.pw3d import command as pw3d
 from pmmd.converters import common as C
-from pmmd.converters.pw3d_sample import SEQUENCES, write_sample
+from pmmd.converters.pw3d.sample import SEQUENCES, write_sample
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
 
 STANDIN = str(standin_dir())

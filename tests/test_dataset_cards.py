@@ -41,8 +41,8 @@ def test_card_is_a_recipe(name):
 
 def test_old_pandas_dataframe_pickle_is_read(tmp_path):
     """A DataFrame of AGORA's columns pickled by pandas 1.5.3 / numpy 1.24 (numpy.core.* and pandas-1.x paths)."""
-    from pmmd.converters import agora
-    from pmmd.converters import agora_format as F
+    from pmmd.converters.agora import command as agora
+    from pmmd.converters.agora import reader as F
 
     p = tmp_path / "train_0_withjv.pkl"
     shutil.copy2(OLD_PICKLE, p)

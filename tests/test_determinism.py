@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from pmmd.body import standin_dir
-from pmmd.converters import pw3d
-from pmmd.converters.pw3d_sample import SEQUENCES, write_sample
+from pmmd.converters.pw3d import command as pw3d
+from pmmd.converters.pw3d.sample import SEQUENCES, write_sample
 
 
 def _files(out: Path) -> dict[str, bytes]:
@@ -22,7 +22,7 @@ def _files(out: Path) -> dict[str, bytes]:
 def _convert_3dpw(root: Path, out: Path, workers: int) -> dict[str, bytes]:
     # forkserver with the converter preloaded: pool workers start in well under a second instead of importing
     # torch afresh (the start method does not change what they compute: each sets its thread count and converts)
-    mp.set_forkserver_preload(["pmmd.converters.pw3d"])
+    mp.set_forkserver_preload(["pmmd.converters.pw3d.command"])
     ap = argparse.ArgumentParser()
     pw3d.add_arguments(ap)
     args = ap.parse_args(["--root", str(root), "--split", "validation", "--smpl-dir", str(standin_dir()), "--out",
@@ -54,7 +54,7 @@ def test_3dpw_bytes_do_not_depend_on_workers_or_threads(tmp_path, torch_threads_
 
 def test_agora_bytes_do_not_depend_on_threads(agora_sample, tmp_path, torch_threads_restored):
     from pmmd.cli.prepare import parse_args
-    from pmmd.converters import agora
+    from pmmd.converters.agora import command as agora
 
     outs = []
     for threads in (1, 2):

@@ -18,9 +18,9 @@ from conftest import shared_data
 
 from pmmd.body import BodyModelError, load_body_model, standin_dir
 from pmmd.body.safe_pickle import dataframe_allow_list, load_file
-from pmmd.converters import agora
-from pmmd.converters import agora_format as F
-from pmmd.converters.pw3d_format import Pw3dFormatError, load_sequence
+from pmmd.converters.agora import command as agora
+from pmmd.converters.agora import reader as F
+from pmmd.converters.pw3d.reader import Pw3dFormatError, load_sequence
 
 SHARED_DF = shared_data("agora-like-dataframe-pandas-1.5.3.pkl")
 

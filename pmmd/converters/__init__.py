@@ -1,8 +1,11 @@
 """Dataset converters: raw release files -> pmmd shards.
 
-Each converter module exposes ``add_arguments(parser)`` (its ``pmmd-prepare <name>`` options), ``run(args) -> int``
-and a one-line ``HELP``. ``pmmd-prepare`` imports a converter only when it is asked for, so registering one is
-one line below (name -> module path). Shared machinery lives in :mod:`pmmd.converters.common`.
+Each dataset is one subpackage, ``pmmd/converters/<dataset>/``: ``reader`` (the release's files, in their real
+formats), ``sample`` (the built-in sample, written in that exact layout) and ``command``, which exposes
+``add_arguments(parser)`` (its ``pmmd-prepare <name>`` options), ``run(args) -> int`` and a one-line ``HELP``.
+``pmmd-prepare`` imports a converter only when it is asked for, so registering one is one line below (name ->
+command module). Shared machinery (posing, rendering, writing, the run loop) lives in :mod:`pmmd.converters.common`
+and :mod:`pmmd.shards`; a converter holds only what is particular to its dataset.
 """
 
 from __future__ import annotations
@@ -13,8 +16,8 @@ import importlib.util
 from types import ModuleType
 
 CONVERTERS: dict[str, str] = {
-    "agora": "pmmd.converters.agora",
-    "3dpw": "pmmd.converters.pw3d",
+    "agora": "pmmd.converters.agora.command",
+    "3dpw": "pmmd.converters.pw3d.command",
 }
 
 

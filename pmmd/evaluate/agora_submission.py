@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.converters.agora_format import SUFFIX_720
+from pmmd.converters.agora.reader import SUFFIX_720
 from pmmd.geometry import project
 from pmmd.predictions import read_predictions
 

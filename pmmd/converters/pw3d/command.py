@@ -24,8 +24,8 @@ from pmmd.geometry import project, scale_K
 from pmmd.record import GENDERS, NUM_BETAS
 from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
 
-from . import common as C
-from . import pw3d_format as F
+from pmmd.converters import common as C
+from pmmd.converters.pw3d import reader as F
 
 HELP = "3DPW (sequenceFiles/*.pkl + imageFiles) -> shards, camera-frame SMPL with translation"
 DATASET = "3dpw"
@@ -302,7 +302,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"pmmd-prepare 3dpw: {e}", file=sys.stderr)
         return 2
     if args.sample:
-        from .pw3d_sample import write_sample
+        from pmmd.converters.pw3d.sample import write_sample
 
         data = Path(args.out) / "3dpw_sample_data"
         write_sample(data)

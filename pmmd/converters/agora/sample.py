@@ -30,7 +30,7 @@ import pandas as pd
 
 from pmmd.body import load_body_model
 from pmmd.body.standin import KID_TEMPLATE_NAME, standin_dir
-from pmmd.converters import agora_format as F
+from pmmd.converters.agora import reader as F
 from pmmd.render import render_bodies
 from pmmd.render.rays import rays_from_points
 
@@ -244,6 +244,6 @@ def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), image
         df = pd.DataFrame({c: [r[c] for r in chunk] for c in COLUMNS})
         df.to_pickle(root / "camera_dataframe_smpl" / f"{SPLIT}_{d // images_per_dataframe}_withjv.pkl")
     (root / "README.txt").write_text(
-        "pmmd's built-in AGORA sample (pmmd.converters.agora_sample): AGORA's release layout with stand-in bodies\n"
+        "pmmd's built-in AGORA sample (pmmd.converters.agora.sample): AGORA's release layout with stand-in bodies\n"
         "(pmmd's stand-in body model, NOT SMPL). Not AGORA data; for trying pmmd out and for tests.\n")
     return root

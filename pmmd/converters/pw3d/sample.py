@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from pmmd.body import standin_body_model
 from pmmd.render import render_bodies
 
-from .pw3d_format import PIXEL_OFFSET, coco18_regressor, image_path
+from pmmd.converters.pw3d.reader import PIXEL_OFFSET, coco18_regressor, image_path
 
 SHOT_NOISE_PX = 0.5  # pixel noise of the stand-in "OpenPose" detections
 COLOURS = ((200, 80, 60), (60, 120, 210), (90, 170, 80))

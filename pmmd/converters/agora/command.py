@@ -1,6 +1,6 @@
 """``pmmd-prepare agora``: AGORA (SMPL camera dataframes + SMPL fits) -> pmmd shards, with a reprojection self-check.
 
-Per image: the camera is chosen from the image file name (agora_format.FIXED_CAMERAS, else the dataframe's camX/camY/
+Per image: the camera is chosen from the image file name (reader.FIXED_CAMERAS, else the dataframe's camX/camY/
 camZ/camYaw with the ground-plane offset); each person's SMPL fit (scan-local frame) is moved into the camera frame
 with R = Rx(pitch) Ry(Yaw - 90 - camYaw) diag(1, -1, -1), t = Rx(pitch) Ry(-camYaw) (p_body - p_cam), pelvis-aware
 (pmmd.geometry.rigid_transform_smpl); the neutral SMPL model with the kid template (kids: 11 betas, adults: 10, an
@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from pmmd.body.safe_pickle import dataframe_allow_list, load_file
-from pmmd.converters import agora_format as F
+from pmmd.converters.agora import reader as F
 from pmmd.converters import common as C
 from pmmd.geometry import project, resize_K, rigid_transform_smpl
 from pmmd.record import GENDERS, NUM_BETAS
@@ -506,7 +506,7 @@ def run(args: argparse.Namespace) -> int:
     check_filters(args)
     if args.sample:
         from pmmd.body.standin import standin_dir
-        from pmmd.converters.agora_sample import write_sample
+        from pmmd.converters.agora.sample import write_sample
 
         data = Path(args.out) / "agora_sample_data"
         write_sample(data, **({"num_images": args.sample_images} if args.sample_images is not None else {}))
