@@ -26,6 +26,12 @@ import numpy as np
 NUM_BETAS = 11
 INSTANCE_UNLABELLED = 255  # instance-map id of a body that is in the image but not among the written persons
 GENDERS = ("neutral", "male", "female")  # stored as int8 index into this tuple
+# Where a person's bbox_body comes from (int8 index): the projected mesh; the 2D joints grown by the converter's
+# documented margin (no mesh); the dataset's own annotated box (no mesh, no usable joints).
+BOX_SOURCES = ("mesh", "joints2d", "annotation")
+# Provenance of a person's SMPL parameters (int8 index): "none" = the dataset's own ground truth or no SMPL at all
+# (see has_smpl); the others name the public pseudo-GT fit the parameters come from.
+PSEUDO_GT = ("none", "cliff", "eft", "neuralannot", "mosh", "spin")
 
 
 @dataclass(frozen=True)
@@ -59,14 +65,16 @@ PERSON_FIELDS: tuple[Field, ...] = (
     Field("person_id", (), "int32", "index of the person in the source annotation"),
     Field("joints2d", ("J", 3), "float32", "dataset's own 2D keypoints (x, y, confidence), stored pixels"),
     Field("joints3d", ("J3", 3), "float32", "dataset's own 3D joints, camera frame, metres"),
-    Field("bbox_body", (4,), "float32", "whole-body box xyxy of the projected mesh, NOT clipped"),
+    Field("bbox_body", (4,), "float32", "whole-body box xyxy, NOT clipped (from the projected mesh: see box_source)"),
+    Field("box_source", (), "int8", "index into BOX_SOURCES: what bbox_body was made from"),
     Field("bbox_visible", (4,), "float32", "box of the visible pixels xyxy (NaN if none visible)"),
     Field("truncation", (), "float32", "share of the projected body outside the image"),
     Field("occlusion", (), "float32", "1 - visible pixels / pixels of the body rendered alone in-image"),
     Field("visible_pixels", (), "int32", "pixels of the instance map belonging to this person"),
     Field("occlusion_source", (), "float32", "the dataset's own occlusion figure in [0, 1] (NaN if none)"),
     Field("is_valid", (), "bool", "the dataset's own validity flag (True where it has none)"),
-    Field("has_smpl", (), "bool", "SMPL parameters are ground truth"),
+    Field("has_smpl", (), "bool", "SMPL parameters are ground truth (or the pseudo-GT fit pseudo_gt names)"),
+    Field("pseudo_gt", (), "int8", "index into PSEUDO_GT: the fit the SMPL parameters come from (0 = none)"),
     Field("has_transl", (), "bool", "transl / pelvis are metric camera-frame ground truth"),
     Field("has_joints2d", (), "bool", "joints2d present"),
     Field("has_joints3d", (), "bool", "joints3d present"),

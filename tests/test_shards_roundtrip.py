@@ -173,3 +173,40 @@ def test_writer_refuses_unaccounted_or_duplicate_images(tmp_path):
         write(tmp_path / "shard-00002.h5", [r, records(1)[0]])
     with pytest.raises(ValueError):
         Reject("a.jpg", "bad reason", "spaces are not a code")
+
+
+def test_schema_3_shards_are_still_read_with_the_documented_defaults(tmp_path):
+    import h5py
+
+    from pmmd.shards import schema as S
+    from pmmd.shards.files import sha256_file, write_checksum
+    from pmmd.shards.inspect import verify
+
+    recs = records(3)
+    for r in recs:
+        r["box_source"] = np.ones(len(r["box_source"]), np.int8)  # what a schema-3 shard cannot hold
+        r["pseudo_gt"] = np.full(len(r["pseudo_gt"]), 2, np.int8)
+    path = tmp_path / "shard-00000.h5"
+    write(path, recs)
+    ds = ShardDataset(tmp_path, allow_unmerged=True)
+    assert ds[0]["box_source"].tolist() == [1] * len(recs[0]["box_source"])
+    ds.close()
+    with h5py.File(path, "r+") as f:  # the schema-3 layout: the same shard without the two schema-4 fields
+        for k in S.LEGACY_PERSON_DEFAULTS:
+            del f[f"{S.G_PERSONS}/{k}"]
+        f.attrs["schema_version"] = 3
+    path.with_name(path.name + S.CHECKSUM_SUFFIX).unlink()
+    write_checksum(path, sha256_file(path))
+    ds = ShardDataset(tmp_path, allow_unmerged=True)
+    for i, r in enumerate(recs):
+        s = ds[i]
+        assert s["box_source"].dtype == np.int8 and not s["box_source"].any()
+        assert s["pseudo_gt"].dtype == np.int8 and not s["pseudo_gt"].any()
+        assert np.array_equal(s["pelvis"], r["pelvis"])
+    ds.close()
+    problems, _ = verify([path], progress=False)
+    assert problems == []
+    with h5py.File(path, "r+") as f:
+        f.attrs["schema_version"] = 2
+    with pytest.raises(reader_mod.ShardError, match="schema version 2"):
+        ShardDataset(tmp_path, allow_unmerged=True)[0]

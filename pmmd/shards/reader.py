@@ -121,10 +121,11 @@ def open_shard(path: str | os.PathLike) -> h5py.File:
     if f.attrs.get("format") != S.FORMAT:
         f.close()
         raise ShardError(f"{path} is not a pmmd shard")
-    if int(f.attrs["schema_version"]) != S.SCHEMA_VERSION:
-        v = int(f.attrs["schema_version"])
+    v = int(f.attrs["schema_version"])
+    if v not in S.READABLE_SCHEMAS:
         f.close()
-        raise ShardError(f"{path}: schema version {v}, this reader reads {S.SCHEMA_VERSION}; convert again")
+        raise ShardError(f"{path}: schema version {v}, this reader reads {', '.join(map(str, S.READABLE_SCHEMAS))};"
+                         " convert again")
     return f
 
 
@@ -170,8 +171,23 @@ def load_shard_index(f: h5py.File) -> _Shard:
         person_offsets=f[S.D_PERSON_OFFSETS][()],
         jpeg_offsets=f[S.D_JPEG_OFFSETS][()],
         map_offsets=f[S.D_MAP_OFFSETS][()],
-        persons={k: f[f"{S.G_PERSONS}/{k}"][()] for k in PERSON_FIELD_NAMES},
+        persons=read_persons(f),
     )
+
+
+def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
+    """All person arrays of a shard; fields an older schema lacks filled with their documented defaults."""
+    out: dict[str, np.ndarray] = {}
+    n = int(f[S.D_PERSON_OFFSETS][-1])
+    for k in PERSON_FIELD_NAMES:
+        name = f"{S.G_PERSONS}/{k}"
+        if name in f:
+            out[k] = f[name][()]
+        elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < S.SCHEMA_VERSION:
+            out[k] = np.full(n, S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
+        else:
+            raise ShardError(f"{f.filename}: lacks {name}")
+    return out
 
 
 class ShardDataset:

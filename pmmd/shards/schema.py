@@ -1,4 +1,4 @@
-"""Shard layout (schema version 3): names, dtypes, codecs and the shard-level spec.
+"""Shard layout (schema version 4): names, dtypes, codecs and the shard-level spec.
 
 See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
 """
@@ -16,7 +16,10 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 3  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256
+SCHEMA_VERSION = 4  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
+# 4: person fields box_source, pseudo_gt
+READABLE_SCHEMAS = (3, 4)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS
+LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0}  # schema 3: every box from the mesh, no pseudo-GT
 SHARD_GLOB = "shard-*.h5"
 SHARD_NAME_RE = r"shard-(\d{5,})\.h5"  # shard_name(i) = f"shard-{i:05d}.h5"
 CHECKSUM_SUFFIX = ".sha256"  # shard-00007.h5.sha256, written before the shard is published
