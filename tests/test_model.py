@@ -341,3 +341,32 @@ def test_j2d_projection_is_the_canvas_camera_exact_at_gt(model, which, step2_bat
         worst = max(worst, float(np.abs(uv.numpy() - direct).max()))
     f = float(targets[0]["K"][0, 0])
     assert worst < 2e-3, (which, f, worst)
+
+
+def test_joint_losses_read_the_common_layout_whatever_the_format():
+    """Each dataset joint reaches the loss through its common slot and is compared with the model joint named for
+    that slot (by name, not by the format's joint count); invalid slots carry no weight."""
+    from pmmd.data.joints import OPENPOSE_COCO18_NAMES, SMPL24_NAMES, SMPLX_LANDMARK_NAMES, to_common
+    from pmmd.model.joints import TRAINED_SLOTS, common_targets, predicted_common
+
+    model_names = SMPL24_NAMES + SMPLX_LANDMARK_NAMES
+    rng = np.random.default_rng(0)
+    j2 = np.concatenate([rng.uniform(0, 100, (2, 18, 2)), np.ones((2, 18, 1))], -1).astype(np.float32)
+    j2[1, 3, 2] = 0  # an undetected joint
+    c2, v2 = to_common(j2, "openpose_coco18", confidence=True, present=np.ones(2, bool))
+    c3, v3 = to_common(np.zeros((2, 0, 3), np.float32), "openpose_coco18")
+    t = {"joints2d_common": torch.from_numpy(c2), "joints2d_common_valid": torch.from_numpy(v2),
+         "joints3d_common": torch.from_numpy(np.zeros_like(c2)), "joints3d_common_valid": torch.from_numpy(v3)}
+    g2, g3 = common_targets(t, torch.device("cpu"))
+    assert torch.isnan(g3).all()  # no 3D joints in this format: nothing to compare
+    model = torch.zeros(1, 45, 3)
+    model[0, :, 0] = torch.arange(45.0)  # each model joint carries its own index
+    which = predicted_common(model)[0, :, 0].long().tolist()
+    slots = TRAINED_SLOTS.tolist()
+    for k, name in enumerate(OPENPOSE_COCO18_NAMES):
+        col = [i for i, s in enumerate(slots) if torch.equal(g2[0, i, :2], torch.from_numpy(j2[0, k, :2]))]
+        assert len(col) == 1, name
+        predicted_by = model_names[which[col[0]]]
+        assert predicted_by == name, (name, predicted_by)  # OpenPose's hip by SMPL's hip, its nose by the landmark
+        assert float(g2[1, col[0], 2]) == (0.0 if k == 3 else 1.0)
+    assert float(g2[0].sum(0)[2]) == 18.0  # only the format's 18 joints carry confidence

@@ -1,31 +1,53 @@
-"""Where the dataset keypoint layouts pmmd stores sit in the body model's 45 joints (24 SMPL + smplx's 21
-landmarks), so that 2D / 3D joint losses of mixed datasets share one layout."""
+"""Which body-model joint predicts each slot of the common joint layout (:mod:`pmmd.data.joints`), so that the 2D /
+3D joint losses of a mixed-dataset batch read one layout: the targets' ``joints2d_common`` / ``joints3d_common``
+and their validity, whatever each dataset's own format is."""
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
-NUM_MODEL_JOINTS = 45
-# OpenPose COCO-18 -> body model joint: nose, neck, R shoulder/elbow/wrist, L shoulder/elbow/wrist, R hip/knee/ankle,
-# L hip/knee/ankle, R eye, L eye, R ear, L ear. SMPL's hips sit inside the pelvis, a few cm medial of OpenPose's
-# hips (an approximation CRMH-style SMPL heads share); the rest are the same anatomical points.
-COCO18_TO_MODEL = (24, 12, 17, 19, 21, 16, 18, 20, 2, 5, 8, 1, 4, 7, 25, 26, 27, 28)
+from pmmd.data.joints import COMMON_JOINTS, NUM_COMMON
+
+NUM_MODEL_JOINTS = 45  # smplx's SMPL joints: 24 kinematic + 21 vertex landmarks = common slots 0-44
+# OpenPose's own body joints are predicted by the nearest SMPL joint. SMPL's hips sit inside the pelvis, a few cm
+# medial of OpenPose's hips, and its neck joint is lower than OpenPose's: an approximation CRMH-style SMPL heads
+# share (docs/model.md); the slots stay apart in the data so that a regressor can replace it without relabelling.
+OPENPOSE_PREDICTOR = {
+    "openpose_neck": "neck", "openpose_right_shoulder": "right_shoulder", "openpose_right_elbow": "right_elbow",
+    "openpose_right_wrist": "right_wrist", "openpose_left_shoulder": "left_shoulder",
+    "openpose_left_elbow": "left_elbow", "openpose_left_wrist": "left_wrist", "openpose_right_hip": "right_hip",
+    "openpose_right_knee": "right_knee", "openpose_right_ankle": "right_ankle", "openpose_left_hip": "left_hip",
+    "openpose_left_knee": "left_knee", "openpose_left_ankle": "left_ankle",
+}
 
 
-def model_index(num_joints: int) -> torch.Tensor:
-    """Model-joint index of each of a layout's ``num_joints`` keypoints (by count: 45 smpl_45 / agora_smpl45,
-    24 smpl_24 / smpl24_jointPositions, 18 OpenPose COCO-18)."""
-    if num_joints in (NUM_MODEL_JOINTS, 24):
-        return torch.arange(num_joints)
-    if num_joints == 18:
-        return torch.tensor(COCO18_TO_MODEL)
-    raise ValueError(f"no body-model joint map for a {num_joints}-keypoint layout (known: 45, 24, 18)")
-
-
-def to_model_layout(points: torch.Tensor, fill: float) -> torch.Tensor:
-    """(P, J, D) keypoints -> (P, 45, D) in body-model order, ``fill`` where the layout has no keypoint."""
-    p, j, d = points.shape
-    out = points.new_full((p, NUM_MODEL_JOINTS, d), fill)
-    if j:
-        out[:, model_index(j).to(points.device)] = points
+def common_predictor() -> np.ndarray:
+    """(58,) int: the model joint predicting each common slot, -1 where none does (such a slot is not trained)."""
+    out = np.full(NUM_COMMON, -1, np.int64)
+    out[:NUM_MODEL_JOINTS] = np.arange(NUM_MODEL_JOINTS)
+    for i, name in enumerate(COMMON_JOINTS):
+        if name in OPENPOSE_PREDICTOR:
+            out[i] = COMMON_JOINTS.index(OPENPOSE_PREDICTOR[name])
     return out
+
+
+_PRED = common_predictor()
+TRAINED_SLOTS = torch.from_numpy(np.flatnonzero(_PRED >= 0))  # common slots the joint losses compare
+PREDICTING_JOINTS = torch.from_numpy(_PRED[_PRED >= 0])  # the model joint of each of those slots
+
+
+def predicted_common(joints: torch.Tensor) -> torch.Tensor:
+    """(R, 45, D) model joints -> (R, S, D) predictions of the trained common slots (``TRAINED_SLOTS`` order)."""
+    return joints[:, PREDICTING_JOINTS.to(joints.device)]
+
+
+def common_targets(t: dict, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """A target's (P, S, 3) 2D joints (x, y, confidence; 0 where invalid) and (P, S, 3) 3D joints (NaN where
+    invalid) at the trained common slots."""
+    slots = TRAINED_SLOTS.to(dev)
+    j2 = t["joints2d_common"].to(dev).float()[:, slots]
+    j2 = j2 * t["joints2d_common_valid"].to(dev)[:, slots, None]
+    j3 = t["joints3d_common"].to(dev).float()[:, slots]
+    j3 = torch.where(t["joints3d_common_valid"].to(dev)[:, slots, None], j3, torch.full_like(j3, float("nan")))
+    return j2, j3

@@ -19,7 +19,7 @@ from .config import load_model_config
 from .depth_head import DepthHead, depth_loss
 from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect
 from .discriminator import SMPLDiscriminator, adversarial_losses
-from .joints import to_model_layout
+from .joints import common_targets, predicted_common
 from .poolers import CPRoIPooler, cp_roi_mask_targets, valid_boxes_from_masks
 from .smpl_head import SMPLHead
 from .translation import TranslationHead, decode_translation
@@ -154,7 +154,7 @@ class PMMD(nn.Module):
         gt = self._gather(targets, person, pos, valid, dev)
         body = self.bodies.predicted(pred["rotmat"], pred["betas"])
         root = body["joints"][:, :1]
-        verts, joints = body["vertices"] - root, body["joints"] - root
+        verts, joints = body["vertices"] - root, predicted_common(body["joints"] - root)
         self._weighted(out, "betas", lambda: L.loss_betas(pred["betas"], gt["betas"], gt["has_smpl"]))
         self._weighted(out, "pose", lambda: L.loss_pose(pred["rotmat"], gt["rotmat"], gt["has_smpl"]))
         self._weighted(out, "j3d", lambda: L.loss_j3d(joints, gt["joints3d"], gt["has_joints3d"]))
@@ -226,8 +226,9 @@ class PMMD(nn.Module):
             add("pelvis", f("pelvis_canonical").float())
             add("boxes", f("boxes").float())
             add("K", t["K"].to(dev).float().expand(len(idx), 3, 3))
-            add("joints2d", to_model_layout(t["joints2d"].to(dev).float(), 0.0)[idx])
-            add("joints3d", to_model_layout(t["joints3d"].to(dev).float(), float("nan"))[idx])
+            j2, j3 = common_targets(t, dev)
+            add("joints2d", j2[idx])
+            add("joints3d", j3[idx])
             for k in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
                 add(k, f(k).bool())
             if "masks" in t:
