@@ -370,3 +370,41 @@ def test_joint_losses_read_the_common_layout_whatever_the_format():
         assert predicted_by == name, (name, predicted_by)  # OpenPose's hip by SMPL's hip, its nose by the landmark
         assert float(g2[1, col[0], 2]) == (0.0 if k == 3 else 1.0)
     assert float(g2[0].sum(0)[2]) == 18.0  # only the format's 18 joints carry confidence
+
+
+def test_pmmd_predict_on_shards_is_scored_by_pmmd_eval(model, agora_sample, tmp_path, capsys):
+    """--data SHARDS predicts with each image's stored K and source, so pmmd-eval matches every file."""
+    from pmmd.cli.eval import main as eval_main
+    from pmmd.cli.predict import main
+    from pmmd.predictions import file_name, read_prediction_file
+    from pmmd.shards import ShardDataset
+
+    ckpt = save_checkpoint(tmp_path / "m.pt", model)
+    out = tmp_path / "pred"
+    assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(out), "--score-thresh", "0",
+                 "--no-render"]) == 0
+    ds = ShardDataset(agora_sample, maps=False)
+    for i in range(len(ds)):
+        rec = ds[i]
+        doc = read_prediction_file(out / file_name(rec["source"]))
+        assert doc["source"] == rec["source"] and doc["dataset"] == "agora"
+        assert np.array_equal(doc["K"], rec["K"]) and doc["image_size"] == list(rec["image_size"])
+    res = tmp_path / "eval"
+    assert eval_main(["--data", str(agora_sample), "--predictions", str(out), "--out", str(res), "--no-progress",
+                      "--no-plots"]) == 0
+    info = json.loads((res / "metrics.json").read_text())["methods"][0]["info"]
+    assert info.get("images_without_predictions", 0) == 0 and info["predicted_persons"] > 0
+    capsys.readouterr()
+    for argv in (["--checkpoint", str(ckpt), "--out", str(out)],  # neither input
+                 [str(tmp_path), "--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(out)],
+                 ["--data", str(agora_sample), "--focal", "500", "--checkpoint", str(ckpt), "--out", str(out)]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+    assert main(["--data", str(tmp_path / "none"), "--checkpoint", str(ckpt), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "pmmd-predict:" in err and "Traceback" not in err
+    # a stand-in checkpoint's parameters are for the stand-in body: real SMPL files would mesh them wrongly
+    assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(out), "--smpl-dir",
+                 str(tmp_path)]) == 2
+    assert "stand-in body model" in capsys.readouterr().err

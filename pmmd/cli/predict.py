@@ -3,6 +3,8 @@
 Per image: ``DIR/<source>.json`` in the pmmd prediction format (pmmd.predictions; ``source`` = the image's path
 relative to the given folder, or its file name) and ``DIR/<source>.png`` (meshes over the image | top view).
 Without --focal / --fov the camera is a 60 degree horizontal field of view, principal point at the image centre.
+``--data SHARDS`` instead predicts every image of prepared shards with its own stored camera ``K`` and ``source``,
+so that ``pmmd-eval --data SHARDS --predictions DIR`` scores the files as they are.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -34,6 +37,37 @@ def find_images(path: Path) -> list[tuple[Path, str]]:
     if not files:
         raise ValueError(f"{path}: no images ({', '.join(IMAGE_EXT)}) in this folder")
     return [(p, p.relative_to(path).as_posix()) for p in files]
+
+
+Item = tuple[str, Callable[[], tuple[np.ndarray, np.ndarray, str]]]  # source, () -> (image RGB, K, dataset)
+
+
+def file_items(images: list[tuple[Path, str]], args: argparse.Namespace) -> list[Item]:
+    """Image files, each with the camera of --focal / --fov (decoded when its turn comes)."""
+    def load(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError("cannot decode the image")
+        image = np.ascontiguousarray(bgr[..., ::-1])
+        return image, camera(image.shape[:2], args.focal, args.fov), ""
+
+    return [(source, lambda p=path: load(p)) for path, source in images]
+
+
+def shard_items(paths: list[str]) -> list[Item]:
+    """Every image of prepared shard folders, in shard order, with its stored K, source and dataset (the shards are
+    opened, and their folders checked, before any prediction)."""
+    from pmmd.shards import ShardDataset
+
+    ds = ShardDataset(paths, maps=False)
+    if len(ds) == 0:
+        raise ValueError(f"{', '.join(paths)}: the shards hold no images")
+
+    def load(i: int) -> tuple[np.ndarray, np.ndarray, str]:
+        rec = ds[i]
+        return rec["image"], np.asarray(rec["K"], np.float64), rec["dataset"]
+
+    return [(src, lambda i=i: load(i)) for i, src in ((i, ds.source(i)) for i in range(len(ds)))]
 
 
 def camera(size: tuple[int, int], focal: float | None, fov: float | None) -> np.ndarray:
@@ -81,7 +115,9 @@ def picture(image: np.ndarray, persons: list[dict], faces: np.ndarray, K: np.nda
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pmmd-predict", description=__doc__.splitlines()[0])
-    ap.add_argument("input", help="an image or a folder of images")
+    ap.add_argument("input", nargs="?", help="an image or a folder of images")
+    ap.add_argument("--data", nargs="+", metavar="SHARDS",
+                    help="prepared shard folders instead of images: each image with its stored K and source")
     ap.add_argument("--checkpoint", required=True, help="model checkpoint (pmmd.model.save_checkpoint)")
     cam = ap.add_mutually_exclusive_group()
     cam.add_argument("--focal", type=float, help="focal length in pixels of the original images")
@@ -96,7 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if (args.input is None) == (args.data is None):
+        ap.error("give an image or folder, or --data SHARDS (one of the two)")
+    if args.data and (args.focal is not None or args.fov is not None):
+        ap.error("--focal / --fov do not apply to --data: each shard image has its own stored K")
     from pmmd.body import BodyModelError
     from pmmd.model import CheckpointError, load_checkpoint
     from pmmd.predictions import write_predictions
@@ -106,30 +147,31 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--focal must be > 0 pixels, got {args.focal}")
         if args.fov is not None and not 0 < args.fov < 180:
             raise ValueError(f"--fov must be in (0, 180) degrees, got {args.fov}")
-        images = find_images(Path(args.input))
+        items = shard_items(args.data) if args.data else file_items(find_images(Path(args.input)), args)
         import torch
 
         model = load_checkpoint(args.checkpoint, map_location="cpu").to(torch.device(args.device))
         if args.smpl_dir:
             from pmmd.model.bodies import ModelBodies
 
-            model.bodies = ModelBodies({"smpl_dir": args.smpl_dir})
+            spec = dict(model.config.get("body_model") or {})
+            if spec.get("standin"):
+                raise ValueError("--smpl-dir: this checkpoint was trained with pmmd's stand-in body model (not "
+                                 "SMPL); its parameters are for that model, so it predicts without SMPL files")
+            model.bodies = ModelBodies({**spec, "smpl_dir": args.smpl_dir})
         faces = model.bodies.faces()
     except (FileNotFoundError, ValueError, CheckpointError, BodyModelError, RuntimeError) as e:
         print(f"pmmd-predict: {e}", file=sys.stderr)
         return 2
-    failed = 0
-    for path, source in images:
+    failed = total = 0
+    for source, load in items:
+        total += 1
         try:
-            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise ValueError("cannot decode the image")
-            image = np.ascontiguousarray(bgr[..., ::-1])
-            K = camera(image.shape[:2], args.focal, args.fov)
+            image, K, dataset = load()
             persons = model.predict([image], [K], vertices=not args.no_render, score_thresh=args.score_thresh)[0]
             out = write_predictions(args.out, source, K, image.shape[:2],
                                     [{k: v for k, v in p.items() if k != "vertices"} for p in persons],
-                                    model={"checkpoint": str(Path(args.checkpoint).resolve())})
+                                    dataset=dataset, model={"checkpoint": str(Path(args.checkpoint).resolve())})
             if not args.no_render:
                 png = picture(image, persons, faces, K)
                 if not cv2.imwrite(str(out.with_suffix(".png")), np.ascontiguousarray(png[..., ::-1])):
@@ -139,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             failed += 1
             print(f"pmmd-predict: {source}: {e}", file=sys.stderr)
     if failed:
-        print(f"pmmd-predict: {failed} of {len(images)} image(s) failed", file=sys.stderr)
+        print(f"pmmd-predict: {failed} of {total} image(s) failed", file=sys.stderr)
         return 1
     return 0
 

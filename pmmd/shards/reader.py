@@ -282,6 +282,11 @@ class ShardDataset:
         """Attributes of shard ``k`` (dataset, split, joint formats, spec, unit, counts, ...)."""
         return self._shard(k).attrs
 
+    def source(self, index: int) -> str:
+        """The ``source`` of sample ``index`` (from the shard's index; nothing decoded)."""
+        k, j = self.locate(index)
+        return self._shard(k).source[j]
+
     def __getitem__(self, index: int) -> dict[str, Any]:
         k, j = self.locate(index)
         try:
