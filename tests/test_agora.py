@@ -232,7 +232,7 @@ def test_missing_required_column_is_a_clear_error(agora_sample, tmp_path):
         _convert(root, tmp_path / "out")
     from pmmd.cli.prepare import main
 
-    assert main(["agora", "--root", str(root), "--smpl-dir", str(standin_dir()), "--out", str(tmp_path / "o2")]) == 1
+    assert main(["agora", "--root", str(root), "--smpl-dir", str(standin_dir()), "--out", str(tmp_path / "o2")]) == 2
 
 
 def test_missing_smpl_model_is_a_clear_error_not_a_traceback(agora_sample, tmp_path, capsys):
@@ -241,12 +241,12 @@ def test_missing_smpl_model_is_a_clear_error_not_a_traceback(agora_sample, tmp_p
     rc = main(["agora", "--root", str(_data(agora_sample)), "--smpl-dir", str(tmp_path / "nosmpl"),
                "--out", str(tmp_path / "o"), "--no-progress"])
     err = capsys.readouterr().err
-    assert rc == 1 and "nosmpl does not exist" in err and "smpl.is.tue.mpg.de" in err  # a missing folder: named so
+    assert rc == 2 and "nosmpl does not exist" in err and "smpl.is.tue.mpg.de" in err  # a missing folder: named so
     (tmp_path / "nosmpl").mkdir()  # a folder without the files: the file names looked for
     rc = main(["agora", "--root", str(_data(agora_sample)), "--smpl-dir", str(tmp_path / "nosmpl"),
                "--out", str(tmp_path / "o"), "--no-progress"])
     err = capsys.readouterr().err
-    assert rc == 1 and "SMPL_NEUTRAL.pkl" in err and "smpl.is.tue.mpg.de" in err
+    assert rc == 2 and "SMPL_NEUTRAL.pkl" in err and "smpl.is.tue.mpg.de" in err
     assert not list(tmp_path.glob("o/shard-*.h5"))  # nothing half-written
 
 

@@ -153,7 +153,7 @@ def test_real_smpl_shards_need_the_model_at_construction(smpl_shards, monkeypatc
         Step2Dataset(out, smpl_dir=smpl / "nope")
     from pmmd.cli.augment import main as augment
 
-    assert augment(["preview", str(out), "--n", "1", "--k", "1", "--out", str(out.parent / "p.png")]) == 1
+    assert augment(["preview", str(out), "--n", "1", "--k", "1", "--out", str(out.parent / "p.png")]) == 2
     img, t = Step2Dataset(out, smpl_dir=smpl)[0]
     assert len(t["boxes"]) and t["depth"].max() > 0
     monkeypatch.setenv("PMMD_SMPL_DIR", str(smpl))

@@ -60,7 +60,7 @@ def test_missing_smpl_folder_is_named(sample, tmp_path, capsys):  # noqa: F811
     from pmmd.cli.prepare import main as prepare
     from pmmd.cli.smpl import main as smpl
 
-    assert smpl(["check", "--smpl-dir", str(tmp_path / "nope")]) == 1
+    assert smpl(["check", "--smpl-dir", str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err
     assert f"the SMPL model folder {tmp_path / 'nope'} does not exist" in err and len(err.splitlines()) == 1
     rc = prepare(["3dpw", "--root", str(sample), "--split", "train", "--smpl-dir", str(tmp_path / "nope"),
@@ -98,7 +98,7 @@ def test_preview_and_prepare_output_mistakes_are_one_line(tmp_path, capsys):
         assert err.count("\n") == 1 and "Traceback" not in err
     afile = tmp_path / "afile"
     afile.write_text("x")
-    assert prepare(["agora", "--sample", "--out", str(afile / "sub")]) == 1
+    assert prepare(["agora", "--sample", "--out", str(afile / "sub")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     bad = tmp_path / "bad.yaml"
@@ -113,6 +113,6 @@ def test_smpl_standin_out_naming_a_file_is_one_line(tmp_path, capsys):
 
     afile = tmp_path / "afile"
     afile.write_text("x")
-    assert smpl(["standin", "--out", str(afile)]) == 1
+    assert smpl(["standin", "--out", str(afile)]) == 2
     err = capsys.readouterr().err
     assert "is a file" in err and err.count("\n") == 1

@@ -273,14 +273,14 @@ def test_smpl_convert_of_a_wrong_model_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_agora_filters_that_would_write_nothing_are_refused(tmp_path, capsys):
-    """Filter values no run can use (every person rejected, NaN, out of range): one line, exit 1, nothing written."""
+    """Filter values no run can use (every person rejected, NaN, out of range): one line, exit 2, nothing written."""
     out = tmp_path / "o"
     for extra, text in ((["--min-occlusion", "50", "--max-occlusion", "10"], "--min-occlusion <= --max-occlusion"),
                         (["--max-occlusion", "nan"], "finite"), (["--reproj-threshold", "-1"], "> 0 px"),
                         (["--count-joints", "0"], "--count-joints must be in 1..45"),
                         (["--min-joints-in-image", "100"], "--min-joints-in-image must be in 0..")):
         rc, err = _cli(capsys, ["agora", "--sample", "--out", str(out), *extra])
-        assert rc == 1 and text in err, (extra, err)
+        assert rc == 2 and text in err, (extra, err)
     assert not out.exists()
 
 
@@ -292,5 +292,5 @@ def test_a_part_with_other_options_is_refused_before_any_work(tmp_path, capsys):
     capsys.readouterr()
     before = sorted(p.name for p in out.glob("shard-*.h5"))
     rc, err = _cli(capsys, ["agora", "--sample", "--out", str(out), "--part", "1/2", "--renderer", "raycast"])
-    assert rc == 1 and "belongs to a different conversion" in err
+    assert rc == 2 and "belongs to a different conversion" in err
     assert sorted(p.name for p in out.glob("shard-*.h5")) == before  # part 1 converted nothing

@@ -147,20 +147,20 @@ def test_clear_errors(agora_sample, tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "pmmd.model", None)  # import fails like a missing package
     ckpt = tmp_path / "m.pt"
     ckpt.write_bytes(b"x")
-    assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o")]) == 1
+    assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("pmmd-eval: --checkpoint needs pmmd.model") and err.count("\n") == 1
-    assert main(["--data", str(agora_sample), "--out", str(tmp_path / "o")]) == 1
+    assert main(["--data", str(agora_sample), "--out", str(tmp_path / "o")]) == 2
     assert "give --predictions" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
-    assert main(["--data", str(agora_sample), "--predictions", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 1
+    assert main(["--data", str(agora_sample), "--predictions", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
     assert "no prediction files" in capsys.readouterr().err
     assert not (tmp_path / "o" / "metrics.json").exists()
     pred = tmp_path / "pred"
     ds = gt_predictions(agora_sample, pred)
     r = ds[0]
     write_predictions(pred, r["source"], r["K"] * [[0.5], [0.5], [1]], r["image_size"], [])  # another K
-    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(tmp_path / "o")]) == 1
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(tmp_path / "o")]) == 2
     assert "another image size or K" in capsys.readouterr().err
     write_predictions(pred, r["source"], r["K"], r["image_size"], [])
     write_predictions(pred, "images/train/not_in_gt.png", r["K"], r["image_size"], [])
@@ -217,7 +217,7 @@ def test_agora_submission_reads_back_like_the_official_loader(agora_sample, tmp_
             np.testing.assert_allclose(p["transl"][0], r["transl"][k], atol=1e-6)
             # joints at 3840 x 2160 = the stored 1280 x 720 GT 2D joints x 3
             np.testing.assert_allclose(d["joints"], r["joints2d"][k, :24, :2] * 3, atol=0.05)
-    assert main(["agora-submission", str(pred), "--out", str(out), "--standin"]) == 1  # not over an old one
+    assert main(["agora-submission", str(pred), "--out", str(out), "--standin"]) == 2  # not over an old one
 
 
 def test_agora_counts_a_valid_but_over_90_percent_occluded_person_as_a_miss(agora_sample):
@@ -271,15 +271,15 @@ def test_user_mistakes_are_one_line_errors(agora_sample, tmp_path, capsys):
     r = ShardDataset(agora_sample, maps=False)[0]
     write_predictions(pred, "elsewhere/img.png", r["K"], r["image_size"], [])
     out = tmp_path / "o"
-    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(out)]) == 1
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "matches a GT image" in err and err.count("\n") == 1
     assert main(["--data", str(agora_sample), "--baseline", "gt", "--save-predictions", str(tmp_path / "s"),
-                 "--out", str(out)]) == 1
+                 "--out", str(out)]) == 2
     assert "give --checkpoint too" in capsys.readouterr().err
     afile = tmp_path / "afile"
     afile.write_text("x")
-    assert main(["--data", str(agora_sample), "--baseline", "gt", "--out", str(afile)]) == 1
+    assert main(["--data", str(agora_sample), "--baseline", "gt", "--out", str(afile)]) == 2
     assert "is a file" in capsys.readouterr().err
     for bad in (["--canvas", "0x0"], ["--iou-thresh", "-1"]):
         with pytest.raises(SystemExit) as e:
@@ -289,7 +289,7 @@ def test_user_mistakes_are_one_line_errors(agora_sample, tmp_path, capsys):
 
 
 def test_several_data_sets_need_one_named_protocol(agora_sample, pw3d_sample, tmp_path, capsys):
-    assert main(["--data", str(agora_sample), str(pw3d_sample), "--baseline", "gt", "--out", str(tmp_path / "o")]) == 1
+    assert main(["--data", str(agora_sample), str(pw3d_sample), "--baseline", "gt", "--out", str(tmp_path / "o")]) == 2
     assert "several data sets (3dpw, agora)" in capsys.readouterr().err
     assert main(["--data", str(agora_sample), str(pw3d_sample), "--baseline", "gt", "--protocol", "generic",
                  "--out", str(tmp_path / "o"), "--no-plots", "--no-progress"]) == 0

@@ -1,7 +1,16 @@
 """Command-line entry points; shared help formatting (plain text, defaults shown).
 
 Entry-point modules import torch / open3d / the converters only once a command runs, so ``--help`` is fast
-(tests/test_cli.py checks that it imports neither)."""
+(tests/test_cli.py checks that it imports neither).
+
+Exit status, the same for every pmmd command (docs/reliability.md):
+    0    done;
+    1    the job ran and failed or found problems: ``--verify`` / merge problems, some images could not be
+         predicted, a non-finite loss stopped training, the disk filled up while writing (resumable);
+    2    nothing was done: the command line, a recipe / config, or an input it names is wrong (one line says
+         which), e.g. an unknown option, a missing folder, a broken annotation file, a wrong SMPL file;
+    130  interrupted (Ctrl-C).
+"""
 
 from __future__ import annotations
 
@@ -30,8 +39,11 @@ def positive_int(text: str) -> int:
     return value
 
 
-def fail(prog: str, error: BaseException | str, status: int = 1) -> int:
-    """Print a user error as one line on stderr; returns the exit status (1 unless given)."""
+EXIT_FAILED, EXIT_USAGE = 1, 2
+
+
+def fail(prog: str, error: BaseException | str, status: int = EXIT_USAGE) -> int:
+    """Print a user error as one line on stderr; returns the exit status (2, nothing done, unless given)."""
     text = " ".join(str(error).split("\n")).strip() or type(error).__name__
     print(f"{prog}: {text}", file=sys.stderr)
     return status

@@ -290,10 +290,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         out = preview(args)
-    except BodyModelError as e:  # e.g. real SMPL shards without --smpl-dir: one line, no traceback
-        return fail("pmmd-augment preview", e)
-    except (FileNotFoundError, ValueError, OSError) as e:  # a missing, empty or broken shard folder: one line
-        return fail("pmmd-augment preview", e, 2)
+    except (BodyModelError, FileNotFoundError, ValueError, OSError) as e:  # no SMPL files; a missing, empty or
+        return fail("pmmd-augment preview", e)  # broken shard folder: one line, no traceback
     print(f"wrote {out}")
     return 0
 

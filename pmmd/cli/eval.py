@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pmmd.body import BodyModelError
+from pmmd.cli import fail
 from pmmd.predictions import PredictionFormatError
 
 DEFAULT_PROTOCOL = {"agora": "agora", "3dpw": "3dpw"}
@@ -256,8 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             return submission_main(argv[1:])
         return evaluate(build_parser().parse_args(argv))
     except (EvalError, ValueError, OSError, PredictionFormatError, BodyModelError) as e:
-        print(f"pmmd-eval: {e}", file=sys.stderr)
-        return 1
+        return fail("pmmd-eval", e)
 
 
 if __name__ == "__main__":

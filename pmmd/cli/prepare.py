@@ -13,7 +13,7 @@ import sys
 from typing import Any
 
 from pmmd.body.files import BodyModelError
-from pmmd.cli import HelpFormatter, OneLineParser, fail, plain
+from pmmd.cli import EXIT_FAILED, EXIT_USAGE, HelpFormatter, OneLineParser, fail, plain
 from pmmd.converters import CONVERTERS, converter_help, load_converter
 
 
@@ -76,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(mod.run(args) or 0)
     except (OSError, ValueError, BodyModelError) as e:  # bad input or an unwritable --out: one line, no traceback
-        return fail(f"pmmd-prepare {args.dataset}", e)
+        from pmmd.shards.files import is_disk_full  # the run wrote until the disk filled: resumable, not a usage error
+
+        return fail(f"pmmd-prepare {args.dataset}", e, EXIT_FAILED if is_disk_full(e) else EXIT_USAGE)
 
 
 if __name__ == "__main__":
