@@ -189,7 +189,7 @@ def test_the_agora_converter_refuses_another_root_into_an_existing_output(agora_
     rc = main(["agora", "--root", str(tmp_path / "elsewhere"), "--split", "train", "--smpl-dir", str(standin_dir()),
                "--out", str(out), "--no-progress"])
     err = capsys.readouterr().err.strip()
-    assert rc == 1 and len(err.splitlines()) == 1 and "converted from other inputs" in err and "'root'" in err
+    assert rc == 2 and len(err.splitlines()) == 1 and "converted from other inputs" in err and "'root'" in err
 
 
 def test_a_complete_read_only_output_is_a_no_op(folder, capsys):
