@@ -84,7 +84,9 @@ def test_padded_collate(batch):
 
 
 def test_common_joint_layout_round_trip():
-    assert len(set(COMMON_JOINTS)) == len(COMMON_JOINTS) == 58
+    from pmmd.data.joints import NUM_COMMON
+
+    assert len(set(COMMON_JOINTS)) == len(COMMON_JOINTS) == NUM_COMMON
     rng = np.random.default_rng(0)
     for fmt, slots in TO_COMMON.items():
         j = len(slots)
@@ -92,7 +94,7 @@ def test_common_joint_layout_round_trip():
         joints[0, 1, 2] = 0  # an undetected 2D joint (confidence 0)
         joints[1, 2, 0] = np.nan
         common, valid = to_common(joints, fmt, confidence=True, present=np.array([True, True, True, False]))
-        assert common.shape == (4, 58, 3) and valid.sum() == 3 * j - 2
+        assert common.shape == (4, NUM_COMMON, 3) and valid.sum() == 3 * j - 2
         back = from_common(common, fmt, j)
         ok = valid[:, slots]
         np.testing.assert_array_equal(back[ok], joints[ok])
@@ -105,6 +107,33 @@ def test_common_joint_layout_round_trip():
     assert COMMON_JOINTS[:24] == SMPL24_NAMES
     with pytest.raises(ValueError, match="no common-joint mapping"):
         to_common(np.zeros((1, 5, 3)), "mystery_j5")
+    # hand-labelled datasets share their body-joint slots (SPIN's GT joints), apart from OpenPose's and SMPL's
+    lsp, mpii, coco17 = TO_COMMON["lsp14"], TO_COMMON["mpii16"], TO_COMMON["coco17"]
+    assert COMMON_JOINTS[lsp[0]] == COMMON_JOINTS[mpii[0]] == "lsp_right_ankle" == COMMON_JOINTS[coco17[16]]
+    assert COMMON_JOINTS[coco17[0]] == "nose" and COMMON_JOINTS[mpii[8]] == COMMON_JOINTS[lsp[12]] == "lsp_neck"
+
+
+def test_flip_tables_found_by_name_equal_the_hand_written_pairs():
+    """Left / right partners come from joint names; for the formats that had hand-written tables they are the same."""
+    from pmmd.augment.tables import KEYPOINT_PERMS
+    from pmmd.body.keypoints import FAMILIES, family_joints, mirror_name
+
+    def perm(n, pairs):
+        p = np.arange(n)
+        for a, b in pairs:
+            p[a], p[b] = b, a
+        return p
+
+    smpl = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23))
+    extra = ((25, 26), (27, 28), (29, 32), (30, 33), (31, 34), (35, 40), (36, 41), (37, 42), (38, 43), (39, 44))
+    coco18 = ((2, 5), (3, 6), (4, 7), (8, 11), (9, 12), (10, 13), (14, 15), (16, 17))
+    assert np.array_equal(KEYPOINT_PERMS["smpl24"], perm(24, smpl))
+    assert np.array_equal(KEYPOINT_PERMS["agora_smpl45"], perm(45, smpl + extra))
+    assert np.array_equal(KEYPOINT_PERMS["openpose_coco18"], perm(18, coco18))
+    assert np.array_equal(KEYPOINT_PERMS["lsp14"], perm(14, ((0, 5), (1, 4), (2, 3), (6, 11), (7, 10), (8, 9))))
+    for fam in FAMILIES:  # every left joint has its right partner, and the centre joints stay
+        names = family_joints(fam)
+        assert all(mirror_name(n) in names for n in names), fam
 
 
 # ------------------------------------------------------------------ loaders over shards made with real SMPL

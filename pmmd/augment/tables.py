@@ -1,63 +1,26 @@
-"""Left/right tables for the horizontal flip: SMPL joints and the 2D / 3D keypoint formats pmmd stores."""
+"""Left/right tables for the horizontal flip: SMPL joints and the 2D / 3D keypoint formats pmmd stores (their
+joint names live in :mod:`pmmd.body.keypoints`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-# SMPL's 24 joints (smplx order): left/right pairs.
-SMPL_PAIRS = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23))
-# smplx's 21 extra SMPL joints (vertex_joint_selector order): nose, reye, leye, rear, lear, LBigToe, LSmallToe,
-# LHeel, RBigToe, RSmallToe, RHeel, l{thumb,index,middle,ring,pinky}, r{thumb,index,middle,ring,pinky}.
-SMPL45_EXTRA_PAIRS = ((25, 26), (27, 28), (29, 32), (30, 33), (31, 34), (35, 40), (36, 41), (37, 42), (38, 43),
-                      (39, 44))
-# OpenPose COCO-18: nose, neck, RShoulder, RElbow, RWrist, LShoulder, LElbow, LWrist, RHip, RKnee, RAnkle,
-# LHip, LKnee, LAnkle, REye, LEye, REar, LEar.
-COCO18_PAIRS = ((2, 5), (3, 6), (4, 7), (8, 11), (9, 12), (10, 13), (14, 15), (16, 17))
+from pmmd.body.keypoints import FAMILIES, FORMAT_FAMILY, family_permutation, format_table_entry
 
-
-def permutation(n: int, pairs) -> np.ndarray:
-    """Index array that swaps every pair: ``flipped = points[perm]``."""
-    perm = np.arange(n)
-    for a, b in pairs:
-        perm[a], perm[b] = b, a
-    return perm
-
-
-SMPL24_PERM = permutation(24, SMPL_PAIRS)
-SMPL45_PERM = permutation(45, SMPL_PAIRS + SMPL45_EXTRA_PAIRS)
-COCO18_PERM = permutation(18, COCO18_PAIRS)
-
-# Keypoint format name (shard attribute joints2d_format / joints3d_format, lower case) -> its joint family.
-FORMAT_FAMILY: dict[str, str] = {
-    "smpl_24": "smpl24", "smpl24": "smpl24", "smpl24_jointpositions": "smpl24",
-    "smpl_45": "smpl45", "smpl45": "smpl45", "agora_smpl45": "smpl45",
-    "coco_18": "coco18", "coco18": "coco18", "openpose_coco18": "coco18", "openpose_18": "coco18",
-}
-# Keypoint format name -> swap permutation.
-KEYPOINT_PERMS: dict[str, np.ndarray] = {
-    name: {"smpl24": SMPL24_PERM, "smpl45": SMPL45_PERM, "coco18": COCO18_PERM}[fam]
-    for name, fam in FORMAT_FAMILY.items()
-}
-
-
-def format_table_entry(table: dict[str, np.ndarray], fmt: str, num_joints: int, what: str, where: str) -> np.ndarray:
-    """``table[fmt]`` (one entry per joint of format ``fmt``), refusing unknown formats and wrong joint counts;
-    an empty format (J = 0) gives an empty array."""
-    if num_joints == 0:
-        return np.arange(0)
-    entry = table.get(str(fmt).lower())
-    if entry is None:
-        raise ValueError(f"no {what} for keypoint format {fmt!r}; known: {sorted(table)} (add one to {where})")
-    if len(entry) != num_joints:
-        raise ValueError(f"keypoint format {fmt!r} has {len(entry)} joints, the record has {num_joints}")
-    return entry
+SMPL24_PERM = family_permutation("smpl24")
+SMPL45_PERM = family_permutation("smpl45")
+COCO18_PERM = family_permutation("coco18")
+# Keypoint format name -> swap permutation (pairs found by joint name, pmmd.body.keypoints).
+KEYPOINT_PERMS: dict[str, np.ndarray] = {name: family_permutation(fam) for name, fam in FORMAT_FAMILY.items()}
+__all__ = ["COCO18_PERM", "FAMILIES", "FORMAT_FAMILY", "KEYPOINT_PERMS", "SMPL24_PERM", "SMPL45_PERM",
+           "format_table_entry", "keypoint_permutation", "mirror_axis_angle", "mirror_smpl_pose"]
 
 
 def keypoint_permutation(fmt: str, num_joints: int) -> np.ndarray:
     """Swap permutation of a keypoint format; an empty format (J = 0) needs none. Unknown formats are refused,
     since flipping keypoints without swapping left and right silently corrupts them."""
     return format_table_entry(KEYPOINT_PERMS, fmt, num_joints, "left/right table",
-                              "pmmd.augment.tables.KEYPOINT_PERMS")
+                              "pmmd.body.keypoints.FORMAT_FAMILY")
 
 
 def mirror_axis_angle(aa: np.ndarray) -> np.ndarray:

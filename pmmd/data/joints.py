@@ -1,45 +1,31 @@
-"""One joint layout for every dataset: ``COMMON_JOINTS`` (58) with per-joint validity (docs/joints.md).
+"""One joint layout for every dataset: ``COMMON_JOINTS`` with per-joint validity (docs/joints.md).
 
 Slots 0-44 are smplx's 45 SMPL joints (24 kinematic joints, then its 21 vertex landmarks: nose, eyes, ears, feet,
-finger tips). OpenPose's nose, eyes and ears are the landmarks smplx picks its vertices for, so they share those
-slots; OpenPose's neck, shoulders, elbows, wrists, hips, knees and ankles are placed differently from SMPL's
-kinematic joints (OpenPose hips are wider and higher, for instance), so they get slots of their own (45-57) rather
-than being mixed into SMPL's. A dataset's format fills the slots it has; every other slot is invalid.
+finger tips). Every format's nose, eyes and ears are the points smplx picks its landmark vertices for, so they share
+those slots. A dataset's own body joints are defined differently from SMPL's kinematic joints (OpenPose's and the
+hand-labelled hips are wider and higher, for instance), so they get slots of their own, named by
+:func:`pmmd.body.keypoints.common_name` (``openpose_*``, ``lsp_*``) rather than being mixed into SMPL's. A
+dataset's format fills the slots it has; every other slot is invalid.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pmmd.augment.tables import FORMAT_FAMILY, format_table_entry
+from pmmd.body.keypoints import (FAMILIES, FORMAT_FAMILY, OPENPOSE_COCO18_NAMES, SMPL24_NAMES,  # noqa: F401
+                                 SMPLX_LANDMARK_NAMES, common_name, family_joints, format_table_entry)
 
-SMPL24_NAMES = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle", "right_ankle",
-    "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head", "left_shoulder",
-    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand",
-)
-SMPLX_LANDMARK_NAMES = (  # smplx.vertex_joint_selector order for SMPL
-    "nose", "right_eye", "left_eye", "right_ear", "left_ear", "left_big_toe", "left_small_toe", "left_heel",
-    "right_big_toe", "right_small_toe", "right_heel", "left_thumb", "left_index", "left_middle", "left_ring",
-    "left_pinky", "right_thumb", "right_index", "right_middle", "right_ring", "right_pinky",
-)
-OPENPOSE_COCO18_NAMES = (
-    "nose", "neck", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder", "left_elbow", "left_wrist",
-    "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee", "left_ankle", "right_eye", "left_eye",
-    "right_ear", "left_ear",
-)
-_OPENPOSE_OWN = tuple(n for n in OPENPOSE_COCO18_NAMES if n not in SMPLX_LANDMARK_NAMES)
-COMMON_JOINTS: tuple[str, ...] = SMPL24_NAMES + SMPLX_LANDMARK_NAMES + tuple(f"openpose_{n}" for n in _OPENPOSE_OWN)
+_OWN: list[str] = []  # the datasets' own joints, in family order, each once
+for _fam in FAMILIES:
+    for _n in family_joints(_fam):
+        _c = common_name(_fam, _n)
+        if _c not in SMPL24_NAMES + SMPLX_LANDMARK_NAMES and _c not in _OWN:
+            _OWN.append(_c)
+COMMON_JOINTS: tuple[str, ...] = SMPL24_NAMES + SMPLX_LANDMARK_NAMES + tuple(_OWN)
 NUM_COMMON = len(COMMON_JOINTS)
-COMMON_JOINTS_FORMAT = "pmmd_common58"
+COMMON_JOINTS_FORMAT = f"pmmd_common{NUM_COMMON}"
 
-
-def _openpose_slot(name: str) -> int:
-    return COMMON_JOINTS.index(name if name in SMPLX_LANDMARK_NAMES else f"openpose_{name}")
-
-
-_SLOTS = {"smpl45": np.arange(45), "smpl24": np.arange(24),
-          "coco18": np.array([_openpose_slot(n) for n in OPENPOSE_COCO18_NAMES])}
+_SLOTS = {fam: np.array([COMMON_JOINTS.index(common_name(fam, n)) for n in family_joints(fam)]) for fam in FAMILIES}
 # shard attribute joints2d_format / joints3d_format (lower case) -> common slot of each of the format's joints
 TO_COMMON: dict[str, np.ndarray] = {name: _SLOTS[fam] for name, fam in FORMAT_FAMILY.items()}
 
@@ -47,8 +33,7 @@ TO_COMMON: dict[str, np.ndarray] = {name: _SLOTS[fam] for name, fam in FORMAT_FA
 def common_slots(fmt: str, num_joints: int) -> np.ndarray:
     """Common slot of each joint of format ``fmt``; unknown formats are refused (a silent empty layout would
     train on nothing). A format with no joints (J = 0) maps to nothing."""
-    return format_table_entry(TO_COMMON, fmt, num_joints, "common-joint mapping",
-                              "pmmd.augment.tables.FORMAT_FAMILY and pmmd.data.joints")
+    return format_table_entry(TO_COMMON, fmt, num_joints, "common-joint mapping", "pmmd.body.keypoints")
 
 
 def to_common(joints: np.ndarray, fmt: str, *, confidence: bool = False, present: np.ndarray | None = None

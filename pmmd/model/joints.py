@@ -7,28 +7,25 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from pmmd.data.joints import COMMON_JOINTS, NUM_COMMON
+from pmmd.data.joints import COMMON_JOINTS, NUM_COMMON, SMPL24_NAMES
 
 NUM_MODEL_JOINTS = 45  # smplx's SMPL joints: 24 kinematic + 21 vertex landmarks = common slots 0-44
-# OpenPose's own body joints are predicted by the nearest SMPL joint. SMPL's hips sit inside the pelvis, a few cm
-# medial of OpenPose's hips, and its neck joint is lower than OpenPose's: an approximation CRMH-style SMPL heads
-# share (docs/model.md); the slots stay apart in the data so that a regressor can replace it without relabelling.
-OPENPOSE_PREDICTOR = {
-    "openpose_neck": "neck", "openpose_right_shoulder": "right_shoulder", "openpose_right_elbow": "right_elbow",
-    "openpose_right_wrist": "right_wrist", "openpose_left_shoulder": "left_shoulder",
-    "openpose_left_elbow": "left_elbow", "openpose_left_wrist": "left_wrist", "openpose_right_hip": "right_hip",
-    "openpose_right_knee": "right_knee", "openpose_right_ankle": "right_ankle", "openpose_left_hip": "left_hip",
-    "openpose_left_knee": "left_knee", "openpose_left_ankle": "left_ankle",
-}
+# A dataset's own body joint (openpose_*, lsp_*) is predicted by SMPL's kinematic joint of the same name where one
+# exists. SMPL's hips sit inside the pelvis, a few cm medial of OpenPose's and the hand-labelled hips, and its neck
+# joint is lower: an approximation CRMH / SPIN-style SMPL heads share without a joint regressor (docs/model.md).
+# The slots stay apart in the data so that a regressor can replace it without relabelling. Joints SMPL has no
+# counterpart for (head_top, thorax) are not trained.
+OWN_PREFIXES = ("openpose_", "lsp_")
 
 
 def common_predictor() -> np.ndarray:
-    """(58,) int: the model joint predicting each common slot, -1 where none does (such a slot is not trained)."""
+    """(NUM_COMMON,) int: the model joint predicting each common slot, -1 where none does (not trained)."""
     out = np.full(NUM_COMMON, -1, np.int64)
     out[:NUM_MODEL_JOINTS] = np.arange(NUM_MODEL_JOINTS)
-    for i, name in enumerate(COMMON_JOINTS):
-        if name in OPENPOSE_PREDICTOR:
-            out[i] = COMMON_JOINTS.index(OPENPOSE_PREDICTOR[name])
+    for i, name in enumerate(COMMON_JOINTS[NUM_MODEL_JOINTS:], NUM_MODEL_JOINTS):
+        base = next((name[len(p):] for p in OWN_PREFIXES if name.startswith(p)), None)
+        if base in SMPL24_NAMES:
+            out[i] = SMPL24_NAMES.index(base)
     return out
 
 
