@@ -23,37 +23,62 @@ def temp_path_for(path: Path) -> Path:
 
 
 def fsync_path(path: Path) -> None:
-    """fsync a file or folder by path."""
+    """fsync a file or folder by path. A folder whose file system refuses fsync (EINVAL / ENOTSUP, e.g. some
+    network or FUSE mounts, where renames and links are synchronous with the server anyway) is left as it is."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
+    except OSError as e:
+        if not (e.errno in (errno.EINVAL, errno.ENOTSUP, errno.EBADF) and path.is_dir()):
+            raise
     finally:
         os.close(fd)
 
 
 def atomic_publish(tmp: Path, final: Path) -> None:
-    """fsync ``tmp``, rename it to ``final`` and fsync the folder, so ``final`` is either absent or complete."""
+    """fsync ``tmp``, rename it to ``final`` and fsync the folder, so ``final`` is either absent or complete.
+    ``tmp`` must be in ``final``'s folder: a rename within one folder is atomic on local and NFS file systems alike
+    (pmmd never relies on a rename across folders)."""
+    if tmp.parent != final.parent:
+        raise ValueError(f"{tmp} is not beside {final}: pmmd publishes by a rename within one folder")
     fsync_path(tmp)
     os.replace(tmp, final)
     fsync_path(final.parent)
 
 
-def publish_new(tmp: Path, final: Path) -> None:
-    """:func:`atomic_publish` that never replaces an existing ``final`` (FileExistsError instead).
+def link_new(tmp: Path, final: Path) -> bool:
+    """Hard-link ``tmp`` to ``final`` if no ``final`` exists: True if linked, False if ``final`` is another file.
 
-    A hard link fails atomically if ``final`` exists; on file systems without hard links it falls back to an
-    existence check and a rename.
+    OSError (other than EEXIST) where the file system has no hard links. On NFS a LINK whose reply was lost is
+    retried by the client and then fails with EEXIST although it succeeded (open(2), "O_EXCL"), so an EEXIST is
+    checked: ``final`` is ours iff it is ``tmp``'s inode (``tmp`` then has two links).
     """
-    fsync_path(tmp)
     try:
         os.link(tmp, final)
     except FileExistsError:
-        raise FileExistsError(errno.EEXIST, "a file of that name appeared while the shard was written", str(final))
+        try:
+            return os.stat(tmp).st_nlink == 2 and os.path.samefile(tmp, final)
+        except FileNotFoundError:
+            return False
+    return True
+
+
+def publish_new(tmp: Path, final: Path) -> None:
+    """:func:`atomic_publish` that never replaces an existing ``final`` (FileExistsError instead).
+
+    A hard link fails atomically if ``final`` exists (:func:`link_new`); on file systems without hard links it
+    falls back to an existence check and a rename.
+    """
+    fsync_path(tmp)
+    try:
+        linked = link_new(tmp, final)
     except OSError:
         if final.exists():
             raise FileExistsError(errno.EEXIST, "a file of that name appeared while the shard was written", str(final))
         os.replace(tmp, final)
     else:
+        if not linked:
+            raise FileExistsError(errno.EEXIST, "a file of that name appeared while the shard was written", str(final))
         tmp.unlink()
     fsync_path(final.parent)
 

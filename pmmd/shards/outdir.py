@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from pmmd.shards import schema as S
-from pmmd.shards.files import read_checksum, sha256_file, write_text_atomic
+from pmmd.shards.files import fsync_path, link_new, publish_new, read_checksum, sha256_file
 from pmmd.threads import available_cores
 
 
@@ -91,8 +91,20 @@ def _short(v: Any, limit: int = 80) -> str:
 
 
 def record_sources(out: Path, sources: dict[str, Any] | None) -> None:
-    if sources is not None and not (out / S.SOURCES).exists():
-        write_text_atomic(out / S.SOURCES, json.dumps(sources, indent=2, sort_keys=True) + "\n")
+    """Publish ``sources.json`` unless it exists; never replaced, so of two parts starting at once with other inputs
+    one is refused (:func:`check_sources` after the no-replace link)."""
+    p = out / S.SOURCES
+    if sources is None or p.exists():
+        return
+    tmp = p.with_name(f".{p.name}.{socket.gethostname()}-{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(sources, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        try:
+            publish_new(tmp, p)
+        except FileExistsError:
+            check_sources(out, sources)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------------------------------- lock
@@ -118,20 +130,72 @@ def pid_alive(pid: int) -> bool:
         return True
 
 
+def machine() -> dict[str, Any]:
+    """Where this process runs, as far as a pid means anything: host name, boot (a pid of an earlier boot is gone)
+    and pid namespace (containers sharing a host name number their processes apart)."""
+    def read(path: str) -> str | None:
+        try:
+            return Path(path).read_text().strip() if not path.startswith("ns:") else str(os.stat(path[3:]).st_ino)
+        except OSError:
+            return None
+
+    return dict(host=socket.gethostname(), boot=read("/proc/sys/kernel/random/boot_id"),
+                pid_ns=read("ns:/proc/self/ns/pid"))
+
+
+def slurm_job() -> dict[str, Any] | None:
+    """This process's Slurm job (id, cluster, restart count: a requeued job keeps its id and counts up), if any."""
+    job = os.environ.get("SLURM_JOB_ID", "").strip()
+    if not job:
+        return None
+    try:
+        restart = int(os.environ.get("SLURM_RESTART_COUNT") or 0)
+    except ValueError:
+        restart = 0
+    return dict(job=job, cluster=os.environ.get("SLURM_CLUSTER_NAME"), restart=restart)
+
+
+def owner_gone(info: Mapping[str, Any], here: Mapping[str, Any], job: Mapping[str, Any] | None) -> str | None:
+    """Why the process that wrote lock ``info`` is known to be gone (a short phrase), or None while it may live.
+
+    A pid is checked only on the machine that wrote it (same host name, boot and pid namespace). A lock of another
+    host is never judged by a pid here: only a later run of the same Slurm job (requeued after a node failure:
+    Slurm ends a job before it starts it again) or a reboot of that host name proves its owner gone.
+    """
+    pid = info.get("pid")
+    if info.get("host") != here["host"]:
+        theirs = info.get("slurm")
+        if job and isinstance(theirs, Mapping) and (theirs.get("job"), theirs.get("cluster")) == (
+                job["job"], job["cluster"]) and isinstance(theirs.get("restart"), int) and \
+                theirs["restart"] < job["restart"]:
+            return f"Slurm job {job['job']} on {info['host']} before its requeue (restart {theirs['restart']})"
+        return None
+    if info.get("boot") and here["boot"] and info["boot"] != here["boot"]:
+        return f"pid {pid} of an earlier boot of this host"
+    if info.get("pid_ns") and here["pid_ns"] and info["pid_ns"] != here["pid_ns"]:
+        return None  # another container with this host name: its pids are not ours to check
+    if isinstance(pid, int) and (not pid_alive(pid) or _process_start(pid) != info.get("start")):
+        return f"pid {pid}, no longer running"
+    return None
+
+
 class OutputLock:
     """``with OutputLock(out, part, num_units):`` -- at most one converter per unit of an output folder.
 
-    The lock file (``.pmmd-lock.all`` or ``.pmmd-lock.part-i-of-N``) holds the owner's host, pid and start time.
-    Parts of one conversion whose units are disjoint run side by side; a run whose units overlap a live owner's is
-    refused; a lock whose owner is dead (same host, pid gone or reused) is taken over with a message.
+    The lock file (``.pmmd-lock.all`` or ``.pmmd-lock.part-i-of-N``) holds the owner's machine (host, boot,
+    pid namespace), pid, start time and Slurm job. Parts of one conversion whose units are disjoint run side by
+    side; a run whose units overlap a live owner's is refused; a lock whose owner is known to be gone
+    (:func:`owner_gone`) is taken over with a message. The lock file is created whole by a hard link of a written
+    temporary file (atomic on NFS too, where O_EXCL is not reliable everywhere); never by a rename, which replaces.
     """
 
     def __init__(self, out: Path, part: tuple[int, int] | None, num_units: int) -> None:
         self.out, self.part, self.n = out, part, num_units
         self.path = out / (f"{S.LOCK_PREFIX}.all" if part is None else f"{S.LOCK_PREFIX}.part-{part[0]}-of-{part[1]}")
-        self.host = socket.gethostname()
-        self.info = dict(host=self.host, pid=os.getpid(), start=_process_start(os.getpid()),
-                         part=list(part) if part else None, num_units=num_units,
+        self.here, self.job = machine(), slurm_job()
+        self.host = self.here["host"]
+        self.info = dict(**self.here, pid=os.getpid(), start=_process_start(os.getpid()),
+                         part=list(part) if part else None, num_units=num_units, slurm=self.job,
                          since=time.strftime("%Y-%m-%d %H:%M:%S"))
 
     def _overlaps(self, other: dict[str, Any]) -> bool:
@@ -148,13 +212,12 @@ class OutputLock:
             except FileNotFoundError:
                 continue
             except (OSError, ValueError):
-                info = {}  # being written, or damaged: treat as held
-            if info == self.info or not self._overlaps(info):
+                info = {}  # damaged (lock files are created whole): treat as held
+            if info == self.info or not isinstance(info, dict) or not self._overlaps(info):
                 continue
-            if info.get("host") == self.host and isinstance(info.get("pid"), int) and (
-                    not pid_alive(info["pid"]) or _process_start(info["pid"]) != info.get("start")):
-                print(f"{self.out}: taking over the stale lock {p.name} of pid {info['pid']} (no longer running)",
-                      file=sys.stderr)
+            gone = owner_gone(info, self.here, self.job)
+            if gone:
+                print(f"{self.out}: taking over the stale lock {p.name} ({gone})", file=sys.stderr)
                 p.unlink(missing_ok=True)
                 continue
             found.append((p, info))
@@ -163,25 +226,49 @@ class OutputLock:
     def _refuse(self, conflicts: list[tuple[Path, dict[str, Any]]]) -> OutputFolderError:
         p, info = conflicts[0]
         who = f"pid {info.get('pid', '?')} on {info.get('host', '?')} since {info.get('since', '?')}"
+        job = info.get("slurm") if isinstance(info.get("slurm"), dict) else None
+        if job:
+            who += f", Slurm job {job.get('job')}"
         return OutputFolderError(f"{self.out} is being written by another converter ({who}, lock file {p.name}); "
                                  f"wait for it to finish, or delete {p} if that run is dead")
+
+    def _create(self) -> bool:
+        """Create the lock file with our info: True, or False if it exists."""
+        tmp = self.out / f".{self.path.name}.{self.host}-{os.getpid()}.tmp"
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                json.dump(self.info, f)
+            fsync_path(tmp)
+            try:
+                return link_new(tmp, self.path)
+            except FileExistsError:
+                return False
+            except OSError:  # no hard links here: an exclusive create, then the content
+                pass
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                return False
+            try:
+                with os.fdopen(fd, "w", encoding="utf-8") as f:
+                    json.dump(self.info, f)
+            except BaseException:
+                self.path.unlink(missing_ok=True)
+                raise
+            return True
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def __enter__(self) -> "OutputLock":
         conflicts = self._live_conflicts()
         if conflicts:
             raise self._refuse(conflicts)
         try:
-            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        except FileExistsError:
-            raise self._refuse(self._live_conflicts() or [(self.path, {})]) from None
-        except OSError as e:
-            raise OutputFolderError(f"cannot write in {self.out}: {e.strerror}") from None
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(self.info, f)
-        except OSError as e:  # e.g. a full disk: leave no empty lock behind
-            self.path.unlink(missing_ok=True)
-            raise OutputFolderError(f"cannot write the lock file {self.path}: {e.strerror}") from None
+            created = self._create()
+        except OSError as e:  # e.g. a full disk: no lock (and no temporary file) is left behind
+            raise OutputFolderError(f"cannot write the lock file {self.path}: {e.strerror or e}") from None
+        if not created:
+            raise self._refuse(self._live_conflicts() or [(self.path, {})])
         conflicts = self._live_conflicts()  # another converter created an overlapping lock at the same moment
         if conflicts:
             self.path.unlink(missing_ok=True)

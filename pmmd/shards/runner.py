@@ -51,9 +51,14 @@ def units_fingerprint(units: Sequence[Any]) -> str:
 
 
 def parse_part(text: str | None) -> tuple[int, int] | None:
-    """'i/N' -> (i, N) with 0 <= i < N; None stays None."""
+    """'i/N' -> (i, N) with 0 <= i < N; 'auto' -> this Slurm array task's part (:mod:`pmmd.shards.slurm`); None
+    stays None."""
     if text is None:
         return None
+    if str(text).strip() == "auto":
+        from pmmd.shards.slurm import slurm_array_part
+
+        return slurm_array_part()
     try:
         i, n = (int(v) for v in str(text).split("/"))
     except ValueError:
@@ -86,8 +91,9 @@ def add_runner_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--workers``, ``--part``, ``--mp-context`` and ``--renderer`` to a converter's command line."""
     parser.add_argument("--workers", type=_argparse_type(_workers), default=1,
                         help="worker processes (default 1: in-process)")
-    parser.add_argument("--part", type=_argparse_type(parse_part), default=None, metavar="i/N",
-                        help="convert only units with index %% N == i (e.g. $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT)")
+    parser.add_argument("--part", type=_argparse_type(parse_part), default=None, metavar="i/N|auto",
+                        help="convert only units with index %% N == i; 'auto': this Slurm array task's part "
+                             "(docs/slurm/prepare_array.sbatch)")
     parser.add_argument("--mp-context", default="spawn", choices=("spawn", "forkserver", "fork"))
     from pmmd.render import DEFAULT_RENDERER, RENDERERS
 
@@ -167,6 +173,8 @@ def run_conversion(
     check_sources(out, sources)
     mine = [i for i in range(n) if part is None or i % part[1] == part[0]]
     label = f"{spec.dataset}/{spec.split}"
+    if part is not None and not mine:
+        print(f"{label}: part {part[0]}/{part[1]} has no units (the conversion has {n}: more parts than units)")
     if (out / S.MANIFEST).exists() and all((out / shard_name(i)).exists() for i in range(n)):
         for i in range(n):
             _check_finished(out / shard_name(i), spec, i, n, fp)
