@@ -1,4 +1,5 @@
-"""``python -m pmmd.shards merge OUT_DIR``: write the manifest once every part of a split run has finished."""
+"""``python -m pmmd.shards merge OUT_DIR``: write the manifest once every part of a split run has finished (the
+merge-only step, e.g. the dependent job of docs/slurm/prepare_merge.sbatch). Exit 1 with one line if it cannot."""
 
 from __future__ import annotations
 
@@ -14,11 +15,12 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     m = sub.add_parser("merge", help="check all units are present; write manifest.json and rejects.jsonl")
     m.add_argument("out_dir")
+    m.add_argument("--no-progress", action="store_true", help="no progress bar (e.g. in batch job logs)")
     args = ap.parse_args(argv)
     try:
-        manifest = merge(args.out_dir)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"merge failed: {e}", file=sys.stderr)
+        manifest = merge(args.out_dir, progress=not args.no_progress)
+    except (ValueError, OSError) as e:  # incomplete, corrupted, unreadable or unwritable: one line
+        print(f"merge failed: {str(e).splitlines()[0] if str(e) else repr(e)}", file=sys.stderr)
         return 1
     print(json.dumps(manifest["totals"], indent=2))
     return 0

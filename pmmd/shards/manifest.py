@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import socket
 from collections import Counter
 from pathlib import Path
@@ -17,7 +18,7 @@ import pmmd
 from pmmd.shards import schema as S
 from pmmd.shards.files import atomic_publish, sha256_file, write_text_atomic  # noqa: F401  (sha256_file: API)
 from pmmd.shards.ledger import ledger_line, write_ledger
-from pmmd.shards.outdir import check_shard_names, shard_index, verify_checksums
+from pmmd.shards.outdir import check_shard_names, pid_alive, shard_index, verify_checksums
 from pmmd.shards.reader import open_shard, shard_attrs
 
 COUNT_KEYS = (
@@ -85,6 +86,20 @@ def selfcheck_summary(spec: dict[str, Any], figures: dict[str, np.ndarray]) -> d
     return out
 
 
+def remove_stale_merge_temps(out: Path) -> list[Path]:
+    """Remove the temporary ledger / manifest files that killed merges of *this host* left (their pid is gone);
+    another host's are left alone: its pids cannot be checked from here (they are hidden files no reader opens)."""
+    host = re.escape(socket.gethostname())
+    pat = re.compile(rf"\.(?:{re.escape(S.LEDGER)}|{re.escape(S.MANIFEST)})\.{host}-(\d+)\.tmp")
+    removed = []
+    for p in out.glob(".*.tmp"):
+        m = pat.fullmatch(p.name)
+        if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
 def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any]:
     """Check every unit 0..n-1 has its shard, then write ``manifest.json`` and ``rejects.jsonl``; return the manifest.
 
@@ -94,6 +109,11 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
     for a shard without one, the existing manifest's entry), so a corrupted shard is refused, never blessed. A folder
     whose manifest and ledger already say exactly this is left untouched (so a complete read-only folder merges).
     Raises ``ValueError`` naming the missing units, bad files, or shards from different conversions in one folder.
+
+    Safe on network file systems and against a crash at any point: ``rejects.jsonl`` and then ``manifest.json``
+    (the commit point: a folder without it is unmerged) are each written to a temporary file beside them, fsync'd
+    and renamed within the folder; a merge run again after a crash rewrites both. Merges running at once (two last
+    parts finishing together) write the same bytes.
     """
     out = Path(out_dir)
     files = sorted(out.glob(S.SHARD_GLOB))
@@ -183,6 +203,7 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
     lp = out / S.LEDGER
     if text == old_text and lp.exists() and sha256_file(lp) == manifest["ledger_sha256"]:
         return manifest  # already merged: nothing to write
+    remove_stale_merge_temps(out)
     tmp = out / f".{S.LEDGER}.{socket.gethostname()}-{os.getpid()}.tmp"
     try:
         write_ledger(tmp, ledger)
