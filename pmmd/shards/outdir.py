@@ -94,7 +94,7 @@ def record_sources(out: Path, sources: dict[str, Any] | None) -> None:
     """Publish ``sources.json`` unless it exists; never replaced, so of two parts starting at once with other inputs
     one is refused (:func:`check_sources` after the no-replace link)."""
     p = out / S.SOURCES
-    if sources is None or p.exists():
+    if sources is None:
         return
     tmp = p.with_name(f".{p.name}.{socket.gethostname()}-{os.getpid()}.tmp")
     try:
