@@ -91,6 +91,12 @@ def test_part_auto_array_tasks_convert_the_whole_folder(tmp_path, monkeypatch, c
     assert read_manifest(out) == read_manifest(ref)
 
 
+def test_an_array_with_more_tasks_than_units_says_so_for_the_idle_ones(tmp_path, capsys):
+    assert run_conversion(H.make_units(), H.process_unit, tmp_path, H.SPEC, part=(7, 8), progress=False) is None
+    assert "part 7/8 has no units (the conversion has 6: more parts than units)" in capsys.readouterr().out
+    assert not list(tmp_path.glob("shard-*.h5"))
+
+
 def test_pmmd_prepare_part_auto_outside_slurm_is_one_line(tmp_path, monkeypatch, capsys):
     from pmmd.cli.prepare import main
 

@@ -213,7 +213,8 @@ class OutputLock:
                 continue
             except (OSError, ValueError):
                 info = {}  # damaged (lock files are created whole): treat as held
-            if info == self.info or not isinstance(info, dict) or not self._overlaps(info):
+            info = info if isinstance(info, dict) else {}
+            if info == self.info or not self._overlaps(info):
                 continue
             gone = owner_gone(info, self.here, self.job)
             if gone:
