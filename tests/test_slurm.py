@@ -124,7 +124,7 @@ def test_the_sbatch_scripts_are_valid_bash_and_pass_the_right_options():
     assert {"job-name", "ntasks", "cpus-per-task", "requeue", "output"} <= set(opts) and "%A_%a" in opts["output"]
     text = ARRAY_SCRIPT.read_text()
     run_line = next(l for l in text.splitlines() if l.startswith("srun "))
-    assert '"$@" --part auto "${workers[@]}" --no-progress' in run_line
+    assert '"$@" --part auto ${workers[@]+"${workers[@]}"} --no-progress' in run_line
     assert "sbatch --parsable --array=" in text and "--dependency=afterok:$jid" in text
     assert '-m pmmd.shards merge "$1" --no-progress' in MERGE_SCRIPT.read_text()
     readme = (ROOT / "README.md").read_text()
@@ -147,7 +147,9 @@ def test_the_sbatch_scripts_convert_across_array_tasks_and_merge(pw3d_sample, tm
     args = ["3dpw", "--sample", "--out", str(out)]
     for task in (1, 0):
         env = {**base, **array_env([0, 1], task), "SLURM_JOB_ID": f"10{task}"}
-        r = subprocess.run(["bash", str(ARRAY_SCRIPT), *args], env=env, capture_output=True, text=True, timeout=300)
+        own = ["--workers", "1"] if task == 0 else []  # the script then adds none
+        r = subprocess.run(["bash", str(ARRAY_SCRIPT), *args, *own], env=env, capture_output=True, text=True,
+                           timeout=300)
         assert r.returncode == 0, r.stderr[-3000:]
         if task == 1:
             assert sorted(p.name for p in out.glob("shard-*.h5")) == ["shard-00001.h5"]  # part 1/2 only

@@ -34,6 +34,7 @@ for arg in "$@"; do
         --workers | --workers=*) workers=() ;;
     esac
 done
-# PMMD_PREPARE may be a command with arguments (e.g. "python -m pmmd.cli.prepare"): split on purpose
+# PMMD_PREPARE may be a command with arguments (e.g. "python -m pmmd.cli.prepare"): split on purpose;
+# ${workers[@]+...}: an empty array is "unbound" under set -u in bash < 4.4
 # shellcheck disable=SC2086
-srun --ntasks=1 ${PMMD_PREPARE:-pmmd-prepare} "$@" --part auto "${workers[@]}" --no-progress
+srun --ntasks=1 ${PMMD_PREPARE:-pmmd-prepare} "$@" --part auto ${workers[@]+"${workers[@]}"} --no-progress
