@@ -96,6 +96,11 @@ def record_sources(out: Path, sources: dict[str, Any] | None) -> None:
     p = out / S.SOURCES
     if sources is None:
         return
+    try:
+        if json.loads(p.read_text(encoding="utf-8")) == json.loads(json.dumps(sources)):
+            return  # already recorded (the usual resume or later part): no write, no fsync
+    except (OSError, ValueError):
+        pass
     tmp = p.with_name(f".{p.name}.{socket.gethostname()}-{os.getpid()}.tmp")
     try:
         tmp.write_text(json.dumps(sources, indent=2, sort_keys=True) + "\n", encoding="utf-8")
