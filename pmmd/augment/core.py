@@ -98,29 +98,45 @@ def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]
     return boxes, counts
 
 
-def _render_maps(rec: dict[str, Any], verts: np.ndarray, faces: np.ndarray, warped: tuple | None,
-                 renderer: str) -> None:
+def touches(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Per body (P,): the whole-body box overlaps the (H, W) canvas, or is not finite (a body reaching behind
+    the camera has no box; it is clipped at the near plane and may draw anywhere). A body whose box does not
+    touch the canvas covers no pixel centre (a centre is at least 0.5 px inside the canvas), so it can be left
+    unposed and unrendered without changing any map or target."""
+    h, w = size
+    b = np.asarray(box, np.float64)
+    return ~np.isfinite(b).all(1) | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h))
+
+
+def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, faces: np.ndarray,
+                 warped: tuple | None, renderer: str) -> tuple[np.ndarray, np.ndarray] | None:
     """Depth and instance of the labelled bodies rendered for the new view (exact by construction); pixels of
-    unlabelled bodies (255, no parameters) come from the warped maps where they are in front. Rendered: the
-    bodies whose box touches the canvas, and those reaching behind the camera (no box; clipped at the near
-    plane by the z-buffer, see docs/rendering.md), with :func:`pmmd.render.render_bodies`'s renderer
-    (back-face culled: exact for closed meshes such as SMPL's)."""
+    unlabelled bodies (255, no parameters) come from the warped maps where they are in front. ``verts`` are the
+    meshes of bodies ``which``; rendered: those whose box touches the canvas (:func:`touches`; bodies reaching
+    behind the camera are clipped at the near plane by the z-buffer, see docs/rendering.md), with
+    :func:`pmmd.render.render_bodies`'s renderer (back-face culled: exact for closed meshes such as SMPL's).
+    Returns the visible boxes and pixel counts of all P bodies when the render alone decides them (no warped
+    pixels merged in), else None."""
     h, w = size_of(rec)
-    b = rec["bbox_body"].astype(np.float64)
-    finite = np.isfinite(b).all(1)
-    on = np.flatnonzero(~finite | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h)))
+    p = len(rec["global_orient"])
+    on = np.flatnonzero(touches(rec["bbox_body"][which], (h, w)))
     depth, inst = np.zeros((h, w), np.float32), np.zeros((h, w), np.uint8)
+    boxes, counts = np.full((p, 4), np.nan, np.float32), np.zeros(p, np.int32)
     if len(on):
         r = get_renderer(renderer, threads=1, cull_backfaces=True).render(
             verts[on], faces, rec["K"], (h, w), alone=False)
         lut = np.zeros(256, np.uint8)
-        lut[np.arange(1, len(on) + 1)] = on + 1
+        lut[np.arange(1, len(on) + 1)] = which[on] + 1
         depth, inst = r.depth, lut[r.instance]
+        boxes[which[on]], counts[which[on]] = r.bbox_visible, r.visible_pixels
+    stats = (boxes, counts)
     if warped is not None:
         wd, wi = warped
         un = (wi == INSTANCE_UNLABELLED) & ((inst == 0) | (wd < depth))
         depth, inst = np.where(un, wd, depth), np.where(un, wi, inst)
-    rec["depth"], rec["instance"] = depth.astype(np.float32), inst.astype(np.uint8)
+        stats = None
+    rec["depth"], rec["instance"] = depth.astype(np.float32, copy=False), inst.astype(np.uint8, copy=False)
+    return stats
 
 
 def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render", truncation_samples: int = 64,
@@ -156,7 +172,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     rec["augment"]["A"] = A
     rec["augment"]["maps"] = "render" if render else ("warp" if moved and has_maps else "stored")
     rec["augment"]["ops"] = rec["_ops"]  # photometric ops append after this
-    need = np.zeros(p, bool) if not rec.pop("_stale_boxes") else np.ones(p, bool)
+    stale = rec.pop("_stale_boxes")
+    need = np.ones(p, bool) if stale else np.zeros(p, bool)
     box = rec["bbox_body"].astype(np.float64)
 
     def where(b):
@@ -164,6 +181,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         outside = (b[:, 2] <= 0) | (b[:, 3] <= 0) | (b[:, 0] >= w) | (b[:, 1] >= h)
         return inside, outside
 
+    stats = None
     inside, outside = where(box)
     partial = ~inside & ~outside & np.isfinite(box).all(1)
     if focus is not None:  # Step-1: only the focus person's figures matter
@@ -172,9 +190,17 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     if p and (need.any() or partial.any() or render):
         if bodies is None:
             raise ValueError("this augmentation needs the body model (pass bodies=BodyModels(...))")
-        which = np.arange(p) if render else np.flatnonzero(need | partial)
         cached = rec.pop("_verts", None)
-        verts = cached[which] if cached is not None else bodies.forward(rec, which)["vertices"]
+        if render and (stale or cached is not None):  # boxes from the meshes (or the meshes at hand): all
+            which = np.arange(p)
+        elif render:  # exact boxes: pose only the bodies the canvas can show (and those needing truncation)
+            which = np.flatnonzero(touches(box, (h, w)) | partial)
+        else:
+            which = np.flatnonzero(need | partial)
+        if cached is not None:
+            verts = cached[which]
+        else:
+            verts = bodies.forward(rec, which)["vertices"] if len(which) else np.zeros((0, 0, 3))
         from .truncation import boxes_and_truncation
 
         sel = need[which] | partial[which]
@@ -186,12 +212,13 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         rec["truncation"][ws] = t
         inside, outside = where(box)
         if render:
-            _render_maps(rec, verts, bodies.faces(), warped, renderer)
+            stats = _render_maps(rec, which, verts, bodies.faces(), warped, renderer)
     rec.pop("_verts", None)
     rec["truncation"][inside] = 0.0
     rec["truncation"][outside] = 1.0
     if has_maps:
-        rec["bbox_visible"], rec["visible_pixels"] = visible_stats(rec["instance"], p)
+        rec["bbox_visible"], rec["visible_pixels"] = stats if stats is not None else \
+            visible_stats(rec["instance"], p)
     if focus is not None:
         select_persons(rec, [int(focus)])
         return rec
