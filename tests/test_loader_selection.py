@@ -8,6 +8,7 @@ import pytest
 
 import pmmd.augment.core as core
 from pmmd.augment import Pipeline, begin, finish, image_affine, load_config, sample_rng
+from pmmd.shards import ShardDataset
 from test_augment import bodies, ds, shards  # noqa: F401  (session fixtures)
 
 
@@ -107,3 +108,29 @@ def test_batched_forward_of_a_subset_is_within_float_rounding(ds, bodies):  # no
     full = bodies.forward(rec)["vertices"]
     for which in ([0], [1, 4], [0, 2, 3, 5]):
         np.testing.assert_allclose(bodies.forward(rec, which)["vertices"], full[which], rtol=0, atol=5e-6)
+
+
+def test_rgb_jpeg_decode_is_the_bgr_decode_swapped(ds, monkeypatch):  # noqa: F811
+    import pmmd.shards.writer as W
+
+    blob = ShardDataset(ds.paths[0], decode_image=False, maps=False)[0]["image_jpeg"]
+    got = W.decode_jpeg(blob)
+    monkeypatch.setattr(W, "_RGB_FLAG", None)
+    assert np.array_equal(got, W.decode_jpeg(blob))
+
+
+def test_area_pre_shrink_of_the_shown_window_lands_points_where_the_whole_image_does():
+    """The pre-shrink reads only the source window the output shows; the image content lands where the map
+    says (a bright square's centroid), as when the whole image is shrunk."""
+    from pmmd.augment.warp import source_window, warp_image
+
+    img = np.zeros((300, 500, 3), np.uint8)
+    img[140:160, 300:320] = 255  # centre (310, 150) in pixel-corner coordinates
+    s, tx, ty = 0.4, -60.0, 10.0  # the output shows source x in [150, 400): a window
+    A = np.array([[s, 0, tx], [0, s, ty], [0, 0, 1.0]])
+    (x0, x1), (y0, y1) = source_window(A, img.shape[:2], (200, 100))
+    assert 140 < x0 < 150 and 400 < x1 < 410 and (y0, y1) == (0, 300)
+    out = warp_image(img, A, (200, 100)).astype(np.float64)[..., 0]
+    yy, xx = np.mgrid[0:200, 0:100] + 0.5
+    c = np.array([(out * xx).sum(), (out * yy).sum()]) / out.sum()
+    np.testing.assert_allclose(c, (s * 310 + tx, s * 150 + ty), atol=0.02)

@@ -23,8 +23,10 @@ IMAGE_KEYS = ("image", "depth", "instance")
 
 
 def begin(record: dict[str, Any]) -> dict[str, Any]:
-    """A working copy of a reader record (arrays copied) with the identity map pending."""
-    rec = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in record.items()}
+    """A working copy of a reader record with the identity map pending. Arrays are copied, except the image
+    and maps: :func:`finish` resamples them into new arrays, and copies those it returns unresampled."""
+    rec = {k: (v.copy() if isinstance(v, np.ndarray) and k not in IMAGE_KEYS else v) for k, v in record.items()}
+    rec["_inputs"] = {k: record[k] for k in IMAGE_KEYS if k in record}
     rec["K"] = np.asarray(rec["K"], np.float64)
     h, w = (int(v) for v in rec["image_size"])
     rec["_A"] = np.eye(3)
@@ -214,6 +216,9 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         if render:
             stats = _render_maps(rec, which, verts, bodies.faces(), warped, renderer)
     rec.pop("_verts", None)
+    for k, v in rec.pop("_inputs", {}).items():  # never hand the caller's arrays back (photometric ops write)
+        if rec.get(k) is v:
+            rec[k] = v.copy()
     rec["truncation"][inside] = 0.0
     rec["truncation"][outside] = 1.0
     if has_maps:

@@ -38,21 +38,40 @@ def linear_scale(A: np.ndarray) -> float:
 def warp_image(image: np.ndarray, A: np.ndarray, size: tuple[int, int], pad_value=0,
                antialias_below: float = 0.75) -> np.ndarray:
     """Resample an (H, W, C) image with bilinear interpolation; when ``A`` shrinks it by more than
-    ``antialias_below``, first area-resize by the integer-rounded factor (an exact u' = s u step), then warp
-    with the small residual."""
+    ``antialias_below``, first area-resize the source window the output shows (:func:`source_window`) to
+    whole pixels (an exact u' = s u step), then warp with the small residual."""
     h, w = int(size[0]), int(size[1])
     A = np.asarray(A, float)
     if pixel_exact(A):
         return warp_nearest(image, A, size, pad_value)
     s = linear_scale(A)
     if s < antialias_below and A[0, 1] == 0 and A[1, 0] == 0:
-        sh, sw = image.shape[:2]
-        nw, nh = max(1, round(sw * abs(A[0, 0]))), max(1, round(sh * abs(A[1, 1])))
-        image = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA)
-        A = A @ np.diag([sw / nw, sh / nh, 1.0])
+        (x0, x1), (y0, y1) = source_window(A, image.shape[:2], (h, w))
+        sub = image[y0:y1, x0:x1]
+        nw, nh = max(1, round((x1 - x0) * abs(A[0, 0]))), max(1, round((y1 - y0) * abs(A[1, 1])))
+        image = cv2.resize(sub, (nw, nh), interpolation=cv2.INTER_AREA)
+        A = A @ np.array([[(x1 - x0) / nw, 0, x0], [0, (y1 - y0) / nh, y0], [0, 0, 1.0]])
     border = pad_value if np.isscalar(pad_value) else tuple(float(v) for v in pad_value)
     return cv2.warpAffine(image, to_cv(A), (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=border)
+
+
+def source_window(A: np.ndarray, src_size: tuple[int, int], size: tuple[int, int]):
+    """((x0, x1), (y0, y1)): the whole source pixels an axis-aligned shrinking map ``A`` brings onto the output
+    of ``size``, with a margin of 2 output pixels (the bilinear taps), clipped to the source (at least 1 px).
+    Pre-shrinking only this window is an exact u' = s u map like shrinking all of it: what a sub-window
+    changes is the phase of the area grid, never where a point lands."""
+    sh, sw = int(src_size[0]), int(src_size[1])
+    h, w = int(size[0]), int(size[1])
+    Ai = np.linalg.inv(np.asarray(A, float))
+    corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], float) @ Ai[:2, :2].T + Ai[:2, 2]
+    out = []
+    for ax, n in ((0, sw), (1, sh)):
+        m = 2.0 / abs(A[ax, ax])
+        lo = int(np.clip(np.floor(corners[:, ax].min() - m), 0, n - 1))
+        hi = int(np.clip(np.ceil(corners[:, ax].max() + m), lo + 1, n))
+        out.append((lo, hi))
+    return out
 
 
 def warp_nearest(m: np.ndarray, A: np.ndarray, size: tuple[int, int], pad_value=0) -> np.ndarray:

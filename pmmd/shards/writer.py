@@ -22,9 +22,19 @@ JPEG_READ_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
 ACTIVE_TEMPS: set[Path] = set()  # temporary files this process is writing (removed if its parent dies)
 
 
+# libjpeg writes RGB itself where OpenCV has the flag (4.10+): the same pixels as BGR + cvtColor, one pass less
+_RGB_FLAG = getattr(cv2, "IMREAD_COLOR_RGB", None)
+
+
 def decode_jpeg(buf: bytes | np.ndarray) -> np.ndarray:
     """JPEG bytes -> H x W x 3 uint8 RGB (EXIF orientation ignored: the raw pixel grid)."""
-    bgr = cv2.imdecode(np.frombuffer(buf, np.uint8), JPEG_READ_FLAGS)
+    data = np.frombuffer(buf, np.uint8)
+    if _RGB_FLAG is not None:
+        rgb = cv2.imdecode(data, _RGB_FLAG | cv2.IMREAD_IGNORE_ORIENTATION)
+        if rgb is None:
+            raise ValueError("JPEG does not decode")
+        return rgb
+    bgr = cv2.imdecode(data, JPEG_READ_FLAGS)
     if bgr is None:
         raise ValueError("JPEG does not decode")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=bgr)
