@@ -38,6 +38,7 @@ from pmmd.augment.tables import mirror_smpl_pose
 from pmmd.data import Step1CropDataset, Step2Dataset
 from pmmd.geometry import project, whole_body_box
 from pmmd.shards import ShardDataset
+from pmmd.shards.writer import decode_jpeg
 from pmmd.threads import torch_threads
 from timing import run_times
 
@@ -87,6 +88,39 @@ class BaselineLoader(torch.utils.data.Dataset):
                   "global_orient": torch.from_numpy(go), "body_pose": torch.from_numpy(bp),
                   "betas": torch.from_numpy(self.params["betas"][i]), "transl": torch.from_numpy(tr)}
         return torch.from_numpy(canvas.transpose(2, 0, 1).copy()), target
+
+
+def parts(blob: np.ndarray, reps: int) -> None:
+    """Two steps of Step-2 measured alone against the JPEG decode, min / median of ``reps`` x 20 calls: the
+    colour jitter on the 512 x 832 canvas and the area pre-shrink (anti-aliasing of the fitted 0.65 scale)."""
+    from pmmd.augment import ColorJitter
+    from pmmd.augment.warp import warp_image
+
+    img = decode_jpeg(blob)
+    s = 832 / 1280
+    A = np.array([[s, 0, 0], [0, s, 22.0], [0, 0, 1]])
+    canvas = warp_image(img, A, CANVAS)
+    valid = np.zeros(CANVAS, bool)
+    valid[22:490] = True
+    jitter = ColorJitter(p=1.0)
+    g = np.random.default_rng(0)
+
+    def jit():
+        for _ in range(20):
+            jitter({"image": canvas.copy(), "valid": valid, "_ops": []}, g)
+
+    rows = {"JPEG decode (1280x720)": lambda: [cv2.imdecode(blob, cv2.IMREAD_COLOR) for _ in range(20)],
+            "ColorJitter p=1 on the 512x832 canvas (with its copy)": jit,
+            "area pre-shrink 1280x720 -> 832x468 (cv2 INTER_AREA)":
+                lambda: [cv2.resize(img, (832, 468), interpolation=cv2.INTER_AREA) for _ in range(20)],
+            "bilinear warp 1280x720 -> 512x832 (no pre-shrink)":
+                lambda: [cv2.warpAffine(img, A[:2], CANVAS[::-1]) for _ in range(20)]}
+    ms = {k: [1e3 * t / 20 for t in run_times(f, reps)] for k, f in rows.items()}
+    jpeg = ms["JPEG decode (1280x720)"]
+    print(f"{'step alone (1 thread)':58} {'ms min / med':>14} {'/ JPEG decode':>14}")
+    for k, v in ms.items():
+        r = [x / j for x, j in zip(v, jpeg)]
+        print(f"{k:58} {min(v):6.2f} / {statistics.median(v):5.2f} {min(r):6.2f} / {statistics.median(r):5.2f}")
 
 
 def main() -> None:
@@ -147,6 +181,7 @@ def main() -> None:
         t = next((f">= {v}" for k, v in targets.items() if name.startswith(k)), "")
         print(f"{name:52} {min(r):9.1f} / {statistics.median(r):6.1f} {min(ratio):7.3f} / "
               f"{statistics.median(ratio):5.3f} {t:>7}")
+    parts(blobs[0], a.reps)
     step2 = rates["Step2Dataset 512x832, maps re-rendered"]
     for name, r in base.items():
         ratio = [x / y for x, y in zip(step2, r)]
