@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 
 from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
@@ -129,7 +130,7 @@ def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, face
             verts[on], faces, rec["K"], (h, w), alone=False)
         lut = np.zeros(256, np.uint8)
         lut[np.arange(1, len(on) + 1)] = which[on] + 1
-        depth, inst = r.depth, lut[r.instance]
+        depth, inst = r.depth, (cv2.LUT(r.instance, lut) if r.instance.size else r.instance)
         boxes[which[on]], counts[which[on]] = r.bbox_visible, r.visible_pixels
     stats = (boxes, counts)
     if warped is not None:
