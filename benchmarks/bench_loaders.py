@@ -6,7 +6,8 @@ The scene (benchmarks/loader_scene.py): ``--images`` AGORA-like 1280 x 720 views
 (NOT SMPL), stored as a pmmd shard (JPEG q95, depth, instance) and as the release-style PNGs (1280 x 720 and
 3840 x 2160). Every figure is single-threaded, in-process, as in one DataLoader worker (workers are the
 parallelism, :func:`pmmd.data.worker_init`), and each repetition measures every row back to back, so a ratio is
-taken between numbers of one repetition (min / median over ``--reps``):
+taken between numbers of one repetition (min / median over ``--reps``; ``--clock cpu`` times with this
+process's CPU time, which a loaded shared machine disturbs far less than wall time):
 
 - JPEG decode of the stored images alone (cv2.imdecode): the bound the loaders are measured against;
 - ``Step2Dataset`` (pipelines/augment_step2.yaml: flip, 3D padding onto 512 x 832, colour jitter, maps re-rendered
@@ -27,6 +28,7 @@ import os
 import shutil
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import cv2
@@ -90,7 +92,7 @@ class BaselineLoader(torch.utils.data.Dataset):
         return torch.from_numpy(canvas.transpose(2, 0, 1).copy()), target
 
 
-def parts(blob: np.ndarray, reps: int) -> None:
+def parts(blob: np.ndarray, reps: int, clock) -> None:
     """Two steps of Step-2 measured alone against the JPEG decode, min / median of ``reps`` x 20 calls: the
     colour jitter on the 512 x 832 canvas and the area pre-shrink (anti-aliasing of the fitted 0.65 scale)."""
     from pmmd.augment import ColorJitter
@@ -115,7 +117,7 @@ def parts(blob: np.ndarray, reps: int) -> None:
                 lambda: [cv2.resize(img, (832, 468), interpolation=cv2.INTER_AREA) for _ in range(20)],
             "bilinear warp 1280x720 -> 512x832 (no pre-shrink)":
                 lambda: [cv2.warpAffine(img, A[:2], CANVAS[::-1]) for _ in range(20)]}
-    ms = {k: [1e3 * t / 20 for t in run_times(f, reps)] for k, f in rows.items()}
+    ms = {k: [1e3 * t / 20 for t in run_times(f, reps, clock=clock)] for k, f in rows.items()}
     jpeg = ms["JPEG decode (1280x720)"]
     print(f"{'step alone (1 thread)':58} {'ms min / med':>14} {'/ JPEG decode':>14}")
     for k, v in ms.items():
@@ -130,6 +132,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=24, help="samples per timed repetition and row")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--keep", help="folder to keep the scene in (reused when it is there)")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall time (default) or this process's CPU time (steadier on a loaded machine)")
     a = ap.parse_args()
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
@@ -164,13 +168,15 @@ def main() -> None:
     for fn in rows.values():  # warm: models loaded, numba kernels compiled, caches filled
         fn()
     load0 = os.getloadavg()
+    clock = time.process_time if a.clock == "cpu" else time.perf_counter
     rates: dict[str, list[float]] = {k: [] for k in rows}
     for _ in range(a.reps):
         for name, fn in rows.items():
-            rates[name].append(a.n / run_times(fn, 1, warmup=False)[0])
+            rates[name].append(a.n / run_times(fn, 1, warmup=False, clock=clock)[0])
     load1 = os.getloadavg()
     print(f"load average before {' '.join(f'{x:.2f}' for x in load0)}, after {' '.join(f'{x:.2f}' for x in load1)}"
-          f" (2 cores); {a.n} samples per row and repetition, min / median of {a.reps} repetitions")
+          f" ({os.cpu_count()} cores); {a.clock} time; {a.n} samples per row and repetition, min / median of "
+          f"{a.reps} repetitions")
     jpeg = rates["JPEG decode of the stored image (bound)"]
     base = {k: v for k, v in rates.items() if k.startswith("baseline")}
     print(f"{'loader (1 thread, in-process = per worker)':52} {'samples/s min / med':>20} {'/ JPEG decode':>16}"
@@ -181,7 +187,7 @@ def main() -> None:
         t = next((f">= {v}" for k, v in targets.items() if name.startswith(k)), "")
         print(f"{name:52} {min(r):9.1f} / {statistics.median(r):6.1f} {min(ratio):7.3f} / "
               f"{statistics.median(ratio):5.3f} {t:>7}")
-    parts(blobs[0], a.reps)
+    parts(blobs[0], a.reps, clock)
     step2 = rates["Step2Dataset 512x832, maps re-rendered"]
     for name, r in base.items():
         ratio = [x / y for x, y in zip(step2, r)]

@@ -7,18 +7,21 @@ from typing import Callable
 
 
 def run_times(fn: Callable[[], object], reps: int, warmup: bool = True,
-              sync: Callable[[], object] | None = None) -> list[float]:
+              sync: Callable[[], object] | None = None,
+              clock: Callable[[], float] = time.perf_counter) -> list[float]:
     """Seconds of ``reps`` calls of ``fn`` (after one untimed call when ``warmup``); ``sync`` (e.g.
-    ``torch.cuda.synchronize``) runs before and after each timed call, so asynchronous work is counted."""
+    ``torch.cuda.synchronize``) runs before and after each timed call, so asynchronous work is counted.
+    ``clock``: wall time by default; ``time.process_time`` gives the CPU seconds this process got (for
+    single-threaded work on a loaded machine)."""
     if warmup:
         fn()
     out = []
     for _ in range(reps):
         if sync:
             sync()
-        t = time.perf_counter()
+        t = clock()
         fn()
         if sync:
             sync()
-        out.append(time.perf_counter() - t)
+        out.append(clock() - t)
     return out
