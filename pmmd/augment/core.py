@@ -17,9 +17,11 @@ from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
 from pmmd.render import check_renderer, get_renderer
 from pmmd.render.common import visible_boxes
 
+from . import deferred
 from .warp import is_identity, warp_depth_instance, warp_image, warp_nearest
 
 IMAGE_KEYS = ("image", "depth", "instance")
+MAPS = ("render", "warp", "deferred")
 
 
 def begin(record: dict[str, Any]) -> dict[str, Any]:
@@ -88,7 +90,8 @@ def select_persons(rec: dict[str, Any], keep: np.ndarray) -> None:
     # a dropped body that still has pixels becomes "present but not a target"
     dropped = np.setdiff1d(np.arange(p), idx)
     lut[dropped + 1] = INSTANCE_UNLABELLED
-    rec["instance"] = lut[rec["instance"]]
+    if "instance" in rec:  # maps: deferred has none (the trainer draws them with the same ids)
+        rec["instance"] = lut[rec["instance"]]
 
 
 def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
@@ -131,12 +134,13 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
 
     ``maps``: ``"render"`` re-renders depth and instance of the labelled bodies for the new view from their
     SMPL parameters (exact); ``"warp"`` resamples the stored maps (ids nearest, depth bilinear in 1/z inside a
-    body; see docs/augmentation.md for its measured error). ``focus``: keep only this person (Step-1 crops;
+    body; see docs/augmentation.md for its measured error); ``"deferred"``: where ``render`` would render, ship
+    what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). ``focus``: keep only this person (Step-1 crops;
     every other body becomes "present, not a target", id 255). ``renderer``: ``zbuffer`` (default) or
     ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`).
     """
-    if maps not in ("render", "warp"):
-        raise ValueError("maps must be 'render' or 'warp'")
+    if maps not in MAPS:
+        raise ValueError(f"maps must be one of {', '.join(MAPS)}")
     renderer = check_renderer(renderer)
     h, w = size_of(rec)
     A, src = rec.pop("_A"), rec.pop("_src_size")
@@ -148,13 +152,16 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     else:
         rec["valid"] = np.ones((h, w), bool)
     has_maps = "depth" in rec
-    render = has_maps and maps == "render" and moved and p > 0
+    render = has_maps and maps != "warp" and moved and p > 0
+    defer = render and maps == "deferred"
+    render &= not defer
     warped = None
-    if has_maps and moved and (not render or (rec["instance"] == INSTANCE_UNLABELLED).any()):
+    if has_maps and moved and (not (render or defer) or (rec["instance"] == INSTANCE_UNLABELLED).any()):
         warped = warp_depth_instance(rec["depth"], rec["instance"], A, (h, w))
         rec["depth"], rec["instance"] = warped
     rec["augment"]["A"] = A
-    rec["augment"]["maps"] = "render" if render else ("warp" if moved and has_maps else "stored")
+    rec["augment"]["maps"] = "render" if render else "deferred" if defer else (
+        "warp" if moved and has_maps else "stored")
     rec["augment"]["ops"] = rec["_ops"]  # photometric ops append after this
     need = np.zeros(p, bool) if not rec.pop("_stale_boxes") else np.ones(p, bool)
     box = rec["bbox_body"].astype(np.float64)
@@ -187,12 +194,16 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         inside, outside = where(box)
         if render:
             _render_maps(rec, verts, bodies.faces(), warped, renderer)
+    if defer:
+        deferred.defer(rec, warped)
     rec.pop("_verts", None)
     rec["truncation"][inside] = 0.0
     rec["truncation"][outside] = 1.0
-    if has_maps:
+    if has_maps and not defer:
         rec["bbox_visible"], rec["visible_pixels"] = visible_stats(rec["instance"], p)
     if focus is not None:
+        if defer:
+            deferred.select(rec, np.array([int(focus)]))
         select_persons(rec, [int(focus)])
         return rec
     keep = np.ones(p, bool)
@@ -200,6 +211,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         keep &= ~outside
     if min_visible_pixels > 0:
         keep &= rec["visible_pixels"] >= min_visible_pixels
+    if defer:
+        deferred.select(rec, np.flatnonzero(keep))
     if not keep.all():
         rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
         select_persons(rec, keep)

@@ -11,7 +11,7 @@ from pmmd.configs import read_config
 from pmmd.geometry import CANONICAL_FOCAL
 from pmmd.render import check_renderer
 
-from .core import begin, finish
+from .core import MAPS, begin, finish
 from .geometric import HorizontalFlip, InPlaneRotation, Padding3D, RotatePortrait, SquareCrop
 from .photometric import ColorJitter, SyntheticOcclusion
 from .targets import add_canonical
@@ -57,8 +57,11 @@ class Pipeline:
             except TypeError as e:  # an option the op does not have
                 raise ValueError(f"op {name}: {e}") from None
             (self.photometric if isinstance(op, PHOTOMETRIC) else self.geometric).append(op)
-        if str(self.config.get("maps", "render")) not in ("render", "warp"):  # checked here, not in a worker
-            raise ValueError(f"maps must be 'render' or 'warp', got {self.config.get('maps')!r}")
+        maps = str(self.config.get("maps", "render"))
+        if maps not in MAPS:  # checked here, not in a worker
+            raise ValueError(f"maps must be one of {', '.join(MAPS)}, got {self.config.get('maps')!r}")
+        if maps == "deferred":
+            self._check_deferred()
         self.f0 = float(self.config.get("canonical_focal", CANONICAL_FOCAL))
         pad = self.config.get("pad_value", 0)
         self.pad_value = tuple(pad) if isinstance(pad, (list, tuple)) else pad
@@ -67,6 +70,16 @@ class Pipeline:
                               min_visible_pixels=int(self.config.get("min_visible_pixels", 0)),
                               maps=str(self.config.get("maps", "render")),
                               renderer=check_renderer(self.config.get("renderer")))
+
+    def _check_deferred(self) -> None:
+        """What ``maps: deferred`` cannot give exactly: the loader knows no visible pixels before the trainer draws."""
+        why = "maps: deferred draws the maps in the trainer, so the loader knows no visible pixels"
+        if int(self.config.get("min_visible_pixels", 0)) > 0:
+            raise ValueError(f"{why}: min_visible_pixels must be 0 (drop by visible pixels needs maps: render)")
+        if any(isinstance(op, SyntheticOcclusion) and op.p > 0 for op in self.photometric):
+            raise ValueError(f"{why}: SyntheticOcclusion (centred in visible boxes) needs p: 0 or maps: render")
+        if check_renderer(self.config.get("renderer")) != "zbuffer":
+            raise ValueError("maps: deferred draws with the z-buffer's torch twin: it needs renderer: zbuffer")
 
     def __call__(self, record: dict[str, Any], rng: np.random.Generator, focus: int | None = None) -> dict[str, Any]:
         rec = begin(record)

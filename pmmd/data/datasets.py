@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from pmmd.augment import Pipeline, body_models_for, load_config, sample_rng
+from pmmd.augment.deferred import KEYS as DEFERRED_KEYS
 from pmmd.data.epochs import EpochCounter
 from pmmd.shards import ShardDataset
 from pmmd.shards import schema as S
@@ -56,6 +57,9 @@ def to_target(rec: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
         t["depth"] = torch.from_numpy(rec["depth"])
         t["instance"] = torch.from_numpy(inst)
         t["masks"] = torch.from_numpy(inst[None] == np.arange(1, p + 1, dtype=np.uint8)[:, None, None])
+    for k in DEFERRED_KEYS:  # maps: deferred (pmmd.train.targets draws depth, instance and masks)
+        if k in rec:
+            t[k] = torch.from_numpy(np.ascontiguousarray(rec[k]))
     t["valid"] = torch.from_numpy(rec["valid"])
     t["valid_box"] = torch.from_numpy(valid_box(rec["valid"]))
     return image, t

@@ -13,6 +13,8 @@ from pmmd.record import GENDERS
 
 from .rotation import axis_angle_to_matrix
 
+GT_KEY = "_gt_body"  # target key of GT bodies posed earlier in the step (ModelBodies.ground_truth reuses them)
+
 
 def _on(model, device: torch.device):
     if model._j0_template.device != device:
@@ -60,19 +62,45 @@ class ModelBodies:
     @torch.autocast("cpu", enabled=False)
     def ground_truth(self, t: dict[str, Any], device: torch.device) -> dict[str, torch.Tensor]:
         """Every person of a target: GT rotation matrices (P, 24, 3, 3), pelvis-centred vertices (P, V, 3) and
-        pelvis-centred joints (P, 45, 3) from its gendered model (NaN rows for persons without SMPL)."""
-        go, bp = t["global_orient"].float().to(device), t["body_pose"].float().to(device)
+        pelvis-centred joints (P, 45, 3) from its gendered model (NaN rows for persons without SMPL). A target
+        whose bodies were already posed in this step (``maps: deferred``, :mod:`pmmd.train.targets`) holds them
+        under :data:`GT_KEY`: that forward is reused, not repeated."""
+        cached = t.get(GT_KEY)
+        if cached is not None and cached["vertices"].device == torch.device(device):
+            return cached
+        has = t["has_smpl"].bool()
+        v0, j0 = self.pose(t["betas"], t["global_orient"], t["body_pose"], t["gender"], has, device)
+        return self.centred(t["global_orient"], t["body_pose"], v0, j0, has)
+
+    @torch.no_grad()
+    @torch.autocast("cuda", enabled=False)
+    @torch.autocast("cpu", enabled=False)
+    def pose(self, betas, global_orient, body_pose, gender, rows: torch.Tensor, device: torch.device
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Vertices (N, V, 3) and joints (N, 45, 3) at zero transl of the bodies ``rows`` (bool (N,); NaN
+        elsewhere), one forward per gender in body order (as :meth:`pmmd.augment.BodyModels.forward` batches)."""
+        go, bp = global_orient.float().to(device), body_pose.float().to(device)
+        n = len(go)
+        verts = torch.full((n, 6890, 3), float("nan"), device=device)
+        joints = torch.full((n, 45, 3), float("nan"), device=device)
+        gender, rows = gender.long().cpu(), rows.bool().cpu()
+        for g in torch.unique(gender[rows]).tolist():
+            sel = torch.nonzero(rows & (gender == g)).flatten().to(device)
+            m = _on(self.gt.get(GENDERS[int(g)]), device)
+            out = m(betas.float().to(device)[sel], go[sel], bp[sel])
+            verts[sel], joints[sel] = out["vertices"], out["joints"]
+        return verts, joints
+
+    @staticmethod
+    def centred(global_orient, body_pose, verts: torch.Tensor, joints: torch.Tensor, has: torch.Tensor
+                ) -> dict[str, torch.Tensor]:
+        """:meth:`ground_truth`'s dict from posed bodies (rows without ``has`` NaN)."""
+        dev = verts.device
+        go, bp = global_orient.float().to(dev), body_pose.float().to(dev)
         p = len(go)
         rot = axis_angle_to_matrix(torch.cat([go[:, None], bp.reshape(p, 23, 3)], 1))
-        verts = torch.full((p, 6890, 3), float("nan"), device=device)
-        joints = torch.full((p, 45, 3), float("nan"), device=device)
-        has = t["has_smpl"].bool()
-        gender = t["gender"].long()
-        for g in torch.unique(gender[has]).tolist():
-            sel = torch.nonzero(has & (gender == g)).flatten()
-            m = _on(self.gt.get(GENDERS[int(g)]), device)
-            out = m(t["betas"][sel].float().to(device), go[sel.to(device)], bp[sel.to(device)])
-            pel = out["joints"][:, :1]
-            verts[sel.to(device)] = out["vertices"] - pel
-            joints[sel.to(device)] = out["joints"] - pel
-        return {"rotmat": rot, "vertices": verts, "joints": joints}
+        pel = joints[:, :1]
+        keep = has.bool().to(dev)[:, None, None]
+        nan = torch.tensor(float("nan"), device=dev)
+        return {"rotmat": rot, "vertices": torch.where(keep, verts - pel, nan),
+                "joints": torch.where(keep, joints - pel, nan)}

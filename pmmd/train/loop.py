@@ -16,6 +16,7 @@ from . import distributed as D
 from .checkpoint import CheckpointManager, rng_state, set_rng_state
 from .data import EpochData, to_device
 from .logging import RunLogger
+from .targets import maps_for
 from .validate import Validator
 
 
@@ -75,8 +76,9 @@ class Trainer:
         self.amp_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg["amp"]) if cuda else None
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype is torch.float16)
         self.data = EpochData(cfg, datasets, self.dist.rank, self.dist.world)
+        self.maps = maps_for(self.raw, datasets)  # maps: deferred samples are drawn here, in the step
         self.ckpt = CheckpointManager(self.out / "checkpoints", cfg["checkpoint"]["keep_last"])
-        self.validator = Validator(cfg, val_datasets or {}, self.device) if val_datasets else None
+        self.validator = Validator(cfg, val_datasets or {}, self.device, self.maps) if val_datasets else None
         self.epoch = self.step_in_epoch = self.global_step = 0
         self.best: float | None = None
         steps = self.data.sampler.steps_per_epoch * int(cfg["epochs"])
@@ -150,6 +152,7 @@ class Trainer:
             images, targets = next(batches)
             wait += time.perf_counter() - t
             images, targets = to_device(images, targets, self.device)
+            self.maps(images, targets, self.device)
             sync = contextlib.nullcontext() if j == accum - 1 or not self.dist.enabled else self.model.no_sync()
             amp = (torch.autocast(self.device.type, dtype=self.amp_dtype) if self.amp_dtype
                    else contextlib.nullcontext())

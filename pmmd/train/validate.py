@@ -48,7 +48,7 @@ def loss_mode(model: torch.nn.Module):
 
 class Validator:
     def __init__(self, cfg: Mapping[str, Any], datasets: Mapping[str, torch.utils.data.Dataset],
-                 device: torch.device) -> None:
+                 device: torch.device, prepare=None) -> None:
         self.concat = torch.utils.data.ConcatDataset(list(datasets.values()))
         n = len(self.concat)
         m = min(n, int(cfg["validation"]["max_samples"]))
@@ -57,6 +57,7 @@ class Validator:
         self.micro = int(cfg["validation"]["micro_batch"])
         self.n_images = int(cfg["validation"]["images"])
         self.device = device
+        self.prepare = prepare  # e.g. pmmd.train.targets.DeferredMaps: draws maps: deferred samples' maps
 
     def losses(self, model: torch.nn.Module) -> dict[str, float]:
         sums: dict[str, float] = {}
@@ -64,7 +65,10 @@ class Validator:
         loader = torch.utils.data.DataLoader(self.subset, batch_size=self.micro, collate_fn=collate)
         with loss_mode(model):
             for images, targets in loader:
-                terms = model(*to_device(images, targets, self.device))
+                images, targets = to_device(images, targets, self.device)
+                if self.prepare is not None:
+                    self.prepare(images, targets, self.device)
+                terms = model(images, targets)
                 for k, v in terms.items():
                     sums[k] = sums.get(k, 0.0) + float(v) * len(images)
                 n += len(images)

@@ -1,0 +1,65 @@
+"""``maps: deferred``: what the loader ships instead of depth / instance maps, so that the trainer renders them on
+its device in the step (:mod:`pmmd.train.targets`) exactly as ``maps: render`` would have on the CPU.
+
+Where ``render`` would re-render (the map moved, the image has persons), :func:`defer` records, instead of drawing:
+which bodies the CPU render would draw (box touching the canvas, or reaching behind the camera: the ``on`` rule of
+:func:`pmmd.augment.core._render_maps`), every body of the image at that point in its order (kept persons and the
+bodies that become "present, not a target", id 255: Step-1's other persons, dropped persons), the latter's
+parameters, and the warped stored pixels of unlabelled bodies (id 255, no parameters) with their depth. The
+trainer poses all of them in one forward per gender in that order (the loader's batch, so the float32 vertices are
+the loader's on CPU), draws with the torch twin of the z-buffer and merges the stored unlabelled pixels with the
+same rule. ``visible_pixels`` / ``boxes_visible`` are -1 / NaN until then. docs/training.md, "maps: deferred".
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pmmd.record import INSTANCE_UNLABELLED
+
+#: body parameters shipped for the bodies that are drawn but not targets
+OTHER_FIELDS = ("global_orient", "body_pose", "betas", "transl", "gender")
+#: target keys of a deferred sample (besides the person fields); the stored-unlabelled pair only where it has pixels
+KEYS = ("deferred_order", "deferred_draw", "stored_unlabelled_mask", "stored_unlabelled_depth") + tuple(
+    f"other_{k}" for k in OTHER_FIELDS)
+
+
+def drawn(rec: dict[str, Any]) -> np.ndarray:
+    """(P,) bool: the bodies the re-render draws (box touching the canvas, or no finite box: behind the camera)."""
+    h, w = int(rec["image_size"][0]), int(rec["image_size"][1])
+    b = rec["bbox_body"].astype(np.float64)
+    finite = np.isfinite(b).all(1)
+    return ~finite | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h))
+
+
+def defer(rec: dict[str, Any], warped: tuple | None) -> None:
+    """Instead of :func:`pmmd.augment.core._render_maps`: drop the maps, keep what the trainer needs to draw them."""
+    rec["_draw"] = drawn(rec)
+    if warped is not None:
+        wd, wi = warped
+        un = wi == INSTANCE_UNLABELLED
+        rec["stored_unlabelled_mask"] = un
+        rec["stored_unlabelled_depth"] = np.where(un, wd, 0).astype(np.float32)
+    rec.pop("depth")
+    rec.pop("instance")
+    p = len(rec["global_orient"])
+    rec["visible_pixels"] = np.full(p, -1, np.int32)  # known once drawn (pmmd.train.targets)
+    rec["bbox_visible"] = np.full((p, 4), np.nan, np.float32)
+
+
+def select(rec: dict[str, Any], kept: np.ndarray) -> None:
+    """Before :func:`pmmd.augment.core.select_persons` keeps persons ``kept`` (sorted indices): the draw order of every
+    body (j >= 0: kept person j; -(u + 1): other body u, id 255) and the other bodies' parameters."""
+    p = len(rec["global_orient"])
+    order = np.zeros(p, np.int64)
+    is_kept = np.zeros(p, bool)
+    is_kept[kept] = True
+    order[is_kept] = np.arange(int(is_kept.sum()))
+    other = np.flatnonzero(~is_kept)
+    order[other] = -(np.arange(len(other)) + 1)
+    rec["deferred_order"] = order
+    rec["deferred_draw"] = rec.pop("_draw")
+    for k in OTHER_FIELDS:
+        rec[f"other_{k}"] = np.ascontiguousarray(rec[k][other])
