@@ -5,6 +5,11 @@ converted into a temporary folder). Prints samples/s in-process (1 thread, as in
 torch DataLoader with 2 workers (per worker = total / 2), for maps "render" (exact) and "warp", each as a
 ratio to JPEG-decoding the same stored images alone in the same process. maps "render" is measured with each
 renderer (``renderer: zbuffer`` and ``raycast``); ``--no-loader`` skips the DataLoader rows.
+
+``maps: deferred`` rows (``--deferred`` prints only them): the Step-2 loader rate as a ratio to the JPEG decode rate,
+min / median of 3 runs, each measured beside its own decode rate, and the step's torch draw of a batch
+(:class:`pmmd.train.targets.DeferredMaps`: pose + z-buffer) on CPU with 1 thread, its CPU-equivalent cost, and on
+CUDA when there is one.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ import torch
 from pmmd.augment import load_config
 from pmmd.data import Step1CropDataset, Step2Dataset, collate, worker_init
 from pmmd.shards import ShardDataset
+
+from timing import run_times  # benchmarks/timing.py (scripts run from this folder)
 
 
 def jpeg_rate(shards, n: int) -> float:
@@ -55,11 +62,58 @@ def loader(ds, n: int, workers: int = 2) -> float:
     return got / (time.perf_counter() - t)
 
 
+def _stats(xs) -> str:
+    return f"{min(xs):.3f} / {float(np.median(xs)):.3f}"
+
+
+def deferred_rows(shards, n: int, batch: int = 8, reps: int = 3) -> None:
+    """maps: deferred against maps: render (Step-2) and the JPEG decode, then the step's draw of a batch."""
+    from pmmd.train.targets import maps_for
+
+    rates: dict[str, list[float]] = {"render": [], "deferred": []}
+    jpegs = []
+    sets = {m: Step2Dataset(shards, dict(load_config(None, 2), maps=m)) for m in rates}
+    for _ in range(reps):  # the decode rate around each run: the ratio is taken under the same load
+        j = [jpeg_rate(shards, 100)]
+        for m, ds in sets.items():
+            rates[m].append(in_process(ds, n))
+            j.append(jpeg_rate(shards, 100))
+        jpegs.append(float(np.mean(j)))
+    print(f"JPEG decode of the stored images: {_stats(jpegs)} images/s (min / median of {reps}, 1 thread)")
+    for m, r in rates.items():
+        ratio = [a / b for a, b in zip(r, jpegs)]
+        print(f"Step-2 512x832 maps={m:8s}: {_stats(r)} samples/s (min / median of {reps}); rate / JPEG decode rate "
+              f"{_stats(ratio)}")
+    ds = sets["deferred"]
+    items = [ds[k % len(ds)] for k in range(batch)]
+    persons = sum(len(t["boxes"]) for _, t in items)
+    maps = maps_for(torch.nn.Module(), {"x": ds})
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for dev in devices:
+        sync = torch.cuda.synchronize if dev == "cuda" else None
+
+        def draw():
+            images, targets = collate(items)
+            targets = [{k: v.to(dev) if torch.is_tensor(v) else v for k, v in t.items()} for t in targets]
+            maps(images.to(dev), targets, dev)
+
+        ts = run_times(draw, reps, sync=sync)
+        per = [t / batch for t in ts]
+        extra = ""
+        if dev == "cpu":
+            # one CPU core per sample: the loader's deferred time plus this draw, as a rate vs the JPEG decode
+            eq = [1.0 / (1.0 / r + p) / j for r, p, j in zip(rates["deferred"], per, jpegs)]
+            extra = f"; loader + draw on one core: rate / JPEG decode rate {_stats(eq)}"
+        print(f"deferred draw of a batch of {batch} ({persons} persons, pose + z-buffer) on {dev}: {_stats(ts)} s "
+              f"per batch, {_stats([1e3 * x for x in per])} ms per sample{extra}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("shards", nargs="?")
     ap.add_argument("--n", type=int, default=48)
     ap.add_argument("--no-loader", action="store_true", help="in-process rows only")
+    ap.add_argument("--deferred", action="store_true", help="only the maps: deferred rows")
     args = ap.parse_args()
     shards = args.shards
     if shards is None:
@@ -72,6 +126,9 @@ def main() -> None:
     jpeg = jpeg_rate(shards, 200)
     print(f"JPEG decode of the stored images alone: {jpeg:.0f} images/s (1 thread); load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    deferred_rows(shards, args.n)
+    if args.deferred:
+        return
     for name, cls, step in (("Step-2 512x832", Step2Dataset, 2), ("Step-1 crops 256x256", Step1CropDataset, 1)):
         for maps, renderer in (("render", "zbuffer"), ("render", "raycast"), ("warp", "zbuffer")):
             cfg = load_config(None, step)

@@ -204,6 +204,12 @@ def _sample_rows(i: int, rec: dict, base: dict, augs: list[dict], bodies, faces,
     return rows
 
 
+def _preview_maps(cfg: dict) -> str:
+    """``maps: deferred`` draws in the trainer; the preview shows the same maps drawn here (``render``)."""
+    m = str(cfg.get("maps", "render"))
+    return "render" if m == "deferred" else m
+
+
 def preview(args: argparse.Namespace) -> Path:
     from pmmd.augment import Pipeline, body_models_for, load_config, sample_rng
     from pmmd.augment.targets import add_canonical
@@ -219,6 +225,7 @@ def preview(args: argparse.Namespace) -> Path:
     rows = []
     if not args.crops:
         cfg = load_config(args.config, 2)
+        cfg["maps"] = _preview_maps(cfg)
         if not args.as_configured:  # show the 3D padding every time
             for op in cfg["ops"]:
                 if op["type"] == "Padding3D":
@@ -234,6 +241,7 @@ def preview(args: argparse.Namespace) -> Path:
             rows += _sample_rows(int(i), rec, base, augs, bodies, faces, args)
     else:
         cfg = load_config(args.config, 1)
+        cfg["maps"] = _preview_maps(cfg)
         pipe = Pipeline(cfg, bodies)
         for i in picks:
             rec = ds[int(i)]
