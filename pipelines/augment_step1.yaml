@@ -4,6 +4,7 @@ seed: 0
 canonical_focal: 1000.0    # f0 of the canonical-focal targets, principal point at the crop centre
 pad_value: [0, 0, 0]
 maps: render              # depth/instance: "render" re-renders the labelled bodies (exact), "warp" resamples the stored maps
+                          # "deferred": render's maps, drawn by the trainer on its device (docs/training.md)
 renderer: zbuffer         # re-render / truncation: "zbuffer" (exact z-buffer, default) or "raycast" (open3d)
 truncation_samples: 64
 drop_outside: true

@@ -5,6 +5,7 @@ seed: 0                    # base seed; a sample's generator is a function of (s
 canonical_focal: 1000.0    # f0 of the canonical-focal targets (pelvis_canonical, transl_canonical)
 pad_value: [0, 0, 0]       # RGB of padded image area (depth 0, instance 0 there)
 maps: render              # depth/instance: "render" re-renders the labelled bodies (exact), "warp" resamples the stored maps
+                          # "deferred": render's maps, drawn by the trainer on its device (docs/training.md)
 renderer: zbuffer         # re-render / truncation: "zbuffer" (exact z-buffer, default) or "raycast" (open3d)
 truncation_samples: 64     # rays per side of the grid estimating truncation of bodies cut by the canvas
 drop_outside: true         # drop persons whose whole-body box ends fully outside the canvas
