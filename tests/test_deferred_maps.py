@@ -81,25 +81,22 @@ def _with_unlabelled(rec: dict, k: int) -> dict:
     return rec
 
 
-@pytest.mark.parametrize("step", [2, 1])
-def test_stored_unlabelled_bodies_are_merged_exactly(agora_sample, bodies, step):
-    shards = ShardDataset(agora_sample)
+@pytest.mark.parametrize("step, image, focus", [(2, 0, None), (2, 2, None), (1, 0, 2)])
+def test_stored_unlabelled_bodies_are_merged_exactly(agora_sample, bodies, step, image, focus):
+    """Person 1 of the image is stored as an unlabelled body (255, no parameters); Step-1 crops person 2 next to it."""
     cfg = load_config(f"augment_step{step}")
     for op in cfg["ops"]:  # flip and 3D padding fire: the maps move and the scene is mirrored
         if op["type"] in ("HorizontalFlip", "Padding3D"):
             op["p"] = 1.0
-    seen = 0
-    for i in (0, 2):
-        rec = _with_unlabelled(shards[i], 1)
-        assert (rec["instance"] == INSTANCE_UNLABELLED).sum() > 100
-        focus = 0 if step == 1 else None
-        a = Pipeline(cfg, bodies)(rec, sample_rng(3, 0, i), focus=focus)
-        b = Pipeline(dict(cfg, maps="deferred"), bodies)(rec, sample_rng(3, 0, i), focus=focus)
-        ta, tb = to_target(a)[1], to_target(b)[1]
-        assert "stored_unlabelled_mask" in tb
-        seen += int((ta["instance"] == INSTANCE_UNLABELLED).sum())
-        _same_targets(ta, _draw(None, [tb])[0])
-    assert seen > 100  # the stored unlabelled pixels are in the targets, in front of or between the bodies
+    rec = _with_unlabelled(ShardDataset(agora_sample)[image], 1)
+    assert (rec["instance"] == INSTANCE_UNLABELLED).sum() > 100
+    a = Pipeline(cfg, bodies)(rec, sample_rng(3, 0, image), focus=focus)
+    b = Pipeline(dict(cfg, maps="deferred"), bodies)(rec, sample_rng(3, 0, image), focus=focus)
+    ta, tb = to_target(a)[1], to_target(b)[1]
+    stored = tb["stored_unlabelled_mask"].clone()
+    # the stored unlabelled pixels are in the target, in front of or between the bodies
+    assert ((ta["instance"] == INSTANCE_UNLABELLED) & stored).sum() > 100
+    _same_targets(ta, _draw(None, [tb])[0])
 
 
 @pytest.mark.parametrize("over, message", [({"min_visible_pixels": 5}, "min_visible_pixels"),
