@@ -337,6 +337,6 @@ def test_bad_augmentation_configs_fail_at_construction():
 
     for cfg, text in (({"ops": 5}, "is a list of mappings"), ({"ops": [{"type": "Bogus"}]}, "unknown op 'Bogus'"),
                       ({"ops": [{"type": "Padding3D", "bogus": 1}]}, "op Padding3D:"),
-                      ({"ops": [], "maps": "deferred"}, "maps must be 'render' or 'warp'")):
+                      ({"ops": [], "maps": "bogus"}, "maps must be one of render, warp, deferred")):
         with pytest.raises(ValueError, match=text):
             Pipeline(cfg)
