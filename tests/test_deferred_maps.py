@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from pmmd.augment import Pipeline, body_models_for, load_config, sample_rng
-from pmmd.data import Step1CropDataset, Step2Dataset, collate, to_target
+from pmmd.data import Step1CropDataset, Step2Dataset, collate, collate_padded, to_target
 from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
 from pmmd.shards import ShardDataset
 from pmmd.train.targets import maps_for
@@ -63,6 +63,9 @@ def test_deferred_targets_equal_the_cpu_loader(agora_sample, cls):
         assert torch.equal(ia, ib) and "instance" not in tb and "depth" not in tb
         assert (tb["visible_pixels"] == -1).all()  # known only once drawn
         others += int((tb["deferred_order"] < 0).sum())
+        if i == 0:  # dense batches would need every image's draw list padded: refused in one line
+            with pytest.raises(ValueError, match="DeferredMaps"):
+                collate_padded([(ib, tb)])
         images, targets = collate([(ib, tb)])
         _same_targets(ta, _draw(dev, targets, images)[0])
     if cls is Step1CropDataset:

@@ -101,6 +101,9 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
     fields (K, depth, instance, valid, ...) are stacked; ``dataset`` etc. become lists."""
     images = torch.stack([b[0] for b in batch])
     targets = [b[1] for b in batch]
+    if any("deferred_order" in t for t in targets):
+        raise ValueError("maps: deferred samples are drawn per image by pmmd.train.targets.DeferredMaps: batch them "
+                         "with pmmd.data.collate (or use maps: render with collate_padded)")
     counts = torch.tensor([len(t["boxes"]) for t in targets], dtype=torch.int64)
     m = int(counts.max()) if max_persons is None and len(targets) else int(max_persons or 0)
     out: dict[str, Any] = {"num_persons": counts, "person_valid": torch.zeros(len(targets), m, dtype=torch.bool),
