@@ -15,7 +15,7 @@ from pmmd.shards import ShardDataset
 from pmmd.train.targets import maps_for
 
 sys.path.insert(0, str(Path(__file__).parent))
-from model_helpers import one_thread  # noqa: E402,F401
+from model_helpers import one_thread  # noqa: E402,F401  (fixture)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

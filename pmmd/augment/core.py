@@ -109,9 +109,7 @@ def _render_maps(rec: dict[str, Any], verts: np.ndarray, faces: np.ndarray, warp
     plane by the z-buffer, see docs/rendering.md), with :func:`pmmd.render.render_bodies`'s renderer
     (back-face culled: exact for closed meshes such as SMPL's)."""
     h, w = size_of(rec)
-    b = rec["bbox_body"].astype(np.float64)
-    finite = np.isfinite(b).all(1)
-    on = np.flatnonzero(~finite | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h)))
+    on = np.flatnonzero(deferred.drawn(rec))  # maps: deferred draws the same bodies
     depth, inst = np.zeros((h, w), np.float32), np.zeros((h, w), np.uint8)
     if len(on):
         r = get_renderer(renderer, threads=1, cull_backfaces=True).render(
@@ -135,9 +133,9 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     ``maps``: ``"render"`` re-renders depth and instance of the labelled bodies for the new view from their
     SMPL parameters (exact); ``"warp"`` resamples the stored maps (ids nearest, depth bilinear in 1/z inside a
     body; see docs/augmentation.md for its measured error); ``"deferred"``: where ``render`` would render, ship
-    what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). ``focus``: keep only this person (Step-1 crops;
-    every other body becomes "present, not a target", id 255). ``renderer``: ``zbuffer`` (default) or
-    ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`).
+    what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). ``focus``: keep only
+    this person (Step-1 crops; every other body becomes "present, not a target", id 255). ``renderer``:
+    ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`).
     """
     if maps not in MAPS:
         raise ValueError(f"maps must be one of {', '.join(MAPS)}")

@@ -2,10 +2,10 @@
 its device in the step (:mod:`pmmd.train.targets`) exactly as ``maps: render`` would have on the CPU.
 
 Where ``render`` would re-render (the map moved, the image has persons), :func:`defer` records, instead of drawing:
-which bodies the CPU render would draw (box touching the canvas, or reaching behind the camera: the ``on`` rule of
-:func:`pmmd.augment.core._render_maps`), every body of the image at that point in its order (kept persons and the
-bodies that become "present, not a target", id 255: Step-1's other persons, dropped persons), the latter's
-parameters, and the warped stored pixels of unlabelled bodies (id 255, no parameters) with their depth. The
+which bodies the CPU render would draw (:func:`drawn`, the rule :func:`pmmd.augment.core._render_maps` uses too),
+every body of the image at that point in its order (kept persons and the bodies that become "present, not a
+target", id 255: Step-1's other persons, dropped persons), the latter's parameters, and the warped stored pixels
+of unlabelled bodies (id 255, no parameters) with their depth. The
 trainer poses all of them in one forward per gender in that order (the loader's batch, so the float32 vertices are
 the loader's on CPU), draws with the torch twin of the z-buffer and merges the stored unlabelled pixels with the
 same rule. ``visible_pixels`` / ``boxes_visible`` are -1 / NaN until then. docs/training.md, "maps: deferred".
