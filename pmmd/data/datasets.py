@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from pmmd.augment import Pipeline, body_models_for, load_config, sample_rng
+from pmmd.augment.deferred import KEYS as DEFERRED_KEYS
 from pmmd.data.epochs import EpochCounter
 from pmmd.shards import ShardDataset
 from pmmd.shards import schema as S
@@ -56,6 +57,9 @@ def to_target(rec: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
         t["depth"] = torch.from_numpy(rec["depth"])
         t["instance"] = torch.from_numpy(inst)
         t["masks"] = torch.from_numpy(inst[None] == np.arange(1, p + 1, dtype=np.uint8)[:, None, None])
+    for k in DEFERRED_KEYS:  # maps: deferred (pmmd.train.targets draws depth, instance and masks)
+        if k in rec:
+            t[k] = torch.from_numpy(np.ascontiguousarray(rec[k]))
     t["valid"] = torch.from_numpy(rec["valid"])
     t["valid_box"] = torch.from_numpy(valid_box(rec["valid"]))
     return image, t
@@ -97,6 +101,9 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
     fields (K, depth, instance, valid, ...) are stacked; ``dataset`` etc. become lists."""
     images = torch.stack([b[0] for b in batch])
     targets = [b[1] for b in batch]
+    if any("deferred_order" in t for t in targets):
+        raise ValueError("maps: deferred samples are drawn per image by pmmd.train.targets.DeferredMaps: batch them "
+                         "with pmmd.data.collate (or use maps: render with collate_padded)")
     counts = torch.tensor([len(t["boxes"]) for t in targets], dtype=torch.int64)
     m = int(counts.max()) if max_persons is None and len(targets) else int(max_persons or 0)
     out: dict[str, Any] = {"num_persons": counts, "person_valid": torch.zeros(len(targets), m, dtype=torch.bool),
