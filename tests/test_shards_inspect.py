@@ -77,8 +77,7 @@ def test_verify_without_manifest_still_finds_undecodable_blobs(shards, tmp_path)
     import h5py
 
     with h5py.File(f, "r+") as h:  # break the first JPEG's bytes in place, offsets unchanged
-        jo = h["images/jpeg_offsets"][()]
-        h["images/jpeg"][jo[0] : jo[1]] = np.zeros(jo[1] - jo[0], np.uint8)
+        h["images/jpeg"][0] = np.zeros(h["images/jpeg"][0].size, np.uint8)
     problems, _ = I.verify(f, progress=False)
     assert any("image 0" in p and "JPEG" in p for p in problems)
 

@@ -115,8 +115,7 @@ def test_truncated_or_unreadable_shards_are_errors_naming_the_file(folder):
         ShardDataset(p)
     q = folder / "shard-00001.h5"
     with h5py.File(q, "r+") as h:  # break the first JPEG in place: the file still opens
-        jo = h["images/jpeg_offsets"][()]
-        h["images/jpeg"][jo[0] : jo[1]] = np.zeros(jo[1] - jo[0], np.uint8)
+        h["images/jpeg"][0] = np.zeros(h["images/jpeg"][0].size, np.uint8)
     ds = ShardDataset(q)
     with pytest.raises(ShardError, match=r"shard-00001.h5: image 0 does not read"):
         ds[0]

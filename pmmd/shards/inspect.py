@@ -16,7 +16,9 @@ from pmmd.shards import schema as S
 from pmmd.shards.files import read_checksum, sha256_file
 from pmmd.shards.ledger import read_ledger
 from pmmd.shards.outdir import shard_index
-from pmmd.shards.reader import find_shard_sets, open_shard, shard_attrs  # noqa: F401  (find_shard_sets: API)
+from pmmd.shards.reader import (  # noqa: F401  (find_shard_sets: API)
+    find_shard_sets, load_shard_index, open_shard, shard_attrs,
+)
 from pmmd.shards.writer import decode_jpeg
 
 # PMMD Table 2 bins (metres). Distance = |pelvis|; altitude = -pelvis_y (camera y points down).
@@ -139,8 +141,15 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
         return errs
     n, np_ = int(a["num_images"]), int(a["num_persons"])
     j2, j3 = int(a["num_joints2d"]), int(a["num_joints3d"])
+    v3, packed = int(a["schema_version"]) == 3, S.D_PACKED in f
     want = {S.D_K: ((n, 3, 3), "float64"), S.D_SIZE: ((n, 2), "int32"), S.D_PERSON_OFFSETS: ((n + 1,), "int64"),
-            S.D_JPEG_OFFSETS: ((n + 1,), "int64"), S.D_MAP_OFFSETS: ((n,), "int64"), S.D_SOURCE: ((n,), None)}
+            S.D_MAP_OFFSETS: ((n,), "int64"), S.D_SOURCE: ((n,), None)}
+    if v3:
+        want[S.D_JPEG_OFFSETS] = ((n + 1,), "int64")
+    else:
+        want[S.D_JPEG] = ((n,), None)
+    if packed:
+        want[S.D_PACKED_LENGTHS] = ((n,), "int64")
     for fld in PERSON_FIELDS:
         want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + person_shape(fld.name, j2, j3), fld.dtype)
     for path, (shape, dtype) in want.items():
@@ -148,16 +157,21 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
             errs.append(f"dataset {path} missing")
         elif f[path].shape != shape or (dtype and f[path].dtype != np.dtype(dtype)):
             errs.append(f"{path}: {f[path].shape} {f[path].dtype}, expected {shape} {dtype}")
-    for path in (S.D_JPEG, S.D_DEPTH, S.D_INSTANCE, S.D_REJECTS):
+    for path in (S.D_JPEG, S.D_REJECTS) + ((S.D_PACKED,) if packed else (S.D_DEPTH, S.D_INSTANCE)):
         if path not in f:
             errs.append(f"dataset {path} missing")
     if errs:
         return errs
-    po, jo = f[S.D_PERSON_OFFSETS][()], f[S.D_JPEG_OFFSETS][()]
+    po = f[S.D_PERSON_OFFSETS][()]
     if po[0] != 0 or po[-1] != np_ or np.any(np.diff(po) < 0):
         errs.append("person offsets are not a monotonic 0..num_persons range")
-    if jo[0] != 0 or jo[-1] != f[S.D_JPEG].shape[0] or np.any(np.diff(jo) <= 0):
+    jo = f[S.D_JPEG_OFFSETS][()] if v3 else None
+    if v3 and (jo[0] != 0 or jo[-1] != f[S.D_JPEG].shape[0] or np.any(np.diff(jo) <= 0)):
         errs.append("jpeg offsets do not cover the blob array")
+    if packed:
+        mo, ml = f[S.D_MAP_OFFSETS][()], f[S.D_PACKED_LENGTHS][()]
+        if n and (np.any(ml <= 0) or np.any(mo < 0) or np.any(mo + ml > f[S.D_PACKED].shape[0])):
+            errs.append("map offsets / lengths do not lie inside maps/packed")
     c = a["counts"]
     if c["images_written"] != n or c["persons_written"] != np_:
         errs.append("stored counts disagree with the content")
@@ -170,23 +184,19 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
 
 def _check_blobs(f, bar) -> list[str]:
     errs = []
-    n = int(f.attrs["num_images"])
-    size, po = f[S.D_SIZE][()], f[S.D_PERSON_OFFSETS][()]
-    jo, mo = f[S.D_JPEG_OFFSETS][()], f[S.D_MAP_OFFSETS][()]
-    jpeg, depth, inst = f[S.D_JPEG], f[S.D_DEPTH], f[S.D_INSTANCE]
-    for j in range(n):
-        h, w = (int(v) for v in size[j])
+    s = load_shard_index(f)
+    for j in range(len(s.source)):
+        h, w = (int(v) for v in s.image_size[j])
         try:
-            img = decode_jpeg(jpeg[jo[j] : jo[j + 1]])
+            img = decode_jpeg(s.jpeg(j))
             if img.shape != (h, w, 3):
                 raise ValueError(f"JPEG decodes to {img.shape}, expected {(h, w, 3)}")
-            o = int(mo[j])
-            d, m = depth[o : o + h * w], inst[o : o + h * w]
+            d, m = s.maps(j, metres=False)
             if d.size != h * w or m.size != h * w:
                 raise ValueError("maps are shorter than the image")
             if d.size and int(d.max()) > round(S.DEPTH_MAX_M * 1000):
                 raise ValueError("depth holds out-of-range values")
-            if max_instance_id(m) > int(po[j + 1] - po[j]):
+            if max_instance_id(m) > int(s.person_offsets[j + 1] - s.person_offsets[j]):
                 raise ValueError("instance map holds an id larger than the number of persons")
         except Exception as e:  # any decode failure is a finding, not a crash
             errs.append(f"image {j}: {e}")

@@ -19,6 +19,7 @@ import numpy as np
 
 from pmmd.record import PERSON_FIELD_NAMES
 from pmmd.shards import schema as S
+from pmmd.shards.mapcodec import decode_maps
 from pmmd.shards.writer import decode_jpeg
 
 
@@ -121,10 +122,11 @@ def open_shard(path: str | os.PathLike) -> h5py.File:
     if f.attrs.get("format") != S.FORMAT:
         f.close()
         raise ShardError(f"{path} is not a pmmd shard")
-    if int(f.attrs["schema_version"]) != S.SCHEMA_VERSION:
+    if int(f.attrs["schema_version"]) not in S.READ_SCHEMA_VERSIONS:
         v = int(f.attrs["schema_version"])
         f.close()
-        raise ShardError(f"{path}: schema version {v}, this reader reads {S.SCHEMA_VERSION}; convert again")
+        raise ShardError(f"{path}: schema version {v}, this reader reads {', '.join(map(str, S.READ_SCHEMA_VERSIONS))}; "
+                         f"convert again")
     return f
 
 
@@ -147,16 +149,43 @@ class _Shard:
     image_size: np.ndarray
     source: list[str]
     person_offsets: np.ndarray
-    jpeg_offsets: np.ndarray
+    jpeg_offsets: np.ndarray | None  # schema 3 (flat JPEG blob); None: one vlen element per JPEG
     map_offsets: np.ndarray
+    map_lengths: np.ndarray | None  # rle-planar streams (maps/packed); None: maps/depth + maps/instance
     persons: dict[str, np.ndarray]
     blobs: dict[str, h5py.Dataset] | None = None
 
     def datasets(self) -> dict[str, h5py.Dataset]:
         """The blob datasets of the open file (looked up once per open: name lookups cost ~20 us each)."""
         if self.blobs is None:
-            self.blobs = {k: self.file[k] for k in (S.D_JPEG, S.D_DEPTH, S.D_INSTANCE)}
+            maps = (S.D_PACKED,) if self.map_lengths is not None else (S.D_DEPTH, S.D_INSTANCE)
+            self.blobs = {k: self.file[k] for k in (S.D_JPEG,) + maps}
         return self.blobs
+
+    def jpeg(self, j: int) -> np.ndarray:
+        """Image ``j``'s JPEG bytes (uint8)."""
+        ds = self.datasets()[S.D_JPEG]
+        if self.jpeg_offsets is None:
+            return np.asarray(ds[j], np.uint8)
+        b0, b1 = int(self.jpeg_offsets[j]), int(self.jpeg_offsets[j + 1])
+        blob = np.empty(b1 - b0, np.uint8)
+        if b1 > b0:
+            ds.read_direct(blob, np.s_[b0:b1])
+        return blob
+
+    def maps(self, j: int, metres: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Image ``j``'s (depth, instance): depth float32 metres (``metres``) or uint16 millimetres."""
+        h, w = (int(v) for v in self.image_size[j])
+        blobs, o = self.datasets(), int(self.map_offsets[j])
+        if self.map_lengths is not None:
+            stream = np.empty(int(self.map_lengths[j]), np.uint8)
+            blobs[S.D_PACKED].read_direct(stream, np.s_[o : o + stream.size])
+            return decode_maps(stream, h, w, metres=metres)
+        mm = np.empty(h * w, np.uint16)
+        blobs[S.D_DEPTH].read_direct(mm, np.s_[o : o + h * w])
+        inst = np.empty(h * w, np.uint8)
+        blobs[S.D_INSTANCE].read_direct(inst, np.s_[o : o + h * w])
+        return (S.decode_depth(mm) if metres else mm).reshape(h, w), inst.reshape(h, w)
 
 
 def load_shard_index(f: h5py.File) -> _Shard:
@@ -168,8 +197,9 @@ def load_shard_index(f: h5py.File) -> _Shard:
         image_size=f[S.D_SIZE][()],
         source=list(f[S.D_SOURCE].asstr()[()]),
         person_offsets=f[S.D_PERSON_OFFSETS][()],
-        jpeg_offsets=f[S.D_JPEG_OFFSETS][()],
+        jpeg_offsets=f[S.D_JPEG_OFFSETS][()] if S.D_JPEG_OFFSETS in f else None,
         map_offsets=f[S.D_MAP_OFFSETS][()],
+        map_lengths=f[S.D_PACKED_LENGTHS][()] if S.D_PACKED_LENGTHS in f else None,
         persons={k: f[f"{S.G_PERSONS}/{k}"][()] for k in PERSON_FIELD_NAMES},
     )
 
@@ -277,9 +307,7 @@ class ShardDataset:
 
     def _read(self, k: int, j: int) -> dict[str, Any]:
         s = self._shard(k)
-        blobs = s.datasets()
         a = s.attrs
-        h, w = (int(v) for v in s.image_size[j])
         out: dict[str, Any] = {
             "index": int(self.starts[k]) + j,
             "K": s.K[j].copy(),
@@ -290,22 +318,13 @@ class ShardDataset:
             "joints2d_format": a["joints2d_format"],
             "joints3d_format": a["joints3d_format"],
         }
-        b0, b1 = int(s.jpeg_offsets[j]), int(s.jpeg_offsets[j + 1])
-        blob = np.empty(b1 - b0, np.uint8)
-        if b1 > b0:
-            blobs[S.D_JPEG].read_direct(blob, np.s_[b0:b1])
+        blob = s.jpeg(j)
         if self.decode_image:
             out["image"] = decode_jpeg(blob)
         else:
             out["image_jpeg"] = blob.tobytes()
         if self.maps:
-            o = int(s.map_offsets[j])
-            mm = np.empty(h * w, np.uint16)
-            blobs[S.D_DEPTH].read_direct(mm, np.s_[o : o + h * w])
-            out["depth"] = S.decode_depth(mm).reshape(h, w)
-            inst = np.empty(h * w, np.uint8)
-            blobs[S.D_INSTANCE].read_direct(inst, np.s_[o : o + h * w])
-            out["instance"] = inst.reshape(h, w)
+            out["depth"], out["instance"] = s.maps(j)
         p0, p1 = int(s.person_offsets[j]), int(s.person_offsets[j + 1])
         for name in PERSON_FIELD_NAMES:
             out[name] = s.persons[name][p0:p1].copy()

@@ -1,4 +1,4 @@
-"""Shard layout (schema version 3): names, dtypes, codecs and the shard-level spec.
+"""Shard layout (schema version 4): names, dtypes, codecs and the shard-level spec.
 
 See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
 """
@@ -16,7 +16,9 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 3  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256
+SCHEMA_VERSION = 4  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
+# 4: JPEGs one vlen element each (no 1 MiB-chunk dead tail), maps in the joint rle-planar codec (maps/packed)
+READ_SCHEMA_VERSIONS = (3, 4)  # the reader still reads schema-3 shards (flat JPEG blob, maps/depth + maps/instance)
 SHARD_GLOB = "shard-*.h5"
 SHARD_NAME_RE = r"shard-(\d{5,})\.h5"  # shard_name(i) = f"shard-{i:05d}.h5"
 CHECKSUM_SUFFIX = ".sha256"  # shard-00007.h5.sha256, written before the shard is published
@@ -28,16 +30,21 @@ LOCK_PREFIX = ".pmmd-lock"  # .pmmd-lock.all / .pmmd-lock.part-i-of-N: the runni
 # Depth maps are stored as uint16 millimetres; 0 = background, 65535 is never written.
 DEPTH_SCALE = 0.001  # metres per stored unit
 DEPTH_MAX_M = 65.534
-JPEG_BLOB_CHUNK = 1 << 20  # bytes per chunk of the flat JPEG blob array
+JPEG_BLOB_CHUNK = 1 << 20  # schema 3: bytes per chunk of the flat JPEG blob array (up to 1 MiB of it unused)
+JPEG_INDEX_CHUNK = 64  # schema 4: JPEGs per chunk of the vlen dataset's references (16 bytes each)
+PACKED_CHUNK = 1 << 17  # schema 4: bytes per zstd chunk of maps/packed; each image starts on a chunk boundary
+PACKED_ZSTD_LEVEL = 3  # measured (benchmarks/bench_maps.py): level 9 is ~5 % smaller and 4-5x slower to write
 
 # HDF5 paths inside a shard.
 G_IMAGES, G_MAPS, G_PERSONS, G_META = "images", "maps", "persons", "meta"
 D_JPEG, D_JPEG_OFFSETS = "images/jpeg", "images/jpeg_offsets"
 D_K, D_SIZE, D_SOURCE, D_PERSON_OFFSETS = "images/K", "images/image_size", "images/source", "images/person_offsets"
 D_DEPTH, D_INSTANCE, D_MAP_OFFSETS = "maps/depth", "maps/instance", "maps/offsets"
+D_PACKED, D_PACKED_LENGTHS = "maps/packed", "maps/lengths"  # rle-planar: image i's stream is packed[o[i]:o[i]+len[i]]
 D_REJECTS = "meta/rejects"
 
-MAP_CODECS = ("zstd", "lz4", "none")
+PACKED_CODEC = "rle-planar"  # depth + instance in one stream (pmmd.shards.mapcodec); set for both or neither
+MAP_CODECS = (PACKED_CODEC, "zstd", "lz4", "none")  # the others: one map per dataset, one chunk per map (schema 3)
 
 # Person arrays store bools as HDF5 enums (h5py's default), everything else with record.py's dtype.
 PERSON_DTYPES = {f.name: np.dtype(f.dtype) for f in PERSON_FIELDS}
@@ -55,6 +62,8 @@ def map_filter(codec: str) -> dict[str, Any]:
         return dict(hdf5plugin.LZ4())
     if codec == "none":
         return {}
+    if codec == PACKED_CODEC:
+        return dict(hdf5plugin.Zstd(clevel=PACKED_ZSTD_LEVEL))
     raise ValueError(f"unknown map codec {codec!r}; expected one of {MAP_CODECS}")
 
 
@@ -103,8 +112,8 @@ class ShardSpec:
     num_joints3d: int
     jpeg_quality: int = 95
     max_long_side: int | None = 1280
-    depth_codec: str = "lz4"  # measured: decodes a 1280x720 map in ~0.5 ms; zstd ~0.9 ms, 35 % smaller
-    instance_codec: str = "zstd"
+    depth_codec: str = PACKED_CODEC  # measured: benchmarks/bench_maps.py, docs/shard-format.md "Maps"
+    instance_codec: str = PACKED_CODEC
     options: dict = field(default_factory=dict)
     body_model: dict | None = None
     selfcheck: dict = field(default_factory=dict)
@@ -115,6 +124,8 @@ class ShardSpec:
         for name in ("depth_codec", "instance_codec"):
             if getattr(self, name) not in MAP_CODECS:
                 raise ValueError(f"{name} must be one of {MAP_CODECS}, got {getattr(self, name)!r}")
+        if (self.depth_codec == PACKED_CODEC) != (self.instance_codec == PACKED_CODEC):
+            raise ValueError(f"{PACKED_CODEC!r} codes depth and instance together: set it for both or neither")
         if self.num_joints2d < 0 or self.num_joints3d < 0:
             raise ValueError("joint counts must be >= 0")
         if self.body_model is not None:

@@ -17,6 +17,7 @@ from pmmd.record import PERSON_FIELD_NAMES, num_persons, person_shape, validate_
 from pmmd.shards import schema as S
 from pmmd.shards.files import GuardedFile, publish_new, sha256_file, temp_path_for, write_checksum
 from pmmd.shards.ledger import Reject
+from pmmd.shards.mapcodec import encode_maps
 
 JPEG_READ_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
 ACTIVE_TEMPS: set[Path] = set()  # temporary files this process is writing (removed if its parent dies)
@@ -62,12 +63,14 @@ class ShardWriter:
         ACTIVE_TEMPS.add(self._tmp)
         self._raw = GuardedFile(self._tmp)
         self._f: h5py.File | None = h5py.File(self._raw, "w")
+        # One vlen element per JPEG: each is its own heap object of its exact size (no dead chunk tail).
         self._jpeg = self._f.create_dataset(
-            S.D_JPEG, shape=(0,), maxshape=(None,), dtype=np.uint8, chunks=(S.JPEG_BLOB_CHUNK,)
+            S.D_JPEG, shape=(0,), maxshape=(None,), dtype=h5py.vlen_dtype(np.uint8), chunks=(S.JPEG_INDEX_CHUNK,)
         )
-        self._jpeg_offsets = [0]
-        self._depth: h5py.Dataset | None = None
+        self._packed = spec.depth_codec == S.PACKED_CODEC
+        self._depth: h5py.Dataset | None = None  # maps/packed for rle-planar, else maps/depth
         self._instance: h5py.Dataset | None = None
+        self._map_lengths: list[int] = []
         self._map_chunk = 0
         self._map_offsets: list[int] = []
         self._map_len = 0
@@ -117,11 +120,13 @@ class ShardWriter:
         if jpeg is None:
             jpeg = encode_jpeg(np.ascontiguousarray(record["image"]), sp.jpeg_quality)
 
-        n0 = self._jpeg_offsets[-1]
-        self._jpeg.resize((n0 + len(jpeg),))
-        self._jpeg[n0:] = np.frombuffer(jpeg, np.uint8)
-        self._jpeg_offsets.append(n0 + len(jpeg))
-        self._append_maps(depth_mm.ravel(), np.asarray(record["instance"]).ravel())
+        n0 = len(self._source)
+        self._jpeg.resize((n0 + 1,))
+        self._jpeg[n0] = np.frombuffer(jpeg, np.uint8)
+        if self._packed:
+            self._append_packed(encode_maps(depth_mm, np.asarray(record["instance"])))
+        else:
+            self._append_maps(depth_mm.ravel(), np.asarray(record["instance"]).ravel())
         self._raise_write_error()
         self._K.append(np.asarray(record["K"], np.float64))
         self._size.append(np.asarray(record["image_size"], np.int32))
@@ -142,21 +147,36 @@ class ShardWriter:
         return jpeg, {**record, "image": decoded}
 
     def _append_maps(self, depth: np.ndarray, instance: np.ndarray) -> None:
-        # Each map starts on a chunk boundary and fills whole chunks (zero padded), so reading one map
-        # decompresses only its own chunks. The chunk length is the first map's pixel count.
+        # The chunk length is the first map's pixel count, so with one resolution per shard a map is one chunk.
         if self._depth is None:
             self._map_chunk = int(depth.size) or 1
             self._depth, self._instance = self._create_maps(self._map_chunk)
-        c = self._map_chunk
-        n = max(1, -(-depth.size // c)) * c
+        self._append_padded(((self._depth, depth), (self._instance, instance)))
+
+    def _append_packed(self, stream: np.ndarray) -> None:
+        if self._depth is None:
+            self._create_packed()
+        self._map_lengths.append(int(stream.size))
+        self._append_padded(((self._depth, stream),))
+
+    def _append_padded(self, pairs) -> None:
+        # Each image's map data starts on a chunk boundary and fills whole chunks (zero padded: the padding of a
+        # compressed chunk costs a few bytes), so reading one image decompresses only its own chunk(s).
+        c, size = self._map_chunk, pairs[0][1].size
+        n = max(1, -(-size // c)) * c
         start = self._map_len
         self._map_offsets.append(start)
         self._map_len = start + n
-        for ds, arr in ((self._depth, depth), (self._instance, instance)):
+        for ds, arr in pairs:
             if arr.size != n:
                 arr = np.concatenate([arr, np.zeros(n - arr.size, arr.dtype)])
             ds.resize((self._map_len,))
             ds[start:] = arr
+
+    def _create_packed(self) -> None:
+        self._map_chunk = S.PACKED_CHUNK
+        self._depth = self._f.create_dataset(S.D_PACKED, shape=(0,), maxshape=(None,), dtype=np.uint8,
+                                             chunks=(S.PACKED_CHUNK,), **S.map_filter(S.PACKED_CODEC))
 
     def _create_maps(self, chunk: int) -> tuple[h5py.Dataset, h5py.Dataset]:
         kw = dict(shape=(0,), maxshape=(None,), chunks=(chunk,))
@@ -209,9 +229,10 @@ class ShardWriter:
         f, sp = self._f, self.spec
         n = len(self._source)
         if self._depth is None:
-            self._create_maps(1)
-        f.create_dataset(S.D_JPEG_OFFSETS, data=np.asarray(self._jpeg_offsets, np.int64))
+            self._create_packed() if self._packed else self._create_maps(1)
         f.create_dataset(S.D_MAP_OFFSETS, data=np.asarray(self._map_offsets, np.int64).reshape(n))
+        if self._packed:
+            f.create_dataset(S.D_PACKED_LENGTHS, data=np.asarray(self._map_lengths, np.int64).reshape(n))
         f.create_dataset(S.D_K, data=np.asarray(self._K, np.float64).reshape(n, 3, 3))
         f.create_dataset(S.D_SIZE, data=np.asarray(self._size, np.int32).reshape(n, 2))
         f.create_dataset(S.D_SOURCE, data=np.asarray(self._source, dtype=object), dtype=h5py.string_dtype())
