@@ -262,7 +262,7 @@ def test_disk_full_is_one_line_removes_temp_files_and_resumes(reference, tmp_pat
 
     out = tmp_path / "out"
     real_write = GuardedFile._write_at_pos
-    budget = {"bytes": 2_500_000}  # about two shards
+    budget = {"bytes": 70_000}  # about two shards (each ~20-35 kB; before schema 4 each was over 1 MiB)
 
     def write(self, view):  # the file system's write(2): short, then ENOSPC, once the budget is spent
         n = min(len(view), max(0, budget["bytes"]))
@@ -283,11 +283,11 @@ def test_disk_full_is_one_line_removes_temp_files_and_resumes(reference, tmp_pat
 
 
 def test_disk_full_on_a_real_small_tmpfs(reference, tmp_path):
-    """A 2 MiB tmpfs (needs root): HDF5 sees no failed write (it would segfault on close), the run stops with one
+    """A 64 KiB tmpfs (needs root; about two shards): HDF5 sees no failed write (it would segfault on close), the run stops with one
     line, and resumes once there is space."""
     mnt = tmp_path / "mnt"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True).returncode:
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
         pytest.skip("cannot mount a tmpfs here (not root)")
     try:
         code = ("import sys, shards_helpers as H\nfrom pmmd.shards import OutputFolderError, run_conversion\n"
