@@ -19,7 +19,7 @@ import numpy as np
 
 from pmmd.shards import ShardDataset, ShardSpec, ShardWriter
 from pmmd.shards import schema as S
-from pmmd.shards.reader import open_shard
+from pmmd.shards.reader import load_shard_index, open_shard
 from pmmd.shards.synthetic import synthetic_record
 
 SIZES = ((512, 832), (720, 1280))
@@ -37,7 +37,8 @@ def chunk_bytes(ds) -> int:
 
 
 def bench(h: int, w: int, n: int, persons: int, codec: str, folder: Path, records: list) -> None:
-    spec = ShardSpec("synthetic", "train", "bench_j24", "bench_j24", 24, 24, depth_codec=codec)
+    inst = codec if codec == S.PACKED_CODEC else "zstd"
+    spec = ShardSpec("synthetic", "train", "bench_j24", "bench_j24", 24, 24, depth_codec=codec, instance_codec=inst)
     path = folder / f"shard-{h}x{w}-{codec}.h5"
     t = time.perf_counter()
     with ShardWriter(path, spec) as wr:
@@ -48,28 +49,19 @@ def bench(h: int, w: int, n: int, persons: int, codec: str, folder: Path, record
     idx = rng.integers(0, n, 3 * n)
 
     with open_shard(path) as f:
-        jo = f[S.D_JPEG_OFFSETS][()]
-        blobs = [f[S.D_JPEG][jo[j] : jo[j + 1]] for j in range(n)]
-        mo, size = f[S.D_MAP_OFFSETS][()], f[S.D_SIZE][()]
+        sh = load_shard_index(f)
+        blobs = [sh.jpeg(j) for j in range(n)]
+        maps = (S.D_PACKED,) if sh.map_lengths is not None else (S.D_DEPTH, S.D_INSTANCE)
         sizes = dict(
-            image=int(jo[-1]), depth=chunk_bytes(f[S.D_DEPTH]), instance=chunk_bytes(f[S.D_INSTANCE]),
+            image=sum(b.size for b in blobs), maps=sum(chunk_bytes(f[k]) for k in maps),
             persons=sum(f[f"{S.G_PERSONS}/{k}"].id.get_storage_size() for k in f[S.G_PERSONS]),
         )
-        # Map decode alone: read the chunk(s) of one map and convert, as the reader does.
-        dms, ims = [], []
-        depth_ds, inst_ds = f[S.D_DEPTH], f[S.D_INSTANCE]
+        # Map decode alone: read the chunk(s) of one image's maps and decode them, as the reader does.
+        dms = []
         for j in idx[: 2 * n]:
-            o, hw = int(mo[j]), int(size[j][0] * size[j][1])
-            buf = np.empty(hw, np.uint16)
             t0 = time.perf_counter()
-            depth_ds.read_direct(buf, np.s_[o : o + hw])
-            S.decode_depth(buf).reshape(h, w)
-            t1 = time.perf_counter()
-            ib = np.empty(hw, np.uint8)
-            inst_ds.read_direct(ib, np.s_[o : o + hw])
-            t2 = time.perf_counter()
-            dms.append(t1 - t0)
-            ims.append(t2 - t1)
+            sh.maps(int(j))
+            dms.append(time.perf_counter() - t0)
     total = path.stat().st_size
 
     def imdecode_only(j):
@@ -88,8 +80,7 @@ def bench(h: int, w: int, n: int, persons: int, codec: str, folder: Path, record
     q = lambda v: f"median {np.median(v) * 1e3:.3f} ms, p95 {np.percentile(v, 95) * 1e3:.3f} ms"  # noqa: E731
     print(f"\n== {w}x{h}, {persons} persons/image, {n} images, depth codec {codec}, instance codec {spec.instance_codec}")
     print(f"write: {write_ms:.1f} ms/sample (JPEG q{spec.jpeg_quality} encode + maps + index)")
-    print(f"depth map decode (read + uint16 mm -> float32 m): {q(dms)}")
-    print(f"instance map decode:                           {q(ims)}")
+    print(f"maps decode (read, depth -> float32 m, instance): {q(dms)}")
     print(f"cv2.imdecode alone (bound):           {r_dec:8.0f} samples/s")
     print(f"full sample (JPEG + maps + persons):  {r_full:8.0f} samples/s = {r_full / r_dec:.2f} x decode-alone")
     print(f"no JPEG decode (blob + maps + persons): {r_nodec:6.0f} samples/s = {r_nodec / r_dec:.1f} x decode-alone")
@@ -103,7 +94,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--images", type=int, default=200)
     ap.add_argument("--persons", type=int, default=10)
-    ap.add_argument("--codecs", nargs="+", default=["lz4", "zstd"], choices=S.MAP_CODECS, help="depth codecs")
+    ap.add_argument("--codecs", nargs="+", default=[S.PACKED_CODEC, "lz4"], choices=S.MAP_CODECS,
+                    help="depth codecs (instance: the same for rle-planar, else zstd)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for h, w in SIZES:

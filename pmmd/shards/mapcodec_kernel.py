@@ -1,11 +1,13 @@
 """numba kernels of the ``rle-planar`` map codec (see :mod:`pmmd.shards.mapcodec`), cached on disk and imported
 only on the first map encode / decode, so importing :mod:`pmmd.shards` neither imports numba nor compiles.
 
-Stream (before zstd): a 16-byte header ``b"PMR1"``, u32 LE segment bytes, u32 residual count, u32 escape bytes;
-then the three sections. Segments: each row, left to right, as runs of equal instance id and equal "has depth":
-one byte instance id, then a LEB128 varint ``length << 1 | has_depth``. Residuals: one byte per depth pixel
-(depth != 0) in raster order, the zigzag of ``depth - prediction``, or 255 = escape. Escapes: the escaped pixels'
-depth values, u16 LE. The prediction of pixel (r, c) uses its left neighbour ``a`` (same segment), upper ``b`` and
+Stream (before zstd): a 20-byte header ``b"PMR1"``, u32 LE: segment bytes, depth pixels, extra bytes, escape
+bytes; then the four sections. Segments: each row, left to right, as runs of equal instance id and equal "has
+depth": one byte instance id, then a LEB128 varint ``length << 1 | has_depth``. Residuals: one 4-bit code per depth
+pixel (depth != 0) in raster order, two per byte (even pixel in the low nibble): the zigzag ``zz`` of ``depth -
+prediction`` when below 15, else 15 and one extra byte: ``zz`` (15..254) or 255 = escape. Escapes: the escaped
+pixels' depth values, u16 LE. (Nibbles, not bytes: zstd's Huffman coder spends at least one bit per byte, and most
+residuals are -1, 0 or 1; a byte of two codes lets it code pairs.) The prediction of pixel (r, c) uses its left neighbour ``a`` (same segment), upper ``b`` and
 upper-left ``c`` neighbours when they hold depth of the same instance id: ``a + b - c``, else ``(a + b) >> 1``
 (no c), ``a`` (no b), ``b`` (first pixel of the segment); a pixel with none of them is an escape.
 """
@@ -23,8 +25,9 @@ import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
 MAGIC = np.frombuffer(b"PMR1", np.uint8)
-HEADER = 16
+HEADER = 20
 ESC = 255
+NIB = 15  # the nibble code saying: see the extra byte
 
 
 @nb.njit(cache=True)
@@ -53,10 +56,12 @@ def encode(depth, inst):
     """(H, W) uint16 depth and uint8 instance -> the uint8 stream (before zstd)."""
     h, w = depth.shape
     seg = np.empty(4 * h * w + 16, np.uint8)
-    res = np.empty(h * w + 1, np.uint8)
+    nib = np.zeros(h * w // 2 + 1, np.uint8)
+    extra = np.empty(h * w + 1, np.uint8)
     esc = np.empty(2 * h * w + 2, np.uint8)
     ns = 0
-    nres = 0
+    t = 0
+    nx = 0
     nesc = 0
     for r in range(h):
         c = 0
@@ -92,23 +97,34 @@ def encode(depth, inst):
                     ok = False
                 d = v - p
                 zz = (d << 1) ^ (d >> 31)
-                if ok and zz < ESC:
-                    res[nres] = zz
-                else:
-                    res[nres] = ESC
-                    esc[nesc] = v & 255
-                    esc[nesc + 1] = v >> 8
-                    nesc += 2
-                nres += 1
+                code = zz if (ok and zz < NIB) else NIB
+                nib[t >> 1] |= np.uint8(code << (4 * (t & 1)))
+                t += 1
+                if code == NIB:
+                    if ok and zz < ESC:
+                        extra[nx] = zz
+                    else:
+                        extra[nx] = ESC
+                        esc[nesc] = v & 255
+                        esc[nesc + 1] = v >> 8
+                        nesc += 2
+                    nx += 1
                 a = v
-    out = np.empty(HEADER + ns + nres + nesc, np.uint8)
+    nn = (t + 1) >> 1
+    out = np.empty(HEADER + ns + nn + nx + nesc, np.uint8)
     out[:4] = MAGIC
     _put_u32(out, 4, ns)
-    _put_u32(out, 8, nres)
-    _put_u32(out, 12, nesc)
-    out[HEADER:HEADER + ns] = seg[:ns]
-    out[HEADER + ns:HEADER + ns + nres] = res[:nres]
-    out[HEADER + ns + nres:] = esc[:nesc]
+    _put_u32(out, 8, t)
+    _put_u32(out, 12, nx)
+    _put_u32(out, 16, nesc)
+    q = HEADER
+    out[q:q + ns] = seg[:ns]
+    q += ns
+    out[q:q + nn] = nib[:nn]
+    q += nn
+    out[q:q + nx] = extra[:nx]
+    q += nx
+    out[q:] = esc[:nesc]
     return out
 
 
@@ -125,15 +141,18 @@ def decode(s, mm, inst, out_m, scale):
         if s[k] != MAGIC[k]:
             return -2
     ns = _u32(s, 4)
-    nres = _u32(s, 8)
-    nesc = _u32(s, 12)
-    if HEADER + ns + nres + nesc != n_all:
+    npx = _u32(s, 8)
+    nx = _u32(s, 12)
+    nesc = _u32(s, 16)
+    seg_end = HEADER + ns
+    nib0 = seg_end
+    px = nib0 + ((npx + 1) >> 1)
+    x_end = px + nx
+    pe = x_end
+    if pe + nesc != n_all:
         return -3
     ps = HEADER
-    seg_end = HEADER + ns
-    pv = seg_end
-    res_end = seg_end + nres
-    pe = res_end
+    t = 0
     for r in range(h):
         c = 0
         while c < w:
@@ -162,12 +181,17 @@ def decode(s, mm, inst, out_m, scale):
                 inst[r, k0:c] = i
             if fg == 0:
                 continue
-            if pv + n > res_end:
+            if t + n > npx:
                 return -6
             a = np.int32(0)
             for k in range(k0, c):
-                zz = np.int32(s[pv])
-                pv += 1
+                zz = (np.int32(s[nib0 + (t >> 1)]) >> (4 * (t & 1))) & NIB
+                t += 1
+                if zz == NIB:
+                    if px >= x_end:
+                        return -7
+                    zz = np.int32(s[px])
+                    px += 1
                 if zz == ESC:
                     if pe + 2 > n_all:
                         return -7
@@ -196,6 +220,6 @@ def decode(s, mm, inst, out_m, scale):
                 if metres:
                     out_m[r, k] = v * scale
                 a = v
-    if ps != seg_end or pv != res_end or pe != n_all:
+    if ps != seg_end or t != npx or px != x_end or pe != n_all:
         return -10
     return 0
