@@ -10,5 +10,5 @@ options:
                                # is_valid always holds the official flag.
   frames_per_unit: 500         # frames per shard / work unit (a unit never spans two sequences)
   max_long_side: 1280          # stored resolution: 1080x1920 release images are stored at 720x1280, K and joints scaled
-  jpeg_quality: 95
+  jpeg_quality: 92
   workers: 1

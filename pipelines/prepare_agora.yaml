@@ -6,7 +6,7 @@ options:
   split: train
   image_res: 1280x720          # which release images to read: 1280x720 (…_1280x720.png) or 3840x2160
   max_long_side: 1280          # stored resolution: long side capped (4K input is downscaled, K and joints scaled)
-  jpeg_quality: 95
+  jpeg_quality: 92             # the size / PSNR knee (docs/shard-format.md, "JPEG quality")
   images_per_unit: 64          # images per shard / work unit
   reproj_threshold: 2.0        # self-check: max joint distance to gt_joints_2d, pixels at 1280x720 (scaled)
   require_valid: true          # reject persons with isValid False (official evaluation keeps isValid persons)

@@ -38,7 +38,7 @@ from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH
 from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
 from pmmd.shards import Reject
-from pmmd.shards.schema import DEPTH_MAX_M
+from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M  # noqa: F401  (DEFAULT_JPEG_QUALITY: converters)
 from pmmd.threads import torch_threads
 
 if TYPE_CHECKING:  # torch, smplx and open3d are imported when a conversion runs (fast `pmmd-prepare --help`)

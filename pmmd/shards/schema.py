@@ -30,6 +30,8 @@ LOCK_PREFIX = ".pmmd-lock"  # .pmmd-lock.all / .pmmd-lock.part-i-of-N: the runni
 # Depth maps are stored as uint16 millimetres; 0 = background, 65535 is never written.
 DEPTH_SCALE = 0.001  # metres per stored unit
 DEPTH_MAX_M = 65.534
+# The knee of the measured size / PSNR table (docs/shard-format.md, "JPEG quality"): above 92 a dB costs ~2x the bytes.
+DEFAULT_JPEG_QUALITY = 92
 JPEG_BLOB_CHUNK = 1 << 20  # schema 3: bytes per chunk of the flat JPEG blob array (up to 1 MiB of it unused)
 JPEG_INDEX_CHUNK = 64  # schema 4: JPEGs per chunk of the vlen dataset's references (16 bytes each)
 PACKED_CHUNK = 1 << 17  # schema 4: bytes per zstd chunk of maps/packed; each image starts on a chunk boundary
@@ -110,7 +112,7 @@ class ShardSpec:
     joints3d_format: str
     num_joints2d: int
     num_joints3d: int
-    jpeg_quality: int = 95
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY
     max_long_side: int | None = 1280
     depth_codec: str = PACKED_CODEC  # measured: benchmarks/bench_maps.py, docs/shard-format.md "Maps"
     instance_codec: str = PACKED_CODEC

@@ -45,7 +45,7 @@ KID_TEMPLATE = "smpl_kid_template.npy"
 KID_TEMPLATE_DIRS = (".", "utils", "smpl_gt")
 
 DEFAULTS: dict[str, Any] = dict(  # documented in datasets/agora.md and pipelines/prepare_agora.yaml
-    split="train", image_res="1280x720", max_long_side=C.DEFAULT_MAX_LONG_SIDE, jpeg_quality=95,
+    split="train", image_res="1280x720", max_long_side=C.DEFAULT_MAX_LONG_SIDE, jpeg_quality=C.DEFAULT_JPEG_QUALITY,
     images_per_unit=64, reproj_threshold=2.0, require_valid=True, min_occlusion=0.0, max_occlusion=90.0,
     min_joints_in_image=8, count_joints=25, workers=1,
 )
