@@ -118,7 +118,8 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
                 figures[key].append(f[f"{S.G_PERSONS}/{name}"][()])
             seen_sources.update(f[S.D_SOURCE].asstr()[()])
         seen_sources.update(r["source"] for r in rejects if r["person_id"] is None)
-        key = dict(spec=a["spec"], num_units=a["unit"]["num_units"], units_sha256=a["unit"]["units_sha256"])
+        key = dict(spec=a["spec"], num_units=a["unit"]["num_units"], units_sha256=a["unit"]["units_sha256"],
+                   schema_version=a["schema_version"])
         if ref is None:
             ref = key
         elif key != ref:
@@ -159,7 +160,7 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
     spec = ref["spec"]
     manifest = dict(
         format="pmmd-shards-manifest",
-        schema_version=S.SCHEMA_VERSION,
+        schema_version=int(ref["schema_version"]),  # the shards' (all equal): a schema-3 output re-merges as 3
         pmmd_version=pmmd.__version__,
         dataset=spec["dataset"],
         split=spec["split"],

@@ -105,9 +105,10 @@ def _check_finished(path: Path, spec: S.ShardSpec, index: int, n: int, fingerpri
     except (OSError, ValueError, KeyError) as e:
         raise OutputFolderError(f"{path} is not a readable pmmd shard ({str(e).splitlines()[0][:200]}); pmmd does not "
                                 f"overwrite it: move it away (or delete it to convert that unit again)") from None
-    want = dict(spec=json.loads(spec.to_json()), index=index, num_units=n, units_sha256=fingerprint)
+    want = dict(spec=json.loads(spec.to_json()), index=index, num_units=n, units_sha256=fingerprint,
+                schema_version=S.SCHEMA_VERSION)  # an older schema's shard is read, never resumed into
     got = dict(spec=a["spec"], index=a["unit"]["index"], num_units=a["unit"]["num_units"],
-               units_sha256=a["unit"]["units_sha256"])
+               units_sha256=a["unit"]["units_sha256"], schema_version=a["schema_version"])
     if got != want:
         diff = sorted(k for k in want if want[k] != got[k])
         raise OutputFolderError(f"{path} belongs to a different conversion (differs in {diff}); use a fresh output "
