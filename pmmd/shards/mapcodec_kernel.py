@@ -80,6 +80,8 @@ def encode(depth, inst):
                 continue
             a = np.int32(0)
             for k in range(k0, c):
+                # The predictor is written out here and in decode: as a shared njit helper (also with
+                # inline="always") the decode loop measured 4-6x slower.
                 v = np.int32(depth[r, k])
                 ok = True
                 b = np.int32(0)
