@@ -1,6 +1,6 @@
 """Shard read benchmark: random-access samples/s with and without JPEG decode, map decode times, bytes per sample.
 
-    .venv/bin/python benchmarks/bench_shards.py [--images 200] [--persons 10] [--codecs zstd lz4]
+    .venv/bin/python benchmarks/bench_shards.py [--images 200] [--persons 10] [--codecs rle-planar lz4]
 
 Numbers are for synthetic photo-like images (smooth colour field + noise + ellipse "bodies") with the files in the
 page cache, one process. Every rate is also printed as a ratio to a bound measured in the same run on the same bytes

@@ -2,7 +2,7 @@
 
 Handles are opened lazily per process (re-opened after a fork, dropped on pickling), so one instance can be handed
 to DataLoader workers under fork or spawn. Each shard's index and person arrays are read once per process, on first
-touch; a sample then reads only its JPEG blob and its two map chunks.
+touch; a sample then reads only its JPEG and the chunk(s) of its maps.
 """
 
 from __future__ import annotations
