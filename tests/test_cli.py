@@ -53,7 +53,7 @@ def test_agora_help_has_defaults_and_no_markup(capsys):
     with pytest.raises(SystemExit):
         main(["agora", "--help"])
     text = capsys.readouterr().out
-    assert "(default 64)" in text and "(default: train)" in text and "(default: 95)" in text and "``" not in text
+    assert "(default 64)" in text and "(default: train)" in text and "(default: 92)" in text and "``" not in text
 
 
 def test_missing_smpl_folder_is_named(sample, tmp_path, capsys):  # noqa: F811

@@ -405,8 +405,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--max-long-side", type=int, default=d["max_long_side"],
                     help="stored long side; larger images are downscaled (default %(default)s)")
     ap.add_argument("--jpeg-quality", type=int, default=d["jpeg_quality"],
-                    help="JPEG quality of the stored images (default %(default)s: the size / PSNR table of "
-                         "docs/shard-format.md)")
+                    help="JPEG quality of the stored images (docs/shard-format.md, 'JPEG quality')")
     ap.add_argument("--images-per-unit", type=int, default=d["images_per_unit"],
                     help="images per shard / work unit (default %(default)s)")
     ap.add_argument("--reproj-threshold", type=float, default=d["reproj_threshold"],
