@@ -1,4 +1,4 @@
-"""Stored size and decode time of the depth + instance maps, new codec (rle-planar) against the old one (schema 3:
+"""Stored size and decode time of the depth + instance maps, new codec (rle-planar) against the old one (schemas 3-4:
 depth LZ4, instance Zstd) in the same run, and the shard's dead tail.
 
     .venv/bin/python benchmarks/bench_maps.py [--scenes 8] [--persons 10] [--reps 3]
@@ -15,7 +15,7 @@ converters render):
 Per scene set and codec: maps bytes per image (the compressed chunks as stored), decode ms per image (read + decode
 to float32 metres + uint8 instance, as ``ShardDataset`` does; min / median over ``--reps`` passes of the mean over
 the images, wall clock and this thread's CPU time), the ratio new / old, and the bytes each shard file holds beyond its payload (JPEGs + compressed map
-chunks + index and person arrays): the HDF5 metadata, plus any dead tail. Schema 3 stored the JPEGs in 1 MiB chunks
+chunks + index and person arrays): the HDF5 metadata, plus any dead tail. Schemas 3-4 stored the JPEGs in 1 MiB chunks
 whose last one is allocated whole: that tail is printed as ``old JPEG tail``.
 """
 
@@ -36,7 +36,7 @@ from pmmd.shards.synthetic import synthetic_record
 from timing import run_times  # benchmarks/timing.py (scripts run from this folder)
 
 H, W = 720, 1280
-OLD = dict(depth_codec="lz4", instance_codec="zstd")  # schema 3's defaults
+OLD = dict(depth_codec="lz4", instance_codec="zstd")  # schemas 3-4's defaults
 NEW = dict(depth_codec=S.PACKED_CODEC, instance_codec=S.PACKED_CODEC)
 # (kind, focal mm, camera height m, pitch deg down): AGORA's camera kinds (pmmd.converters.agora.reader)
 CAMERAS = (("hdri", 50.0, 1.7, 0.0), ("cam0", 18.0, 2.65, 30.0), ("ag2", 28.0, 1.7, 15.0))
@@ -203,7 +203,7 @@ def main() -> None:
                   f"(min) / {nw['tmed'] / o['tmed']:.2f} (median) wall, {nw['cmin'] / o['cmin']:.2f} / "
                   f"{nw['cmed'] / o['cmed']:.2f} CPU; per person: {nw['maps'] / args.persons / 1e3:.1f} "
                   f"kB new, {o['maps'] / args.persons / 1e3:.1f} kB old")
-            print(f"old JPEG tail (schema 3: {S.JPEG_BLOB_CHUNK >> 20} MiB chunks) for these {o['n']} JPEGs: {tail} "
+            print(f"old JPEG tail (schemas 3-4: {S.JPEG_BLOB_CHUNK >> 20} MiB chunks) for these {o['n']} JPEGs: {tail} "
                   f"bytes; new (vlen per JPEG): none; file bytes beyond the payload {nw['overhead']}")
 
 

@@ -141,7 +141,7 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
         return errs
     n, np_ = int(a["num_images"]), int(a["num_persons"])
     j2, j3 = int(a["num_joints2d"]), int(a["num_joints3d"])
-    v3, packed = int(a["schema_version"]) == 3, S.D_PACKED in f
+    v3, packed = S.D_JPEG_OFFSETS in f, S.D_PACKED in f  # v3: the flat JPEG blob of schemas 3-4 (as the reader)
     want = {S.D_K: ((n, 3, 3), "float64"), S.D_SIZE: ((n, 2), "int32"), S.D_PERSON_OFFSETS: ((n + 1,), "int64"),
             S.D_MAP_OFFSETS: ((n,), "int64"), S.D_SOURCE: ((n,), None)}
     if v3:
@@ -150,7 +150,10 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
         want[S.D_JPEG] = ((n,), None)
     if packed:
         want[S.D_PACKED_LENGTHS] = ((n,), "int64")
+    legacy = int(a["schema_version"]) < 4  # box_source, pseudo_gt: since schema 4
     for fld in PERSON_FIELDS:
+        if legacy and fld.name in S.LEGACY_PERSON_DEFAULTS:
+            continue
         want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + person_shape(fld.name, j2, j3), fld.dtype)
     for path, (shape, dtype) in want.items():
         if path not in f:

@@ -1,4 +1,4 @@
-"""The ``rle-planar`` codec of a depth + instance map pair (shard schema 4; docs/shard-format.md, "Maps").
+"""The ``rle-planar`` codec of a depth + instance map pair (shard schema 5; docs/shard-format.md, "Maps").
 
 Both maps of one image become one byte stream: the instance map as per-row runs, the depth (uint16 mm) only
 where it is non-zero, as residuals of a planar predictor that uses only neighbours of the same instance; the

@@ -122,11 +122,11 @@ def open_shard(path: str | os.PathLike) -> h5py.File:
     if f.attrs.get("format") != S.FORMAT:
         f.close()
         raise ShardError(f"{path} is not a pmmd shard")
-    if int(f.attrs["schema_version"]) not in S.READ_SCHEMA_VERSIONS:
-        v = int(f.attrs["schema_version"])
+    v = int(f.attrs["schema_version"])
+    if v not in S.READABLE_SCHEMAS:
         f.close()
-        raise ShardError(f"{path}: schema version {v}, this reader reads {', '.join(map(str, S.READ_SCHEMA_VERSIONS))}; "
-                         f"convert again")
+        raise ShardError(f"{path}: schema version {v}, this reader reads {', '.join(map(str, S.READABLE_SCHEMAS))};"
+                         " convert again")
     return f
 
 
@@ -149,7 +149,7 @@ class _Shard:
     image_size: np.ndarray
     source: list[str]
     person_offsets: np.ndarray
-    jpeg_offsets: np.ndarray | None  # schema 3 (flat JPEG blob); None: one vlen element per JPEG
+    jpeg_offsets: np.ndarray | None  # schemas 3-4 (flat JPEG blob); None: one vlen element per JPEG
     map_offsets: np.ndarray
     map_lengths: np.ndarray | None  # rle-planar streams (maps/packed); None: maps/depth + maps/instance
     persons: dict[str, np.ndarray]
@@ -200,8 +200,23 @@ def load_shard_index(f: h5py.File) -> _Shard:
         jpeg_offsets=f[S.D_JPEG_OFFSETS][()] if S.D_JPEG_OFFSETS in f else None,
         map_offsets=f[S.D_MAP_OFFSETS][()],
         map_lengths=f[S.D_PACKED_LENGTHS][()] if S.D_PACKED_LENGTHS in f else None,
-        persons={k: f[f"{S.G_PERSONS}/{k}"][()] for k in PERSON_FIELD_NAMES},
+        persons=read_persons(f),
     )
+
+
+def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
+    """All person arrays of a shard; fields an older schema lacks filled with their documented defaults."""
+    out: dict[str, np.ndarray] = {}
+    n = int(f[S.D_PERSON_OFFSETS][-1])
+    for k in PERSON_FIELD_NAMES:
+        name = f"{S.G_PERSONS}/{k}"
+        if name in f:
+            out[k] = f[name][()]
+        elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < S.SCHEMA_VERSION:
+            out[k] = np.full(n, S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
+        else:
+            raise ShardError(f"{f.filename}: lacks {name}")
+    return out
 
 
 class ShardDataset:
@@ -295,6 +310,11 @@ class ShardDataset:
     def shard_attrs(self, k: int) -> dict[str, Any]:
         """Attributes of shard ``k`` (dataset, split, joint formats, spec, unit, counts, ...)."""
         return self._shard(k).attrs
+
+    def source(self, index: int) -> str:
+        """The ``source`` of sample ``index`` (from the shard's index; nothing decoded)."""
+        k, j = self.locate(index)
+        return self._shard(k).source[j]
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         k, j = self.locate(index)

@@ -16,9 +16,12 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 4  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
-# 4: JPEGs one vlen element each (no 1 MiB-chunk dead tail), maps in the joint rle-planar codec (maps/packed)
-READ_SCHEMA_VERSIONS = (3, 4)  # the reader still reads schema-3 shards (flat JPEG blob, maps/depth + maps/instance)
+SCHEMA_VERSION = 5  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
+# 4: person fields box_source, pseudo_gt; 5: JPEGs one vlen element each (no 1 MiB-chunk dead tail), maps in the
+# joint rle-planar codec (maps/packed)
+READABLE_SCHEMAS = (3, 4, 5)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS;
+# 3 and 4 store the JPEGs as one flat blob and the maps as maps/depth + maps/instance (read as they are)
+LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0}  # schema 3: every box from the mesh, no pseudo-GT
 SHARD_GLOB = "shard-*.h5"
 SHARD_NAME_RE = r"shard-(\d{5,})\.h5"  # shard_name(i) = f"shard-{i:05d}.h5"
 CHECKSUM_SUFFIX = ".sha256"  # shard-00007.h5.sha256, written before the shard is published
@@ -32,9 +35,9 @@ DEPTH_SCALE = 0.001  # metres per stored unit
 DEPTH_MAX_M = 65.534
 # The knee of the measured size / PSNR table (docs/shard-format.md, "JPEG quality"): above 92 a dB costs ~2x the bytes.
 DEFAULT_JPEG_QUALITY = 92
-JPEG_BLOB_CHUNK = 1 << 20  # schema 3: bytes per chunk of the flat JPEG blob array (up to 1 MiB of it unused)
-JPEG_INDEX_CHUNK = 64  # schema 4: JPEGs per chunk of the vlen dataset's references (16 bytes each)
-PACKED_CHUNK = 1 << 17  # schema 4: bytes per zstd chunk of maps/packed; each image starts on a chunk boundary
+JPEG_BLOB_CHUNK = 1 << 20  # schemas 3-4: bytes per chunk of the flat JPEG blob array (up to 1 MiB of it unused)
+JPEG_INDEX_CHUNK = 64  # schema 5: JPEGs per chunk of the vlen dataset's references (16 bytes each)
+PACKED_CHUNK = 1 << 17  # schema 5: bytes per zstd chunk of maps/packed; each image starts on a chunk boundary
 PACKED_ZSTD_LEVEL = 3  # measured (benchmarks/bench_maps.py): level 9 is ~5 % smaller and 4-5x slower to write
 
 # HDF5 paths inside a shard.
@@ -46,7 +49,7 @@ D_PACKED, D_PACKED_LENGTHS = "maps/packed", "maps/lengths"  # rle-planar: image 
 D_REJECTS = "meta/rejects"
 
 PACKED_CODEC = "rle-planar"  # depth + instance in one stream (pmmd.shards.mapcodec); set for both or neither
-MAP_CODECS = (PACKED_CODEC, "zstd", "lz4", "none")  # the others: one map per dataset, one chunk per map (schema 3)
+MAP_CODECS = (PACKED_CODEC, "zstd", "lz4", "none")  # the others: one map per dataset, one chunk per map (schemas 3-4)
 
 # Person arrays store bools as HDF5 enums (h5py's default), everything else with record.py's dtype.
 PERSON_DTYPES = {f.name: np.dtype(f.dtype) for f in PERSON_FIELDS}
