@@ -115,8 +115,7 @@ def test_truncated_or_unreadable_shards_are_errors_naming_the_file(folder):
         ShardDataset(p)
     q = folder / "shard-00001.h5"
     with h5py.File(q, "r+") as h:  # break the first JPEG in place: the file still opens
-        jo = h["images/jpeg_offsets"][()]
-        h["images/jpeg"][jo[0] : jo[1]] = np.zeros(jo[1] - jo[0], np.uint8)
+        h["images/jpeg"][0] = np.zeros(h["images/jpeg"][0].size, np.uint8)
     ds = ShardDataset(q)
     with pytest.raises(ShardError, match=r"shard-00001.h5: image 0 does not read"):
         ds[0]
@@ -263,7 +262,7 @@ def test_disk_full_is_one_line_removes_temp_files_and_resumes(reference, tmp_pat
 
     out = tmp_path / "out"
     real_write = GuardedFile._write_at_pos
-    budget = {"bytes": 2_500_000}  # about two shards
+    budget = {"bytes": 70_000}  # about two shards (each ~20-35 kB; before schema 4 each was over 1 MiB)
 
     def write(self, view):  # the file system's write(2): short, then ENOSPC, once the budget is spent
         n = min(len(view), max(0, budget["bytes"]))
@@ -284,11 +283,11 @@ def test_disk_full_is_one_line_removes_temp_files_and_resumes(reference, tmp_pat
 
 
 def test_disk_full_on_a_real_small_tmpfs(reference, tmp_path):
-    """A 2 MiB tmpfs (needs root): HDF5 sees no failed write (it would segfault on close), the run stops with one
+    """A 64 KiB tmpfs (needs root; about two shards): HDF5 sees no failed write (it would segfault on close), the run stops with one
     line, and resumes once there is space."""
     mnt = tmp_path / "mnt"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True).returncode:
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
         pytest.skip("cannot mount a tmpfs here (not root)")
     try:
         code = ("import sys, shards_helpers as H\nfrom pmmd.shards import OutputFolderError, run_conversion\n"

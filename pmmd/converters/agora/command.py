@@ -45,7 +45,7 @@ KID_TEMPLATE = "smpl_kid_template.npy"
 KID_TEMPLATE_DIRS = (".", "utils", "smpl_gt")
 
 DEFAULTS: dict[str, Any] = dict(  # documented in datasets/agora.md and pipelines/prepare_agora.yaml
-    split="train", image_res="1280x720", max_long_side=C.DEFAULT_MAX_LONG_SIDE, jpeg_quality=95,
+    split="train", image_res="1280x720", max_long_side=C.DEFAULT_MAX_LONG_SIDE, jpeg_quality=C.DEFAULT_JPEG_QUALITY,
     images_per_unit=64, reproj_threshold=2.0, require_valid=True, min_occlusion=0.0, max_occlusion=90.0,
     min_joints_in_image=8, count_joints=25, workers=1,
 )
@@ -404,7 +404,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="which release images to read (default %(default)s)")
     ap.add_argument("--max-long-side", type=int, default=d["max_long_side"],
                     help="stored long side; larger images are downscaled (default %(default)s)")
-    ap.add_argument("--jpeg-quality", type=int, default=d["jpeg_quality"])
+    ap.add_argument("--jpeg-quality", type=int, default=d["jpeg_quality"],
+                    help="JPEG quality of the stored images (docs/shard-format.md, 'JPEG quality')")
     ap.add_argument("--images-per-unit", type=int, default=d["images_per_unit"],
                     help="images per shard / work unit (default %(default)s)")
     ap.add_argument("--reproj-threshold", type=float, default=d["reproj_threshold"],
