@@ -13,6 +13,7 @@ only the globals of one :class:`AllowList` and refuses any other *before anythin
 - :func:`fit_allow_list` AGORA fits: torch tensors (storages decoded by ``torch.load(weights_only=True)`` on the
   CPU) and numpy arrays.
 - :data:`KID_TEMPLATE` a kid template stored as a pickle instead of ``.npy``: numpy arrays only.
+- :data:`MOSH` Human3.6M MoSh fits (``*_aligned.pkl``): numpy arrays only.
 
 A new file kind gets its own allow-list here (as small as the kind needs) and is read with :func:`load_file`; a
 test keeps plain ``pickle`` / ``pandas.read_pickle`` / unrestricted ``torch.load`` out of the rest of the package.
@@ -153,6 +154,7 @@ def _sparse_globals() -> dict[tuple[str, str], type]:
 NUMPY = AllowList("numpy pickle", "numpy arrays", _numpy_globals())
 SEQUENCE = NUMPY.extend("3DPW sequence pickle", "numpy arrays", {})
 KID_TEMPLATE = NUMPY.extend("kid template pickle", "a numpy array", {})
+MOSH = NUMPY.extend("Human3.6M MoSh pickle", "numpy arrays", {})
 MODEL = AllowList("SMPL model pickle", "numpy arrays, scipy.sparse matrices and chumpy arrays",
                   {**_numpy_globals(), **_sparse_globals()}, {"chumpy": ChumpyStub})
 
