@@ -444,7 +444,7 @@ def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: s
           f"{t['persons_seen']} {what} written; rejects {json.dumps(t['rejects_by_reason'])}")
     if selfcheck_line:
         print(f"self-check: {selfcheck_line}")
-    if manifest["body_model"]["standin"]:
+    if (manifest.get("body_model") or {}).get("standin"):
         print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
     print(f"manifest: {Path(out_dir) / 'manifest.json'}")
 
