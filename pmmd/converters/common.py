@@ -454,8 +454,8 @@ def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: s
 # Whole-body box from 2D joints: the tight box of the confident joints grown by this share of its width (height)
 # on the left and right (top and bottom), i.e. 1.2x the tight box, SPIN's crop scale. Joints sit inside the body
 # (ankles above the soles, wrists before the finger tips, head top on the skin), so the tight joint box is smaller
-# than the mesh box; measured on the stand-in H36M sample, 0.1 makes the joint box cover the mesh box's area to
-# within a few percent (datasets/h36m.md, "Boxes without a mesh").
+# than the mesh box. Measured on the stand-in H36M sample (24 frames): with 0.1 the joint box has 0.96x the mesh
+# box's area on average (0.74-1.09), IoU 0.88 (datasets/h36m.md, "Boxes without a mesh").
 JOINTS_BOX_MARGIN = 0.1
 
 
