@@ -17,6 +17,8 @@ OLD_PICKLE = shared_data("agora-like-dataframe-pandas-1.5.3.pkl")
 CARDS = {
     "agora": ("train_SMPL.zip", "validation_SMPL.zip", "smpl_gt.zip", "train_images_1280x720_", "smpl_kid_template.npy"),
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),
+    "h36m": ("Videos/SubjectSpecific_", "D3_Positions_mono/SubjectSpecific_", "D2_Positions/SubjectSpecific_",
+             "code-v1.2.zip", "metadata.xml"),
 }
 
 

@@ -161,6 +161,16 @@ def camera_frame_fit(fit: F.Fit, fits: str, model, cam: F.Camera, joints3d: np.n
     return betas, np.asarray(go, float), np.asarray(transl, float)
 
 
+def _timed(frames: Iterator) -> Iterator:
+    """``frames`` with the time spent decoding added to ``C.TIMES['video_decode']``."""
+    while True:
+        with C.Timer("video_decode"):
+            item = next(frames, None)
+        if item is None:
+            return
+        yield item
+
+
 @dataclass(frozen=True)
 class ProcessUnit:
     """``process_unit`` for :func:`pmmd.shards.run_conversion` (picklable: options only)."""
@@ -193,7 +203,7 @@ class ProcessUnit:
         fit_source = self._fits(seq, cam) if o.fits != "none" else None
         done: set[int] = set()
         try:
-            for f, rgb in read_frames(root / seq.video, wanted):
+            for f, rgb in _timed(read_frames(root / seq.video, wanted)):
                 done.add(f)
                 yield from self._frame(seq, cam, frames[f], rgb, fit_source)
         except VideoError as e:

@@ -32,8 +32,9 @@ from pmmd.converters.h36m.reader import (CAMERAS, MOSH_FILE, MOSH_STEP, NEURALAN
                                          NUM_SUBJECTS, Camera, project_distorted, rotation_from_angles)
 
 FPS = 50
-SCALE = 0.16  # the sample's frames are 0.16 x the release's 1000 x 1000 / 1000 x 1002
-SIZES = {"54138969": (162, 160), "55011271": (160, 160), "58860488": (160, 160), "60457274": (162, 160)}  # (H, W)
+SCALE = 0.16  # the sample's frames are 0.16 x the release's 1000 x 1000 / 1000 x 1002 (benchmarks use 1)
+RELEASE_SIZES = {"54138969": (1002, 1000), "55011271": (1000, 1000), "58860488": (1000, 1000),
+                 "60457274": (1002, 1000)}  # (H, W), formats doc 4.1
 # Release intrinsics (formats doc 4.2) scaled to the sample's size; distortion smaller than the release's so the
 # pinhole-rendered frames stay within a pixel of the distorted D2 projection.
 INTRINSICS = {"54138969": (1145.05, 1143.78, 512.54, 515.45), "55011271": (1149.68, 1147.59, 508.85, 508.06),
@@ -96,16 +97,21 @@ def _rig(subject: str) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def _cameras(subject: str) -> dict[str, Camera]:
+def frame_size(camera: str, scale: float = SCALE) -> tuple[int, int]:
+    """(H, W) of the sample's frames of ``camera``: the release's size times ``scale``, rounded up to even."""
+    return tuple(2 * int(np.ceil(v * scale / 2)) for v in RELEASE_SIZES[camera])
+
+
+def _cameras(subject: str, scale: float = SCALE) -> dict[str, Camera]:
     out = {}
     for c, (angles, centre) in enumerate(_rig(subject)):
-        fx, fy, cx, cy = (v * SCALE for v in INTRINSICS[CAMERAS[c]])
+        fx, fy, cx, cy = (v * scale for v in INTRINSICS[CAMERAS[c]])
         out[CAMERAS[c]] = Camera(rotation_from_angles(angles), centre, np.array([fx, fy]), np.array([cx, cy]),
                                  np.array(DISTORTION[:3]), np.array(DISTORTION[3:]))
     return out
 
 
-def write_metadata(path: Path) -> None:
+def write_metadata(path: Path, scale: float = SCALE) -> None:
     """metadata.xml: mapping (header row, then action id, subaction id, one name per subject), actionnames,
     dbcameras/index2id and w0 = [6 x 4 x 11 extrinsics, 9 x 4 intrinsics]."""
     rows = ["<tr><td></td><td></td>" + "".join(f"<td>{s}</td>" for s in SUBJECT_NAMES) + "</tr>"]
@@ -116,7 +122,7 @@ def write_metadata(path: Path) -> None:
     for s in range(NUM_SUBJECTS):
         for c, (angles, centre) in enumerate(_rig(f"S{s + 1}")):
             ext[c, s] = np.concatenate([angles, centre])
-    intr = [np.concatenate([np.array(INTRINSICS[cam]) * SCALE, DISTORTION]) for cam in CAMERAS]
+    intr = [np.concatenate([np.array(INTRINSICS[cam]) * scale, DISTORTION]) for cam in CAMERAS]
     w0 = np.concatenate([ext.ravel(), np.concatenate(intr)])
     text = "\n".join([
         '<?xml version="1.0" encoding="UTF-8"?>', "<metadata>", "<mapping>", *rows, "</mapping>",
@@ -180,7 +186,7 @@ def _frame(rng: np.random.Generator, size: tuple[int, int], verts_c: np.ndarray,
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict) -> None:
+def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict, scale: float = SCALE) -> None:
     rng = np.random.default_rng(seed)
     model = standin_body_model("neutral", kid=False)
     n = spec.frames
@@ -190,7 +196,7 @@ def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict) -> N
         out = model(np.repeat(betas[None], n, 0), go, body, trans)
     joints_w, verts_w = out["joints"].double().numpy() * 1000, out["vertices"].double().numpy() * 1000  # mm
     name = sequence_name(spec.action, spec.subaction)
-    cams = _cameras(spec.subject)
+    cams = _cameras(spec.subject, scale)
     neural = fits.setdefault(spec.subject, {})
     seq_fits = neural.setdefault(str(spec.action), {}).setdefault(str(spec.subaction), {})
     for k in range(n):
@@ -210,7 +216,7 @@ def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict) -> N
         write_pose_cdf(s / "MyPoseFeatures" / "D2_Positions" / f"{name}.{cam_id}.cdf",
                        project_distorted(j32, cam).reshape(n, 64))
         nv = spec.video_frames or n
-        frames = [_frame(rng, SIZES[cam_id], v_c[min(k, n - 1)], model.faces, cam.K) for k in range(nv)]
+        frames = [_frame(rng, frame_size(cam_id, scale), v_c[min(k, n - 1)], model.faces, cam.K) for k in range(nv)]
         video = s / "Videos" / f"{name}.{cam_id}.mp4"
         if spec.corrupt_video:
             video.parent.mkdir(parents=True, exist_ok=True)
@@ -230,15 +236,16 @@ def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict) -> N
 
 
 def write_sample(root: str | os.PathLike, *, bad_inputs: bool = False, seed: int = 0,
-                 sequences: tuple[SampleSequence, ...] = SEQUENCES) -> Path:
-    """Write the sample under ``root`` (``bad_inputs`` adds S5's broken sequences); returns root."""
+                 sequences: tuple[SampleSequence, ...] = SEQUENCES, scale: float = SCALE) -> Path:
+    """Write the sample under ``root`` (``bad_inputs`` adds S5's broken sequences; ``scale`` sizes the frames
+    relative to the release's); returns root."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    write_metadata(root / "metadata.xml")
+    write_metadata(root / "metadata.xml", scale)
     fits: dict = {}
     specs = tuple(sequences) + (BAD_SEQUENCES if bad_inputs else ())
     for i, spec in enumerate(specs):
-        write_sequence(root, spec, seed + 1000 * i, fits)
+        write_sequence(root, spec, seed + 1000 * i, fits, scale)
     for s in sorted({spec.subject for spec in specs}):  # an _ALL file the converter must skip
         p = root / s / "MyPoseFeatures" / "D3_Positions_mono" / f"_ALL.{CAMERAS[0]}.cdf"
         p.write_bytes(b"_ALL sequences are skipped")
@@ -248,7 +255,7 @@ def write_sample(root: str | os.PathLike, *, bad_inputs: bool = False, seed: int
         k = int(subject[1:])
         (folder / NEURALANNOT_SMPL.format(k=k)).write_text(json.dumps(data), encoding="utf-8")
         cams = {str(i + 1): {"R": c.R.tolist(), "t": (c.t * 1000).tolist(), "f": c.f.tolist(), "c": c.c.tolist()}
-                for i, c in enumerate(_cameras(subject).values())}
+                for i, c in enumerate(_cameras(subject, scale).values())}
         (folder / NEURALANNOT_CAMERA.format(k=k)).write_text(json.dumps(cams), encoding="utf-8")
     (root / "README.txt").write_text(
         "pmmd's Human3.6M-format sample: release layout and file kinds (MP4, CDF, XML), bodies from pmmd's stand-in "
