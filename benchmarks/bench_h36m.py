@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from timing import command_seconds  # benchmarks/timing.py (scripts run from this folder)
 
 _CONVERT = """
 import sys
@@ -39,12 +40,6 @@ from pmmd.converters import common as C
 from pmmd.converters.h36m import command as h36m
 C.cached_body_model(standin_dir(), "neutral")
 """
-
-
-def _wall(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -84,13 +79,13 @@ def main() -> None:
     script.write_text(_CONVERT)
     fit_args = ["--smpl-fits", args.fits] + (["--smpl-fits-dir", str(root / "fits" / args.fits)]
                                              if args.fits != "none" else [])
-    startup = statistics.median(_wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
+    startup = statistics.median(command_seconds([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
     print(f"start-up (imports + neutral model), fresh process: {startup:.1f} s")
     for workers in (1, 2):
         times = []
         for r in range(args.reps):
             out = tmp / f"out{workers}-{r}"
-            times.append(_wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
+            times.append(command_seconds([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
                                 str(out), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
                                 "--no-progress", *fit_args]))
         dt = statistics.median(times)

@@ -22,3 +22,12 @@ def run_times(fn: Callable[[], object], reps: int, warmup: bool = True,
             sync()
         out.append(time.perf_counter() - t)
     return out
+
+
+def command_seconds(cmd: list[str]) -> float:
+    """Wall-clock seconds of running ``cmd`` to completion in a fresh process (stdout discarded; fails loudly)."""
+    import subprocess
+
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t

@@ -222,8 +222,8 @@ class ProcessUnit:
         try:
             if o.fits == "mosh":
                 mosh = F.MoshFits(o.fits_dir, seq)
-                return lambda f: mosh.get(f) or ("missing_fit", f"{mosh.path} has no row for frame {f} "
-                                                                f"({len(mosh.poses)} rows, every {F.MOSH_STEP}th frame)")
+                rows = f"{len(mosh.poses)} rows, every {F.MOSH_STEP}th frame"
+                return lambda f: mosh.get(f) or ("missing_fit", f"{mosh.path} has no row for frame {f} ({rows})")
             na = _neuralannot(o.fits_dir, seq.subject)
         except F.H36mFormatError as e:
             return lambda f: ("missing_fit" if "not found" in str(e) else "bad_fit", str(e))

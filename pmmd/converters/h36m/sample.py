@@ -29,7 +29,7 @@ from pmmd.body import standin_body_model
 from pmmd.render import render_bodies
 
 from pmmd.converters.h36m.reader import (CAMERAS, MOSH_FILE, MOSH_STEP, NEURALANNOT_CAMERA, NEURALANNOT_SMPL,
-                                         NUM_SUBJECTS, Camera, project_distorted, rotation_from_angles)
+                                         NUM_SUBJECTS, Camera, project_distorted)
 
 FPS = 50
 SCALE = 0.16  # the sample's frames are 0.16 x the release's 1000 x 1000 / 1000 x 1002 (benchmarks use 1)
@@ -78,9 +78,10 @@ def sequence_name(action: int, subaction: int) -> str:
     return base if subaction == 1 else f"{base} 1"
 
 
-def _rig(subject: str) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(angles, centre mm) of the four cameras for ``subject``: around the capture area, 1.6 m high, looking at
-    the middle; small per-subject differences as in the release."""
+def _rig(subject: str) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(angles, centre mm, R world -> camera) of the four cameras for ``subject``: around the capture area, 1.6 m
+    high, looking at the middle; small per-subject differences as in the release. The angles are found with
+    scipy (intrinsic XYZ: R = Rx(a0) Ry(a1) Rz(a2)), not with the reader's rotation_from_angles."""
     rng = np.random.default_rng(int(subject[1:]))
     out = []
     for c in range(4):
@@ -91,9 +92,9 @@ def _rig(subject: str) -> list[tuple[np.ndarray, np.ndarray]]:
         x = np.cross(z, [0.0, 0.0, 1.0])
         x /= np.linalg.norm(x)
         R = np.stack([x, np.cross(z, x), z])  # OpenCV camera: x right, y down (world z up), z forward
-        angles = Rotation.from_matrix(R).as_euler("XYZ")  # intrinsic XYZ: R = Rx(a) Ry(b) Rz(c)
-        assert np.allclose(rotation_from_angles(angles), R, atol=1e-12)
-        out.append((angles, centre))
+        angles = Rotation.from_matrix(R).as_euler("XYZ")
+        assert np.allclose(Rotation.from_euler("XYZ", angles).as_matrix(), R, atol=1e-12)
+        out.append((angles, centre, R))
     return out
 
 
@@ -104,9 +105,9 @@ def frame_size(camera: str, scale: float = SCALE) -> tuple[int, int]:
 
 def _cameras(subject: str, scale: float = SCALE) -> dict[str, Camera]:
     out = {}
-    for c, (angles, centre) in enumerate(_rig(subject)):
+    for c, (_, centre, R) in enumerate(_rig(subject)):
         fx, fy, cx, cy = (v * scale for v in INTRINSICS[CAMERAS[c]])
-        out[CAMERAS[c]] = Camera(rotation_from_angles(angles), centre, np.array([fx, fy]), np.array([cx, cy]),
+        out[CAMERAS[c]] = Camera(R, centre, np.array([fx, fy]), np.array([cx, cy]),
                                  np.array(DISTORTION[:3]), np.array(DISTORTION[3:]))
     return out
 
@@ -120,7 +121,7 @@ def write_metadata(path: Path, scale: float = SCALE) -> None:
             rows.append(f"<tr><td>{a}</td><td>{sa}</td>" + f"<td>{sequence_name(a, sa)}</td>" * NUM_SUBJECTS + "</tr>")
     ext = np.zeros((4, NUM_SUBJECTS, 6))
     for s in range(NUM_SUBJECTS):
-        for c, (angles, centre) in enumerate(_rig(f"S{s + 1}")):
+        for c, (angles, centre, _) in enumerate(_rig(f"S{s + 1}")):
             ext[c, s] = np.concatenate([angles, centre])
     intr = [np.concatenate([np.array(INTRINSICS[cam]) * scale, DISTORTION]) for cam in CAMERAS]
     w0 = np.concatenate([ext.ravel(), np.concatenate(intr)])
@@ -182,7 +183,8 @@ def _frame(rng: np.random.Generator, size: tuple[int, int], verts_c: np.ndarray,
     m = r.instance == 1
     if m.any():
         d = r.depth[m]
-        img[m] = np.array([200.0, 90.0, 60.0], np.float32) * (1 - 0.5 * (d - d.min()) / max(float(np.ptp(d)), 1e-6))[:, None]
+        shade = 1 - 0.5 * (d - d.min()) / max(float(np.ptp(d)), 1e-6)
+        img[m] = np.array([200.0, 90.0, 60.0], np.float32) * shade[:, None]
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
