@@ -264,3 +264,15 @@ def test_protocol_2_keeps_the_frontal_camera(sample, tmp_path):
     assert units == [("S9", "Directions", "60457274")]
     with pytest.raises(ValueError, match="--cameras"):
         h36m.split_cameras(1, "123")
+
+
+def test_pmmd_prepare_h36m_sample_cli(tmp_path, capsys):
+    from pmmd.cli.prepare import main
+
+    assert main(["h36m", "--sample", "--out", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "24 of 24 person-frames written" in out and "stand-in" in out
+    m = read_manifest(tmp_path)
+    assert m["body_model"]["standin"] and m["options"]["sample"] and m["options"]["smpl_fits"] == "neuralannot"
+    assert sorted(p.suffix for p in (tmp_path / "h36m_sample_data/S1/Videos").iterdir()) == [".mp4"] * 8
+    assert m["selfcheck"]["joints3d_error_m"]["max"] < 1e-5
