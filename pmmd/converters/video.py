@@ -26,6 +26,9 @@ class VideoError(Exception):
 
 
 def _open(path: str | os.PathLike) -> cv2.VideoCapture:
+    # FFmpeg prints its own complaint ("moov atom not found") on stderr for every broken file; the reason reaches the
+    # reject ledger through VideoError instead. Read when the backend opens its first file; a user's value wins.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     if not os.path.isfile(path):
         raise VideoError(path, "video file not found")
     cap = cv2.VideoCapture(str(path))

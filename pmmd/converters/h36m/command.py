@@ -374,6 +374,9 @@ def _options(args: argparse.Namespace) -> Options:
         v = getattr(args, name)
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"--{name.replace('_', '-')} must be a positive number, got {v!r}")
+    if args.smpl_fits == "mosh" and args.frame_step % F.MOSH_STEP:
+        raise ValueError(f"--smpl-fits mosh has a row every {F.MOSH_STEP}th frame only: --frame-step must be a "
+                         f"multiple of {F.MOSH_STEP}, got {args.frame_step}")
     if args.smpl_fits != "none" and not args.smpl_fits_dir:
         raise ValueError(f"--smpl-fits {args.smpl_fits} needs --smpl-fits-dir (or --smpl-fits none: joints only)")
     if args.smpl_fits_dir and not Path(args.smpl_fits_dir).is_dir():
@@ -405,7 +408,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     if opts.joint_regressor:
         read_regressor(opts.joint_regressor, C.cached_body_model(opts.smpl_dir, "neutral").smpl.v_template.shape[0])
     spec = make_spec(opts, args, units, cameras)
-    files = [Path(opts.root) / "metadata.xml"]
+    files = [Path(opts.root) / "metadata.xml"]  # and every pose file: the dataset version
+    files += [Path(opts.root) / rel for u in units for rel in (F.SequenceFile(*u).d3, F.SequenceFile(*u).d2)]
     sources = describe_sources(opts.root, files=files,
                                folders={"smpl_fits": [opts.fits_dir] if opts.fits_dir else []})
     return run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
