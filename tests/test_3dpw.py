@@ -276,10 +276,9 @@ def test_missing_key_names_key_and_file(sample, tmp_path, capsys):
         pickle.dump(d, f, protocol=2)
     with pytest.raises(Pw3dFormatError, match=r"broken_00\.pkl.*'poses2d'"):
         pw3d.list_units(data, "validation")
-    ap = argparse.ArgumentParser()
-    pw3d.add_arguments(ap)
-    args = ap.parse_args(["--root", str(data), "--split", "validation", "--out", str(tmp_path / "o")])
-    assert pw3d.run(args) == 2
+    from pmmd.cli.prepare import main as prepare
+
+    assert prepare(["3dpw", "--root", str(data), "--split", "validation", "--out", str(tmp_path / "o")]) == 2
     assert "poses2d" in capsys.readouterr().err
 
 

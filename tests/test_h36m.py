@@ -112,11 +112,10 @@ def test_broken_metadata_is_a_one_line_error(sample, tmp_path, capsys):
     (bad / "metadata.xml").write_text("<metadata><mapping><tr><td>", encoding="utf-8")
     for name in ("S1",):
         (bad / name).symlink_to(sample / name)
-    ap = argparse.ArgumentParser()
-    h36m.add_arguments(ap)
-    args = ap.parse_args(["--root", str(bad), "--split", "train", "--smpl-fits", "none", "--out",
-                          str(tmp_path / "o"), "--no-progress"])
-    assert h36m.run(args) == 2
+    from pmmd.cli.prepare import main as prepare
+
+    assert prepare(["h36m", "--root", str(bad), "--split", "train", "--smpl-fits", "none", "--out",
+                    str(tmp_path / "o"), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "metadata.xml" in err and "\n" not in err and "Traceback" not in err
     assert not list((tmp_path / "o").glob("shard-*.h5"))
@@ -276,3 +275,19 @@ def test_pmmd_prepare_h36m_sample_cli(tmp_path, capsys):
     assert m["body_model"]["standin"] and m["options"]["sample"] and m["options"]["smpl_fits"] == "neuralannot"
     assert sorted(p.suffix for p in (tmp_path / "h36m_sample_data/S1/Videos").iterdir()) == [".mp4"] * 8
     assert m["selfcheck"]["joints3d_error_m"]["max"] < 1e-5
+
+
+def test_a_broken_neuralannot_file_rejects_its_frames_as_bad_fit(sample, tmp_path):
+    root = tmp_path / "root"
+    root.mkdir()
+    for p in sample.iterdir():
+        if p.name != "fits":
+            (root / p.name).symlink_to(p)
+    fits = root / "fits" / "neuralannot"
+    fits.mkdir(parents=True)
+    (fits / "Human36M_subject9_SMPL_NeuralAnnot.json").write_text('{"2": {"0": {"smpl_param"')  # truncated
+    (fits / "Human36M_subject9_camera.json").symlink_to(sample / "fits/neuralannot/Human36M_subject9_camera.json")
+    m = convert(root, tmp_path / "o", "--split", "test")
+    rows = read_ledger(tmp_path / "o" / "rejects.jsonl")
+    assert rows and {r["reason"] for r in rows} == {"bad_fit"}, {r["reason"] for r in rows}
+    assert m["totals"]["persons_written"] == 0

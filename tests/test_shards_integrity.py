@@ -290,13 +290,13 @@ def test_disk_full_on_a_real_small_tmpfs(reference, tmp_path):
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
         pytest.skip("cannot mount a tmpfs here (not root)")
     try:
-        code = ("import sys, shards_helpers as H\nfrom pmmd.shards import OutputFolderError, run_conversion\n"
-                "try:\n"
+        code = ("import sys, shards_helpers as H\nfrom pmmd.shards import run_conversion\n"
+                "from pmmd.shards.outdir import WriteFailed\ntry:\n"
                 f"    run_conversion(H.make_units(4, 3), H.process_unit, {str(mnt / 'out')!r}, H.SPEC, progress=False)\n"
-                "except OutputFolderError as e:\n    sys.exit(f'error: {e}')\n")
+                "except WriteFailed as e:\n    print(f'error: {e}', file=sys.stderr)\n    sys.exit(3)\n")
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
         r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
-        assert r.returncode == 1, (r.returncode, r.stderr[-2000:])  # not -11 (segfault)
+        assert r.returncode == 3, (r.returncode, r.stderr[-2000:])  # WriteFailed (pmmd-prepare: exit 1), not -11
         assert len(r.stderr.strip().splitlines()) == 1 and "disk full writing" in r.stderr
         assert not list((mnt / "out").glob(".*tmp"))
         subprocess.run(["mount", "-o", "remount,size=16m", str(mnt)], check=True)

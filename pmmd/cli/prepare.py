@@ -75,10 +75,14 @@ def main(argv: list[str] | None = None) -> int:
     mod = load_converter(args.dataset)
     try:
         return int(mod.run(args) or 0)
-    except (OSError, ValueError, BodyModelError) as e:  # bad input or an unwritable --out: one line, no traceback
-        from pmmd.shards.files import is_disk_full  # the run wrote until the disk filled: resumable, not a usage error
+    except (OSError, ValueError, BodyModelError, RuntimeError) as e:  # one line, no traceback
+        from pmmd.shards.files import is_disk_full
+        from pmmd.shards.outdir import WriteFailed
 
-        return fail(f"pmmd-prepare {args.dataset}", e, EXIT_FAILED if is_disk_full(e) else EXIT_USAGE)
+        # the run converted and then could not go on (a full disk, a unit that failed): resumable, exit 1;
+        # anything else is the command line or an input it names: nothing was done, exit 2
+        ran = isinstance(e, (WriteFailed, RuntimeError)) or is_disk_full(e)
+        return fail(f"pmmd-prepare {args.dataset}", e, EXIT_FAILED if ran else EXIT_USAGE)
 
 
 if __name__ == "__main__":

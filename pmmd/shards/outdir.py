@@ -23,6 +23,11 @@ class OutputFolderError(ValueError):
     converter, a full disk. The message is one line naming the file or folder."""
 
 
+class WriteFailed(OutputFolderError):
+    """Writing stopped part-way (a full disk, an I/O error, a file of a shard's name appearing): finished shards are
+    kept and the same command resumes. The command line was fine, so pmmd-prepare exits 1, not 2."""
+
+
 def shard_name(index: int) -> str:
     return f"shard-{index:05d}.h5"
 

@@ -30,8 +30,8 @@ from pmmd.shards import writer as W
 from pmmd.shards.files import is_disk_full
 from pmmd.shards.ledger import Reject
 from pmmd.shards.manifest import merge
-from pmmd.shards.outdir import (OutputFolderError, OutputLock, check_shard_names, check_sources, record_sources,
-                                shard_name, verify_checksums)
+from pmmd.shards.outdir import (OutputFolderError, OutputLock, WriteFailed, check_shard_names, check_sources,
+                                record_sources, shard_name, verify_checksums)
 from pmmd.shards.reader import open_shard, shard_attrs
 from pmmd.shards.writer import ShardWriter
 from pmmd.threads import set_process_threads, threads_per_worker
@@ -231,8 +231,8 @@ def _write_guarded(fn, out: Path, *a):
     try:
         return fn(out, *a)
     except OSError as e:
-        raise OutputFolderError(_disk_message(out, e) if is_disk_full(e) else
-                                f"cannot write in {out}: {e.strerror or e}") from None
+        raise WriteFailed(_disk_message(out, e) if is_disk_full(e) else
+                          f"cannot write in {out}: {e.strerror or e}") from None
 
 
 def _merge(out: Path, progress: bool) -> dict[str, Any]:
@@ -248,10 +248,10 @@ def _unit_failed(index: int, unit: Any, error: Exception, out: Path) -> Exceptio
     if isinstance(error, OutputFolderError):
         return OutputFolderError(str(error))
     if is_disk_full(error):
-        return OutputFolderError(_disk_message(out, error))
+        return WriteFailed(_disk_message(out, error))
     if isinstance(error, FileExistsError):
-        return OutputFolderError(f"{error.filename}: a file of that name appeared while unit {index} was converted; "
-                                 f"pmmd does not overwrite it")
+        return WriteFailed(f"{error.filename}: a file of that name appeared while unit {index} was converted; "
+                           f"pmmd does not overwrite it")
     return RuntimeError(f"unit {index} ({unit_label(unit)}) failed: {error!r}")
 
 

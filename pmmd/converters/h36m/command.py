@@ -23,7 +23,7 @@ from typing import Any, Iterator
 import cv2
 import numpy as np
 
-from pmmd.body import BodyModelError, standin_dir
+from pmmd.body import standin_dir
 from pmmd.geometry import rigid_transform_smpl, scale_K
 from pmmd.record import GENDERS, NUM_BETAS, PSEUDO_GT
 from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
@@ -225,8 +225,9 @@ class ProcessUnit:
                 rows = f"{len(mosh.poses)} rows, every {F.MOSH_STEP}th frame"
                 return lambda f: mosh.get(f) or ("missing_fit", f"{mosh.path} has no row for frame {f} ({rows})")
             na = _neuralannot(o.fits_dir, seq.subject)
-        except F.H36mFormatError as e:
-            return lambda f: ("missing_fit" if "not found" in str(e) else "bad_fit", str(e))
+        except F.H36mFormatError as e:  # bound now: ``e`` is unset once the except block ends
+            reason, text = ("missing_fit" if "not found" in str(e) else "bad_fit"), str(e)
+            return lambda f: (reason, text)
         wrong = na.check_camera(F.CAMERAS.index(seq.camera) + 1, cam)
         if wrong:
             return lambda f: ("camera_mismatch", wrong)
@@ -434,11 +435,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.root or not args.split:
         print("pmmd-prepare h36m: --root and --split are required (or --sample)", file=sys.stderr)
         return 2
-    try:
-        manifest = convert(args)
-    except (ValueError, FileNotFoundError, BodyModelError) as e:  # H36mFormatError is a ValueError
-        print(f"pmmd-prepare h36m: {e}", file=sys.stderr)
-        return 2
+    manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
     r3, r2 = manifest["selfcheck"]["joints3d_error_m"], manifest["selfcheck"]["reproj_error_px"]

@@ -312,11 +312,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.root or not args.split:
         print("pmmd-prepare 3dpw: --root and --split are required (or --sample)", file=sys.stderr)
         return 2
-    try:
-        manifest = convert(args)
-    except (ValueError, FileNotFoundError, BodyModelError) as e:  # Pw3dFormatError is a ValueError
-        print(f"pmmd-prepare 3dpw: {e}", file=sys.stderr)
-        return 2
+    manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
     r3, r2 = manifest["selfcheck"]["joints3d_error_m"], manifest["selfcheck"]["reproj_error_px"]
