@@ -7,6 +7,8 @@ Each payload, if unpickled by plain ``pickle`` / ``pandas.read_pickle``, creates
 from __future__ import annotations
 
 import builtins
+import collections
+import io
 import os
 import pickle
 from pathlib import Path
@@ -174,3 +176,107 @@ def test_no_reader_bypasses_the_restricted_unpickler():
             if p.name != "safe_pickle.py"
             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if banned.search(line)]
     assert hits == []
+
+
+# ---------------------------------------------------------------- AGORA fit tensors read without torch (issue 14)
+def _tensors_equal(got: dict, ref: dict) -> None:
+    for k, t in ref.items():
+        want = t.detach().numpy()
+        assert got[k].dtype == want.dtype and got[k].shape == want.shape and got[k].tobytes() == want.tobytes(), k
+
+
+def test_fit_tensors_read_into_numpy_bit_for_bit_as_torch(agora_sample, tmp_path):
+    import torch
+
+    from pmmd.body.safe_pickle import fit_allow_list, restricted_load
+
+    files = sorted((agora_sample / "agora_sample_data" / "smpl_gt").rglob("*.pkl"))
+    assert len(files) > 40
+    for p in files:
+        data = p.read_bytes()
+        _tensors_equal(restricted_load(data, fit_allow_list()), pickle.loads(data))  # pickle.loads: torch.load
+    x = torch.randn(4, 6, dtype=torch.float64)
+    odd = {"transposed": x.t(), "view": x[1, 2:5], "param": torch.nn.Parameter(torch.randn(2, 3)),
+           "half": torch.randn(3).half(), "long": torch.arange(5), "scalar": torch.tensor(3.5), "empty": torch.zeros(0, 3)}
+    data = pickle.dumps(odd)
+    _tensors_equal(restricted_load(data, fit_allow_list()), pickle.loads(data))
+
+
+def test_fit_pickle_is_read_without_importing_torch(agora_sample):
+    import subprocess
+    import sys
+
+    p = next((agora_sample / "agora_sample_data" / "smpl_gt").rglob("*.pkl"))
+    code = ("import sys; from pmmd.converters.agora import reader; f = reader.load_fit(sys.argv[1]); "
+            "assert f['body_pose'].shape == (69,); print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(p)], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+class _Storage:
+    """Pickles as torch.storage._load_from_bytes(data) without torch: a crafted storage payload."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def __reduce__(self):
+        import torch.storage
+
+        return (torch.storage._load_from_bytes, (self.data,))
+
+
+def _storage_bytes(numel: int = 3, count: int | None = None, payload: bytes | None = None, kind: str = "FloatStorage",
+                   evil=None) -> bytes:
+    """A legacy torch.save of one storage, as torch writes it, with optional defects."""
+    import torch
+
+    head = b"".join(pickle.dumps(v, protocol=2) for v in (0x1950A86A20F9469CFC6C, 1001, {"little_endian": True}))
+    buf = io.BytesIO()
+    pk = pickle._Pickler(buf, protocol=2)  # the storage as a persistent id, as torch's legacy save writes it
+    pk.persistent_id = lambda obj: ("storage", getattr(torch, kind), "k0", "cuda:0", numel, None) \
+        if obj is _MARK else None
+    pk.dump(evil if evil is not None else _MARK)
+    body = buf.getvalue() + pickle.dumps(["k0"], protocol=2)
+    raw = payload if payload is not None else np.arange(numel, dtype=np.float32).tobytes()
+    return head + body + int(numel if count is None else count).to_bytes(8, "little") + raw
+
+
+_MARK = object()
+
+
+def _fit_with(tensor_reduce) -> bytes:
+    class T:
+        def __reduce__(self):
+            return tensor_reduce
+
+    return pickle.dumps({"root_pose": T(), "body_pose": np.zeros(69), "betas": np.zeros(10),
+                         "translation": np.zeros(3)})
+
+
+def test_crafted_fit_tensors_are_refused(tmp_path):
+    import torch._utils
+
+    from pmmd.body.safe_pickle import fit_allow_list, restricted_load
+
+    rebuild = torch._utils._rebuild_tensor_v2
+    good = _fit_with((rebuild, (_Storage(_storage_bytes()), 0, (3,), (1,), False, collections.OrderedDict())))
+    np.testing.assert_array_equal(restricted_load(good, fit_allow_list())["root_pose"], [0, 1, 2])
+    marker = tmp_path / "pwned"
+    cases = {
+        "stride_out_of_storage": (rebuild, (_Storage(_storage_bytes()), 0, (3,), (2,), False, None)),
+        "offset_out_of_storage": (rebuild, (_Storage(_storage_bytes()), 1, (3,), (1,), False, None)),
+        "negative_stride": (rebuild, (_Storage(_storage_bytes()), 2, (3,), (-1,), False, None)),
+        "truncated_data": (rebuild, (_Storage(_storage_bytes(payload=b"\0" * 8)), 0, (3,), (1,), False, None)),
+        "count_mismatch": (rebuild, (_Storage(_storage_bytes(count=2)), 0, (2,), (1,), False, None)),
+        "not_a_storage_type": (rebuild, (_Storage(_storage_bytes(kind="Tensor")), 0, (3,), (1,), False, None)),
+        "hostile_inside_storage": (rebuild, (_Storage(_storage_bytes(evil=_System(marker))), 0, (3,), (1,), False,
+                                             None)),
+    }
+    for name, reduce in cases.items():
+        p = tmp_path / f"{name}.pkl"
+        p.write_bytes(_fit_with(reduce))
+        with pytest.raises(F.FitError) as e:
+            F.load_fit(p)
+        assert e.value.reason == "unreadable_fit", name
+        _one_line_naming(str(e.value), p)
+    assert not marker.exists()

@@ -10,8 +10,9 @@ only the globals of one :class:`AllowList` and refuses any other *before anythin
 - :data:`SEQUENCE` 3DPW sequence files: numpy arrays only.
 - :func:`dataframe_allow_list` AGORA dataframes: numpy arrays plus pandas' DataFrame / Index / BlockManager
   reconstruction, under the module paths pandas 1.x / numpy 1.x wrote and those of current versions.
-- :func:`fit_allow_list` AGORA fits: torch tensors (storages decoded by ``torch.load(weights_only=True)`` on the
-  CPU) and numpy arrays.
+- :func:`fit_allow_list` AGORA fits: torch tensors (read straight into numpy by :func:`torch_storage_from_bytes`,
+  bit for bit what ``torch.load`` gives, on the CPU whatever device they were pickled from; torch is not imported)
+  and numpy arrays.
 - :data:`KID_TEMPLATE` a kid template stored as a pickle instead of ``.npy``: numpy arrays only.
 
 A new file kind gets its own allow-list here (as small as the kind needs) and is read with :func:`load_file`; a
@@ -191,24 +192,132 @@ def dataframe_allow_list() -> AllowList:
     return NUMPY.extend("AGORA dataframe pickle", "a pandas DataFrame of numbers, strings, lists and numpy arrays", g)
 
 
-def _torch_storage_to_cpu(data: bytes) -> Any:
-    # torch pickles a storage as torch.save bytes; map them to the CPU with torch's own weights-only loader.
-    import torch
+# ------------------------------------------------------------------------ torch tensors, read without torch
+# A plain pickle of a torch tensor calls torch._utils._rebuild_tensor_v2(storage, offset, size, stride, ...), the
+# storage being torch.storage._load_from_bytes(b), b a *legacy* torch.save of that one storage: five pickles (magic
+# number, protocol 1001, sys_info, the storage as a persistent id ('storage', torch.<T>Storage, key, location,
+# numel, view_metadata), the list of storage keys) followed, per key, by an int64 element count and the raw
+# little-endian elements. Decoding that here gives the very bytes torch.load would put in the tensor (on the CPU,
+# whatever device the location names), without importing torch and with nothing in the file able to run code.
+_LEGACY_MAGIC = 0x1950A86A20F9469CFC6C
+_LEGACY_PROTOCOL = 1001
+_STORAGE_DTYPES = {"DoubleStorage": "<f8", "FloatStorage": "<f4", "HalfStorage": "<f2", "LongStorage": "<i8",
+                   "IntStorage": "<i4", "ShortStorage": "<i2", "CharStorage": "i1", "ByteStorage": "u1",
+                   "BoolStorage": "?"}
 
-    return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+
+@dataclass(frozen=True)
+class _StorageType:
+    """Stands in for ``torch.<name>``: the element type of a pickled storage."""
+
+    name: str
+    dtype: np.dtype
+
+
+_STORAGE_GLOBALS = {(mod, name): _StorageType(name, np.dtype(dt)) for name, dt in _STORAGE_DTYPES.items()
+                    for mod in ("torch", "torch.cuda")}
+_STORAGE_PICKLE = AllowList("torch storage", "torch storage types", dict(_STORAGE_GLOBALS))
+_PLAIN = AllowList("torch storage header", "plain numbers, strings and dicts", {})
+
+
+class _StorageUnpickler(RestrictedUnpickler):
+    """The storage pickle of a legacy ``torch.save``: its persistent ids name storages, created here empty."""
+
+    def __init__(self, file: BinaryIO) -> None:
+        super().__init__(file, _STORAGE_PICKLE, encoding="latin1")
+        self.storages: dict[str, tuple[np.dtype, int]] = {}
+        self.views: list[tuple[str, int, int]] = []
+
+    def persistent_load(self, pid: Any) -> Any:
+        if not (isinstance(pid, tuple) and len(pid) in (5, 6) and pid[0] in ("storage", b"storage")):
+            raise pickle.UnpicklingError(f"unsupported persistent id in a torch storage ({str(pid)[:80]})")
+        kind, key, numel = pid[1], pid[2], pid[4]
+        view = pid[5] if len(pid) == 6 else None
+        if not isinstance(kind, _StorageType) or not isinstance(numel, int) or numel < 0:
+            raise pickle.UnpicklingError(f"malformed torch storage id ({str(pid)[:80]})")
+        key = key.decode("ascii") if isinstance(key, bytes) else str(key)
+        self.storages.setdefault(key, (kind.dtype, numel))
+        if view is None:
+            return ("storage", key)
+        view_key, offset, size = view
+        if not all(isinstance(v, int) and v >= 0 for v in (offset, size)) or offset + size > numel:
+            raise pickle.UnpicklingError(f"torch storage view {view!r} outside its storage of {numel} elements")
+        return ("view", key, offset, size)
+
+
+def torch_storage_from_bytes(data: bytes) -> np.ndarray:
+    """``torch.storage._load_from_bytes`` without torch: the legacy ``torch.save`` bytes of one storage -> its
+    elements as a 1-D numpy array (read-only), bit for bit what ``torch.load`` would hold."""
+    f = io.BytesIO(data)
+    magic = restricted_load(f, _PLAIN)
+    protocol = restricted_load(f, _PLAIN)
+    if magic != _LEGACY_MAGIC or protocol != _LEGACY_PROTOCOL:
+        raise pickle.UnpicklingError(f"not a legacy torch.save storage (magic {magic!r}, protocol {protocol!r})")
+    restricted_load(f, _PLAIN)  # sys_info: torch.load does not use it either (files are little-endian)
+    up = _StorageUnpickler(f)
+    ref = up.load()
+    keys = restricted_load(f, _PLAIN)
+    if not isinstance(ref, tuple) or not isinstance(keys, list):
+        raise pickle.UnpicklingError("a torch storage pickle holds no storage")
+    arrays: dict[str, np.ndarray] = {}
+    buf = memoryview(data)
+    pos = f.tell()
+    for key in keys:
+        key = key.decode("ascii") if isinstance(key, bytes) else str(key)
+        if key not in up.storages:
+            raise pickle.UnpicklingError(f"torch storage key {key!r} is not in the storage pickle")
+        dtype, numel = up.storages[key]
+        if pos + 8 > len(buf):
+            raise EOFError("torch storage data truncated")
+        count = int.from_bytes(buf[pos:pos + 8], "little", signed=True)
+        if count != numel:  # torch.load: "storage has wrong byte size"
+            raise pickle.UnpicklingError(f"torch storage {key!r} holds {count} elements, its id says {numel}")
+        end = pos + 8 + numel * dtype.itemsize
+        if end > len(buf):
+            raise EOFError(f"torch storage data truncated ({len(buf) - pos - 8} of {end - pos - 8} bytes)")
+        arrays[key] = np.frombuffer(data, dtype, numel, pos + 8)
+        pos = end
+    if ref[1] not in arrays:
+        raise pickle.UnpicklingError(f"torch storage {ref[1]!r} has no data")
+    a = arrays[ref[1]]
+    return a[ref[2]:ref[2] + ref[3]] if ref[0] == "view" else a
+
+
+def _rebuild_tensor(storage: Any, offset: Any, size: Any, stride: Any, *_: Any) -> np.ndarray:
+    """``torch._utils._rebuild_tensor(_v2)`` onto numpy: a copy of the strided view, every index checked to lie
+    inside the storage (as torch's set_ checks it)."""
+    if not isinstance(storage, np.ndarray) or storage.ndim != 1:
+        raise pickle.UnpicklingError(f"tensor rebuilt from a {type(storage).__name__}, not a storage")
+    size, stride = tuple(size), tuple(stride)
+    if not (isinstance(offset, int) and offset >= 0 and len(size) == len(stride)
+            and all(isinstance(v, int) and v >= 0 for v in size + stride)):
+        raise pickle.UnpicklingError(f"bad tensor geometry: offset {offset!r}, size {size}, stride {stride}")
+    if 0 in size:
+        return np.zeros(size, storage.dtype)
+    last = offset + sum((n - 1) * s for n, s in zip(size, stride))
+    if last >= storage.size:
+        raise pickle.UnpicklingError(f"tensor of size {size}, stride {stride}, offset {offset} reaches element "
+                                     f"{last} of a storage of {storage.size}")
+    index = np.full(size, offset, np.int64)
+    for axis, (n, s) in enumerate(zip(size, stride)):
+        index += (np.arange(n, dtype=np.int64) * s).reshape((n,) + (1,) * (len(size) - axis - 1))
+    return np.asarray(storage[index])
+
+
+def _rebuild_parameter(data: Any, requires_grad: Any = False, backward_hooks: Any = None) -> Any:
+    return data
 
 
 @functools.cache
 def fit_allow_list() -> AllowList:
-    """AGORA fit pickles: a dict of torch tensors (possibly pickled from GPU tensors) or numpy arrays."""
-    import torch
-
+    """AGORA fit pickles: a dict of torch tensors (possibly pickled from GPU tensors) or numpy arrays. Tensors
+    become numpy arrays of their dtype (:func:`torch_storage_from_bytes`); torch is not imported."""
     return NUMPY.extend("AGORA fit pickle", "a dict of torch tensors or numpy arrays", {
         ("collections", "OrderedDict"): collections.OrderedDict,
-        ("torch._utils", "_rebuild_tensor_v2"): torch._utils._rebuild_tensor_v2,
-        ("torch._utils", "_rebuild_tensor"): torch._utils._rebuild_tensor,
-        ("torch._utils", "_rebuild_parameter"): torch._utils._rebuild_parameter,
-        ("torch.storage", "_load_from_bytes"): _torch_storage_to_cpu,
+        ("torch._utils", "_rebuild_tensor_v2"): _rebuild_tensor,
+        ("torch._utils", "_rebuild_tensor"): _rebuild_tensor,
+        ("torch._utils", "_rebuild_parameter"): _rebuild_parameter,
+        ("torch.storage", "_load_from_bytes"): torch_storage_from_bytes,
     })
 
 

@@ -122,11 +122,7 @@ class FitError(Exception):
 
 
 def _as_array(v: Any) -> np.ndarray:
-    import torch
-
-    if torch.is_tensor(v):
-        v = v.detach().cpu().numpy()
-    return np.asarray(v, dtype=np.float64)
+    return np.asarray(v, dtype=np.float64)  # tensors arrive as numpy arrays (safe_pickle.fit_allow_list)
 
 
 def load_fit(path: str | Path) -> dict[str, np.ndarray]:
