@@ -1,8 +1,11 @@
 """Threads per process: how many cores one pmmd process lets its ray casting, torch and OpenCV use.
 
-A single process uses every core it may run on. A pool of N worker processes (:func:`pmmd.shards.run_conversion`
-with ``workers > 1``) gives each worker ``max(1, cores // N)`` threads, set once per worker by
-:func:`set_process_threads` (the pool's initializer): torch's intra-op threads, OpenCV's threads and
+A process uses every core it may run on unless told otherwise. A conversion (:func:`pmmd.shards.run_conversion`)
+runs each worker -- the converting process itself with ``workers=1`` -- with :data:`WORKER_THREADS` (1) threads
+unless given ``threads``: the worker count is the parallelism, because a converter's stages (PNG / JPEG codecs,
+the z-buffer, a fixed-thread body-model forward) hardly use a second thread, while a second process doubles the
+throughput (benchmarks/bench_agora.py measures both). :func:`set_process_threads` (a pool's initializer) and
+:func:`process_threads` (in-process, restored after) set torch's intra-op threads, OpenCV's threads and
 :func:`default_threads`, which :class:`pmmd.render.RayRenderer` reads when it is given no ``threads``.
 """
 
@@ -28,8 +31,11 @@ def default_threads() -> int:
     return _LIMIT or available_cores()
 
 
+WORKER_THREADS = 1  # threads of each conversion worker by default (module docstring)
+
+
 def threads_per_worker(workers: int) -> int:
-    """Threads for each of ``workers`` processes sharing this machine's cores."""
+    """Threads for each of ``workers`` processes sharing this machine's cores evenly."""
     return max(1, available_cores() // max(1, int(workers)))
 
 
@@ -43,6 +49,24 @@ def set_process_threads(n: int) -> None:
     if torch.get_num_threads() != _LIMIT:
         torch.set_num_threads(_LIMIT)
     cv2.setNumThreads(_LIMIT)
+
+
+@contextlib.contextmanager
+def process_threads(n: int) -> Iterator[None]:
+    """:func:`set_process_threads` for the block, then this process's previous limits again."""
+    global _LIMIT
+    import cv2
+    import torch
+
+    before = (_LIMIT, torch.get_num_threads(), cv2.getNumThreads())
+    set_process_threads(n)
+    try:
+        yield
+    finally:
+        _LIMIT = before[0]
+        if torch.get_num_threads() != before[1]:
+            torch.set_num_threads(before[1])
+        cv2.setNumThreads(before[2])
 
 
 # Threads of the body-model forward in conversions. A float32 (and even float64) torch forward gives results that

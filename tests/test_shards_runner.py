@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from pmmd.shards import ShardDataset, ShardSpec, merge, read_ledger, run_conversion
+from pmmd.shards import runner as R
 
 import shards_helpers as H
 
@@ -67,16 +68,24 @@ def test_ledger_and_manifest_reconcile(reference):
     assert json.loads((out / "manifest.json").read_text()) == manifest
 
 
-def test_pool_workers_share_the_cores(tmp_path):
-    from pmmd.threads import available_cores, default_threads
+def test_workers_are_single_threaded_by_default_and_restore_the_process(tmp_path):
+    import cv2
+    import torch
 
-    n = max(1, available_cores() // 2)
-    run_conversion(["a", "b"], H.threads_process_unit, tmp_path / "w2", H.SPEC, workers=2, progress=False)
-    sources = {ShardDataset(tmp_path / "w2")[i]["source"].split("/")[1] for i in range(2)}
-    assert sources == {f"torch{n}-pmmd{n}-cv{n}.jpg"}
-    run_conversion(["a"], H.threads_process_unit, tmp_path / "w1", H.SPEC, workers=1, progress=False)
-    assert f"pmmd{available_cores()}-" in ShardDataset(tmp_path / "w1")[0]["source"]  # in-process: every core
-    assert default_threads() == available_cores()
+    from pmmd.threads import default_threads
+
+    before = (default_threads(), torch.get_num_threads(), cv2.getNumThreads())
+    for name, workers, threads, want in (("w2", 2, None, 1), ("w2t2", 2, 2, 2), ("w1", 1, None, 1),
+                                         ("w1t2", 1, 2, 2)):
+        kw = {} if threads is None else {"threads": threads}
+        run_conversion(["a", "b"], H.threads_process_unit, tmp_path / name, H.SPEC, workers=workers, progress=False,
+                       **kw)
+        sources = {ShardDataset(tmp_path / name)[i]["source"].split("/")[1] for i in range(2)}
+        assert sources == {f"torch{want}-pmmd{want}-cv{want}.jpg"}, name
+        assert (default_threads(), torch.get_num_threads(), cv2.getNumThreads()) == before, name
+    times = R.RUN_TIMES  # the last run's unit timings, as benchmarks read them
+    assert times["pool_created"] is None and sorted(u[0] for u in times["units"]) == [0, 1]
+    assert all(t0 <= t1 for _, _, t0, t1 in times["units"])
 
 
 def test_selfcheck_description_travels_in_the_spec_to_a_manual_merge(tmp_path):

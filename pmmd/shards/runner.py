@@ -6,8 +6,12 @@ also hold the unit's rejects and counts), so a resumed run skips finished units 
 shards are checked against the checksum recorded when they were written and never overwritten; the folder is
 locked per part, and its inputs (``sources``) must be those of earlier runs (:mod:`pmmd.shards.outdir`).
 
-Threads: an in-process run (``workers=1``) uses every core; a pool of N workers gives each worker
-``max(1, cores // N)`` threads for torch, OpenCV and ray casting (:func:`pmmd.threads.set_process_threads`).
+Threads: every worker, the converting process itself with ``workers=1``, runs ``threads`` (default
+:data:`pmmd.threads.WORKER_THREADS`, 1) threads for torch, OpenCV and ray casting: the worker count is the
+parallelism. Pools start their workers from a forkserver that has imported the converter once
+(:data:`PRELOAD`), so a pool costs about a fork per worker instead of a fresh interpreter importing torch, and the
+forkserver's own start is paid once per process, not per run. :data:`RUN_TIMES` holds when the last run's pool was
+created and when each unit ran (benchmarks separate start-up from steady-state throughput with it).
 """
 
 from __future__ import annotations
@@ -34,9 +38,13 @@ from pmmd.shards.outdir import (OutputFolderError, OutputLock, check_shard_names
                                 shard_name, verify_checksums)
 from pmmd.shards.reader import open_shard, shard_attrs
 from pmmd.shards.writer import ShardWriter
-from pmmd.threads import set_process_threads, threads_per_worker
+from pmmd.threads import WORKER_THREADS, process_threads, set_process_threads
 
 ProcessUnit = Callable[[Any], Iterable["dict[str, Any] | Reject"]]
+DEFAULT_MP_CONTEXT = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+# Imported once by the forkserver (with the module of the run's process_unit): what every converter worker needs.
+PRELOAD = ("pmmd.shards.runner", "pmmd.converters.common", "pmmd.body", "pmmd.render", "torch", "smplx", "cv2", "h5py")
+RUN_TIMES: dict[str, Any] = {}  # the last run in this process: pool_created (time.time()), units [(index, pid, t0, t1)]
 
 
 def unit_label(unit: Any, limit: int = 300) -> str:
@@ -88,7 +96,11 @@ def add_runner_arguments(parser: argparse.ArgumentParser) -> None:
                         help="worker processes (default 1: in-process)")
     parser.add_argument("--part", type=_argparse_type(parse_part), default=None, metavar="i/N",
                         help="convert only units with index %% N == i (e.g. $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT)")
-    parser.add_argument("--mp-context", default="spawn", choices=("spawn", "forkserver", "fork"))
+    parser.add_argument("--threads", type=_argparse_type(_workers), default=WORKER_THREADS,
+                        help="threads of each worker process (default %(default)s: --workers is the parallelism)")
+    parser.add_argument("--mp-context", default=DEFAULT_MP_CONTEXT, choices=("spawn", "forkserver", "fork"),
+                        help="start method of the worker processes (default %(default)s, with the converter "
+                             "preloaded)")
     from pmmd.render import DEFAULT_RENDERER, RENDERERS
 
     parser.add_argument("--renderer", choices=RENDERERS, default=DEFAULT_RENDERER,
@@ -127,6 +139,13 @@ def convert_unit(
     return w.counts()
 
 
+def _timed_unit(*args: Any) -> tuple[int, float, float]:
+    """:func:`convert_unit` -> (pid, start, end) in ``time.time()`` seconds."""
+    t0 = time.time()
+    convert_unit(*args)
+    return os.getpid(), t0, time.time()
+
+
 def run_conversion(
     units: Sequence[Any],
     process_unit: ProcessUnit,
@@ -135,16 +154,17 @@ def run_conversion(
     *,
     workers: int = 1,
     part: tuple[int, int] | str | None = None,
-    mp_context: str = "spawn",
+    mp_context: str = DEFAULT_MP_CONTEXT,
     progress: bool = True,
     sources: dict[str, Any] | None = None,
+    threads: int = WORKER_THREADS,
 ) -> dict[str, Any] | None:
     """Convert ``units`` (an ordered list of picklable work units) into shards under ``out_dir``.
 
     ``process_unit(unit)`` (a picklable top-level callable) yields records and ``Reject``s. Finished units are
     skipped after checking them against their recorded checksums. ``part=(i, N)`` converts only units with
-    ``index % N == i``. ``workers > 1`` uses a process pool with the ``mp_context`` start method, each worker limited
-    to ``max(1, cores // workers)`` threads; workers exit when this process dies. ``sources``
+    ``index % N == i``. ``workers > 1`` uses a process pool with the ``mp_context`` start method; every worker (this
+    process when ``workers=1``, restored after) runs ``threads`` threads; workers exit when this process dies. ``sources``
     (:func:`pmmd.shards.outdir.describe_sources`: root, folders, annotation checksums) is recorded in
     ``sources.json`` and must be the same for every run into ``out_dir``. When every unit's shard exists, ``merge``
     writes the manifest and ledger and the manifest is returned (a complete folder, even a read-only one, is
@@ -190,16 +210,19 @@ def run_conversion(
                 stale.unlink(missing_ok=True)
         bar = tqdm(total=len(mine), initial=len(done), desc=label, unit="unit", disable=not progress)
         args = lambda i: (i, units[i], process_unit, str(out), spec, n, fp)  # noqa: E731
+        RUN_TIMES.clear()
+        RUN_TIMES.update(pool_created=None, units=[])
         try:
             if workers <= 1 or len(todo) <= 1:
-                for i in todo:
-                    try:
-                        convert_unit(*args(i))
-                    except Exception as e:
-                        raise _unit_failed(i, units[i], e, out) from e
-                    bar.update()
+                with process_threads(threads):
+                    for i in todo:
+                        try:
+                            RUN_TIMES["units"].append((i, *_timed_unit(*args(i))))
+                        except Exception as e:
+                            raise _unit_failed(i, units[i], e, out) from e
+                        bar.update()
             else:
-                _run_pool(todo, args, workers, mp_context, units, bar, out)
+                _run_pool(todo, args, workers, threads, mp_context, units, bar, out)
         finally:
             bar.close()
         have = sum((out / shard_name(i)).exists() for i in range(n))
@@ -261,20 +284,31 @@ def _init_worker(threads: int) -> None:
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="pmmd-parent-watch").start()
 
 
-def _run_pool(todo: list[int], args, workers: int, mp_context: str, units: Sequence[Any], bar: tqdm,
-              out: Path) -> None:
-    ctx = mp.get_context(mp_context)
+def _context(name: str, process_unit: ProcessUnit):
+    """The start method ``name``; a forkserver preloads :data:`PRELOAD` and ``process_unit``'s module (this only
+    takes effect when this process starts its forkserver, i.e. once)."""
+    ctx = mp.get_context(name)
+    if name == "forkserver":
+        fn = getattr(process_unit, "func", process_unit)  # functools.partial
+        mod = getattr(fn, "__module__", None) or type(fn).__module__
+        ctx.set_forkserver_preload(["__main__", *PRELOAD, *([mod] if mod and mod != "__main__" else [])])
+    return ctx
+
+
+def _run_pool(todo: list[int], args, workers: int, threads: int, mp_context: str, units: Sequence[Any],
+              bar: tqdm, out: Path) -> None:
     n = min(workers, len(todo))
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
-                             initargs=(threads_per_worker(n),)) as pool:
-        pending = {pool.submit(convert_unit, *args(i)): i for i in todo}
+    RUN_TIMES["pool_created"] = time.time()
+    with ProcessPoolExecutor(max_workers=n, mp_context=_context(mp_context, args(todo[0])[2]),
+                             initializer=_init_worker, initargs=(threads,)) as pool:
+        pending = {pool.submit(_timed_unit, *args(i)): i for i in todo}
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     i = pending.pop(fut)
                     try:
-                        fut.result()
+                        RUN_TIMES["units"].append((i, *fut.result()))
                     except Exception as e:
                         raise _unit_failed(i, units[i], e, out) from e
                     bar.update()

@@ -539,7 +539,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     sources = describe_sources(job.root, folders={"fits": job.fit_dirs, "images": job.image_dirs},
                                files=[p for _, p in job.dataframes])
     return run_conversion(units, functools.partial(process_unit, job), args.out, spec, workers=args.workers,
-                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
+                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress, sources=sources,
+                          threads=args.threads)
 
 
 def selfcheck_spec(reproj_threshold: float) -> dict[str, Any]:

@@ -292,7 +292,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     spec = make_spec(opts, args, units)
     sources = describe_sources(opts.root, files=[Path(opts.root) / rel for rel in sorted({u[0] for u in units})])
     return run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
-                          mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
+                          mp_context=args.mp_context, progress=not args.no_progress, sources=sources,
+                          threads=args.threads)
 
 
 def run(args: argparse.Namespace) -> int:
