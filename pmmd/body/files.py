@@ -116,17 +116,20 @@ def _dense(value: Any) -> np.ndarray:
     return np.asarray(value)
 
 
-def read_model_file(path: str | os.PathLike) -> dict[str, Any]:
-    """Arrays of an SMPL model file (.pkl with or without chumpy, or .npz), checked for SMPL's shapes."""
+def read_model_file(path: str | os.PathLike, data: bytes | None = None) -> dict[str, Any]:
+    """Arrays of an SMPL model file (.pkl with or without chumpy, or .npz), checked for SMPL's shapes; ``data``:
+    the file's bytes when the caller has read them already."""
     path = Path(path)
     try:
+        if data is None:
+            data = path.read_bytes()
         if path.suffix.lower() == ".npz":
-            with np.load(path, allow_pickle=False) as z:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 arrays: dict[str, Any] = {k: z[k] for k in z.files}
             if "pmmd_meta" in arrays:
                 arrays["pmmd_meta"] = json.loads(str(arrays["pmmd_meta"]))
         else:
-            arrays = load_model_pickle(path.read_bytes())
+            arrays = load_model_pickle(data)
     except BodyModelError:
         raise
     except Exception as e:  # the message names the file and the cause
@@ -144,12 +147,13 @@ def read_model_file(path: str | os.PathLike) -> dict[str, Any]:
     return arrays
 
 
-def model_identity(path: str | os.PathLike, arrays: dict[str, Any]) -> dict[str, Any]:
-    """What manifests record about a body model: file name, sha256, and whether it is pmmd's stand-in."""
+def model_identity(path: str | os.PathLike, arrays: dict[str, Any], data: bytes | None = None) -> dict[str, Any]:
+    """What manifests record about a body model: file name, sha256 (of ``data``, the file's bytes, if given), and
+    whether it is pmmd's stand-in."""
     meta = arrays.get("pmmd_standin") or (arrays.get("pmmd_meta") or {}).get("pmmd_standin")
     return {
         "file": Path(path).name,
-        "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+        "sha256": hashlib.sha256(Path(path).read_bytes() if data is None else data).hexdigest(),
         "standin": bool(meta),
         "name": meta["name"] if meta else "SMPL",
     }

@@ -98,7 +98,11 @@ def load_body_model(smpl_dir: str | os.PathLike | None = None, gender: str = "ne
     or ``None``/``False`` (adult-only, 10 betas).
     """
     path = find_model_file(smpl_dir, gender)
-    arrays = read_model_file(path)
+    try:
+        data = path.read_bytes()  # read once: decoded and hashed (model_identity) from memory
+    except OSError as e:
+        raise BodyModelError(f"cannot read SMPL model file {path}: {type(e).__name__}: {e}") from e
+    arrays = read_model_file(path, data)
     kid_path = None
     if kid_template is True:
         kid_path = find_kid_template(smpl_dir)
@@ -108,7 +112,7 @@ def load_body_model(smpl_dir: str | os.PathLike | None = None, gender: str = "ne
         kid_path = Path(kid_template)
         if not kid_path.is_file():
             raise BodyModelError(f"kid template {kid_path} not found")
-    return BodyModel(arrays, gender, model_identity(path, arrays), kid_path)
+    return BodyModel(arrays, gender, model_identity(path, arrays, data), kid_path)
 
 
 def standin_body_model(gender: str = "neutral", kid: bool = True) -> BodyModel:

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse
-import trimesh
 
 from pmmd.cache import cache_dir
 
@@ -353,6 +352,8 @@ def _split_edges(faces: np.ndarray, pos: np.ndarray, n: int, plan: list | None =
 
 
 def _smooth(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    import trimesh  # here, not at import: loading a body model (every converter worker) needs no trimesh
+
     mesh = trimesh.Trimesh(pos.copy(), faces, process=False)
     trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=-0.53, iterations=8)
     return np.asarray(mesh.vertices)
@@ -361,6 +362,8 @@ def _smooth(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
 @functools.lru_cache(maxsize=1)
 def _neutral_mesh() -> dict:
     """The neutral stand-in surface: positions, faces, part labels and named vertex sets (final ids)."""
+    import trimesh
+
     b = _base_mesh()
     nv = len(b.pos) - len(b.sets["removed"])
     arm_rings = b.arm_rings + (NUM_VERTS - nv) // (2 * _ARM_SEG)  # at most NUM_VERTS vertices
@@ -391,6 +394,8 @@ def _neutral_mesh() -> dict:
 
 def _model_arrays(v: np.ndarray) -> dict:
     """SMPL-format arrays for a template ``v`` on the shared stand-in topology."""
+    import trimesh
+
     m = _neutral_mesh()
     faces, part, sets = m["faces"], m["part"], m["sets"]
     jreg = scipy.sparse.lil_matrix((24, NUM_VERTS))

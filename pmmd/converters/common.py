@@ -155,6 +155,11 @@ def incomplete_image(data: bytes) -> str | None:
     return None
 
 
+# Decoded straight into RGB where OpenCV can (>= 4.10: the codec writes RGB, no extra pass over the pixels).
+_DECODES_RGB = hasattr(cv2, "IMREAD_COLOR_RGB")
+_READ_FLAGS = (cv2.IMREAD_COLOR_RGB if _DECODES_RGB else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
+
+
 def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
                ) -> tuple[np.ndarray, tuple[int, int]]:
     """RGB uint8 image at the stored resolution and the (H, W) of the file.
@@ -175,16 +180,17 @@ def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_
     if problem:
         raise ImageError("truncated_image", f"{p}: {problem}")
     with Timer("png_decode"):
-        bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
-    if bgr is None:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), _READ_FLAGS)
+    if img is None:
         raise ImageError("unreadable_image", f"image does not decode: {p}")
-    h, w = bgr.shape[:2]
+    h, w = img.shape[:2]
     H, W = stored_size(h, w, max_long_side)
     with Timer("resize"):
-        if (H, W) != (h, w):
-            bgr = cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-    return rgb, (h, w)
+        if (H, W) != (h, w):  # per channel: the same pixels in either channel order
+            img = cv2.resize(img, (W, H), interpolation=cv2.INTER_AREA)
+        if not _DECODES_RGB:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=img)
+    return img, (h, w)
 
 
 # ------------------------------------------------------------------------------------------------ body model
@@ -409,10 +415,10 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
             reason[k] = bodies.filtered[k]
 
     written_q = np.array([q for q, k in enumerate(posed_ok.index) if reason[k] is None], dtype=np.int64)
-    lut = np.full(len(posed_ok.index) + 1, INSTANCE_UNLABELLED, np.uint8)
+    lut = np.full(256, INSTANCE_UNLABELLED, np.uint8)  # rendered body q (instance q + 1) -> written id or 255
     lut[0] = 0
     lut[written_q + 1] = np.arange(1, len(written_q) + 1)
-    instance = lut[res.instance]
+    instance = cv2.LUT(res.instance, lut) if res.instance.dtype == np.uint8 else lut[res.instance]
 
     wk = posed_ok.index[written_q]
     out = empty_persons(bodies.joints2d.shape[1], bodies.joints3d.shape[1], len(wk))

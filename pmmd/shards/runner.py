@@ -43,7 +43,7 @@ from pmmd.threads import WORKER_THREADS, process_threads, set_process_threads
 ProcessUnit = Callable[[Any], Iterable["dict[str, Any] | Reject"]]
 DEFAULT_MP_CONTEXT = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 # Imported once by the forkserver (with the module of the run's process_unit): what every converter worker needs.
-PRELOAD = ("pmmd.shards.runner", "pmmd.converters.common", "pmmd.body", "pmmd.render", "torch", "smplx", "cv2", "h5py")
+PRELOAD = ("pmmd.converters.preload",)
 RUN_TIMES: dict[str, Any] = {}  # the last run in this process: pool_created (time.time()), units [(index, pid, t0, t1)]
 
 

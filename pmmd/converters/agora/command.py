@@ -335,7 +335,8 @@ def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, in
             b.filtered[k] = ("occlusion_range", f"occlusion {occ:g} % outside [{job.min_occlusion:g}, "
                                                 f"{job.max_occlusion:g}]")
         try:
-            fit = F.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
+            with C.Timer("read_fits"):
+                fit = F.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
         except FitOutsideRoot as e:
             b.reject[k] = ("fit_outside_root", str(e))
             continue
