@@ -53,3 +53,84 @@ def min_median(values: list[float]) -> str:
     import statistics
 
     return f"{min(values):.2f} / {statistics.median(values):.2f}"
+
+
+# (label, --workers, --threads) of the conversion benchmarks (bench_agora.py, bench_3dpw.py)
+WORKER_CONFIGS = (("1 worker", 1, 1), ("1 worker, 2 threads", 1, 2), ("2 workers", 2, 1))
+
+
+def _load() -> str:
+    import os
+
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def compare_workers(convert: Callable[[int, int, str], object], items_of_unit: Callable[[int], int],
+                    decode_ms: Callable[[], float], reps: int, what: str, spawn: bool = True) -> None:
+    """Time ``convert(workers, threads, mp_context)`` (a conversion into a fresh folder) in every
+    :data:`WORKER_CONFIGS`, ``reps`` times, each rep after ``decode_ms()`` (the bound: ms per item decoding the
+    source images alone), and print per-rep lines and the summary the conversion benchmarks share: 1-worker steady
+    ms per item and its ratio to the bound, 2 threads vs 1, 2 workers vs 1 (steady state and end to end), pool
+    start-up (first pool of the process, later pools, a spawn pool) and each worker's first-unit warm-up. The
+    caller has run one conversion already (imports, numba cache, body model of this process)."""
+    import time
+
+    from pmmd.shards import runner as R
+
+    res: dict[str, dict[str, list]] = {name: {} for name, _, _ in WORKER_CONFIGS}
+    bound, startups, warmups = [], [], []
+    for rep in range(reps):
+        load0 = _load()
+        bound.append(decode_ms())
+        for name, workers, threads in WORKER_CONFIGS:
+            t0, c0 = time.perf_counter(), time.process_time()
+            convert(workers, threads, R.DEFAULT_MP_CONTEXT)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            ct = conversion_times(R.RUN_TIMES, items_of_unit)
+            for k, v in (("steady", ct["steady_per_s"]), ("wall", wall), ("cpu", cpu)):
+                res[name].setdefault(k, []).append(v)
+            if workers > 1:
+                startups.append(ct["startup_s"])
+                warmups.append(first_unit_extra(R.RUN_TIMES))
+        one, two = res["1 worker"]["steady"][-1], res["2 workers"]["steady"][-1]
+        print(f"rep {rep}: load {load0} -> {_load()}; decode {bound[-1]:.1f} ms/{what}; 1 worker {1000 / one:.1f} "
+              f"ms/{what} ({1000 / one / bound[-1]:.2f}x decode); 1 worker 2 threads "
+              f"{1000 / res['1 worker, 2 threads']['steady'][-1]:.1f} ms/{what}; 2 workers {two:.2f} {what}s/s "
+              f"({two / one:.2f}x 1 worker); pool start-up {startups[-1]:.2f} s", flush=True)
+    spawned = None
+    if spawn:
+        convert(2, 1, "spawn")
+        spawned = conversion_times(R.RUN_TIMES, items_of_unit)["startup_s"]
+    one, two, thr = res["1 worker"], res["2 workers"], res["1 worker, 2 threads"]
+    ms = lambda r: [1000 / s for s in r["steady"]]  # noqa: E731
+    ratio = lambda a, b: [x / y for x, y in zip(a, b)]  # noqa: E731
+    print(f"\nsummary over {reps} reps (min / median), load now {_load()}:")
+    print(f"  decode alone (cv2.imread, 1 thread)    ms/{what}  {min_median(bound)}")
+    print(f"  1 worker, steady state                 ms/{what}  {min_median(ms(one))}")
+    print(f"  1 worker / decode, same rep            ratio     {min_median(ratio(ms(one), bound))}   "
+          f"(issue 14: <= 3.0)")
+    print(f"  1 worker, 2 threads, steady state      ms/{what}  {min_median(ms(thr))}; speed vs 1 thread "
+          f"{min_median(ratio(thr['steady'], one['steady']))}; CPU per {what} vs 1 thread "
+          f"{min_median(ratio(thr['cpu'], one['cpu']))}")
+    print(f"  2 workers, steady state                {what}s/s  {min_median(two['steady'])}")
+    print(f"  2 workers / 1 worker, steady, same rep ratio     {min_median(ratio(two['steady'], one['steady']))}   "
+          f"(issue 14: >= 1.8)")
+    print(f"  2 workers / 1 worker, end to end       ratio     {min_median(ratio(one['wall'], two['wall']))}   "
+          f"(start-up, warm-up and merge included)")
+    later = min_median(startups[1:]) if startups[1:] else "-"
+    print(f"  pool start-up (forkserver, preloaded)  s         first pool of the process {startups[0]:.2f} "
+          f"(forkserver start + imports, once per process); later pools {later}"
+          + (f"; a spawn pool {spawned:.2f}" if spawned is not None else ""))
+    print(f"  worker warm-up (first unit - a later)  s         {min_median(warmups)}   (body model load, first "
+          f"dataframe / sequence)")
+
+
+def first_unit_extra(run_times: dict) -> float:
+    """Mean over workers of (first unit's duration - median duration of its later units), seconds."""
+    import statistics
+
+    by_pid: dict[int, list] = {}
+    for _, pid, t0, t1 in run_times["units"]:
+        by_pid.setdefault(pid, []).append((t0, t1 - t0))
+    extra = [sorted(u)[0][1] - statistics.median(d for _, d in sorted(u)[1:]) for u in by_pid.values() if len(u) > 1]
+    return statistics.mean(extra) if extra else float("nan")

@@ -223,9 +223,12 @@ def pose_bodies(model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, 
                       transl[s:s + batch_size])
             for k in out:
                 out[k].append(r[k].double().numpy())
-    nv, nj = model.smpl.v_template.shape[0], 45
-    empty = {"vertices": (0, nv, 3), "joints": (0, nj, 3), "pelvis": (0, 3)}
-    return {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in out.items()}
+    return {k: np.concatenate(v) if v else np.zeros((0,) + s) for (k, v), s in zip(out.items(), _shapes(model))}
+
+
+def _shapes(model: BodyModel) -> tuple[tuple[int, ...], ...]:
+    """Per-body shapes of :func:`pose_bodies`' vertices, joints and pelvis."""
+    return (model.smpl.v_template.shape[0], 3), (45, 3), (3,)
 
 
 def rest_pelvis(model: BodyModel, betas: np.ndarray) -> np.ndarray:
@@ -330,8 +333,7 @@ def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np
     groups: dict[int, list[int]] = {}
     for q, k in enumerate(idx):
         groups.setdefault(id(model[k]), []).append(q)
-    out = pose_bodies(model[0], *sel(idx[:0]))  # empty arrays of the right trailing shapes
-    out = {k: np.zeros((len(idx),) + v.shape[1:]) for k, v in out.items()}
+    out = {k: np.zeros((len(idx),) + s) for k, s in zip(("vertices", "joints", "pelvis"), _shapes(model[0]))}
     for qs in groups.values():
         r = pose_bodies(model[idx[qs[0]]], *sel(idx[qs]))
         for k, v in r.items():
