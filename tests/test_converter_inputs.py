@@ -89,6 +89,22 @@ def test_truncated_jpeg_and_png_are_truncated_image_not_grey(tmp_path):
         assert size == img.shape[:2] and got.shape == img.shape
 
 
+def test_loaded_image_is_the_bgr_decode_resized_then_swapped(tmp_path):
+    """load_image decodes straight into RGB (issue 14): the same pixels as OpenCV's BGR decode, INTER_AREA resize
+    and channel swap, for stored and downscaled JPEG and PNG."""
+    rng = np.random.default_rng(3)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (810, 1440, 3), dtype=np.uint8), (5, 5), 1.5)
+    for name, data in (("a.jpg", _jpeg(img)), ("a.png", _png(img))):
+        (tmp_path / name).write_bytes(data)
+        bgr = cv2.imread(str(tmp_path / name), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+        for long_side in (1440, 1280, 999):
+            h, w = C.stored_size(*bgr.shape[:2], long_side)
+            want = cv2.cvtColor(cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA) if (h, w) != bgr.shape[:2]
+                                else bgr, cv2.COLOR_BGR2RGB)
+            got, size = C.load_image(tmp_path / name, long_side)
+            assert size == bgr.shape[:2] and got.dtype == np.uint8 and np.array_equal(got, want), (name, long_side)
+
+
 # ------------------------------------------------------------------------------------------------- AGORA
 def _agora_args(root: Path, out: Path, *extra: str) -> list[str]:
     return ["agora", "--root", str(root), "--smpl-dir", STANDIN, "--out", str(out), "--no-progress", *extra]

@@ -218,7 +218,7 @@ def test_second_converter_refuses_and_workers_of_a_killed_parent_exit(reference,
     out = tmp_path / "out"
     code = ("import shards_helpers as H\nfrom pmmd.shards import run_conversion\n"
             f"run_conversion(H.make_units(4, 3), H.slow_process_unit, {str(out)!r}, H.SPEC, workers=2, "
-            "mp_context='fork', progress=False)\n")
+            "progress=False)\n")  # the default start method: workers forked by the forkserver, not by the parent
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
            "PMMD_TEST_DELAY": "3.0"}  # 3 records per unit: a unit takes 9 s
     child = subprocess.Popen([sys.executable, "-c", code], env=env)

@@ -34,8 +34,8 @@ from pmmd.shards import writer as W
 from pmmd.shards.files import is_disk_full
 from pmmd.shards.ledger import Reject
 from pmmd.shards.manifest import merge
-from pmmd.shards.outdir import (OutputFolderError, OutputLock, check_shard_names, check_sources, record_sources,
-                                shard_name, verify_checksums)
+from pmmd.shards.outdir import (OutputFolderError, OutputLock, check_shard_names, check_sources, pid_alive,
+                                record_sources, shard_name, verify_checksums)
 from pmmd.shards.reader import open_shard, shard_attrs
 from pmmd.shards.writer import ShardWriter
 from pmmd.threads import WORKER_THREADS, process_threads, set_process_threads
@@ -270,18 +270,19 @@ def _unit_failed(index: int, unit: Any, error: Exception, out: Path) -> Exceptio
 
 
 def _watch_parent(parent: int, interval: float = 0.2) -> None:
-    """Pool worker: when the process that started this one is gone (killed), drop this worker's temporary files
-    and exit at once instead of converting on as an orphan."""
-    while os.getppid() == parent:
+    """Pool worker: when the converting process ``parent`` is gone (killed), drop this worker's temporary files
+    and exit at once instead of converting on as an orphan. (Not the OS parent: a forkserver's workers are its
+    children, and it outlives a killed converter as long as they run.)"""
+    while pid_alive(parent):
         time.sleep(interval)
     for tmp in list(W.ACTIVE_TEMPS):
         tmp.unlink(missing_ok=True)
     os._exit(1)
 
 
-def _init_worker(threads: int) -> None:
+def _init_worker(threads: int, parent: int) -> None:
     set_process_threads(threads)
-    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="pmmd-parent-watch").start()
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="pmmd-parent-watch").start()
 
 
 def _context(name: str, process_unit: ProcessUnit):
@@ -300,7 +301,7 @@ def _run_pool(todo: list[int], args, workers: int, threads: int, mp_context: str
     n = min(workers, len(todo))
     RUN_TIMES["pool_created"] = time.time()
     with ProcessPoolExecutor(max_workers=n, mp_context=_context(mp_context, args(todo[0])[2]),
-                             initializer=_init_worker, initargs=(threads,)) as pool:
+                             initializer=_init_worker, initargs=(threads, os.getpid())) as pool:
         pending = {pool.submit(_timed_unit, *args(i)): i for i in todo}
         try:
             while pending:
