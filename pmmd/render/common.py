@@ -25,8 +25,10 @@ class RenderResult:
     bbox_body: np.ndarray  # (P, 4) float32 xyxy of the projected vertices, unclipped; NaN if any z < MIN_DEPTH
 
 
-def empty_result(p: int, h: int, w: int, bbox_body: np.ndarray) -> RenderResult:
+def empty_result(p: int, h: int, w: int, bbox_body: np.ndarray, maps: bool = True) -> RenderResult:
+    """The result of drawing nothing; ``maps=False``: (0, 0) depth and instance for a renderer that sets its own."""
     nan = np.float32(np.nan)
+    h, w = (h, w) if maps else (0, 0)
     return RenderResult(
         depth=np.zeros((h, w), np.float32), instance=np.zeros((h, w), np.uint8),
         visible_pixels=np.zeros(p, np.int64), alone_pixels=np.full(p, -1, np.int64),
@@ -36,7 +38,8 @@ def empty_result(p: int, h: int, w: int, bbox_body: np.ndarray) -> RenderResult:
 
 def start_render(vertices, faces, K: np.ndarray, image_size, alone: bool, dtype=np.float32):
     """Checked inputs of a render and its result initialised: (bodies, faces per body, K, h, w, result, done);
-    ``done`` when there is nothing to draw (no bodies, empty image): the result is then final."""
+    ``done`` when there is nothing to draw (no bodies, empty image): the result is then final; otherwise the
+    renderer sets its depth and instance maps (none are allocated here)."""
     from .rays import check_intrinsics
 
     bodies = as_bodies(vertices, dtype)
@@ -44,8 +47,8 @@ def start_render(vertices, faces, K: np.ndarray, image_size, alone: bool, dtype=
     h, w = int(image_size[0]), int(image_size[1])
     K = check_intrinsics(K)
     per = faces_per_body(faces, bodies)
-    res = empty_result(p, h, w, project_boxes(bodies, K))
     done = p == 0 or h == 0 or w == 0
+    res = empty_result(p, h, w, project_boxes(bodies, K), maps=done)
     if done and alone:
         res.alone_pixels[:] = 0
     return bodies, per, K, h, w, res, done
