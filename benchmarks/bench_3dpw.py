@@ -77,7 +77,8 @@ def main() -> None:
     convert(1, 1, "spawn")
     total, n = time.perf_counter() - t0, len(jpegs)
     stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items(), key=lambda kv: -kv[1]))
-    print(f"per-stage breakdown, 1 worker, ms per frame: {stages}; other {(total - sum(C.TIMES.values())) / n * 1000:.1f}")
+    other = (total - sum(C.TIMES.values())) / n * 1000
+    print(f"per-stage breakdown, 1 worker, ms per frame: {stages}; other {other:.1f}")
     if not a.keep:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -197,7 +197,8 @@ def test_fit_tensors_read_into_numpy_bit_for_bit_as_torch(agora_sample, tmp_path
         _tensors_equal(restricted_load(data, fit_allow_list()), pickle.loads(data))  # pickle.loads: torch.load
     x = torch.randn(4, 6, dtype=torch.float64)
     odd = {"transposed": x.t(), "view": x[1, 2:5], "param": torch.nn.Parameter(torch.randn(2, 3)),
-           "half": torch.randn(3).half(), "long": torch.arange(5), "scalar": torch.tensor(3.5), "empty": torch.zeros(0, 3)}
+           "half": torch.randn(3).half(), "long": torch.arange(5), "scalar": torch.tensor(3.5),
+           "empty": torch.zeros(0, 3)}
     data = pickle.dumps(odd)
     _tensors_equal(restricted_load(data, fit_allow_list()), pickle.loads(data))
 

@@ -164,8 +164,8 @@ def run_conversion(
     ``process_unit(unit)`` (a picklable top-level callable) yields records and ``Reject``s. Finished units are
     skipped after checking them against their recorded checksums. ``part=(i, N)`` converts only units with
     ``index % N == i``. ``workers > 1`` uses a process pool with the ``mp_context`` start method; every worker (this
-    process when ``workers=1``, restored after) runs ``threads`` threads; workers exit when this process dies. ``sources``
-    (:func:`pmmd.shards.outdir.describe_sources`: root, folders, annotation checksums) is recorded in
+    process when ``workers=1``, restored after) runs ``threads`` threads; workers exit when this process dies.
+    ``sources`` (:func:`pmmd.shards.outdir.describe_sources`: root, folders, annotation checksums) is recorded in
     ``sources.json`` and must be the same for every run into ``out_dir``. When every unit's shard exists, ``merge``
     writes the manifest and ledger and the manifest is returned (a complete folder, even a read-only one, is
     left as it is); otherwise returns None. Folder problems (files pmmd did not write, other inputs, another running
