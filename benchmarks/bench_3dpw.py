@@ -1,9 +1,9 @@
 """Speed of ``pmmd-prepare 3dpw`` against decoding the same JPEGs (issue 14, point 3), on a synthetic 3DPW-format
 set (stand-in bodies, NOT SMPL).
 
-Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 24] [--size 1920x1080] [--reps 3]``. Writes 2 sequences x
-``--frames`` frames (two actors each, 3DPW's portrait size by default, stored at long side 1280), ``--frames-per-unit``
-4, and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then ``--workers 1`` (in-process,
+Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 48] [--size 1920x1080] [--reps 3] [--keep DIR]``. Writes 2
+sequences x ``--frames`` frames (two actors each, 3DPW's portrait size by default, stored at long side 1280),
+``--frames-per-unit`` 8, and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then ``--workers 1`` (in-process,
 one thread, the default), ``--workers 1 --threads 2`` and ``--workers 2`` (forkserver pool, one thread per worker).
 Steady state, pool start-up and worker warm-up as in bench_agora.py (benchmarks/timing.py); lines end with
 "min / median" over the reps. The machine is shared: the load average is printed with each rep.
@@ -21,7 +21,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as pmmd/__init__.py sets it (see there); before torch loads
 
 import cv2  # noqa: E402
-from timing import compare_workers  # noqa: E402  (benchmarks/timing.py; scripts run from this folder)
+from timing import compare_workers, time_shard_writer  # noqa: E402  (benchmarks/timing.py)
 
 from pmmd.body import standin_dir  # noqa: E402
 from pmmd.converters import common as C  # noqa: E402
@@ -31,9 +31,9 @@ from pmmd.converters.pw3d.sample import SampleSequence, write_sample  # noqa: E4
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=24, help="frames per sequence (2 sequences)")
+    ap.add_argument("--frames", type=int, default=48, help="frames per sequence (2 sequences)")
     ap.add_argument("--size", default="1920x1080", help="image H x W (default: 3DPW's portrait 1920x1080)")
-    ap.add_argument("--frames-per-unit", type=int, default=4)
+    ap.add_argument("--frames-per-unit", type=int, default=8)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--keep", help="folder to keep the synthetic input in (default: a temp folder)")
     ap.add_argument("--no-spawn", action="store_true", help="skip the spawn pool start-up comparison")
@@ -72,6 +72,7 @@ def main() -> None:
 
     convert(1, 1, "spawn")  # warm-up: imports, numba cache, body models of this process
     compare_workers(convert, lambda i: units[i][2] - units[i][1], decode_ms, a.reps, "frame", spawn=not a.no_spawn)
+    time_shard_writer()
     C.TIMES.clear()
     t0 = time.perf_counter()
     convert(1, 1, "spawn")

@@ -1,8 +1,9 @@
 """Speed of ``pmmd-prepare agora`` on 1280x720 input against decoding the same PNGs (issue 14, point 3).
 
-Run: ``.venv/bin/python benchmarks/bench_agora.py [--images 48] [--reps 3] [--keep DIR] [--renderer zbuffer|raycast]``.
+Run: ``.venv/bin/python benchmarks/bench_agora.py [--images 96] [--reps 3] [--keep DIR] [--renderer zbuffer|raycast]``.
 The input is the built-in sample's writer with more images (stand-in bodies, 5-9 persons per image, every camera
-type), ``--images-per-unit`` 4 so that each worker runs several units. Each repetition times, in this order:
+type; written once into ``--keep``), ``--images-per-unit`` 8 (the default is 64) so that each of 2 workers runs six
+units. Each repetition times, in this order:
 
 - PNG decode alone (``cv2.imread``, one thread): the bound every ratio is taken against, measured in the same rep;
 - ``--workers 1`` (in-process, one thread, the default), ``--workers 1 --threads 2``, and ``--workers 2`` (a pool
@@ -31,7 +32,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as pmmd/__init__.py sets it (see there); before torch loads
 
 import cv2  # noqa: E402
-from timing import compare_workers  # noqa: E402  (benchmarks/timing.py; scripts run from this folder)
+from timing import compare_workers, time_shard_writer  # noqa: E402  (benchmarks/timing.py)
 
 from pmmd.body.standin import standin_dir  # noqa: E402
 from pmmd.cli.prepare import parse_args  # noqa: E402
@@ -54,9 +55,9 @@ def _convert(args) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--images", type=int, default=48)
+    ap.add_argument("--images", type=int, default=96)
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--images-per-unit", type=int, default=4)
+    ap.add_argument("--images-per-unit", type=int, default=8)
     ap.add_argument("--keep", help="folder to keep the synthetic input in (default: a temp folder)")
     ap.add_argument("--renderer", default="zbuffer", choices=("zbuffer", "raycast"))
     ap.add_argument("--no-spawn", action="store_true", help="skip the spawn pool start-up comparison")
@@ -87,6 +88,7 @@ def main() -> None:
     _convert(args(1, 1, "spawn"))  # warm-up: imports, numba cache, body model of this process
     compare_workers(lambda w, t, ctx: _convert(args(w, t, ctx)), images_of, decode_ms, a.reps, "image",
                     spawn=not a.no_spawn)
+    time_shard_writer()
     C.TIMES.clear()
     t0 = time.perf_counter()
     _convert(args(1, 1, "spawn"))
@@ -95,8 +97,8 @@ def main() -> None:
     print("per-stage breakdown, 1 worker, one more run (ms per image):")
     for k, v in sorted(C.TIMES.items(), key=lambda kv: -kv[1]):
         print(f"  {k:16s} {1000 * v / n:7.1f}")
-    print(f"  {'other':16s} {1000 * (total - sum(C.TIMES.values())) / n:7.1f}   (camera math, records, JPEG encode, "
-          f"HDF5 write, merge)")
+    print(f"  {'other':16s} {1000 * (total - sum(C.TIMES.values())) / n:7.1f}   (fit-to-camera math, records, "
+          f"self-checks, merge)")
     if not a.keep:
         shutil.rmtree(tmp, ignore_errors=True)
 
