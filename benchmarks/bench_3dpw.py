@@ -3,8 +3,9 @@ set (stand-in bodies, NOT SMPL).
 
 Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 48] [--size 1920x1080] [--reps 3] [--keep DIR]``. Writes 2
 sequences x ``--frames`` frames (two actors each, 3DPW's portrait size by default, stored at long side 1280),
-``--frames-per-unit`` 8, and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then ``--workers 1`` (in-process,
-one thread, the default), ``--workers 1 --threads 2`` and ``--workers 2`` (forkserver pool, one thread per worker).
+``--frames-per-unit`` 8, and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then
+``--workers 1`` (in-process, one thread, the default), ``--workers 1 --threads 2`` and ``--workers 2`` (forkserver
+pool, one thread per worker).
 Steady state, pool start-up and worker warm-up as in bench_agora.py (benchmarks/timing.py); lines end with
 "min / median" over the reps. The machine is shared: the load average is printed with each rep.
 """
