@@ -155,6 +155,11 @@ def incomplete_image(data: bytes) -> str | None:
     return None
 
 
+# Decoded straight into RGB where OpenCV can (>= 4.10: the codec writes RGB, no extra pass over the pixels).
+_DECODES_RGB = hasattr(cv2, "IMREAD_COLOR_RGB")
+_READ_FLAGS = (cv2.IMREAD_COLOR_RGB if _DECODES_RGB else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
+
+
 def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
                ) -> tuple[np.ndarray, tuple[int, int]]:
     """RGB uint8 image at the stored resolution and the (H, W) of the file.
@@ -175,16 +180,17 @@ def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_
     if problem:
         raise ImageError("truncated_image", f"{p}: {problem}")
     with Timer("png_decode"):
-        bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
-    if bgr is None:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), _READ_FLAGS)
+    if img is None:
         raise ImageError("unreadable_image", f"image does not decode: {p}")
-    h, w = bgr.shape[:2]
+    h, w = img.shape[:2]
     H, W = stored_size(h, w, max_long_side)
     with Timer("resize"):
-        if (H, W) != (h, w):
-            bgr = cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-    return rgb, (h, w)
+        if (H, W) != (h, w):  # per channel: the same pixels in either channel order
+            img = cv2.resize(img, (W, H), interpolation=cv2.INTER_AREA)
+        if not _DECODES_RGB:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=img)
+    return img, (h, w)
 
 
 # ------------------------------------------------------------------------------------------------ body model
@@ -217,9 +223,12 @@ def pose_bodies(model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, 
                       transl[s:s + batch_size])
             for k in out:
                 out[k].append(r[k].double().numpy())
-    nv, nj = model.smpl.v_template.shape[0], 45
-    empty = {"vertices": (0, nv, 3), "joints": (0, nj, 3), "pelvis": (0, 3)}
-    return {k: np.concatenate(v) if v else np.zeros(empty[k]) for k, v in out.items()}
+    return {k: np.concatenate(v) if v else np.zeros((0,) + s) for (k, v), s in zip(out.items(), _shapes(model))}
+
+
+def _shapes(model: BodyModel) -> tuple[tuple[int, ...], ...]:
+    """Per-body shapes of :func:`pose_bodies`' vertices, joints and pelvis."""
+    return (model.smpl.v_template.shape[0], 3), (45, 3), (3,)
 
 
 def rest_pelvis(model: BodyModel, betas: np.ndarray) -> np.ndarray:
@@ -324,8 +333,7 @@ def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np
     groups: dict[int, list[int]] = {}
     for q, k in enumerate(idx):
         groups.setdefault(id(model[k]), []).append(q)
-    out = pose_bodies(model[0], *sel(idx[:0]))  # empty arrays of the right trailing shapes
-    out = {k: np.zeros((len(idx),) + v.shape[1:]) for k, v in out.items()}
+    out = {k: np.zeros((len(idx),) + s) for k, s in zip(("vertices", "joints", "pelvis"), _shapes(model[0]))}
     for qs in groups.values():
         r = pose_bodies(model[idx[qs[0]]], *sel(idx[qs]))
         for k, v in r.items():
@@ -409,10 +417,10 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
             reason[k] = bodies.filtered[k]
 
     written_q = np.array([q for q, k in enumerate(posed_ok.index) if reason[k] is None], dtype=np.int64)
-    lut = np.full(len(posed_ok.index) + 1, INSTANCE_UNLABELLED, np.uint8)
+    lut = np.full(256, INSTANCE_UNLABELLED, np.uint8)  # rendered body q (instance q + 1) -> written id or 255
     lut[0] = 0
     lut[written_q + 1] = np.arange(1, len(written_q) + 1)
-    instance = lut[res.instance]
+    instance = cv2.LUT(res.instance, lut) if res.instance.dtype == np.uint8 else lut[res.instance]
 
     wk = posed_ok.index[written_q]
     out = empty_persons(bodies.joints2d.shape[1], bodies.joints3d.shape[1], len(wk))

@@ -335,7 +335,8 @@ def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, in
             b.filtered[k] = ("occlusion_range", f"occlusion {occ:g} % outside [{job.min_occlusion:g}, "
                                                 f"{job.max_occlusion:g}]")
         try:
-            fit = F.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
+            with C.Timer("read_fits"):
+                fit = F.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
         except FitOutsideRoot as e:
             b.reject[k] = ("fit_outside_root", str(e))
             continue
@@ -540,7 +541,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     sources = describe_sources(job.root, folders={"fits": job.fit_dirs, "images": job.image_dirs},
                                files=[p for _, p in job.dataframes])
     return run_conversion(units, functools.partial(process_unit, job), args.out, spec, workers=args.workers,
-                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
+                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress, sources=sources,
+                          threads=args.threads)
 
 
 def selfcheck_spec(reproj_threshold: float) -> dict[str, Any]:
