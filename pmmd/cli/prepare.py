@@ -78,10 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, BodyModelError, RuntimeError) as e:  # one line, no traceback
         from pmmd.shards.files import is_disk_full
         from pmmd.shards.outdir import WriteFailed
+        from pmmd.shards.runner import UnitFailed
 
         # the run converted and then could not go on (a full disk, a unit that failed): resumable, exit 1;
         # anything else is the command line or an input it names: nothing was done, exit 2
-        ran = isinstance(e, (WriteFailed, RuntimeError)) or is_disk_full(e)
+        ran = isinstance(e, (WriteFailed, UnitFailed)) or is_disk_full(e)
         return fail(f"pmmd-prepare {args.dataset}", e, EXIT_FAILED if ran else EXIT_USAGE)
 
 

@@ -177,7 +177,7 @@ def run_conversion(
     writes the manifest and ledger and the manifest is returned (a complete folder, even a read-only one, is
     left as it is); otherwise returns None. Folder problems (files pmmd did not write, other inputs, another running
     converter, a full disk) raise :class:`pmmd.shards.outdir.OutputFolderError`; an exception in a unit stops the
-    run (finished shards are kept) and is re-raised as ``RuntimeError`` naming the unit.
+    run (finished shards are kept) and is re-raised as :class:`UnitFailed` naming the unit.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -250,6 +250,10 @@ def _recorded(out: Path) -> dict[str, str]:
         return {}
 
 
+class UnitFailed(RuntimeError):
+    """A unit raised an unexpected error: the run stopped there, finished shards are kept (pmmd-prepare: exit 1)."""
+
+
 def _write_guarded(fn, out: Path, *a):
     try:
         return fn(out, *a)
@@ -275,7 +279,7 @@ def _unit_failed(index: int, unit: Any, error: Exception, out: Path) -> Exceptio
     if isinstance(error, FileExistsError):
         return WriteFailed(f"{error.filename}: a file of that name appeared while unit {index} was converted; "
                            f"pmmd does not overwrite it")
-    return RuntimeError(f"unit {index} ({unit_label(unit)}) failed: {error!r}")
+    return UnitFailed(f"unit {index} ({unit_label(unit)}) failed: {error!r}")
 
 
 def _watch_parent(parent: int, interval: float = 0.2) -> None:
