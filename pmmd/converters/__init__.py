@@ -18,6 +18,7 @@ from types import ModuleType
 CONVERTERS: dict[str, str] = {
     "agora": "pmmd.converters.agora.command",
     "3dpw": "pmmd.converters.pw3d.command",
+    "mpi-inf-3dhp": "pmmd.converters.mpi_inf_3dhp.command",
 }
 
 

@@ -260,6 +260,7 @@ class Bodies:
     filtered: list = field(default_factory=list)
     reproj_error: np.ndarray | None = None  # (P,) pixels, NaN if unchecked
     joints3d_error: np.ndarray | None = None  # (P,) metres, NaN if unchecked
+    pseudo_gt: int = 0  # index into pmmd.record.PSEUDO_GT: the public fit the parameters come from (0 = none)
 
     def __post_init__(self) -> None:
         p = len(self.person_id)
@@ -427,6 +428,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     out["visible_pixels"][:] = res.visible_pixels[written_q]
     for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
         out[name][:] = bool(getattr(bodies, name))
+    out["pseudo_gt"][:] = int(bodies.pseudo_gt)
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=res.depth, instance=instance, **out)
     rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
@@ -448,3 +450,72 @@ def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: s
         print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
     print(f"manifest: {Path(out_dir) / 'manifest.json'}")
 
+
+
+# ------------------------------------------------------------------------------------------ joints-only persons
+# Box of a person without a mesh: the tight box of its confident 2D joints grown by this share of the box's width
+# (height) on the left and right (top and bottom), i.e. 1.2 x the tight box (SPIN's crop scale factor). Joints lie
+# inside the body (head top on the skin, ankles above the soles), so the tight joint box is smaller than the mesh's.
+JOINTS_BOX_MARGIN = 0.1
+
+
+def box_from_joints2d(joints2d: np.ndarray, margin: float = JOINTS_BOX_MARGIN) -> np.ndarray:
+    """float32 xyxy box of the confident joints (confidence > 0, finite x, y) of ``joints2d`` (J, 3) or (P, J, 3),
+    grown by ``margin`` x the box size on each side; NaN where no joint is confident. Not clipped to the image."""
+    j = np.asarray(joints2d, np.float64)
+    one = j.ndim == 2
+    j = j[None] if one else j
+    ok = (j[..., 2] > 0) & np.isfinite(j[..., :2]).all(-1)
+    out = np.full((len(j), 4), np.nan)
+    for p in np.flatnonzero(ok.any(-1)):
+        xy = j[p, ok[p], :2]
+        lo, hi = xy.min(0), xy.max(0)
+        out[p] = np.concatenate([lo - margin * (hi - lo), hi + margin * (hi - lo)])
+    out = out.astype(np.float32)
+    return out[0] if one else out
+
+
+def build_joints_record(image: np.ndarray, K: np.ndarray, person_id: np.ndarray, joints2d: np.ndarray,
+                        joints3d: np.ndarray, *, dataset: str, split: str, source: str, pelvis_joint: int = 0,
+                        margin: float = JOINTS_BOX_MARGIN, filtered: list | None = None,
+                        reproj_error: np.ndarray | None = None) -> tuple[dict[str, Any], list[Reject]]:
+    """Record of an image whose persons have 2D / 3D joints but no mesh (``has_smpl`` 0): ``bbox_body`` from
+    :func:`box_from_joints2d` (``box_source`` 'joints2d'), ``pelvis`` = joint ``pelvis_joint`` of ``joints3d``
+    (metric, camera frame; ``has_transl`` 0: there is no SMPL ``transl``), empty depth and instance maps, NaN for the
+    render-derived fields. Person rejects, in order: ``nan_joints``, ``behind_camera`` (pelvis z < 1 mm),
+    ``no_joints2d`` (no confident 2D joint), ``outside_image`` (the joint box misses the image), then ``filtered``."""
+    from pmmd.record import BOX_SOURCES
+
+    h, w = image.shape[:2]
+    p = len(person_id)
+    j2, j3 = np.asarray(joints2d, np.float64), np.asarray(joints3d, np.float64)
+    boxes = box_from_joints2d(j2, margin) if p else np.zeros((0, 4), np.float32)
+    reason: list[tuple[str, str] | None] = list(filtered) if filtered else [None] * p
+    for k in range(p):
+        r = None
+        if not np.isfinite(j3[k]).all():
+            r = ("nan_joints", "3D joints hold NaN or inf")
+        elif j3[k, pelvis_joint, 2] < MIN_DEPTH:
+            r = ("behind_camera", f"pelvis at z = {j3[k, pelvis_joint, 2]:.3f} m (behind or at the camera)")
+        elif not np.isfinite(boxes[k]).all():
+            r = ("no_joints2d", "no confident 2D joint to make a box from")
+        elif boxes[k, 2] <= 0 or boxes[k, 3] <= 0 or boxes[k, 0] >= w or boxes[k, 1] >= h:
+            r = ("outside_image", f"the 2D joint box {np.round(boxes[k], 1).tolist()} misses the {w}x{h} image")
+        reason[k] = r or reason[k]
+    keep = np.array([r is None for r in reason], bool)
+    out = empty_persons(j2.shape[1], j3.shape[1], int(keep.sum()))
+    out["person_id"][:] = np.asarray(person_id)[keep]
+    out["joints2d"][:] = j2[keep]
+    out["joints3d"][:] = j3[keep]
+    out["pelvis"][:] = j3[keep, pelvis_joint]
+    out["bbox_body"][:] = boxes[keep]
+    out["box_source"][:] = BOX_SOURCES.index("joints2d")
+    out["has_joints2d"][:] = True
+    out["has_joints3d"][:] = True
+    if reproj_error is not None:
+        out["reproj_error"][:] = np.asarray(reproj_error)[keep]
+    record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
+                  split=split, source=source, depth=np.zeros((h, w), np.float32),
+                  instance=np.zeros((h, w), np.uint8), **out)
+    rejects = [Reject(source, r[0], r[1], person_id=int(person_id[k])) for k, r in enumerate(reason) if r is not None]
+    return record, rejects
