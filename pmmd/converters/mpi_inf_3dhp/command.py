@@ -209,9 +209,10 @@ class ProcessUnit:
                 got.add(k)
                 yield from self.train_frame(s, q, c, k, rgb, annot, cam, fits)
         except VideoError as e:
+            reason = "missing_video" if not (Path(o.root) / video).is_file() else "unreadable_video"
             for k in wanted:
                 if k not in got:
-                    yield Reject(frame_source(s, q, c, k), "unreadable_video", str(e), num_persons=1)
+                    yield Reject(frame_source(s, q, c, k), reason, str(e), num_persons=1)
             return
         for k in wanted:
             if k not in got:

@@ -76,9 +76,13 @@ def video_path(subject: int, seq: int, camera: int) -> str:
 
 
 def test_root(root: str | os.PathLike) -> Path:
-    """The folder holding ``TS1..TS6``: ``root/mpi_inf_3dhp_test_set`` if present, else ``root``."""
+    """The folder holding ``TS1..TS6``: ``root/mpi_inf_3dhp_test_set`` (or the doubled
+    ``mpi_inf_3dhp_test_set/mpi_inf_3dhp_test_set`` that get_testset.sh leaves) if present, else ``root``."""
     r = Path(root)
-    return r / "mpi_inf_3dhp_test_set" if (r / "mpi_inf_3dhp_test_set").is_dir() else r
+    for sub in ("mpi_inf_3dhp_test_set/mpi_inf_3dhp_test_set", "mpi_inf_3dhp_test_set"):
+        if (r / sub).is_dir():
+            return r / sub
+    return r
 
 
 def test_image(ts_rel: str, frame: int) -> str:
