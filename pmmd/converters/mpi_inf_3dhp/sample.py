@@ -226,29 +226,29 @@ def write_test_sequence(root: Path, name: str, n: int, size: tuple[int, int], in
 TEST_SIZE_REF = {k: v[1] for k, v in F.TEST_IMAGE_SIZE.items()}  # the release's width per test sequence
 
 
-def write_fits(root: Path, rows: list, rng: np.random.Generator) -> Path:
-    """SPIN-style ``mpi_inf_3dhp_train.npz``: rows shuffled; one row with another frame's pose (a mismatched fit)
-    and one with has_smpl 0."""
+def write_fits(root: Path, rows: list, rng: np.random.Generator, flaws: bool = True) -> Path:
+    """SPIN-style ``mpi_inf_3dhp_train.npz``: rows shuffled; with ``flaws``, S1/Seq1 camera 0 frame 10 gets frame
+    25's pose (a mismatched fit: centimetres of transl residual) and camera 5 frame 15 has has_smpl 0."""
     order = rng.permutation(len(rows))
     rows = [rows[i] for i in order]
-    names = np.array([r[0] for r in rows])
+    names = [r[0] for r in rows]
     pose = np.stack([r[1] for r in rows])
     shape = np.stack([r[2] for r in rows])
     has = np.array([r[3] for r in rows])
-    a = next(i for i, r in enumerate(rows) if r[0].endswith("video_0/frame_000011.jpg"))
-    b = next(i for i, r in enumerate(rows) if r[0].endswith("video_0/frame_000026.jpg"))
-    pose[a] = pose[b]  # frame 10 gets frame 25's pose: its transl residual is centimetres
-    has[next(i for i, r in enumerate(rows) if r[0].endswith("video_5/frame_000016.jpg"))] = 0.0
+    if flaws:
+        pose[names.index("S1/Seq1/imageFrames/video_0/frame_000011.jpg")] = pose[
+            names.index("S1/Seq1/imageFrames/video_0/frame_000026.jpg")]
+        has[names.index("S1/Seq1/imageFrames/video_5/frame_000016.jpg")] = 0.0
     p = root / "spin_fits" / "mpi_inf_3dhp_train.npz"
     p.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(p, imgname=names, pose=pose, shape=shape, has_smpl=has)
+    np.savez(p, imgname=np.array(names), pose=pose, shape=shape, has_smpl=has)
     return p
 
 
 def write_sample(root: str | os.PathLike, *, bad_inputs: bool = False, seed: int = 0,
-                 train: tuple[SampleSequence, ...] = TRAIN, test: tuple = TEST) -> Path:
+                 train: tuple[SampleSequence, ...] = TRAIN, test: tuple = TEST, fit_flaws: bool = True) -> Path:
     """Write the sample under ``root`` (``bad_inputs`` adds a corrupt video, a corrupt annot.mat and a corrupt
-    annot_data.mat); returns root."""
+    annot_data.mat; ``fit_flaws`` a mismatched and a flagged fit, see :func:`write_fits`); returns root."""
     root = Path(root)
     rows: list = []
     specs = tuple(train) + (BAD_TRAIN if bad_inputs else ())
@@ -258,7 +258,7 @@ def write_sample(root: str | os.PathLike, *, bad_inputs: bool = False, seed: int
         write_test_sequence(root, name, n, size, invalid, seed + 1000 + i,
                             corrupt=bad_inputs and name in {t[0] for t in BAD_TEST})
     if rows:
-        write_fits(root, rows, np.random.default_rng(seed))
+        write_fits(root, rows, np.random.default_rng(seed), fit_flaws)
     (root / "README.txt").write_text(
         "pmmd's MPI-INF-3DHP-format sample: release layout and file kinds, bodies from pmmd's stand-in body model "
         "(NOT SMPL).\nConvert it with the stand-in folder as --smpl-dir (pmmd-prepare mpi-inf-3dhp --sample does).\n")

@@ -1,0 +1,119 @@
+"""Speed of ``pmmd-prepare mpi-inf-3dhp`` (train split, from AVI videos) on a synthetic 3DHP-format set (stand-in
+bodies, NOT SMPL).
+
+Run: ``.venv/bin/python benchmarks/bench_3dhp.py [--frames 40] [--size 1024] [--reps 1]``. Writes 2 sequences
+(S1/Seq1, S2/Seq1) x 14 MJPG videos of ``--frames`` frames with pmmd's sample writer and SPIN-style fits for every
+5th frame, then times, each in a fresh process as a user would run it, over the 8 default cameras:
+
+- video decode alone (:func:`pmmd.converters.video.read_frames` of the same frames, one process);
+- the whole conversion with SPIN fits (SMPL: transl solve, posing, rendering) with ``--workers 1`` and ``2``;
+- the joints-only conversion (no fits) with ``--workers 1``;
+- the start-up alone (imports + the stand-in model), to give steady-state frames/s of the runs with fits.
+
+Frames are those the conversion decodes (every 5th of each video). Timings move by about +-30 % on a shared
+2-core machine; compare numbers from one run only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+_CONVERT = """
+import sys
+from pmmd.converters.mpi_inf_3dhp import command as M
+if __name__ == "__main__":
+    import argparse
+    ap = argparse.ArgumentParser(); M.add_arguments(ap)
+    sys.exit(M.run(ap.parse_args(sys.argv[1:])))
+"""
+_STARTUP = """
+from pmmd.body import standin_dir
+from pmmd.converters import common as C
+from pmmd.converters.mpi_inf_3dhp import command as M
+C.cached_body_model(standin_dir(), "neutral")
+"""
+
+
+def _wall(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=40, help="frames per video (2 sequences x 14 videos)")
+    ap.add_argument("--size", type=int, default=1024, help="square frame size (the release's is 2048)")
+    ap.add_argument("--reps", type=int, default=1, help="repetitions of each timing (median reported)")
+    args = ap.parse_args()
+
+    from pmmd.body import standin_dir
+    from pmmd.converters.mpi_inf_3dhp.reader import TRAIN_CAMERAS, video_path
+    from pmmd.converters.mpi_inf_3dhp.sample import SampleSequence, write_sample
+    from pmmd.converters.video import read_frames
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench3dhp-"))
+    seqs = tuple(SampleSequence(s, 1, frames=args.frames, size=args.size, short_video=(), long_video=(), zoomed=())
+                 for s in (1, 2))
+    t0 = time.perf_counter()
+    root = write_sample(tmp / "data", train=seqs, test=(), fit_flaws=False)
+    fits = root / "spin_fits" / "mpi_inf_3dhp_train.npz"
+    wanted = list(range(0, args.frames, 5))
+    n = len(seqs) * len(TRAIN_CAMERAS) * len(wanted)
+    print(f"synthetic set: {len(seqs)} sequences x 14 videos x {args.frames} frames, {args.size}x{args.size} MJPG; "
+          f"written in {time.perf_counter() - t0:.1f} s; {n} frames converted (every 5th, 8 cameras)")
+
+    def decode() -> None:
+        for spec in seqs:
+            for c in TRAIN_CAMERAS:
+                for _ in read_frames(root / video_path(spec.subject, spec.seq, c), wanted):
+                    pass
+
+    times = []
+    for _ in range(args.reps):
+        t0 = time.perf_counter()
+        decode()
+        times.append(time.perf_counter() - t0)
+    decode_fps = n / statistics.median(times)
+    print(f"video decode only (read_frames, 1 process): {decode_fps:7.1f} frames/s")
+
+    script = tmp / "convert.py"
+    script.write_text(_CONVERT)
+    startup = statistics.median(_wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
+    print(f"start-up (imports + stand-in model), fresh process: {startup:.1f} s")
+    runs = [("SPIN fits", 1, ["--smpl-fits", str(fits)]), ("SPIN fits", 2, ["--smpl-fits", str(fits)]),
+            ("joints only", 1, ["--frame-step", "5"])]
+    for label, workers, extra in runs:
+        times = []
+        for r in range(args.reps):
+            out = tmp / f"out-{label.replace(' ', '')}-{workers}-{r}"
+            times.append(_wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
+                                str(out), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
+                                "--no-progress", *extra]))
+        dt = statistics.median(times)
+        fps = n / dt
+        steady = f", {n / (dt - startup):6.2f} without the parent's start-up" if "fits" in label else ""
+        print(f"convert ({label}) --workers {workers}: {fps:6.2f} frames/s end to end ({dt:.1f} s){steady}; "
+              f"decode-only / convert = {decode_fps / fps:.1f}")
+
+    from pmmd.converters import common as C
+    from pmmd.converters.mpi_inf_3dhp import command as M
+
+    ap2 = argparse.ArgumentParser()
+    M.add_arguments(ap2)
+    a = ap2.parse_args(["--root", str(root), "--split", "train", "--out", str(tmp / "inproc"), "--smpl-dir",
+                        str(standin_dir()), "--smpl-fits", str(fits), "--no-progress"])
+    C.TIMES.clear()
+    M.convert(a)
+    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items()))
+    print(f"in-process stages (SPIN fits), ms per frame: {stages}")
+
+
+if __name__ == "__main__":
+    main()
