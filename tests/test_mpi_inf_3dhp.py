@@ -364,3 +364,15 @@ def test_parts_then_merge_equal_one_run(sample, test_split, tmp_path):
     (tmp_path / "manifest.json").unlink()
     m = merge(tmp_path, progress=False)
     assert m["totals"] == read_manifest(test_split)["totals"]
+
+
+def test_pipeline_yaml_equals_cli_defaults():
+    import yaml
+
+    cfg = yaml.safe_load((Path(__file__).parents[1] / "pipelines" / "prepare_mpi_inf_3dhp.yaml").read_text())
+    assert cfg["converter"] == "mpi-inf-3dhp"
+    ap = argparse.ArgumentParser()
+    M.add_arguments(ap)
+    defaults = vars(ap.parse_args(["--out", "x"]))
+    assert cfg["options"] == {k: defaults[k] for k in cfg["options"]}
+    assert defaults["split"] is None and defaults["cameras"] == (0, 1, 2, 4, 5, 6, 7, 8)
