@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from timing import wall  # benchmarks/timing.py (scripts run from this folder)
 
 _CONVERT = """
 import sys
@@ -38,12 +39,6 @@ from pmmd.converters import common as C
 from pmmd.converters.mpi_inf_3dhp import command as M
 C.cached_body_model(standin_dir(), "neutral")
 """
-
-
-def _wall(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -85,7 +80,7 @@ def main() -> None:
 
     script = tmp / "convert.py"
     script.write_text(_CONVERT)
-    startup = statistics.median(_wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
+    startup = statistics.median(wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
     print(f"start-up (imports + stand-in model), fresh process: {startup:.1f} s")
     runs = [("SPIN fits", 1, ["--smpl-fits", str(fits)]), ("SPIN fits", 2, ["--smpl-fits", str(fits)]),
             ("joints only", 1, ["--frame-step", "5"])]
@@ -93,7 +88,7 @@ def main() -> None:
         times = []
         for r in range(args.reps):
             out = tmp / f"out-{label.replace(' ', '')}-{workers}-{r}"
-            times.append(_wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
+            times.append(wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
                                 str(out), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
                                 "--no-progress", *extra]))
         dt = statistics.median(times)

@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from timing import wall  # benchmarks/timing.py (scripts run from this folder)
 
 _CONVERT = """
 import sys
@@ -37,12 +38,6 @@ from pmmd.converters.pw3d import command as pw3d
 for g in ("male", "female"):
     C.cached_body_model(standin_dir(), g)
 """
-
-
-def _wall(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -78,13 +73,13 @@ def main() -> None:
 
     script = tmp / "convert.py"
     script.write_text(_CONVERT)
-    startup = statistics.median(_wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
+    startup = statistics.median(wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
     print(f"start-up (imports + male/female models), fresh process: {startup:.1f} s")
     for workers in (1, 2):
         times = []
         for r in range(args.reps):
             out = tmp / f"out{workers}-{r}"
-            times.append(_wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
+            times.append(wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
                                 str(out), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
                                 "--frames-per-unit", str(args.frames), "--no-progress"]))
         dt = statistics.median(times)

@@ -22,3 +22,12 @@ def run_times(fn: Callable[[], object], reps: int, warmup: bool = True,
             sync()
         out.append(time.perf_counter() - t)
     return out
+
+
+def wall(cmd: list[str]) -> float:
+    """Seconds a command takes as a fresh process (stdout discarded; a failure raises)."""
+    import subprocess
+
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
