@@ -302,7 +302,7 @@ def test_corrupt_files_are_rejected_with_their_reason(joints_only, test_split):
     assert "not a readable MATLAB v5 file" in by["unreadable_annotation"][0]["message"]
     video = [r for r in by["unreadable_video"]]
     assert video and all(r["source"].startswith("S2/Seq1/imageSequence/video_0.avi#") for r in video)
-    assert len(video) == 2  # its frames 0 and 10 (12 annotated frames)
+    assert len(video) == 2  # its frames 0 and 10 (11 annotated frames)
     t = read_ledger(test_split / "rejects.jsonl")
     assert [(r["source"], r["reason"]) for r in t] == [("mpi_inf_3dhp_test_set/TS2/annot_data.mat",
                                                         "unreadable_annotation")]

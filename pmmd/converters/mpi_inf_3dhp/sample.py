@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import cv2
@@ -48,10 +49,15 @@ class SampleSequence:
 
 
 TRAIN = (SampleSequence(1, 1),)
-BAD_TRAIN = (SampleSequence(2, 1, frames=12, short_video=(), long_video=(), zoomed=(), corrupt_video=(0,)),
-             SampleSequence(2, 2, frames=12, short_video=(), long_video=(), zoomed=(), corrupt_annot=True))
+BAD_TRAIN = (SampleSequence(2, 1, frames=11, size=128, short_video=(), long_video=(), zoomed=(), corrupt_video=(0,)),
+             SampleSequence(2, 2, frames=11, size=128, short_video=(), long_video=(), zoomed=(), corrupt_annot=True))
 TEST = (("TS1", 14, (192, 192), (3, 4, 9)), ("TS5", 10, (108, 192), (0,)))  # name, frames, (H, W), invalid frames
 BAD_TEST = (("TS2", 6, (192, 192), ()),)  # its annot_data.mat is corrupt
+
+
+@lru_cache(maxsize=1)
+def _standin():
+    return standin_body_model("neutral", kid=False)
 
 
 def frame_code(image: np.ndarray, k: int) -> None:
@@ -138,7 +144,7 @@ def _cameras(rng: np.random.Generator, spec: SampleSequence, centre: np.ndarray)
 
 def write_train_sequence(root: Path, spec: SampleSequence, seed: int, fits: list | None = None) -> None:
     rng = np.random.default_rng(seed)
-    model = standin_body_model("neutral", kid=False)
+    model = _standin()
     n = spec.frames
     poses, trans = _motion(rng, n, 0, 1)
     betas = rng.normal(0, 0.7, 10)
@@ -191,7 +197,7 @@ def write_train_sequence(root: Path, spec: SampleSequence, seed: int, fits: list
 def write_test_sequence(root: Path, name: str, n: int, size: tuple[int, int], invalid: tuple[int, ...], seed: int,
                         corrupt: bool = False) -> None:
     rng = np.random.default_rng(seed)
-    model = standin_body_model("neutral", kid=False)
+    model = _standin()
     h, w = size
     poses, trans = _motion(rng, n, 0, 1)
     trans = trans - trans.mean(0) + np.array([0.0, 0.0, 4.2])  # camera frame: subject 4.2 m ahead
