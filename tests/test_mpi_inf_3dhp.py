@@ -376,3 +376,21 @@ def test_pipeline_yaml_equals_cli_defaults():
     defaults = vars(ap.parse_args(["--out", "x"]))
     assert cfg["options"] == {k: defaults[k] for k in cfg["options"]}
     assert defaults["split"] is None and defaults["cameras"] == (0, 1, 2, 4, 5, 6, 7, 8)
+
+
+def test_build_joints_record_rejects():
+    img = np.zeros((100, 200, 3), np.uint8)
+    j2 = np.ones((4, 17, 3)) * np.array([50.0, 50.0, 1.0])
+    j2[:, 1, :2] = [60.0, 80.0]
+    j3 = np.ones((4, 17, 3)) * np.array([0.0, 0.0, 3.0])
+    j3[1, 5, 0] = np.nan  # nan_joints
+    j3[2, 0, 2] = -1.0  # behind_camera (pelvis)
+    j2[3, :, 0] += 500  # outside_image
+    rec, rej = C.build_joints_record(img, np.eye(3), np.arange(4), j2, j3, dataset="d", split="s", source="x.jpg")
+    assert [r.reason for r in rej] == ["nan_joints", "behind_camera", "outside_image"]
+    assert list(rec["person_id"]) == [0] and rec["box_source"][0] == BOX_SOURCES.index("joints2d")
+    np.testing.assert_allclose(rec["bbox_body"][0], [49, 47, 61, 83])
+    assert np.isnan(rec["truncation"]).all() and not rec["has_smpl"].any() and not rec["depth"].any()
+    from pmmd.record import validate_record
+
+    validate_record(rec)
