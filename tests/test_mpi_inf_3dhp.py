@@ -394,3 +394,17 @@ def test_build_joints_record_rejects():
     from pmmd.record import validate_record
 
     validate_record(rec)
+
+
+def test_resume_redoes_only_the_lost_unit(sample, test_split, tmp_path):
+    import shutil
+
+    out = tmp_path / "o"
+    shutil.copytree(test_split, out)
+    (out / "shard-00001.h5").unlink()
+    (out / "shard-00001.h5.sha256").unlink()
+    (out / "manifest.json").unlink()
+    before = (out / "shard-00000.h5").stat().st_mtime_ns
+    m = convert(sample, out, "--split", "test")
+    assert m["totals"] == read_manifest(test_split)["totals"]
+    assert (out / "shard-00000.h5").stat().st_mtime_ns == before  # finished units are not redone
