@@ -337,7 +337,7 @@ def make_spec(opts: Options, args: argparse.Namespace) -> ShardSpec:
     options: dict[str, Any] = {
         "renderer": opts.renderer, "sample": bool(args.sample), "frame_step": opts.frame_step,
         "outside_joints": opts.outside, "box_margin": opts.box_margin, "pixel_offset": F.PIXEL_OFFSET,
-        "joints": "17 joints, Human3.6M order: " + ", ".join(F.JOINTS17),
+        "joints": "17 joints (SPIN's 3DHP subset, left leg first): " + ", ".join(F.JOINTS17),
         "box": "without a fit: bbox_body = box of the 17 annot2 joints grown by box_margin x its size per side "
                "(box_source joints2d); with a fit: the projected mesh (box_source mesh)",
     }
@@ -356,8 +356,8 @@ def make_spec(opts: Options, args: argparse.Namespace) -> ShardSpec:
         options.update(test_joints3d=opts.test_joints3d, test_frames=opts.test_frames,
                        test_intrinsics=opts.test_intrinsics, frames_per_unit=args.frames_per_unit,
                        frames="row k of annot_data.mat = imageSequence/img_{k+1:06d}.jpg")
-    return ShardSpec(dataset=DATASET, split=opts.split, joints2d_format="h36m17_from_mpi_inf_3dhp",
-                     joints3d_format="h36m17_from_mpi_inf_3dhp", num_joints2d=17, num_joints3d=17,
+    return ShardSpec(dataset=DATASET, split=opts.split, joints2d_format="mpi_inf_3dhp17",
+                     joints3d_format="mpi_inf_3dhp17", num_joints2d=17, num_joints3d=17,
                      jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
                      body_model=body_model_identity(opts), selfcheck=SELFCHECK, options=options)
 

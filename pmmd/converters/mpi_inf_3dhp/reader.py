@@ -22,7 +22,8 @@ JOINTS28 = ("spine_3", "spine_4", "spine_2", "spine", "pelvis", "neck", "head", 
             "left_shoulder", "left_elbow", "left_wrist", "left_hand", "right_clavicle", "right_shoulder",
             "right_elbow", "right_wrist", "right_hand", "left_hip", "left_knee", "left_ankle", "left_foot",
             "left_toe", "right_hip", "right_knee", "right_ankle", "right_foot", "right_toe")
-# pmmd's 17 joints (joints2d / joints3d), Human3.6M's 17-joint order as SPIN uses it for 3DHP.
+# pmmd's 17 joints (joints2d / joints3d, format 'mpi_inf_3dhp17'): SPIN's 3DHP subset in its order. Not Human3.6M's
+# 17-joint order, which lists the right leg first; the joints are 3DHP's skeleton, not H36M's.
 JOINTS17 = ("pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle", "spine",
             "neck", "head", "head_top", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow",
             "right_wrist")
