@@ -477,8 +477,8 @@ def box_from_joints2d(joints2d: np.ndarray, margin: float = JOINTS_BOX_MARGIN) -
 
 def build_joints_record(image: np.ndarray, K: np.ndarray, person_id: np.ndarray, joints2d: np.ndarray,
                         joints3d: np.ndarray, *, dataset: str, split: str, source: str, pelvis_joint: int = 0,
-                        margin: float = JOINTS_BOX_MARGIN, filtered: list | None = None,
-                        reproj_error: np.ndarray | None = None) -> tuple[dict[str, Any], list[Reject]]:
+                        margin: float = JOINTS_BOX_MARGIN, filtered: list | None = None
+                        ) -> tuple[dict[str, Any], list[Reject]]:
     """Record of an image whose persons have 2D / 3D joints but no mesh (``has_smpl`` 0): ``bbox_body`` from
     :func:`box_from_joints2d` (``box_source`` 'joints2d'), ``pelvis`` = joint ``pelvis_joint`` of ``joints3d``
     (metric, camera frame; ``has_transl`` 0: there is no SMPL ``transl``), empty depth and instance maps, NaN for the
@@ -512,8 +512,6 @@ def build_joints_record(image: np.ndarray, K: np.ndarray, person_id: np.ndarray,
     out["box_source"][:] = BOX_SOURCES.index("joints2d")
     out["has_joints2d"][:] = True
     out["has_joints3d"][:] = True
-    if reproj_error is not None:
-        out["reproj_error"][:] = np.asarray(reproj_error)[keep]
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=np.zeros((h, w), np.float32),
                   instance=np.zeros((h, w), np.uint8), **out)
