@@ -44,7 +44,7 @@ def test_help_is_plain_shows_defaults_and_imports_no_heavy_module(name):
     for markup in ("``", ":class:", ":func:", ":mod:"):
         assert markup not in text, (name, markup)
     if name in ("prepare 3dpw", "prepare agora", "augment preview"):
-        assert "(default: " in text
+        assert "(default" in text  # every default is shown, by the formatter or the help text
 
 
 def test_agora_help_has_defaults_and_no_markup(capsys):

@@ -19,6 +19,7 @@ CARDS = {
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),
     "h36m": ("Videos/SubjectSpecific_", "D3_Positions_mono/SubjectSpecific_", "D2_Positions/SubjectSpecific_",
              "code-v1.2.zip", "metadata.xml"),
+    "mpi-inf-3dhp": ("mpi_inf_3dhp.zip", "get_dataset.sh", "get_testset.sh", "conf.ig"),
 }
 
 

@@ -19,6 +19,7 @@ CONVERTERS: dict[str, str] = {
     "agora": "pmmd.converters.agora.command",
     "3dpw": "pmmd.converters.pw3d.command",
     "h36m": "pmmd.converters.h36m.command",
+    "mpi-inf-3dhp": "pmmd.converters.mpi_inf_3dhp.command",
 }
 
 

@@ -269,6 +269,7 @@ class Bodies:
     filtered: list = field(default_factory=list)
     reproj_error: np.ndarray | None = None  # (P,) pixels, NaN if unchecked
     joints3d_error: np.ndarray | None = None  # (P,) metres, NaN if unchecked
+    pseudo_gt: int = 0  # index into pmmd.record.PSEUDO_GT: the public fit the parameters come from (0 = none)
 
     def __post_init__(self) -> None:
         p = len(self.person_id)
@@ -435,6 +436,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     out["visible_pixels"][:] = res.visible_pixels[written_q]
     for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
         out[name][:] = bool(getattr(bodies, name))
+    out["pseudo_gt"][:] = int(bodies.pseudo_gt)
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=res.depth, instance=instance, **out)
     rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
