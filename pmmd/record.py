@@ -84,6 +84,11 @@ PERSON_FIELDS: tuple[Field, ...] = (
           "(float32) parameters and joints3d (NaN if not checked)"),
 )
 
+# Image-level ignore regions: boxes the detector must treat as neither positive nor background (crowds, persons
+# without a usable label). Variable count per image; optional in a record (absent = none).
+IGNORE_BOXES = Field("ignore_boxes", ("N", 4), "float32",
+                     "ignore regions xyxy, stored pixels, NOT clipped (crowds, persons without a mesh or keypoints)")
+
 IMAGE_FIELD_NAMES = tuple(f.name for f in IMAGE_FIELDS)
 PERSON_FIELD_NAMES = tuple(f.name for f in PERSON_FIELDS)
 PERSON_FIELD = {f.name: f for f in PERSON_FIELDS}
@@ -120,6 +125,11 @@ def empty_persons(num_joints2d: int, num_joints3d: int, n: int = 0) -> dict[str,
     return out
 
 
+def ignore_boxes(record: dict[str, Any]) -> np.ndarray:
+    """A record's ignore regions as (N, 4) float32 xyxy (zero rows where the record has none)."""
+    return np.asarray(record.get("ignore_boxes", np.zeros((0, 4), np.float32)), np.float32).reshape(-1, 4)
+
+
 def num_persons(record: dict[str, Any]) -> int:
     return int(np.asarray(record["global_orient"]).shape[0])
 
@@ -149,5 +159,9 @@ def validate_record(record: dict[str, Any]) -> None:
         fixed = tuple(s for s in f.shape if isinstance(s, int))
         if len(v.shape) != 1 + len(f.shape) or (fixed and v.shape[1 + len(f.shape) - len(fixed):] != fixed):
             raise ValueError(f"{f.name!r}: expected per-person shape {f.shape}, got {v.shape[1:]}")
+    if "ignore_boxes" in record:
+        b = np.asarray(record["ignore_boxes"])
+        if b.ndim != 2 or b.shape[1] != 4 or b.dtype != np.float32 or not np.isfinite(b).all():
+            raise ValueError(f"'ignore_boxes': expected finite (N, 4) float32, got {b.shape} {b.dtype}")
     if max_instance_id(record["instance"]) > p:
         raise ValueError("instance map holds an id larger than the number of persons")

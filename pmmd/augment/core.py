@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
+from pmmd.geometry.projection import box_outside_share
+from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes
 from pmmd.render import check_renderer, get_renderer
 from pmmd.render.common import visible_boxes
 
@@ -26,6 +27,7 @@ def begin(record: dict[str, Any]) -> dict[str, Any]:
     """A working copy of a reader record (arrays copied) with the identity map pending."""
     rec = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in record.items()}
     rec["K"] = np.asarray(rec["K"], np.float64)
+    rec["ignore_boxes"] = ignore_boxes(rec).copy()
     h, w = (int(v) for v in rec["image_size"])
     rec["_A"] = np.eye(3)
     rec["_src_size"] = (h, w)
@@ -33,6 +35,12 @@ def begin(record: dict[str, Any]) -> dict[str, Any]:
     rec["_ops"] = []
     rec.setdefault("augment", {})
     return rec
+
+
+def meshed(rec: dict[str, Any]) -> np.ndarray:
+    """(P,) bool: persons with a body mesh (SMPL parameters and a box from the mesh). The others (2D-only persons
+    of in-the-wild datasets) are never posed: their boxes move as boxes and they have no pixels in the maps."""
+    return np.asarray(rec["has_smpl"], bool) & (np.asarray(rec["box_source"]) == BOX_SOURCES.index("mesh"))
 
 
 def size_of(rec: dict[str, Any]) -> tuple[int, int]:
@@ -71,6 +79,8 @@ def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], 
         rec["joints2d"] = np.concatenate([apply_points(M, j[..., :2]), j[..., 2:]], -1).astype(j.dtype)
     if len(rec["bbox_body"]):
         rec["bbox_body"] = transform_boxes(M, rec["bbox_body"]).astype(np.float32)
+    if len(rec["ignore_boxes"]):  # exact for every op but the in-plane rotation (there: the box of the corners)
+        rec["ignore_boxes"] = transform_boxes(M, rec["ignore_boxes"]).astype(np.float32)
     rec["_stale_boxes"] = rec["_stale_boxes"] or stale_boxes
 
 
@@ -99,7 +109,7 @@ def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]
 
 
 def _render_maps(rec: dict[str, Any], verts: np.ndarray, faces: np.ndarray, warped: tuple | None,
-                 renderer: str) -> None:
+                 renderer: str, mesh: np.ndarray) -> None:
     """Depth and instance of the labelled bodies rendered for the new view (exact by construction); pixels of
     unlabelled bodies (255, no parameters) come from the warped maps where they are in front. Rendered: the
     bodies whose box touches the canvas, and those reaching behind the camera (no box; clipped at the near
@@ -108,7 +118,7 @@ def _render_maps(rec: dict[str, Any], verts: np.ndarray, faces: np.ndarray, warp
     h, w = size_of(rec)
     b = rec["bbox_body"].astype(np.float64)
     finite = np.isfinite(b).all(1)
-    on = np.flatnonzero(~finite | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h)))
+    on = np.flatnonzero(mesh & (~finite | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h))))
     depth, inst = np.zeros((h, w), np.float32), np.zeros((h, w), np.uint8)
     if len(on):
         r = get_renderer(renderer, threads=1, cull_backfaces=True).render(
@@ -141,6 +151,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     h, w = size_of(rec)
     A, src = rec.pop("_A"), rec.pop("_src_size")
     p = len(rec["global_orient"])
+    mesh = meshed(rec)
     moved = not is_identity(A, src, (h, w))
     if moved:
         rec["image"] = warp_image(rec["image"], A, (h, w), pad_value)
@@ -148,7 +159,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     else:
         rec["valid"] = np.ones((h, w), bool)
     has_maps = "depth" in rec
-    render = has_maps and maps == "render" and moved and p > 0
+    render = has_maps and maps == "render" and moved and bool(mesh.any())
     warped = None
     if has_maps and moved and (not render or (rec["instance"] == INSTANCE_UNLABELLED).any()):
         warped = warp_depth_instance(rec["depth"], rec["instance"], A, (h, w))
@@ -156,7 +167,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     rec["augment"]["A"] = A
     rec["augment"]["maps"] = "render" if render else ("warp" if moved and has_maps else "stored")
     rec["augment"]["ops"] = rec["_ops"]  # photometric ops append after this
-    need = np.zeros(p, bool) if not rec.pop("_stale_boxes") else np.ones(p, bool)
+    need = np.zeros(p, bool) if not rec.pop("_stale_boxes") else mesh.copy()
     box = rec["bbox_body"].astype(np.float64)
 
     def where(b):
@@ -165,14 +176,14 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         return inside, outside
 
     inside, outside = where(box)
-    partial = ~inside & ~outside & np.isfinite(box).all(1)
+    partial = ~inside & ~outside & np.isfinite(box).all(1) & mesh
     if focus is not None:  # Step-1: only the focus person's figures matter
         only = np.arange(p) == int(focus)
         need, partial = need & only, partial & only
     if p and (need.any() or partial.any() or render):
         if bodies is None:
             raise ValueError("this augmentation needs the body model (pass bodies=BodyModels(...))")
-        which = np.arange(p) if render else np.flatnonzero(need | partial)
+        which = np.flatnonzero(mesh) if render else np.flatnonzero(need | partial)
         cached = rec.pop("_verts", None)
         verts = cached[which] if cached is not None else bodies.forward(rec, which)["vertices"]
         from .truncation import boxes_and_truncation
@@ -186,10 +197,17 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         rec["truncation"][ws] = t
         inside, outside = where(box)
         if render:
-            _render_maps(rec, verts, bodies.faces(), warped, renderer)
+            full = np.zeros((p,) + verts.shape[1:])
+            full[which] = verts
+            _render_maps(rec, full, bodies.faces(), warped, renderer, mesh)
     rec.pop("_verts", None)
+    for k in np.flatnonzero(~mesh & np.isfinite(box).all(1)):  # no mesh: the box's share outside the canvas
+        rec["truncation"][k] = box_outside_share(box[k], (h, w))
     rec["truncation"][inside] = 0.0
     rec["truncation"][outside] = 1.0
+    g = rec["ignore_boxes"]  # regions that left the canvas (or have no area) are dropped; the rest stay unclipped
+    rec["ignore_boxes"] = g[(g[:, 2] > np.maximum(g[:, 0], 0)) & (g[:, 3] > np.maximum(g[:, 1], 0))
+                            & (g[:, 0] < w) & (g[:, 1] < h)]
     if has_maps:
         rec["bbox_visible"], rec["visible_pixels"] = visible_stats(rec["instance"], p)
     if focus is not None:
@@ -198,8 +216,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     keep = np.ones(p, bool)
     if drop_outside:
         keep &= ~outside
-    if min_visible_pixels > 0:
-        keep &= rec["visible_pixels"] >= min_visible_pixels
+    if min_visible_pixels > 0:  # persons without a mesh have no pixels by construction
+        keep &= (rec["visible_pixels"] >= min_visible_pixels) | ~mesh
     if not keep.all():
         rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
         select_persons(rec, keep)

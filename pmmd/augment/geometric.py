@@ -11,7 +11,7 @@ import numpy as np
 from pmmd.geometry import CANONICAL_FOCAL, fit_to_canvas, flip_K, project, rigid_transform_smpl
 from pmmd.geometry.rotation import rot_z
 
-from .core import image_affine, size_of
+from .core import image_affine, meshed, size_of
 from .tables import keypoint_permutation, mirror_smpl_pose
 
 
@@ -23,9 +23,12 @@ def _exact_boxes(rec: dict[str, Any]) -> bool:
         return False
     from pmmd.geometry import whole_body_box
 
-    verts = bodies.forward(rec)["vertices"]
+    mesh = np.flatnonzero(meshed(rec))  # persons without a mesh keep their moved box
+    verts = np.zeros((len(rec["global_orient"]), 6890, 3))
+    if len(mesh):
+        verts[mesh] = bodies.forward(rec, mesh)["vertices"]
+        rec["bbox_body"][mesh] = whole_body_box(verts[mesh], rec["K"]).astype(np.float32)
     rec["_verts"] = verts  # the mesh of the current parameters, reused by finish()
-    rec["bbox_body"] = whole_body_box(verts, rec["K"]).astype(np.float32)
     return True
 
 

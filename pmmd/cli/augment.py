@@ -3,7 +3,8 @@
 Per sample: the stored image | k augmented Step-2 samples | top view (canonical-focal X-Z, metres) of every body
 before (circles) and after (crosses); under each augmented view its depth (shared colour bar, metres) and
 instance map. One colour per person in every panel: mesh (or outline), whole-body box (thick), visible box
-(thin); 2D joints in red. --crops: Step-1 crops.
+(thin); 2D joints in red; ignore regions (crowds, persons without a usable label) dashed black and white.
+--crops: Step-1 crops.
 """
 
 from __future__ import annotations
@@ -48,10 +49,13 @@ def annotated(rec: dict, bodies, faces, overlay: str = "mesh") -> np.ndarray:
     img = rec["image"]
     cols = person_colours(rec["person_id"])
     p = len(rec["global_orient"])
-    if p and overlay == "mesh":
-        verts = bodies.forward(rec)["vertices"]
+    from pmmd.augment.core import meshed
+
+    mesh = np.flatnonzero(meshed(rec))  # persons without a mesh (2D-only) show their box and joints only
+    if len(mesh) and overlay == "mesh":
+        verts = bodies.forward(rec, mesh)["vertices"]
         try:
-            img = render_overlay(img, verts, faces, rec["K"], colors=cols, alpha=0.7)
+            img = render_overlay(img, verts, faces, rec["K"], colors=cols[mesh], alpha=0.7)
         except ValueError:  # skewed K: no pyrender camera for it
             pass
     img = np.ascontiguousarray(img.copy())
@@ -67,10 +71,23 @@ def annotated(rec: dict, bodies, faces, overlay: str = "mesh") -> np.ndarray:
             cv2.rectangle(img, tuple(int(round(v)) for v in b[:2]), tuple(int(round(v)) for v in b[2:]), c, 2 * t)
         if np.isfinite(bv).all():
             cv2.rectangle(img, tuple(int(v) for v in bv[:2]), tuple(int(v) - 1 for v in bv[2:]), c, max(1, t // 2))
+    for b in np.asarray(rec.get("ignore_boxes", np.zeros((0, 4)))):  # ignore regions: black and white dashes
+        draw_dashed_box(img, b, t)
     for j in rec["joints2d"].reshape(-1, 3)[:, :3]:
         if j[2] > 0 and np.isfinite(j[:2]).all():
             cv2.circle(img, (int(round(j[0])), int(round(j[1]))), t, (230, 30, 30), -1)
     return img
+
+
+def draw_dashed_box(img: np.ndarray, box: np.ndarray, t: int = 1, dash: int = 8) -> None:
+    """An ignore region: a box dashed black and white (no person colour is black or white)."""
+    x0, y0, x1, y1 = (int(round(v)) for v in box)
+    for a, b in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
+        n = max(1, int(np.hypot(b[0] - a[0], b[1] - a[1]) // dash))
+        for i in range(n):
+            p0 = (a[0] + (b[0] - a[0]) * i // n, a[1] + (b[1] - a[1]) * i // n)
+            p1 = (a[0] + (b[0] - a[0]) * (i + 1) // n, a[1] + (b[1] - a[1]) * (i + 1) // n)
+            cv2.line(img, p0, p1, (0, 0, 0) if i % 2 else (255, 255, 255), t)
 
 
 def depth_range(depths: list[np.ndarray]) -> tuple[float, float]:

@@ -33,6 +33,8 @@ def to_target(rec: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
         "boxes": torch.from_numpy(rec["bbox_body"].astype(np.float32)),
         "boxes_visible": torch.from_numpy(rec["bbox_visible"].astype(np.float32)),
         "labels": torch.full((p,), PERSON_LABEL, dtype=torch.int64),
+        # regions that are neither positive nor background (crowds, persons without a usable label), canvas xyxy
+        "ignore_boxes": torch.from_numpy(np.asarray(rec.get("ignore_boxes", np.zeros((0, 4))), np.float32)),
         "gender": torch.from_numpy(rec["gender"].astype(np.int64)),
         "K": torch.from_numpy(np.asarray(rec["K"], np.float64)),
         "K_canonical": torch.from_numpy(rec["K_canonical"]),
@@ -94,7 +96,8 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
     background). ``M`` = ``max_persons`` or the batch's largest person count. ``num_persons`` (B,) is each image's
     true count: persons beyond ``M`` are left out of the dense tensors but counted there (never silently), with
     ``masks`` (B, M, H, W) and ``person_index`` (B, M) giving each slot's index in the image's own target. Image
-    fields (K, depth, instance, valid, ...) are stacked; ``dataset`` etc. become lists."""
+    fields (K, depth, instance, valid, ...) are stacked; ``dataset`` etc. become lists; ``ignore_boxes`` is padded
+    to (B, G, 4) with ``ignore_valid`` (B, G) (G = the batch's largest count)."""
     images = torch.stack([b[0] for b in batch])
     targets = [b[1] for b in batch]
     counts = torch.tensor([len(t["boxes"]) for t in targets], dtype=torch.int64)
@@ -111,8 +114,14 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
         out["person_index"][b, :n] = torch.arange(n)
         for k in keys:
             out[k][b, :n] = t[k][:n]
+    g = max((len(t["ignore_boxes"]) for t in targets), default=0)
+    out["ignore_boxes"] = torch.zeros(len(targets), g, 4)
+    out["ignore_valid"] = torch.zeros(len(targets), g, dtype=torch.bool)
+    for b, t in enumerate(targets):
+        out["ignore_boxes"][b, :len(t["ignore_boxes"])] = t["ignore_boxes"]
+        out["ignore_valid"][b, :len(t["ignore_boxes"])] = True
     for k, v in targets[0].items():
-        if k in keys:
+        if k in keys or k == "ignore_boxes":
             continue
         if torch.is_tensor(v):
             out[k] = torch.stack([t[k] for t in targets])

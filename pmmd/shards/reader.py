@@ -151,6 +151,8 @@ class _Shard:
     jpeg_offsets: np.ndarray
     map_offsets: np.ndarray
     persons: dict[str, np.ndarray]
+    ignore_offsets: np.ndarray
+    ignore_boxes: np.ndarray
     blobs: dict[str, h5py.Dataset] | None = None
 
     def datasets(self) -> dict[str, h5py.Dataset]:
@@ -172,7 +174,18 @@ def load_shard_index(f: h5py.File) -> _Shard:
         jpeg_offsets=f[S.D_JPEG_OFFSETS][()],
         map_offsets=f[S.D_MAP_OFFSETS][()],
         persons=read_persons(f),
+        **read_ignore(f),
     )
+
+
+def read_ignore(f: h5py.File) -> dict[str, np.ndarray]:
+    """A shard's ignore regions (flat boxes + per-image offsets); a shard older than schema 5 has none."""
+    n = int(f.attrs["num_images"])
+    if S.D_IGNORE_OFFSETS in f:
+        return dict(ignore_offsets=f[S.D_IGNORE_OFFSETS][()], ignore_boxes=f[S.D_IGNORE_BOXES][()])
+    if int(f.attrs["schema_version"]) >= 5:
+        raise ShardError(f"{f.filename}: lacks {S.D_IGNORE_OFFSETS}")
+    return dict(ignore_offsets=np.zeros(n + 1, np.int64), ignore_boxes=np.zeros((0, 4), np.float32))
 
 
 def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
@@ -183,7 +196,7 @@ def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
         name = f"{S.G_PERSONS}/{k}"
         if name in f:
             out[k] = f[name][()]
-        elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < S.SCHEMA_VERSION:
+        elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < 4:
             out[k] = np.full(n, S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
         else:
             raise ShardError(f"{f.filename}: lacks {name}")
@@ -194,7 +207,7 @@ class ShardDataset:
     """Samples of all shards under ``paths``, indexed globally in shard order.
 
     ``dataset[i]`` is a record dict (pmmd.record fields: ``image`` RGB uint8, ``K``, ``image_size``, ``dataset``,
-    ``split``, ``source``, ``depth`` float32 metres, ``instance`` uint8, person arrays with a leading P axis), plus
+    ``split``, ``source``, ``depth`` float32 metres, ``instance`` uint8, ``ignore_boxes`` (N, 4) float32, person arrays with a leading P axis), plus
     ``index``, ``joints2d_format`` and ``joints3d_format``. With ``decode_image=False`` it holds ``image_jpeg``
     (bytes) instead of ``image``; with ``maps=False`` it skips ``depth`` and ``instance``.
     ``max_open`` bounds the open HDF5 handles per process (index data stays cached).
@@ -322,6 +335,8 @@ class ShardDataset:
             inst = np.empty(h * w, np.uint8)
             blobs[S.D_INSTANCE].read_direct(inst, np.s_[o : o + h * w])
             out["instance"] = inst.reshape(h, w)
+        g0, g1 = int(s.ignore_offsets[j]), int(s.ignore_offsets[j + 1])
+        out["ignore_boxes"] = s.ignore_boxes[g0:g1].copy()
         p0, p1 = int(s.person_offsets[j]), int(s.person_offsets[j + 1])
         for name in PERSON_FIELD_NAMES:
             out[name] = s.persons[name][p0:p1].copy()

@@ -1,4 +1,4 @@
-"""Shard layout (schema version 4): names, dtypes, codecs and the shard-level spec.
+"""Shard layout (schema version 5): names, dtypes, codecs and the shard-level spec.
 
 See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
 """
@@ -16,9 +16,10 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 4  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
-# 4: person fields box_source, pseudo_gt
-READABLE_SCHEMAS = (3, 4)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS
+SCHEMA_VERSION = 5  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
+# 4: person fields box_source, pseudo_gt; 5: image-level ignore regions (images/ignore_boxes + ignore_offsets), so a
+# schema-4 reader, which would not see them and train on those regions as background, refuses these shards
+READABLE_SCHEMAS = (3, 4, 5)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS
 LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0}  # schema 3: every box from the mesh, no pseudo-GT
 SHARD_GLOB = "shard-*.h5"
 SHARD_NAME_RE = r"shard-(\d{5,})\.h5"  # shard_name(i) = f"shard-{i:05d}.h5"
@@ -38,6 +39,7 @@ G_IMAGES, G_MAPS, G_PERSONS, G_META = "images", "maps", "persons", "meta"
 D_JPEG, D_JPEG_OFFSETS = "images/jpeg", "images/jpeg_offsets"
 D_K, D_SIZE, D_SOURCE, D_PERSON_OFFSETS = "images/K", "images/image_size", "images/source", "images/person_offsets"
 D_DEPTH, D_INSTANCE, D_MAP_OFFSETS = "maps/depth", "maps/instance", "maps/offsets"
+D_IGNORE_BOXES, D_IGNORE_OFFSETS = "images/ignore_boxes", "images/ignore_offsets"  # schema >= 5; else no boxes
 D_REJECTS = "meta/rejects"
 
 MAP_CODECS = ("zstd", "lz4", "none")

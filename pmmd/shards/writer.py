@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 
 import pmmd
-from pmmd.record import PERSON_FIELD_NAMES, num_persons, person_shape, validate_record
+from pmmd.record import PERSON_FIELD_NAMES, ignore_boxes, num_persons, person_shape, validate_record
 from pmmd.shards import schema as S
 from pmmd.shards.files import GuardedFile, publish_new, sha256_file, temp_path_for, write_checksum
 from pmmd.shards.ledger import Reject
@@ -76,6 +76,7 @@ class ShardWriter:
         self._source: list[str] = []
         self._source_set: set[str] = set()
         self._person_offsets = [0]
+        self._ignore: list[np.ndarray] = []
         self._persons: dict[str, list[np.ndarray]] = {k: [] for k in PERSON_FIELD_NAMES}
         self._rejects: list[Reject] = []
         self.closed = False
@@ -128,6 +129,7 @@ class ShardWriter:
         self._source.append(src)
         self._source_set.add(src)
         self._person_offsets.append(self._person_offsets[-1] + p)
+        self._ignore.append(ignore_boxes(record))
         for k in PERSON_FIELD_NAMES:
             self._persons[k].append(np.asarray(record[k]))
 
@@ -216,6 +218,8 @@ class ShardWriter:
         f.create_dataset(S.D_SIZE, data=np.asarray(self._size, np.int32).reshape(n, 2))
         f.create_dataset(S.D_SOURCE, data=np.asarray(self._source, dtype=object), dtype=h5py.string_dtype())
         f.create_dataset(S.D_PERSON_OFFSETS, data=np.asarray(self._person_offsets, np.int64))
+        f.create_dataset(S.D_IGNORE_OFFSETS, data=np.cumsum([0] + [len(b) for b in self._ignore]).astype(np.int64))
+        f.create_dataset(S.D_IGNORE_BOXES, data=np.concatenate([np.zeros((0, 4), np.float32)] + self._ignore))
         for k in PERSON_FIELD_NAMES:
             shape = (0,) + person_shape(k, sp.num_joints2d, sp.num_joints3d)
             parts = self._persons[k]
