@@ -79,6 +79,8 @@ PERSON_FIELDS: tuple[Field, ...] = (
     Field("has_joints2d", (), "bool", "joints2d present"),
     Field("has_joints3d", (), "bool", "joints3d present"),
     Field("reproj_error", (), "float32", "converter self-check residual in pixels (NaN if not checked)"),
+    Field("reproj_error_box", (), "float32",
+          "the same residual in units of the long side of the dataset's annotated box (NaN if not checked / no box)"),
     Field("joints3d_error", (), "float32",
           "converter self-check: mean over the compared joints of the distance (m) between the joints of the stored "
           "(float32) parameters and joints3d (NaN if not checked)"),

@@ -18,6 +18,7 @@ from types import ModuleType
 CONVERTERS: dict[str, str] = {
     "agora": "pmmd.converters.agora.command",
     "3dpw": "pmmd.converters.pw3d.command",
+    "coco": "pmmd.converters.coco.command",
 }
 
 

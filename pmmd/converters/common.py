@@ -252,13 +252,15 @@ class Bodies:
     joints3d: np.ndarray  # (P, J3, 3) camera frame, metres
     occlusion_source: np.ndarray  # (P,) in [0, 1] or NaN
     is_valid: np.ndarray  # (P,) bool
-    has_smpl: bool = True
-    has_transl: bool = True
-    has_joints2d: bool = True
-    has_joints3d: bool = True
+    has_smpl: bool | np.ndarray = True  # one value for all bodies, or (P,)
+    has_transl: bool | np.ndarray = True
+    has_joints2d: bool | np.ndarray = True
+    has_joints3d: bool | np.ndarray = True
+    pseudo_gt: int | np.ndarray = 0  # index into pmmd.record.PSEUDO_GT, one or (P,)
     reject: list = field(default_factory=list)
     filtered: list = field(default_factory=list)
     reproj_error: np.ndarray | None = None  # (P,) pixels, NaN if unchecked
+    reproj_error_box: np.ndarray | None = None  # (P,) in units of the annotated box's long side, NaN if unchecked
     joints3d_error: np.ndarray | None = None  # (P,) metres, NaN if unchecked
 
     def __post_init__(self) -> None:
@@ -267,6 +269,8 @@ class Bodies:
         self.filtered = list(self.filtered) or [None] * p
         if self.reproj_error is None:
             self.reproj_error = np.full(p, np.nan)
+        if self.reproj_error_box is None:
+            self.reproj_error_box = np.full(p, np.nan)
         if self.joints3d_error is None:
             self.joints3d_error = np.full(p, np.nan)
         if self.betas.shape[-1] != NUM_BETAS:
@@ -417,7 +421,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     wk = posed_ok.index[written_q]
     out = empty_persons(bodies.joints2d.shape[1], bodies.joints3d.shape[1], len(wk))
     for name in ("global_orient", "body_pose", "betas", "transl", "is_kid", "gender", "person_id", "joints2d",
-                 "joints3d", "occlusion_source", "is_valid", "reproj_error", "joints3d_error"):
+                 "joints3d", "occlusion_source", "is_valid", "reproj_error", "reproj_error_box", "joints3d_error"):
         out[name][:] = np.asarray(getattr(bodies, name))[wk]
     out["pelvis"][:] = posed_ok.pelvis[written_q]
     out["bbox_body"][:] = res.bbox_body[written_q]
@@ -425,10 +429,11 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     out["truncation"][:] = res.truncation[written_q]
     out["occlusion"][:] = res.occlusion[written_q]
     out["visible_pixels"][:] = res.visible_pixels[written_q]
-    for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
-        out[name][:] = bool(getattr(bodies, name))
+    for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d", "pseudo_gt"):
+        out[name][:] = np.broadcast_to(np.asarray(getattr(bodies, name)), (p,))[wk]
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
-                  split=split, source=source, depth=res.depth, instance=instance, **out)
+                  split=split, source=source, depth=res.depth, instance=instance,
+                  ignore_boxes=np.zeros((0, 4), np.float32), **out)
     rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
                if r is not None]
     return record, rejects

@@ -28,6 +28,11 @@ OPENPOSE_COCO18_NAMES = (
     "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee", "left_ankle", "right_eye", "left_eye",
     "right_ear", "left_ear",
 )
+COCO17_NAMES = (
+    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder", "left_elbow",
+    "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle",
+    "right_ankle",
+)  # COCO's body keypoints are placed like OpenPose's (OpenPose learnt them from COCO), so they share its slots
 _OPENPOSE_OWN = tuple(n for n in OPENPOSE_COCO18_NAMES if n not in SMPLX_LANDMARK_NAMES)
 COMMON_JOINTS: tuple[str, ...] = SMPL24_NAMES + SMPLX_LANDMARK_NAMES + tuple(f"openpose_{n}" for n in _OPENPOSE_OWN)
 NUM_COMMON = len(COMMON_JOINTS)
@@ -39,7 +44,8 @@ def _openpose_slot(name: str) -> int:
 
 
 _SLOTS = {"smpl45": np.arange(45), "smpl24": np.arange(24),
-          "coco18": np.array([_openpose_slot(n) for n in OPENPOSE_COCO18_NAMES])}
+          "coco18": np.array([_openpose_slot(n) for n in OPENPOSE_COCO18_NAMES]),
+          "coco17": np.array([_openpose_slot(n) for n in COCO17_NAMES])}
 # shard attribute joints2d_format / joints3d_format (lower case) -> common slot of each of the format's joints
 TO_COMMON: dict[str, np.ndarray] = {name: _SLOTS[fam] for name, fam in FORMAT_FAMILY.items()}
 

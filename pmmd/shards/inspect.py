@@ -141,11 +141,11 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
     j2, j3 = int(a["num_joints2d"]), int(a["num_joints3d"])
     want = {S.D_K: ((n, 3, 3), "float64"), S.D_SIZE: ((n, 2), "int32"), S.D_PERSON_OFFSETS: ((n + 1,), "int64"),
             S.D_JPEG_OFFSETS: ((n + 1,), "int64"), S.D_MAP_OFFSETS: ((n,), "int64"), S.D_SOURCE: ((n,), None)}
-    legacy = int(a["schema_version"]) < 4
-    if int(a["schema_version"]) >= 5:
+    version = int(a["schema_version"])
+    if version >= 5:
         want[S.D_IGNORE_OFFSETS] = ((n + 1,), "int64")
     for fld in PERSON_FIELDS:
-        if legacy and fld.name in S.LEGACY_PERSON_DEFAULTS:
+        if version < S.PERSON_FIELD_SINCE.get(fld.name, 0):
             continue
         want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + person_shape(fld.name, j2, j3), fld.dtype)
     for path, (shape, dtype) in want.items():

@@ -115,7 +115,8 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
             a = shard_attrs(f)
             rejects = json.loads(f[S.D_REJECTS].asstr()[()])
             for key, name in S.SELFCHECK_FIELDS.items():
-                figures[key].append(f[f"{S.G_PERSONS}/{name}"][()])
+                if f"{S.G_PERSONS}/{name}" in f:  # fields a shard's schema predates hold no figures
+                    figures[key].append(f[f"{S.G_PERSONS}/{name}"][()])
             seen_sources.update(f[S.D_SOURCE].asstr()[()])
         seen_sources.update(r["source"] for r in rejects if r["person_id"] is None)
         key = dict(spec=a["spec"], num_units=a["unit"]["num_units"], units_sha256=a["unit"]["units_sha256"])
@@ -175,7 +176,7 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
         units=dict(count=n, sha256=ref["units_sha256"]),
         shards=shards,
         totals=totals,
-        selfcheck=selfcheck_summary(spec, {k: np.concatenate(v) for k, v in figures.items()}),
+        selfcheck=selfcheck_summary(spec, {k: np.concatenate(v) if v else np.zeros(0) for k, v in figures.items()}),
         ledger=S.LEDGER,
         ledger_sha256=ledger_sha256(ledger),
     )

@@ -196,7 +196,7 @@ def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
         name = f"{S.G_PERSONS}/{k}"
         if name in f:
             out[k] = f[name][()]
-        elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < 4:
+        elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < S.PERSON_FIELD_SINCE[k]:
             out[k] = np.full(n, S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
         else:
             raise ShardError(f"{f.filename}: lacks {name}")

@@ -18,9 +18,12 @@ from pmmd.record import PERSON_FIELDS
 FORMAT = "pmmd-shard"
 SCHEMA_VERSION = 5  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
 # 4: person fields box_source, pseudo_gt; 5: image-level ignore regions (images/ignore_boxes + ignore_offsets), so a
-# schema-4 reader, which would not see them and train on those regions as background, refuses these shards
+# schema-4 reader, which would not see them and train on those regions as background, refuses these shards; person
+# field reproj_error_box
 READABLE_SCHEMAS = (3, 4, 5)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS
-LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0}  # schema 3: every box from the mesh, no pseudo-GT
+# schema 3: every box from the mesh, no pseudo-GT; schema < 5: no box-unit self-check
+LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0, "reproj_error_box": np.nan}
+PERSON_FIELD_SINCE = {"box_source": 4, "pseudo_gt": 4, "reproj_error_box": 5}  # schema that added the field
 SHARD_GLOB = "shard-*.h5"
 SHARD_NAME_RE = r"shard-(\d{5,})\.h5"  # shard_name(i) = f"shard-{i:05d}.h5"
 CHECKSUM_SUFFIX = ".sha256"  # shard-00007.h5.sha256, written before the shard is published
@@ -48,7 +51,8 @@ MAP_CODECS = ("zstd", "lz4", "none")
 PERSON_DTYPES = {f.name: np.dtype(f.dtype) for f in PERSON_FIELDS}
 
 # Converter self-check figures: manifest ``selfcheck`` key -> per-person field summarised there by merge.
-SELFCHECK_FIELDS = {"reproj_error_px": "reproj_error", "joints3d_error_m": "joints3d_error"}
+SELFCHECK_FIELDS = {"reproj_error_px": "reproj_error", "joints3d_error_m": "joints3d_error",
+                    "reproj_error_box": "reproj_error_box"}
 SELFCHECK_STATS = ("count", "mean", "median", "p90", "max")
 
 

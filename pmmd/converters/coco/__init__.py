@@ -1,0 +1,1 @@
+"""MS-COCO person keypoints with EFT / CLIFF pseudo-GT meshes (``pmmd-prepare coco``)."""

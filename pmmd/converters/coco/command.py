@@ -1,0 +1,364 @@
+"""``pmmd-prepare coco``: COCO person keypoints -> shards, every annotated person kept, EFT / CLIFF pseudo-GT meshes
+with camera-frame translations.
+
+Per image, each person annotation becomes (datasets/coco.md):
+
+* a **meshed person** with its CLIFF fit (``global_t`` as smplx ``transl``, focal ``focal_l``, principal point
+  (W // 2, H // 2); ``has_transl``) or else its EFT fit (weak-perspective crop camera turned into a full-image
+  ``transl`` with CLIFF's crop-to-full formula under the image's CLIFF focal sqrt(W^2 + H^2); ``has_transl`` False:
+  the depth holds only under that assumed focal), ``pseudo_gt`` naming the fit, the fit's reprojection onto COCO's
+  keypoints as self-check (px and box units, a threshold rejects);
+* else a **2D-only person** (``has_smpl`` 0, COCO keypoints, ``bbox_body`` = COCO's box, ``box_source`` annotation);
+* else (a crowd, fewer than ``--min-keypoints`` labelled keypoints, or a fit that failed) a person reject in the
+  ledger and an **ignore region** (``ignore_boxes``) of its COCO box.
+
+Depth / instance maps come from the meshes; the boxes of persons without a mesh (2D-only and ignore regions) are
+marked 255 (a body present, not a target) on the background pixels they cover, so depth losses skip them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from pmmd.body import BodyModelError, standin_dir
+from pmmd.geometry import project, scale_K
+from pmmd.geometry.projection import box_outside_share
+from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons
+from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+
+from pmmd.converters import common as C
+from pmmd.converters.coco import reader as F
+from pmmd.converters.coco.match import match_fits
+
+HELP = "MS-COCO keypoints (+ EFT / CLIFF pseudo-GT) -> shards, every annotated person, ignore regions"
+DATASET = "coco"
+DEFAULT_IMAGES_PER_UNIT = 1000
+DEFAULT_MAX_REPROJ_BOX = 0.08  # mean keypoint residual / box long side; a pelvis-for-transl mistake is ~0.13
+DEFAULT_MIN_KEYPOINTS = 1
+
+
+@dataclass(frozen=True)
+class Options:
+    """Everything a worker needs; picklable, small (the annotations are read once per process)."""
+
+    root: str
+    split: str
+    smpl_dir: str | None
+    eft: tuple[str, ...] = ()
+    cliff: str | None = None
+    min_keypoints: int = DEFAULT_MIN_KEYPOINTS
+    max_reproj_box: float = DEFAULT_MAX_REPROJ_BOX
+    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    renderer: str = "zbuffer"
+
+
+@dataclass
+class Prepared:
+    """The annotation index, the images to convert and the fit chosen per annotation."""
+
+    coco: Any
+    image_ids: list[int]  # images with at least one person annotation, by id
+    fits: dict[str, "list[F.Fits]"]
+    chosen: dict[int, tuple[str, int, int]]  # annotation id -> (source, file index, row)
+    summary: dict[str, Any]
+
+
+_PREPARED: dict[Options, Prepared] = {}
+
+
+def prepare(opts: Options) -> Prepared:
+    """Read and match everything once per process (the main process for the spec, each worker for its units)."""
+    got = _PREPARED.get(opts)
+    if got is not None:
+        return got
+    coco = F.load_coco(F.annotation_file(opts.root, opts.split))
+    fits = {"cliff": [F.load_cliff(opts.cliff)] if opts.cliff else [], "eft": [F.load_eft(p) for p in opts.eft]}
+    chosen: dict[int, tuple[str, int, int]] = {}
+    summary: dict[str, Any] = {"priority": "cliff > eft (in --eft order) > 2D only", "files": []}
+    for source in ("cliff", "eft"):
+        for j, f in enumerate(fits[source]):
+            matched, s = match_fits(coco, f)
+            superseded = 0
+            for aid, row in sorted(matched.items()):
+                if aid in chosen:
+                    superseded += 1
+                else:
+                    chosen[aid] = (source, j, row)
+            s.update(source=source, superseded=superseded, used=s["matched"] - superseded)
+            summary["files"].append(s)
+    anns = coco.dataset["annotations"]
+    ids = sorted(int(i) for i in coco.imgs if coco.imgToAnns.get(i))
+    summary["json"] = {
+        "images": len(coco.imgs), "images_with_persons": len(ids), "images_without_persons": len(coco.imgs) - len(ids),
+        "annotations": len(anns), "crowd_annotations": sum(1 for a in anns if a["iscrowd"]),
+    }
+    got = _PREPARED[opts] = Prepared(coco, ids, fits, chosen, summary)
+    return got
+
+
+def _bodies(prep: Prepared, anns: list[dict], K: np.ndarray, sx: float, sy: float) -> C.Bodies:
+    """Bodies of the annotations that have a fit, in the stored image's pixels."""
+    n = len(anns)
+    b = dict(betas=np.zeros((n, NUM_BETAS)), global_orient=np.zeros((n, 3)), body_pose=np.zeros((n, 69)),
+             transl=np.zeros((n, 3)), joints2d=np.zeros((n, F.NUM_KEYPOINTS, 3)))
+    has_transl, pseudo = np.zeros(n, bool), np.zeros(n, np.int8)
+    for k, a in enumerate(anns):
+        source, j, row = prep.chosen[int(a["id"])]
+        f = prep.fits[source][j]
+        b["betas"][k, :10] = f.betas[row]
+        b["global_orient"][k], b["body_pose"][k] = f.global_orient[row], f.body_pose[row]
+        if source == "cliff":
+            b["transl"][k] = f.transl[row]
+            has_transl[k] = True
+        else:
+            centre = f.center[row] * np.array([sx, sy])
+            b["transl"][k] = F.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
+        pseudo[k] = PSEUDO_GT.index(source)
+        b["joints2d"][k] = _stored_keypoints(a, sx, sy)
+    return C.Bodies(person_id=np.array([a["id"] for a in anns], np.int64), is_kid=np.zeros(n, bool),
+                    gender=np.zeros(n, np.int8), joints3d=np.zeros((n, 0, 3)), occlusion_source=np.full(n, np.nan),
+                    is_valid=np.ones(n, bool), has_transl=has_transl, has_joints3d=False, pseudo_gt=pseudo, **b)
+
+
+def _stored_keypoints(ann: dict, sx: float, sy: float) -> np.ndarray:
+    kp = F.keypoints(ann)
+    kp[:, 0] *= sx
+    kp[:, 1] *= sy
+    return kp
+
+
+def reprojection(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray, box_side: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per body: confidence-weighted mean distance (px) between the projected COCO-17 model joints (P, 45, 3) and the
+    keypoints (P, 17, 3), and the same over the annotated box's long side; NaN where no keypoint is labelled."""
+    uv = project(joints[:, F.SMPL45_TO_COCO17], K)
+    w = joints2d[..., 2]
+    d = np.linalg.norm(uv - joints2d[..., :2], axis=-1)
+    sw = w.sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        px = np.where(sw > 0, (np.where(w > 0, d, 0) * w).sum(-1) / sw, np.nan)
+        return px, px / box_side
+
+
+def _check(K: np.ndarray, box_side: np.ndarray, limit: float):
+    def check(posed: C.Posed, bodies: C.Bodies) -> list:
+        px, rel = reprojection(posed.joints, bodies.joints2d[posed.index], K, box_side[posed.index])
+        bodies.reproj_error[posed.index], bodies.reproj_error_box[posed.index] = px, rel
+        return [("reprojection", f"fit reprojects {px[q]:.1f} px = {rel[q]:.3f} box from the keypoints (> {limit})")
+                if rel[q] > limit else None for q in range(len(posed.index))]
+    return check
+
+
+def _two_d_only(anns: list[dict], boxes: np.ndarray, kps: np.ndarray, size: tuple[int, int]) -> dict[str, np.ndarray]:
+    out = empty_persons(F.NUM_KEYPOINTS, 0, len(anns))
+    out["person_id"][:] = [a["id"] for a in anns]
+    out["joints2d"][:] = kps
+    out["bbox_body"][:] = boxes
+    out["box_source"][:] = BOX_SOURCES.index("annotation")
+    out["has_joints2d"][:] = True
+    out["visible_pixels"][:] = 0
+    out["truncation"][:] = [box_outside_share(b, size) for b in boxes]
+    return out
+
+
+def mark_unlabelled(instance: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Background pixels whose centres lie in any of ``boxes`` (xyxy) set to INSTANCE_UNLABELLED."""
+    h, w = instance.shape
+    out = instance.copy()
+    for x0, y0, x1, y1 in np.asarray(boxes, float).reshape(-1, 4):
+        c0, c1 = max(0, int(np.ceil(x0 - 0.5))), min(w, int(np.ceil(x1 - 0.5)))
+        r0, r1 = max(0, int(np.ceil(y0 - 0.5))), min(h, int(np.ceil(y1 - 0.5)))
+        if c1 > c0 and r1 > r0:
+            win = out[r0:r1, c0:c1]
+            win[win == 0] = INSTANCE_UNLABELLED
+    return out
+
+
+@dataclass(frozen=True)
+class ProcessUnit:
+    """``process_unit`` for :func:`pmmd.shards.run_conversion`: unit = (first, end) positions in the image list."""
+
+    opts: Options
+
+    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
+        prep = prepare(self.opts)
+        for iid in prep.image_ids[unit[0]:unit[1]]:
+            yield from self.image(prep, iid)
+
+    def image(self, prep: Prepared, iid: int) -> Iterator[dict[str, Any] | Reject]:
+        o = self.opts
+        info = prep.coco.imgs[iid]
+        anns = sorted(prep.coco.imgToAnns[iid], key=lambda a: a["id"])
+        src = F.image_path(o.split, info["file_name"])
+        if C.clean_relative(src) != src:
+            yield Reject(src, "image_outside_root", f"file_name {info['file_name']!r} points outside --root",
+                         num_persons=len(anns))
+            return
+        try:
+            image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
+        except C.ImageError as e:
+            yield Reject(src, e.reason, str(e), num_persons=len(anns))
+            return
+        if (h0, w0) != (int(info["height"]), int(info["width"])):
+            yield Reject(src, "image_size_mismatch", f"image is {w0}x{h0}, the JSON says {info['width']}x"
+                         f"{info['height']}", num_persons=len(anns))
+            return
+        h, w = image.shape[:2]
+        sx, sy = w / w0, h / h0
+        cliff_rows = [prep.chosen[a["id"]] for a in anns if prep.chosen.get(a["id"], ("",))[0] == "cliff"]
+        focal = (float(prep.fits["cliff"][cliff_rows[0][1]].focal[cliff_rows[0][2]]) if cliff_rows
+                 else F.cliff_focal(w0, h0))
+        K = scale_K(F.intrinsics(w0, h0, focal), sx, sy)
+        boxes = {a["id"]: F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]) for a in anns}
+        meshed, flat, ignore, rejects = [], [], [], []
+        for a in anns:
+            n_kp = int((F.keypoints(a)[:, 2] > 0).sum())
+            if a["iscrowd"]:
+                rejects.append(Reject(src, "crowd", "crowd annotation: an ignore region", person_id=a["id"]))
+                ignore.append(boxes[a["id"]])
+            elif a["id"] in prep.chosen:
+                meshed.append(a)
+            elif n_kp >= o.min_keypoints:
+                flat.append(a)
+            else:
+                rejects.append(Reject(src, "few_keypoints", f"{n_kp} labelled keypoints (< {o.min_keypoints}) and "
+                                      "no fit: an ignore region", person_id=a["id"]))
+                ignore.append(boxes[a["id"]])
+        bodies = _bodies(prep, meshed, K, sx, sy)
+        side = np.array([max(b[2] - b[0], b[3] - b[1]) for b in (boxes[a["id"]] for a in meshed)]).reshape(-1)
+        model = C.cached_body_model(o.smpl_dir, "neutral")
+        record, fit_rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=o.split, source=src,
+                                             check=_check(K, side, o.max_reproj_box), renderer=o.renderer)
+        for r in fit_rejects:
+            ignore.append(boxes[r.person_id])
+        flat_boxes = np.array([boxes[a["id"]] for a in flat]).reshape(-1, 4)
+        extra = _two_d_only(flat, flat_boxes, np.array([_stored_keypoints(a, sx, sy) for a in flat]).reshape(
+            -1, F.NUM_KEYPOINTS, 3), (h, w))
+        for k in PERSON_FIELD_NAMES:
+            record[k] = np.concatenate([record[k], extra[k]])
+        record["ignore_boxes"] = np.array(ignore, np.float32).reshape(-1, 4)
+        record["instance"] = mark_unlabelled(record["instance"], np.concatenate([flat_boxes, record["ignore_boxes"]]))
+        yield record
+        yield from sorted(rejects + fit_rejects, key=lambda r: r.person_id)
+
+
+SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck (datasets/coco.md, "Self-check")
+    "reproj_error_px": dict(what="per meshed person: mean over COCO's labelled keypoints of |projected model joint - "
+                                 "keypoint| (stored pixels); model joints = smplx landmarks (face) and SMPL joints "
+                                 "(body), which differ from COCO's by definition (hips most)"),
+    "reproj_error_box": dict(what="the same over the long side of COCO's box; persons above max are rejected "
+                                  "('reprojection')"),
+}
+
+
+def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
+    model = C.cached_body_model(opts.smpl_dir, "neutral")
+    return ShardSpec(
+        dataset=DATASET, split=opts.split, joints2d_format="coco17", joints3d_format="none", num_joints2d=17,
+        num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
+        body_model=model.identity, selfcheck=dict(SELFCHECK, max_reproj_box=opts.max_reproj_box),
+        options={
+            "images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
+            "min_keypoints": opts.min_keypoints, "max_reproj_box": opts.max_reproj_box,
+            "pseudo_gt": prep.summary,
+            "camera": "K = [[f, 0, W // 2], [0, f, H // 2]]: CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit) and "
+                      "principal point as CLIFF renders them",
+            "cliff": "pose[:3] global_orient, pose[3:] body_pose, shape betas[:10], global_t smplx transl; has_transl",
+            "eft": "parm_pose rotation matrices -> axis-angle; transl = CLIFF cam_crop2full(parm_cam, bbox_center, "
+                   "200 bbox_scale) under K; has_transl False (depth valid only under the assumed focal)",
+            "keypoints": "COCO (x, y) + 0.5 (pixel indices -> pmmd pixels), confidence 1 where v > 0 (SPIN), else 0",
+            "unmeshed": "2D-only persons: bbox_body = COCO bbox (box_source annotation); their and the ignore "
+                        "regions' background pixels are 255 in the instance map",
+        },
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--root", help="COCO folder holding annotations/ and <split>/ images")
+    p.add_argument("--split", choices=F.SPLITS, help="release split (EFT and CLIFF name 2014 images; a 2017 split is "
+                                                     "matched to them by image and annotation id)")
+    p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON",
+                   help="EFT fitting JSON(s), e.g. COCO2014-All-ver01.json; earlier files win where two fit one person")
+    p.add_argument("--cliff", metavar="CLIFF_NPZ", help="CLIFF pseudo-GT, cliffGT_v1/coco2014part_cliffGT.npz")
+    p.add_argument("--smpl-dir", help="folder of the neutral SMPL model (default $PMMD_SMPL_DIR)")
+    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
+    p.add_argument("--min-keypoints", type=int, default=DEFAULT_MIN_KEYPOINTS,
+                   help="labelled keypoints a person without a fit needs to be a 2D-only person; fewer makes it an "
+                        "ignore region (default %(default)s)")
+    p.add_argument("--max-reproj-box", type=float, default=DEFAULT_MAX_REPROJ_BOX,
+                   help="reject a fit whose mean keypoint residual exceeds this share of the box's long side "
+                        "(default %(default)s)")
+    p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT,
+                   help="images per shard / work unit (default %(default)s)")
+    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
+                   help="stored long side; larger images are downscaled (default %(default)s)")
+    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--sample", action="store_true",
+                   help="write pmmd's COCO / EFT / CLIFF-format sample (stand-in bodies, NOT SMPL) under --out and "
+                        "convert it")
+    p.add_argument("--no-progress", action="store_true")
+    add_runner_arguments(p)
+
+
+def convert(args: argparse.Namespace) -> dict[str, Any] | None:
+    """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
+    C.check_options(args, ("images_per_unit",))
+    if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
+        raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
+    opts = Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
+                   eft=tuple(str(Path(e).expanduser()) for e in args.eft),
+                   cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
+                   min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
+                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
+    prep = prepare(opts)
+    if not prep.image_ids:
+        raise ValueError(f"{F.annotation_file(opts.root, opts.split)} has no image with a person annotation")
+    if not (Path(opts.root) / opts.split).is_dir():
+        raise FileNotFoundError(f"no image folder {Path(opts.root) / opts.split}")
+    n, per = len(prep.image_ids), args.images_per_unit
+    units = [(s, min(n, s + per)) for s in range(0, n, per)]
+    spec = make_spec(opts, args, prep)
+    files = [F.annotation_file(opts.root, opts.split)] + [Path(e) for e in opts.eft] + (
+        [Path(opts.cliff)] if opts.cliff else [])
+    sources = describe_sources(opts.root, files=files)
+    return run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
+                          mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sample:
+        from pmmd.converters.coco.sample import write_sample
+
+        data = Path(args.out) / "coco_sample_data"
+        paths = write_sample(data)
+        args.root, args.split = str(data), args.split or "train2014"
+        args.eft, args.cliff = args.eft or [str(paths["eft"])], args.cliff or str(paths["cliff"])
+        args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
+    if not args.root or not args.split:
+        print("pmmd-prepare coco: --root and --split are required (or --sample)", file=sys.stderr)
+        return 2
+    try:
+        manifest = convert(args)
+    except (ValueError, FileNotFoundError, BodyModelError) as e:  # CocoFormatError is a ValueError
+        print(f"pmmd-prepare coco: {e}", file=sys.stderr)
+        return 2
+    if manifest is None:
+        return 0
+    sc = manifest["selfcheck"]
+    r, rb = sc["reproj_error_px"], sc["reproj_error_box"]
+    line = (f"fit reprojection px median {r['median']:.2f} p90 {r['p90']:.2f}; box units median {rb['median']:.3f} "
+            f"(max {args.max_reproj_box})" if r["count"] else None)
+    for f in manifest["options"]["pseudo_gt"]["files"]:
+
+        if f["unmatched"]:
+            print(f"{f['source']} {Path(f['file']).name}: {f['entries']} entries, {f['used']} used, unmatched "
+                  f"{f['unmatched']}")
+    C.print_summary(manifest, args.out, f"coco/{args.split}", line)
+    return 0
