@@ -20,10 +20,10 @@ def add_canonical(rec: dict[str, Any], f0: float = CANONICAL_FOCAL) -> None:
     depth; see pmmd.geometry.canonical)."""
     size = tuple(int(v) for v in rec["image_size"])
     pel = rec["pelvis"].astype(np.float64)
-    if len(pel):
-        pc = to_canonical_focal(pel, rec["K"], size, f0)
-    else:
-        pc = np.zeros((0, 3))
+    pc = np.zeros_like(pel)
+    ok = pel[:, 2] > 0  # persons without a translation (2D only: pelvis 0) keep zeros, never NaN targets
+    if ok.any():
+        pc[ok] = to_canonical_focal(pel[ok], rec["K"], size, f0)
     rec["pelvis_canonical"] = pc.astype(np.float32)
-    rec["transl_canonical"] = (pc - (pel - rec["transl"])).astype(np.float32)
+    rec["transl_canonical"] = np.where(ok[:, None], pc - (pel - rec["transl"]), 0).astype(np.float32)
     rec["K_canonical"] = canonical_K(size, f0)
