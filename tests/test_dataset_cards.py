@@ -17,6 +17,7 @@ OLD_PICKLE = shared_data("agora-like-dataframe-pandas-1.5.3.pkl")
 CARDS = {
     "agora": ("train_SMPL.zip", "validation_SMPL.zip", "smpl_gt.zip", "train_images_1280x720_", "smpl_kid_template.npy"),
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),
+    "coco": ("train2014.zip", "annotations_trainval2014.zip"),
 }
 
 

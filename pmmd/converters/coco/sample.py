@@ -70,13 +70,14 @@ def _annotation(aid: int, iid: int, kp_idx: np.ndarray, vis: np.ndarray, box: np
             "segmentation": [[float(x0), float(y0), float(x1), float(y0), float(x1), float(y1), float(x0), float(y1)]]}
 
 
-def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
-    """Write the sample under ``root``; returns the paths of the COCO JSON, the EFT JSON and the CLIFF NPZ."""
+def write_sample(root: str | os.PathLike, seed: int = 0, images: tuple = IMAGES) -> dict[str, Path]:
+    """Write the sample under ``root`` (``images``: entries like :data:`IMAGES`); returns the paths of the COCO
+    JSON, the EFT JSON and the CLIFF NPZ."""
     root = Path(root)
     rng = np.random.default_rng(seed)
     model = standin_body_model("neutral", kid=False)
     images, anns, eft, cliff = [], [], [], []
-    for iid, (h, w), persons in IMAGES:
+    for iid, (h, w), persons in images:
         f = F.cliff_focal(w, h)
         K = F.intrinsics(w, h, f)
         images.append({"id": iid, "file_name": file_name(iid), "height": h, "width": w, "license": 1,
@@ -119,8 +120,8 @@ def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
         path = root / SPLIT / file_name(iid)
         path.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 92])
-    ghost = dict(cliff[0], annot_id=GHOST_ANNOT_ID)
-    cliff.append(ghost)
+    if cliff:
+        cliff.append(dict(cliff[0], annot_id=GHOST_ANNOT_ID))
     coco = {"info": {"description": "pmmd COCO-format sample (stand-in bodies, NOT SMPL)", "version": "1.0",
                      "year": 2014}, "licenses": [{"id": 1, "name": "CC BY 4.0", "url": ""}],
             "images": images, "annotations": anns,

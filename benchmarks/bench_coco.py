@@ -1,0 +1,100 @@
+"""Speed of ``pmmd-prepare coco`` on a synthetic COCO / EFT / CLIFF-format set (stand-in bodies, NOT SMPL).
+
+Run: ``.venv/bin/python benchmarks/bench_coco.py [--images 48] [--size 480x640] [--reps 2]``. Writes ``--images``
+images of COCO's typical 640 x 480 with 4 persons each (a CLIFF fit, an EFT fit, a 2D-only person and a crowd) with
+pmmd's sample writer, then times, each in a fresh process as a user would run it:
+
+- the whole conversion (imports, reading and matching the annotations, conversion with its self-check, merge)
+  with ``--workers 1`` and ``2``;
+- the start-up alone (imports + the body model + reading and matching the annotations), for steady-state images/s;
+- decoding the same JPEGs alone (cv2.imread, one process), and the ratio decode / convert.
+
+Timings move by about +-30 % between runs on a shared 2-core machine; compare numbers from one run only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+_CONVERT = """
+import sys
+from pmmd.converters.coco import command as coco
+if __name__ == "__main__":
+    import argparse
+    ap = argparse.ArgumentParser(); coco.add_arguments(ap)
+    sys.exit(coco.run(ap.parse_args(sys.argv[1:])))
+"""
+_STARTUP = """
+import sys
+from pmmd.body import standin_dir
+from pmmd.converters import common as C
+from pmmd.converters.coco import command as coco
+C.cached_body_model(standin_dir(), "neutral")
+coco.prepare(coco.Options(root=sys.argv[1], split="train2014", smpl_dir=str(standin_dir()), eft=(sys.argv[2],),
+                          cliff=sys.argv[3]))
+"""
+
+
+def _wall(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--images", type=int, default=48)
+    ap.add_argument("--size", default="480x640", help="image H x W (default: COCO's typical 480x640)")
+    ap.add_argument("--reps", type=int, default=2, help="repetitions of each timing (median reported)")
+    args = ap.parse_args()
+    h, w = (int(v) for v in args.size.lower().split("x"))
+
+    import cv2
+
+    from pmmd.body import standin_dir
+    from pmmd.converters.coco.sample import write_sample
+
+    tmp = Path(tempfile.mkdtemp(prefix="benchcoco-"))
+    images = tuple((1000 + i, (h, w), ((10 * i + 1, "cliff", (-0.9, 4.2)), (10 * i + 2, "eft", (0.4, 5.0)),
+                                       (10 * i + 3, "2d", (1.4, 6.0)), (900000000 + i, "crowd", (0.0, 9.0))))
+                   for i in range(args.images))
+    t0 = time.perf_counter()
+    paths = write_sample(tmp / "data", images=images)
+    root = paths["coco"].parent.parent
+    jpegs = sorted((root / "train2014").glob("*.jpg"))
+    n = len(jpegs)
+    print(f"synthetic set: {n} images {h}x{w}, 4 annotations each (CLIFF, EFT, 2D only, crowd); written in "
+          f"{time.perf_counter() - t0:.1f} s")
+
+    t0 = time.perf_counter()
+    for p in jpegs:
+        cv2.imread(str(p), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+    decode = n / (time.perf_counter() - t0)
+    print(f"decode only (cv2.imread, 1 process): {decode:7.1f} images/s")
+
+    script = tmp / "convert.py"
+    script.write_text(_CONVERT)
+    startup = statistics.median(_wall([sys.executable, "-c", _STARTUP, str(root), str(paths["eft"]),
+                                       str(paths["cliff"])]) for _ in range(args.reps))
+    print(f"start-up (imports + body model + annotations), fresh process: {startup:.1f} s")
+    for workers in (1, 2):
+        times = []
+        for r in range(args.reps):
+            times.append(_wall([sys.executable, str(script), "--root", str(root), "--split", "train2014", "--out",
+                                str(tmp / f"out{workers}-{r}"), "--eft", str(paths["eft"]), "--cliff",
+                                str(paths["cliff"]), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
+                                "--images-per-unit", str(max(1, n // 4)), "--no-progress"]))
+        dt = statistics.median(times)
+        ips, steady = n / dt, n / max(dt - startup, 1e-9)
+        print(f"convert --workers {workers}: {ips:6.2f} images/s end to end ({dt:.1f} s for {n} images), "
+              f"{steady:6.2f} images/s without the parent's start-up; decode-only / convert = {decode / ips:.0f}x")
+
+
+if __name__ == "__main__":
+    main()
