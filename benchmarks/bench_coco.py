@@ -65,7 +65,7 @@ def main() -> None:
                                        (10 * i + 3, "2d", (1.4, 6.0)), (900000000 + i, "crowd", (0.0, 9.0))))
                    for i in range(args.images))
     t0 = time.perf_counter()
-    paths = write_sample(tmp / "data", images=images)
+    paths = write_sample(tmp / "data", layout=images)
     root = paths["coco"].parent.parent
     jpegs = sorted((root / "train2014").glob("*.jpg"))
     n = len(jpegs)

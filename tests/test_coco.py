@@ -15,7 +15,7 @@ import torch
 
 from pmmd.body import standin_body_model, standin_dir
 from pmmd.converters.coco import command as coco
-from pmmd.converters.coco import reader as F
+from pmmd.converters import pseudo_gt as G
 from pmmd.converters.coco.sample import GHOST_ANNOT_ID, write_sample
 from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PSEUDO_GT
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
@@ -65,7 +65,7 @@ def test_sample_files_are_in_the_release_formats(sample):
     a = doc["annotations"][0]
     assert {"id", "image_id", "bbox", "keypoints", "num_keypoints", "iscrowd", "area", "segmentation"} <= set(a)
     assert len(a["keypoints"]) == 51 and all(isinstance(v, int) for v in a["keypoints"])
-    assert sorted(cliff) == sorted(F.CLIFF_KEYS)
+    assert sorted(cliff) == sorted(G.CLIFF_KEYS)
     n = len(cliff["imgname"])
     assert cliff["pose"].shape == (n, 72) and cliff["part"].shape == (n, 24, 3) and cliff["S"].shape == (n, 24, 4)
     assert str(cliff["imgname"][0]).startswith("train2014/COCO_train2014_")
@@ -171,7 +171,7 @@ def test_eft_without_annot_ids_is_matched_by_nearest_centre(sample, converted, t
 @pytest.mark.parametrize("pp", ["swapped", "origin"])
 def test_a_wrong_principal_point_is_caught_by_the_self_check(sample, tmp_path, monkeypatch, pp):
     wrong = {"swapped": lambda w, h: (h // 2, w // 2), "origin": lambda w, h: (0, 0)}[pp]
-    monkeypatch.setattr(F, "principal_point", wrong)
+    monkeypatch.setattr(G, "principal_point", wrong)
     rc, m = convert(sample, tmp_path / "out")
     assert rc == 0
     reasons = [r["reason"] for r in read_ledger(tmp_path / "out" / "rejects.jsonl")]

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
@@ -34,8 +33,9 @@ from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIEL
 from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
 
 from pmmd.converters import common as C
+from pmmd.converters import pseudo_gt as G
 from pmmd.converters.coco import reader as F
-from pmmd.converters.coco.match import match_fits
+from pmmd.converters.pseudo_gt import choose_fits
 
 HELP = "MS-COCO keypoints (+ EFT / CLIFF pseudo-GT) -> shards, every annotated person, ignore regions"
 DATASET = "coco"
@@ -65,7 +65,7 @@ class Prepared:
 
     coco: Any
     image_ids: list[int]  # images with at least one person annotation, by id
-    fits: dict[str, "list[F.Fits]"]
+    fits: dict[str, "list[G.Fits]"]
     chosen: dict[int, tuple[str, int, int]]  # annotation id -> (source, file index, row)
     summary: dict[str, Any]
 
@@ -79,20 +79,9 @@ def prepare(opts: Options) -> Prepared:
     if got is not None:
         return got
     coco = F.load_coco(F.annotation_file(opts.root, opts.split))
-    fits = {"cliff": [F.load_cliff(opts.cliff)] if opts.cliff else [], "eft": [F.load_eft(p) for p in opts.eft]}
-    chosen: dict[int, tuple[str, int, int]] = {}
-    summary: dict[str, Any] = {"priority": "cliff > eft (in --eft order) > 2D only", "files": []}
-    for source in ("cliff", "eft"):
-        for j, f in enumerate(fits[source]):
-            matched, s = match_fits(coco, f)
-            superseded = 0
-            for aid, row in sorted(matched.items()):
-                if aid in chosen:
-                    superseded += 1
-                else:
-                    chosen[aid] = (source, j, row)
-            s.update(source=source, superseded=superseded, used=s["matched"] - superseded)
-            summary["files"].append(s)
+    fits = F.load_fits(opts.cliff, opts.eft)
+    chosen, files = choose_fits(F.persons(coco), fits)
+    summary: dict[str, Any] = {"priority": "cliff > eft (in --eft order) > 2D only", "files": files}
     anns = coco.dataset["annotations"]
     ids = sorted(int(i) for i in coco.imgs if coco.imgToAnns.get(i))
     summary["json"] = {
@@ -119,7 +108,7 @@ def _bodies(prep: Prepared, anns: list[dict], K: np.ndarray, sx: float, sy: floa
             has_transl[k] = True
         else:
             centre = f.center[row] * np.array([sx, sy])
-            b["transl"][k] = F.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
+            b["transl"][k] = G.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
         pseudo[k] = PSEUDO_GT.index(source)
         b["joints2d"][k] = _stored_keypoints(a, sx, sy)
     return C.Bodies(person_id=np.array([a["id"] for a in anns], np.int64), is_kid=np.zeros(n, bool),
@@ -214,8 +203,8 @@ class ProcessUnit:
         sx, sy = w / w0, h / h0
         cliff_rows = [prep.chosen[a["id"]] for a in anns if prep.chosen.get(a["id"], ("",))[0] == "cliff"]
         focal = (float(prep.fits["cliff"][cliff_rows[0][1]].focal[cliff_rows[0][2]]) if cliff_rows
-                 else F.cliff_focal(w0, h0))
-        K = scale_K(F.intrinsics(w0, h0, focal), sx, sy)
+                 else G.cliff_focal(w0, h0))
+        K = scale_K(G.intrinsics(w0, h0, focal), sx, sy)
         boxes = {a["id"]: F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]) for a in anns}
         meshed, flat, ignore, rejects = [], [], [], []
         for a in anns:

@@ -20,11 +20,12 @@ import io
 import json
 import os
 import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pmmd.converters.pseudo_gt import Fits, Persons, PseudoGtFormatError, load_cliff, load_eft
 
 SPLITS = ("train2014", "val2014", "train2017", "val2017")
 KEYPOINT_PIXEL_OFFSET = 0.5  # COCO keypoints are pixel indices; pmmd puts pixel centres at c + 0.5
@@ -34,16 +35,9 @@ NUM_KEYPOINTS = 17
 SMPL45_TO_COCO17 = np.array([24, 26, 25, 28, 27, 16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8])
 # COCO keypoint i -> slot of the SPIN 24-joint order CLIFF's ``part`` uses [nkolot/SPIN datasets/preprocess/coco.py].
 COCO17_TO_SPIN24 = np.array([19, 20, 21, 22, 23, 9, 8, 10, 7, 11, 6, 3, 2, 4, 1, 5, 0])
-CLIFF_KEYS = ("imgname", "center", "scale", "part", "annot_id", "pose", "shape", "has_smpl", "global_t", "focal_l",
-              "S")
-CLIFF_SHAPES = {"center": (2,), "scale": (), "part": (24, 3), "pose": (72,), "shape": (10,), "has_smpl": (),
-                "global_t": (3,), "focal_l": (), "S": (24, 4)}
-EFT_KEYS = ("parm_pose", "parm_shape", "parm_cam", "bbox_scale", "bbox_center", "imageName")
-EFT_CROP = 224  # EFT's weak-perspective camera is for a 224 x 224 crop of side 200 * bbox_scale
 
 
-class CocoFormatError(ValueError):
-    """An input file that is not in its release format; the message names the file and what is wrong."""
+CocoFormatError = PseudoGtFormatError  # an input file not in its release format; the message names file and entry
 
 
 def annotation_file(root: str | os.PathLike, split: str) -> Path:
@@ -60,34 +54,6 @@ def image_id_from_name(name: str) -> int | None:
     ``imgname``; None if the name holds none."""
     m = re.search(r"(\d{12})\.jpg$", str(name))
     return int(m.group(1)) if m else None
-
-
-def principal_point(width: int, height: int) -> tuple[int, int]:
-    """CLIFF's principal point: (W // 2, H // 2), integer division [CLIFF/common/renderer_pyrd.py]."""
-    return width // 2, height // 2
-
-
-def cliff_focal(width: int, height: int) -> float:
-    """CLIFF's focal length for an image: sqrt(W^2 + H^2) [CLIFF/README.MD, common/utils.py]."""
-    return float(np.hypot(width, height))
-
-
-def intrinsics(width: int, height: int, focal: float) -> np.ndarray:
-    cx, cy = principal_point(width, height)
-    return np.array([[focal, 0.0, cx], [0.0, focal, cy], [0.0, 0.0, 1.0]])
-
-
-def crop_to_full(cam: np.ndarray, center: np.ndarray, box: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Full-image smplx ``transl`` (N, 3) of weak-perspective crop cameras (N, 3) = (s, tx, ty) for square crops of
-    side ``box`` (N,) px centred at ``center`` (N, 2, stored pixels), under intrinsics K: CLIFF's ``cam_crop2full``
-    (tz = 2f / (b s), t_xy = t + 2 (c - p) / (b s)) with the principal point p of K (CLIFF's formula has W / 2)."""
-    cam, center, box = np.asarray(cam, float), np.asarray(center, float), np.asarray(box, float)
-    bs = box * cam[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tz = 2.0 * K[0, 0] / bs
-        tx = cam[:, 1] + 2.0 * (center[:, 0] - K[0, 2]) / bs
-        ty = cam[:, 2] + 2.0 * (center[:, 1] - K[1, 2]) / bs
-    return np.stack([tx, ty, tz], 1)
 
 
 def _quiet(fn, *a):
@@ -147,118 +113,25 @@ def bbox_xyxy(ann: dict[str, Any]) -> np.ndarray:
     return np.array([x, y, x + w, y + h])
 
 
-# ---------------------------------------------------------------------------------------------- pseudo-GT
-@dataclass
-class Fits:
-    """N pseudo-GT fits in one layout: camera-frame SMPL where the source gives it (CLIFF) or the weak-perspective
-    crop camera (EFT), each with the annotation id (or -1) and image id (or -1) it names."""
-
-    source: str  # 'cliff' / 'eft'
-    file: str
-    annot_id: np.ndarray  # (N,) int64, -1 = none given
-    image_id: np.ndarray  # (N,) int64, -1 = not a COCO name
-    imgname: list[str]
-    center: np.ndarray  # (N, 2) bbox centre, the source's pixels
-    box: np.ndarray  # (N,) square box side px (200 * scale)
-    global_orient: np.ndarray  # (N, 3)
-    body_pose: np.ndarray  # (N, 69)
-    betas: np.ndarray  # (N, 10)
-    transl: np.ndarray | None  # (N, 3) CLIFF global_t
-    focal: np.ndarray | None  # (N,) CLIFF focal_l
-    cam: np.ndarray | None  # (N, 3) EFT parm_cam
-
-    def __len__(self) -> int:
-        return len(self.annot_id)
-
-    def finite(self) -> np.ndarray:
-        """(N,) every parameter (and camera) finite."""
-        parts = [self.global_orient, self.body_pose, self.betas, self.center, self.box[:, None]]
-        parts += [x if x.ndim == 2 else x[:, None] for x in (self.transl, self.focal, self.cam) if x is not None]
-        return np.isfinite(np.concatenate(parts, 1)).all(1)
+def keypoint_centre(ann: dict[str, Any]) -> np.ndarray:
+    """Mean of the labelled keypoints (the box centre where none is labelled): where the matcher looks."""
+    kp = keypoints(ann)
+    lab = kp[:, 2] > 0
+    if lab.any():
+        return kp[lab, :2].mean(0)
+    b = bbox_xyxy(ann)
+    return (b[:2] + b[2:]) / 2
 
 
-def _names(arr: np.ndarray) -> list[str]:
-    return [v.decode("utf-8") if isinstance(v, bytes) else str(v) for v in np.asarray(arr).tolist()]
+def persons(coco) -> Persons:
+    """The annotations as the pseudo-GT matcher sees them (image key = COCO image id)."""
+    return Persons.build([(int(a["id"]), int(a["image_id"]), keypoint_centre(a), bool(a["iscrowd"]))
+                          for a in coco.dataset["annotations"]])
 
 
-def load_cliff(path: str | os.PathLike) -> Fits:
-    """A CLIFF pseudo-GT NPZ; CocoFormatError naming the key for a missing key or a wrong shape."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"CLIFF file not found: {p}")
-    try:
-        z = np.load(p, allow_pickle=False)
-        data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise CocoFormatError(f"{p}: not a readable NPZ ({str(e)[:120]})") from None
-    need = [k for k in CLIFF_KEYS if k not in data and k != "annot_id"]
-    if need:
-        raise CocoFormatError(f"{p}: lacks the CLIFF keys {need} (has {sorted(data)})")
-    n = len(data["imgname"])
-    for k, shape in CLIFF_SHAPES.items():
-        if data[k].shape != (n,) + shape:
-            raise CocoFormatError(f"{p}: '{k}' has shape {data[k].shape}, expected {(n,) + shape}")
-        if not np.issubdtype(data[k].dtype, np.number) and data[k].dtype != bool:
-            raise CocoFormatError(f"{p}: '{k}' is {data[k].dtype}, not numeric")
-    names = _names(data["imgname"])
-    aid = np.asarray(data["annot_id"], np.int64).reshape(n) if "annot_id" in data else np.full(n, -1, np.int64)
-    pose = data["pose"].astype(np.float64)
-    return Fits("cliff", str(p), aid, np.array([image_id_from_name(s) or -1 for s in names], np.int64), names,
-                data["center"].astype(np.float64), 200.0 * data["scale"].astype(np.float64), pose[:, :3], pose[:, 3:],
-                data["shape"].astype(np.float64), data["global_t"].astype(np.float64),
-                data["focal_l"].astype(np.float64), None)
+def load_fits(cliff: str | None, eft: tuple[str, ...]) -> dict[str, list[Fits]]:
+    """CLIFF and EFT files keyed by COCO image id (the 12-digit number of their 2014 names)."""
+    return {"cliff": [load_cliff(cliff, image_id_from_name)] if cliff else [],
+            "eft": [load_eft(p, image_id_from_name) for p in eft]}
 
 
-def rotmat_to_axis_angle(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle (NaN where not finite)."""
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(R, float)
-    out = np.full(R.shape[:-2] + (3,), np.nan)
-    ok = np.isfinite(R).all((-1, -2))
-    if ok.any():
-        out[ok] = Rotation.from_matrix(R[ok]).as_rotvec()
-    return out
-
-
-def _eft_array(p: Path, i: int, e: dict, key: str, shape: tuple) -> np.ndarray:
-    try:
-        v = np.asarray(e[key], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise CocoFormatError(f"{p}: data[{i}]['{key}'] is not numeric") from None
-    if v.size != int(np.prod(shape)):
-        raise CocoFormatError(f"{p}: data[{i}]['{key}'] has {v.size} values, expected shape {shape}")
-    return v.reshape(shape)
-
-
-def load_eft(path: str | os.PathLike) -> Fits:
-    """An EFT fitting JSON; CocoFormatError naming the entry and key that is not in the release format."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"EFT file not found: {p}")
-    try:
-        doc = json.loads(p.read_bytes())
-    except (ValueError, UnicodeDecodeError) as e:
-        raise CocoFormatError(f"{p}: not valid JSON ({str(e)[:120]})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("data"), list):
-        raise CocoFormatError(f"{p}: not an EFT file (needs {{'ver': ..., 'data': [...]}})")
-    rows = doc["data"]
-    n = len(rows)
-    rot, shape, cam = np.zeros((n, 24, 3, 3)), np.zeros((n, 10)), np.zeros((n, 3))
-    center, scale, aid, names = np.zeros((n, 2)), np.zeros(n), np.full(n, -1, np.int64), []
-    for i, e in enumerate(rows):
-        if not isinstance(e, dict) or any(k not in e for k in EFT_KEYS):
-            raise CocoFormatError(f"{p}: data[{i}] lacks {[k for k in EFT_KEYS if not isinstance(e, dict) or k not in e]}")
-        if str(e.get("smpltype", "smpl")) != "smpl":
-            raise CocoFormatError(f"{p}: data[{i}] smpltype {e['smpltype']!r}; pmmd reads SMPL fits only")
-        rot[i] = _eft_array(p, i, e, "parm_pose", (24, 3, 3))
-        shape[i] = _eft_array(p, i, e, "parm_shape", (10,))
-        cam[i] = _eft_array(p, i, e, "parm_cam", (3,))
-        center[i] = _eft_array(p, i, e, "bbox_center", (2,))
-        scale[i] = _eft_array(p, i, e, "bbox_scale", (1,))[0]
-        if e.get("annotId") is not None:
-            aid[i] = int(e["annotId"])
-        names.append(str(e["imageName"]))
-    aa = rotmat_to_axis_angle(rot)
-    return Fits("eft", str(p), aid, np.array([image_id_from_name(s) or -1 for s in names], np.int64), names, center,
-                200.0 * scale, aa[:, 0], aa[:, 1:].reshape(n, 69), shape, None, None, cam)

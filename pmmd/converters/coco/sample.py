@@ -26,6 +26,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
+from pmmd.converters import pseudo_gt as G
 from pmmd.converters.coco import reader as F
 from pmmd.converters.pw3d.sample import _image as shaded_image
 
@@ -70,16 +71,16 @@ def _annotation(aid: int, iid: int, kp_idx: np.ndarray, vis: np.ndarray, box: np
             "segmentation": [[float(x0), float(y0), float(x1), float(y0), float(x1), float(y1), float(x0), float(y1)]]}
 
 
-def write_sample(root: str | os.PathLike, seed: int = 0, images: tuple = IMAGES) -> dict[str, Path]:
-    """Write the sample under ``root`` (``images``: entries like :data:`IMAGES`); returns the paths of the COCO
+def write_sample(root: str | os.PathLike, seed: int = 0, layout: tuple = IMAGES) -> dict[str, Path]:
+    """Write the sample under ``root`` (``layout``: entries like :data:`IMAGES`); returns the paths of the COCO
     JSON, the EFT JSON and the CLIFF NPZ."""
     root = Path(root)
     rng = np.random.default_rng(seed)
     model = standin_body_model("neutral", kid=False)
     images, anns, eft, cliff = [], [], [], []
-    for iid, (h, w), persons in images:
-        f = F.cliff_focal(w, h)
-        K = F.intrinsics(w, h, f)
+    for iid, (h, w), persons in layout:
+        f = G.cliff_focal(w, h)
+        K = G.intrinsics(w, h, f)
         images.append({"id": iid, "file_name": file_name(iid), "height": h, "width": w, "license": 1,
                        "coco_url": "", "date_captured": "2013-11-14 11:18:45", "flickr_url": ""})
         verts = []
@@ -133,7 +134,7 @@ def write_sample(root: str | os.PathLike, seed: int = 0, images: tuple = IMAGES)
         p.parent.mkdir(parents=True, exist_ok=True)
     paths["coco"].write_text(json.dumps(coco), encoding="utf-8")
     paths["eft"].write_text(json.dumps({"ver": 0.1, "data": eft}), encoding="utf-8")
-    np.savez(paths["cliff"], **{k: np.array([r[k] for r in cliff]) for k in F.CLIFF_KEYS})
+    np.savez(paths["cliff"], **{k: np.array([r[k] for r in cliff]) for k in G.CLIFF_KEYS})
     (root / "README.txt").write_text(
         "pmmd's COCO / EFT / CLIFF-format sample: release layouts and keys, bodies from pmmd's stand-in body model "
         "(NOT SMPL).\nConvert it with the stand-in folder as --smpl-dir (pmmd-prepare coco --sample does this).\n")
