@@ -179,7 +179,9 @@ def test_a_wrong_principal_point_is_caught_by_the_self_check(sample, tmp_path, m
 
 
 def test_global_t_treated_as_the_pelvis_is_caught_by_the_self_check(sample, tmp_path, monkeypatch):
-    original = coco._bodies
+    from pmmd.converters import wild
+
+    original = wild.fit_bodies
     model = standin_body_model("neutral")
 
     def pelvis_mistake(*a, **kw):
@@ -188,7 +190,7 @@ def test_global_t_treated_as_the_pelvis_is_caught_by_the_self_check(sample, tmp_
         b.transl[cl] = b.transl[cl] - model.rest_pelvis(b.betas[cl]).double().numpy()  # transl = global_t - J0
         return b
 
-    monkeypatch.setattr(coco, "_bodies", pelvis_mistake)
+    monkeypatch.setattr(wild, "fit_bodies", pelvis_mistake)
     rc, m = convert(sample, tmp_path / "out")
     assert rc == 0
     bad = [r for r in read_ledger(tmp_path / "out" / "rejects.jsonl") if r["reason"] == "reprojection"]

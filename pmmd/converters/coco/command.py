@@ -27,14 +27,12 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import BodyModelError, standin_dir
-from pmmd.geometry import project, scale_K
-from pmmd.geometry.projection import box_outside_share
-from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons
 from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters import pseudo_gt as G
 from pmmd.converters.coco import reader as F
+from pmmd.converters import wild as W
 from pmmd.converters.pseudo_gt import choose_fits
 
 HELP = "MS-COCO keypoints (+ EFT / CLIFF pseudo-GT) -> shards, every annotated person, ignore regions"
@@ -92,82 +90,11 @@ def prepare(opts: Options) -> Prepared:
     return got
 
 
-def _bodies(prep: Prepared, anns: list[dict], K: np.ndarray, sx: float, sy: float) -> C.Bodies:
-    """Bodies of the annotations that have a fit, in the stored image's pixels."""
-    n = len(anns)
-    b = dict(betas=np.zeros((n, NUM_BETAS)), global_orient=np.zeros((n, 3)), body_pose=np.zeros((n, 69)),
-             transl=np.zeros((n, 3)), joints2d=np.zeros((n, F.NUM_KEYPOINTS, 3)))
-    has_transl, pseudo = np.zeros(n, bool), np.zeros(n, np.int8)
-    for k, a in enumerate(anns):
-        source, j, row = prep.chosen[int(a["id"])]
-        f = prep.fits[source][j]
-        b["betas"][k, :10] = f.betas[row]
-        b["global_orient"][k], b["body_pose"][k] = f.global_orient[row], f.body_pose[row]
-        if source == "cliff":
-            b["transl"][k] = f.transl[row]
-            has_transl[k] = True
-        else:
-            centre = f.center[row] * np.array([sx, sy])
-            b["transl"][k] = G.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
-        pseudo[k] = PSEUDO_GT.index(source)
-        b["joints2d"][k] = _stored_keypoints(a, sx, sy)
-    return C.Bodies(person_id=np.array([a["id"] for a in anns], np.int64), is_kid=np.zeros(n, bool),
-                    gender=np.zeros(n, np.int8), joints3d=np.zeros((n, 0, 3)), occlusion_source=np.full(n, np.nan),
-                    is_valid=np.ones(n, bool), has_transl=has_transl, has_joints3d=False, pseudo_gt=pseudo, **b)
-
-
 def _stored_keypoints(ann: dict, sx: float, sy: float) -> np.ndarray:
     kp = F.keypoints(ann)
     kp[:, 0] *= sx
     kp[:, 1] *= sy
     return kp
-
-
-def reprojection(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray, box_side: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per body: confidence-weighted mean distance (px) between the projected COCO-17 model joints (P, 45, 3) and the
-    keypoints (P, 17, 3), and the same over the annotated box's long side; NaN where no keypoint is labelled."""
-    uv = project(joints[:, F.SMPL45_TO_COCO17], K)
-    w = joints2d[..., 2]
-    d = np.linalg.norm(uv - joints2d[..., :2], axis=-1)
-    sw = w.sum(-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        px = np.where(sw > 0, (np.where(w > 0, d, 0) * w).sum(-1) / sw, np.nan)
-        return px, px / box_side
-
-
-def _check(K: np.ndarray, box_side: np.ndarray, limit: float):
-    def check(posed: C.Posed, bodies: C.Bodies) -> list:
-        px, rel = reprojection(posed.joints, bodies.joints2d[posed.index], K, box_side[posed.index])
-        bodies.reproj_error[posed.index], bodies.reproj_error_box[posed.index] = px, rel
-        return [("reprojection", f"fit reprojects {px[q]:.1f} px = {rel[q]:.3f} box from the keypoints (> {limit})")
-                if rel[q] > limit else None for q in range(len(posed.index))]
-    return check
-
-
-def _two_d_only(anns: list[dict], boxes: np.ndarray, kps: np.ndarray, size: tuple[int, int]) -> dict[str, np.ndarray]:
-    out = empty_persons(F.NUM_KEYPOINTS, 0, len(anns))
-    out["person_id"][:] = [a["id"] for a in anns]
-    out["joints2d"][:] = kps
-    out["bbox_body"][:] = boxes
-    out["box_source"][:] = BOX_SOURCES.index("annotation")
-    out["has_joints2d"][:] = True
-    out["visible_pixels"][:] = 0
-    out["truncation"][:] = [box_outside_share(b, size) for b in boxes]
-    return out
-
-
-def mark_unlabelled(instance: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """Background pixels whose centres lie in any of ``boxes`` (xyxy) set to INSTANCE_UNLABELLED."""
-    h, w = instance.shape
-    out = instance.copy()
-    for x0, y0, x1, y1 in np.asarray(boxes, float).reshape(-1, 4):
-        c0, c1 = max(0, int(np.ceil(x0 - 0.5))), min(w, int(np.ceil(x1 - 0.5)))
-        r0, r1 = max(0, int(np.ceil(y0 - 0.5))), min(h, int(np.ceil(y1 - 0.5)))
-        if c1 > c0 and r1 > r0:
-            win = out[r0:r1, c0:c1]
-            win[win == 0] = INSTANCE_UNLABELLED
-    return out
 
 
 @dataclass(frozen=True)
@@ -201,41 +128,24 @@ class ProcessUnit:
             return
         h, w = image.shape[:2]
         sx, sy = w / w0, h / h0
-        cliff_rows = [prep.chosen[a["id"]] for a in anns if prep.chosen.get(a["id"], ("",))[0] == "cliff"]
-        focal = (float(prep.fits["cliff"][cliff_rows[0][1]].focal[cliff_rows[0][2]]) if cliff_rows
-                 else G.cliff_focal(w0, h0))
-        K = scale_K(G.intrinsics(w0, h0, focal), sx, sy)
-        boxes = {a["id"]: F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]) for a in anns}
-        meshed, flat, ignore, rejects = [], [], [], []
+        persons = []
         for a in anns:
-            n_kp = int((F.keypoints(a)[:, 2] > 0).sum())
+            kp = _stored_keypoints(a, sx, sy)
+            p = W.WildPerson(int(a["id"]), kp, F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]), "annotation", "2d")
+            n_kp = int((kp[:, 2] > 0).sum())
             if a["iscrowd"]:
-                rejects.append(Reject(src, "crowd", "crowd annotation: an ignore region", person_id=a["id"]))
-                ignore.append(boxes[a["id"]])
-            elif a["id"] in prep.chosen:
-                meshed.append(a)
-            elif n_kp >= o.min_keypoints:
-                flat.append(a)
-            else:
-                rejects.append(Reject(src, "few_keypoints", f"{n_kp} labelled keypoints (< {o.min_keypoints}) and "
-                                      "no fit: an ignore region", person_id=a["id"]))
-                ignore.append(boxes[a["id"]])
-        bodies = _bodies(prep, meshed, K, sx, sy)
-        side = np.array([max(b[2] - b[0], b[3] - b[1]) for b in (boxes[a["id"]] for a in meshed)]).reshape(-1)
-        model = C.cached_body_model(o.smpl_dir, "neutral")
-        record, fit_rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=o.split, source=src,
-                                             check=_check(K, side, o.max_reproj_box), renderer=o.renderer)
-        for r in fit_rejects:
-            ignore.append(boxes[r.person_id])
-        flat_boxes = np.array([boxes[a["id"]] for a in flat]).reshape(-1, 4)
-        extra = _two_d_only(flat, flat_boxes, np.array([_stored_keypoints(a, sx, sy) for a in flat]).reshape(
-            -1, F.NUM_KEYPOINTS, 3), (h, w))
-        for k in PERSON_FIELD_NAMES:
-            record[k] = np.concatenate([record[k], extra[k]])
-        record["ignore_boxes"] = np.array(ignore, np.float32).reshape(-1, 4)
-        record["instance"] = mark_unlabelled(record["instance"], np.concatenate([flat_boxes, record["ignore_boxes"]]))
-        yield record
-        yield from sorted(rejects + fit_rejects, key=lambda r: r.person_id)
+                p.kind, p.message = "crowd", "crowd annotation: an ignore region"
+            elif p.pid in prep.chosen:
+                p.kind = "fit"
+            elif n_kp < o.min_keypoints:
+                p.kind, p.message = "few_keypoints", (f"{n_kp} labelled keypoints (< {o.min_keypoints}) and no fit: "
+                                                      "an ignore region")
+            persons.append(p)
+        K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
+        meshed = [p for p in persons if p.kind == "fit"]
+        bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.zeros(2))
+        scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_COCO17)
+        yield from W.wild_record(image, K, persons, bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck (datasets/coco.md, "Self-check")

@@ -1,0 +1,162 @@
+"""One in-the-wild image (2D keypoints per person, pseudo-GT meshes for some) -> a record with every person kept.
+
+Shared by the COCO / MPII / LSP converters. Each annotated person of the image is a :class:`WildPerson` with a
+``kind``: ``fit`` (a pseudo-GT fit was matched: a meshed person, posed, rendered and self-checked), ``2d`` (written
+without SMPL: its keypoints and box, no pixels) or a reject reason (``crowd``, ``few_keypoints``, ...: not written,
+its box an ignore region). Meshed persons that fail a check (``reprojection``, ``behind_camera``, ...) become ignore
+regions too. The background pixels of every 2D-only person's and ignore region's box are
+:data:`pmmd.record.INSTANCE_UNLABELLED` in the instance map (a body present, not a target), so depth losses skip them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pmmd.geometry import project, scale_K
+from pmmd.geometry.projection import box_outside_share
+from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons
+from pmmd.shards import Reject
+
+from pmmd.converters import common as C
+from pmmd.converters import pseudo_gt as G
+
+
+@dataclass
+class WildPerson:
+    pid: int  # person id in the source annotation (COCO annotation id, MPII row, ...)
+    joints2d: np.ndarray  # (J, 3) stored pixels + confidence
+    box: np.ndarray  # (4,) xyxy stored pixels: the dataset's box, or the joints' grown box
+    box_source: str  # 'annotation' / 'joints2d'
+    kind: str  # 'fit', '2d' or a reject reason
+    message: str = ""  # the reject's message
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What :func:`wild_record` needs besides the persons."""
+
+    dataset: str
+    split: str
+    source: str
+    smpl_dir: str | None
+    renderer: str
+    max_reproj_box: float
+    joint_map: np.ndarray  # model joint (of smplx's 45) standing for each dataset keypoint (-1: none)
+
+
+def camera(w0: int, h0: int, sx: float, sy: float, persons: list[WildPerson], chosen: dict, fits: dict) -> np.ndarray:
+    """K of the stored image: CLIFF's focal (``focal_l`` of the image's first CLIFF fit, else sqrt(W^2 + H^2)) and
+    principal point (W // 2, H // 2) of the file's size, scaled to the stored size."""
+    rows = [chosen[p.pid] for p in persons if p.kind == "fit" and chosen[p.pid][0] == "cliff"]
+    focal = float(fits["cliff"][rows[0][1]].focal[rows[0][2]]) if rows else G.cliff_focal(w0, h0)
+    return scale_K(G.intrinsics(w0, h0, focal), sx, sy)
+
+
+def fit_bodies(persons: list[WildPerson], chosen: dict, fits: dict, K: np.ndarray, sx: float, sy: float,
+               to_stored: np.ndarray) -> C.Bodies:
+    """Bodies of the meshed persons: CLIFF's ``global_t`` as ``transl`` (``has_transl``), EFT's crop camera turned
+    into ``transl`` with CLIFF's crop-to-full formula under K (no ``has_transl``). ``to_stored`` (2,): added to a
+    fit's ``center`` to bring it into pmmd pixels of the file (e.g. -0.5 for MATLAB's 1-based centres)."""
+    n = len(persons)
+    b = dict(betas=np.zeros((n, NUM_BETAS)), global_orient=np.zeros((n, 3)), body_pose=np.zeros((n, 69)),
+             transl=np.zeros((n, 3)))
+    has_transl, pseudo = np.zeros(n, bool), np.zeros(n, np.int8)
+    for k, p in enumerate(persons):
+        source, j, row = chosen[p.pid]
+        f = fits[source][j]
+        b["betas"][k, :10] = f.betas[row]
+        b["global_orient"][k], b["body_pose"][k] = f.global_orient[row], f.body_pose[row]
+        if source == "cliff":
+            b["transl"][k] = f.transl[row]
+            has_transl[k] = True
+        else:
+            centre = (f.center[row] + to_stored) * np.array([sx, sy])
+            b["transl"][k] = G.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
+        pseudo[k] = PSEUDO_GT.index(source)
+    j2 = np.stack([p.joints2d for p in persons]) if persons else np.zeros((0, 0, 3))
+    return C.Bodies(person_id=np.array([p.pid for p in persons], np.int64), is_kid=np.zeros(n, bool),
+                    gender=np.zeros(n, np.int8), joints2d=j2, joints3d=np.zeros((n, 0, 3)),
+                    occlusion_source=np.full(n, np.nan), is_valid=np.ones(n, bool), has_transl=has_transl,
+                    has_joints3d=False, pseudo_gt=pseudo, **b)
+
+
+def reprojection(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray, box_side: np.ndarray,
+                 joint_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per body: confidence-weighted mean distance (px) between the projected model joints (P, 45, 3) standing for the
+    keypoints (``joint_map``; -1 = no model joint, left out) and the keypoints (P, J, 3), and the same over the box's
+    long side; NaN where no compared keypoint is labelled."""
+    use = np.flatnonzero(joint_map >= 0)
+    uv = project(joints[:, joint_map[use]], K)
+    w = joints2d[:, use, 2]
+    d = np.linalg.norm(uv - joints2d[:, use, :2], axis=-1)
+    sw = w.sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        px = np.where(sw > 0, (np.where(w > 0, d, 0) * w).sum(-1) / sw, np.nan)
+        return px, px / box_side
+
+
+def _check(K: np.ndarray, box_side: np.ndarray, limit: float, joint_map: np.ndarray):
+    def check(posed: C.Posed, bodies: C.Bodies) -> list:
+        px, rel = reprojection(posed.joints, bodies.joints2d[posed.index], K, box_side[posed.index], joint_map)
+        bodies.reproj_error[posed.index], bodies.reproj_error_box[posed.index] = px, rel
+        return [("reprojection", f"fit reprojects {px[q]:.1f} px = {rel[q]:.3f} box from the keypoints (> {limit})")
+                if rel[q] > limit else None for q in range(len(posed.index))]
+    return check
+
+
+def two_d_only(persons: list[WildPerson], num_joints: int, size: tuple[int, int]) -> dict[str, np.ndarray]:
+    """Person arrays of persons written without SMPL: keypoints, box, no pixels."""
+    out = empty_persons(num_joints, 0, len(persons))
+    for k, p in enumerate(persons):
+        out["person_id"][k] = p.pid
+        out["joints2d"][k] = p.joints2d
+        out["bbox_body"][k] = p.box
+        out["box_source"][k] = BOX_SOURCES.index(p.box_source)
+        out["truncation"][k] = box_outside_share(p.box, size)
+    out["has_joints2d"][:] = True
+    out["visible_pixels"][:] = 0
+    return out
+
+
+def mark_unlabelled(instance: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Background pixels whose centres lie in any of ``boxes`` (xyxy) set to INSTANCE_UNLABELLED."""
+    h, w = instance.shape
+    out = instance.copy()
+    for x0, y0, x1, y1 in np.asarray(boxes, float).reshape(-1, 4):
+        c0, c1 = max(0, int(np.ceil(x0 - 0.5))), min(w, int(np.ceil(x1 - 0.5)))
+        r0, r1 = max(0, int(np.ceil(y0 - 0.5))), min(h, int(np.ceil(y1 - 0.5)))
+        if c1 > c0 and r1 > r0:
+            win = out[r0:r1, c0:c1]
+            win[win == 0] = INSTANCE_UNLABELLED
+    return out
+
+
+def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bodies: C.Bodies, scene: Scene
+                ) -> list[dict[str, Any] | Reject]:
+    """The record of one image and the rejects of its persons (see the module doc); ``bodies`` are the ``fit``
+    persons' (:func:`fit_bodies`), in their order."""
+    h, w = image.shape[:2]
+    num_joints = len(scene.joint_map)
+    box = {p.pid: p.box for p in persons}
+    meshed = [p for p in persons if p.kind == "fit"]
+    flat = [p for p in persons if p.kind == "2d"]
+    rejects = [Reject(scene.source, p.kind, p.message, person_id=p.pid) for p in persons
+               if p.kind not in ("fit", "2d")]
+    if not len(bodies):
+        bodies.joints2d = np.zeros((0, num_joints, 3))
+    side = np.array([max(box[p.pid][2] - box[p.pid][0], box[p.pid][3] - box[p.pid][1]) for p in meshed]).reshape(-1)
+    model = C.cached_body_model(scene.smpl_dir, "neutral")
+    record, fit_rejects = C.build_record(image, K, bodies, model, dataset=scene.dataset, split=scene.split,
+                                         source=scene.source, renderer=scene.renderer,
+                                         check=_check(K, side, scene.max_reproj_box, scene.joint_map))
+    extra = two_d_only(flat, num_joints, (h, w))
+    for k in PERSON_FIELD_NAMES:
+        record[k] = np.concatenate([record[k], extra[k]])
+    gone = rejects + fit_rejects
+    record["ignore_boxes"] = np.array([box[r.person_id] for r in gone], np.float32).reshape(-1, 4)
+    record["instance"] = mark_unlabelled(record["instance"],
+                                         np.concatenate([extra["bbox_body"], record["ignore_boxes"]]))
+    return [record, *sorted(gone, key=lambda r: r.person_id)]
