@@ -95,6 +95,21 @@ def main() -> None:
         print(f"convert --workers {workers}: {ips:6.2f} images/s end to end ({dt:.1f} s for {n} images), "
               f"{steady:6.2f} images/s without the parent's start-up; decode-only / convert = {decode / ips:.0f}x")
 
+    from pmmd.converters import common as C
+    from pmmd.converters.coco import command as coco
+
+    ap2 = argparse.ArgumentParser()
+    coco.add_arguments(ap2)
+    a = ap2.parse_args(["--root", str(root), "--split", "train2014", "--out", str(tmp / "inproc"), "--eft",
+                        str(paths["eft"]), "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()),
+                        "--images-per-unit", str(n), "--no-progress"])
+    C.TIMES.clear()
+    t0 = time.perf_counter()
+    coco.convert(a)
+    dt = time.perf_counter() - t0
+    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items()))
+    print(f"in-process (after imports): {n / dt:.2f} images/s; stages, ms per image: {stages}")
+
 
 if __name__ == "__main__":
     main()

@@ -84,7 +84,7 @@ def test_padded_collate(batch):
 
 
 def test_common_joint_layout_round_trip():
-    assert len(set(COMMON_JOINTS)) == len(COMMON_JOINTS) == 58
+    assert len(set(COMMON_JOINTS)) == len(COMMON_JOINTS) == 62
     rng = np.random.default_rng(0)
     for fmt, slots in TO_COMMON.items():
         j = len(slots)
@@ -92,7 +92,7 @@ def test_common_joint_layout_round_trip():
         joints[0, 1, 2] = 0  # an undetected 2D joint (confidence 0)
         joints[1, 2, 0] = np.nan
         common, valid = to_common(joints, fmt, confidence=True, present=np.array([True, True, True, False]))
-        assert common.shape == (4, 58, 3) and valid.sum() == 3 * j - 2
+        assert common.shape == (4, 62, 3) and valid.sum() == 3 * j - 2
         back = from_common(common, fmt, j)
         ok = valid[:, slots]
         np.testing.assert_array_equal(back[ok], joints[ok])

@@ -15,6 +15,9 @@ SMPL45_EXTRA_PAIRS = ((25, 26), (27, 28), (29, 32), (30, 33), (31, 34), (35, 40)
 COCO18_PAIRS = ((2, 5), (3, 6), (4, 7), (8, 11), (9, 12), (10, 13), (14, 15), (16, 17))
 # MS-COCO 17: nose, left/right eye, ear, shoulder, elbow, wrist, hip, knee, ankle (left before right).
 COCO17_PAIRS = ((1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16))
+# MPII 16: r ankle, r knee, r hip, l hip, l knee, l ankle, pelvis, thorax, upper neck, head top, r wrist, r elbow,
+# r shoulder, l shoulder, l elbow, l wrist.
+MPII16_PAIRS = ((0, 5), (1, 4), (2, 3), (10, 15), (11, 14), (12, 13))
 
 
 def permutation(n: int, pairs) -> np.ndarray:
@@ -29,6 +32,7 @@ SMPL24_PERM = permutation(24, SMPL_PAIRS)
 SMPL45_PERM = permutation(45, SMPL_PAIRS + SMPL45_EXTRA_PAIRS)
 COCO18_PERM = permutation(18, COCO18_PAIRS)
 COCO17_PERM = permutation(17, COCO17_PAIRS)
+MPII16_PERM = permutation(16, MPII16_PAIRS)
 
 # Keypoint format name (shard attribute joints2d_format / joints3d_format, lower case) -> its joint family.
 FORMAT_FAMILY: dict[str, str] = {
@@ -36,10 +40,12 @@ FORMAT_FAMILY: dict[str, str] = {
     "smpl_45": "smpl45", "smpl45": "smpl45", "agora_smpl45": "smpl45",
     "coco_18": "coco18", "coco18": "coco18", "openpose_coco18": "coco18", "openpose_18": "coco18",
     "coco17": "coco17", "coco_17": "coco17",
+    "mpii16": "mpii16", "mpii_16": "mpii16",
 }
 # Keypoint format name -> swap permutation.
 KEYPOINT_PERMS: dict[str, np.ndarray] = {
-    name: {"smpl24": SMPL24_PERM, "smpl45": SMPL45_PERM, "coco18": COCO18_PERM, "coco17": COCO17_PERM}[fam]
+    name: {"smpl24": SMPL24_PERM, "smpl45": SMPL45_PERM, "coco18": COCO18_PERM, "coco17": COCO17_PERM,
+           "mpii16": MPII16_PERM}[fam]
     for name, fam in FORMAT_FAMILY.items()
 }
 

@@ -19,6 +19,7 @@ CONVERTERS: dict[str, str] = {
     "agora": "pmmd.converters.agora.command",
     "3dpw": "pmmd.converters.pw3d.command",
     "coco": "pmmd.converters.coco.command",
+    "mpii": "pmmd.converters.mpii.command",
 }
 
 

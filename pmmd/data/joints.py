@@ -1,4 +1,4 @@
-"""One joint layout for every dataset: ``COMMON_JOINTS`` (58) with per-joint validity (docs/joints.md).
+"""One joint layout for every dataset: ``COMMON_JOINTS`` (62) with per-joint validity (docs/joints.md).
 
 Slots 0-44 are smplx's 45 SMPL joints (24 kinematic joints, then its 21 vertex landmarks: nose, eyes, ears, feet,
 finger tips). OpenPose's nose, eyes and ears are the landmarks smplx picks its vertices for, so they share those
@@ -34,18 +34,29 @@ COCO17_NAMES = (
     "right_ankle",
 )  # COCO's body keypoints are placed like OpenPose's (OpenPose learnt them from COCO), so they share its slots
 _OPENPOSE_OWN = tuple(n for n in OPENPOSE_COCO18_NAMES if n not in SMPLX_LANDMARK_NAMES)
-COMMON_JOINTS: tuple[str, ...] = SMPL24_NAMES + SMPLX_LANDMARK_NAMES + tuple(f"openpose_{n}" for n in _OPENPOSE_OWN)
+MPII16_NAMES = (
+    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle", "pelvis", "thorax", "upper_neck",
+    "head_top", "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow", "left_wrist",
+)
+# Annotated joints no model joint or OpenPose joint stands for (MPII / LSP), slots of their own after OpenPose's.
+ANNOTATED_OWN = ("annotated_pelvis", "annotated_thorax", "annotated_upper_neck", "annotated_head_top")
+COMMON_JOINTS: tuple[str, ...] = (SMPL24_NAMES + SMPLX_LANDMARK_NAMES + tuple(f"openpose_{n}" for n in _OPENPOSE_OWN)
+                                  + ANNOTATED_OWN)
 NUM_COMMON = len(COMMON_JOINTS)
-COMMON_JOINTS_FORMAT = "pmmd_common58"
+COMMON_JOINTS_FORMAT = f"pmmd_common{NUM_COMMON}"
 
 
 def _openpose_slot(name: str) -> int:
+    """Slot of a human-annotated joint: smplx's landmark (face), OpenPose's (body), else its own (MPII / LSP)."""
+    if f"annotated_{name}" in COMMON_JOINTS:
+        return COMMON_JOINTS.index(f"annotated_{name}")
     return COMMON_JOINTS.index(name if name in SMPLX_LANDMARK_NAMES else f"openpose_{name}")
 
 
 _SLOTS = {"smpl45": np.arange(45), "smpl24": np.arange(24),
           "coco18": np.array([_openpose_slot(n) for n in OPENPOSE_COCO18_NAMES]),
-          "coco17": np.array([_openpose_slot(n) for n in COCO17_NAMES])}
+          "coco17": np.array([_openpose_slot(n) for n in COCO17_NAMES]),
+          "mpii16": np.array([_openpose_slot(n) for n in MPII16_NAMES])}
 # shard attribute joints2d_format / joints3d_format (lower case) -> common slot of each of the format's joints
 TO_COMMON: dict[str, np.ndarray] = {name: _SLOTS[fam] for name, fam in FORMAT_FAMILY.items()}
 
@@ -59,7 +70,7 @@ def common_slots(fmt: str, num_joints: int) -> np.ndarray:
 
 def to_common(joints: np.ndarray, fmt: str, *, confidence: bool = False, present: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
-    """(P, J, D) joints of format ``fmt`` -> ((P, 58, D) common layout, (P, 58) bool validity).
+    """(P, J, D) joints of format ``fmt`` -> ((P, 62, D) common layout, (P, 62) bool validity).
 
     A slot is valid where the format has the joint and its values are finite; with ``confidence`` (2D joints
     stored as x, y, confidence) also where the confidence is > 0; ``present`` (P,) (e.g. ``has_joints2d``) masks

@@ -1,0 +1,1 @@
+"""MPII Human Pose with EFT / CLIFF pseudo-GT meshes (``pmmd-prepare mpii``)."""

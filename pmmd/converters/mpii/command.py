@@ -1,0 +1,215 @@
+"""``pmmd-prepare mpii``: MPII Human Pose (images + pose-hg-train's ``train.h5`` / ``valid.h5``) -> shards, every
+annotated person kept, EFT / CLIFF pseudo-GT meshes matched by the nearest-centre rule (MPII fits carry no
+annotation id). The same person kinds, camera and self-check as ``pmmd-prepare coco`` (pmmd/converters/wild.py):
+meshed (CLIFF, else EFT), 2D-only (box = its joints' box grown by 10 %, ``box_source`` joints2d) or an ignore region
+(fewer than ``--min-keypoints`` annotated joints). Coordinates are MATLAB's 1-based ones, turned into pmmd pixels
+(x - 0.5). See datasets/mpii.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from pmmd.body import BodyModelError, standin_dir
+from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+
+from pmmd.converters import common as C
+from pmmd.converters import wild as W
+from pmmd.converters.mpii import reader as F
+from pmmd.converters.pseudo_gt import Persons, choose_fits
+
+HELP = "MPII Human Pose (images + train.h5, + EFT / CLIFF pseudo-GT) -> shards, every annotated person"
+DATASET = "mpii"
+DEFAULT_IMAGES_PER_UNIT = 1000
+DEFAULT_MIN_KEYPOINTS = 6
+
+
+@dataclass(frozen=True)
+class Options:
+    root: str
+    split: str
+    annot: str
+    smpl_dir: str | None
+    eft: tuple[str, ...] = ()
+    cliff: str | None = None
+    min_keypoints: int = DEFAULT_MIN_KEYPOINTS
+    max_reproj_box: float = 0.08
+    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    renderer: str = "zbuffer"
+
+
+@dataclass
+class Prepared:
+    annot: dict[str, np.ndarray]
+    images: list[str]  # basenames, sorted
+    rows: dict[str, list[int]]  # basename -> h5 rows (= person ids)
+    fits: dict
+    chosen: dict
+    summary: dict
+
+
+_PREPARED: dict[Options, Prepared] = {}
+
+
+def prepare(opts: Options) -> Prepared:
+    got = _PREPARED.get(opts)
+    if got is None:
+        annot = F.load_annotations(opts.annot)
+        rows: dict[str, list[int]] = {}
+        for i, name in enumerate(annot["imgname"].tolist()):
+            rows.setdefault(name, []).append(i)
+        # fits' centres are in the h5's (1-based) pixels, as SPIN's preprocessing passed them on
+        persons = Persons.build([(i, name, annot["center"][i], False) for i, name in enumerate(annot["imgname"])])
+        fits = F.load_fits(opts.cliff, opts.eft)
+        chosen, files = choose_fits(persons, fits)
+        summary = {"priority": "cliff > eft (in --eft order) > 2D only", "files": files,
+                   "annotations": {"rows": len(annot["imgname"]), "images": len(rows)}}
+        got = _PREPARED[opts] = Prepared(annot, sorted(rows), rows, fits, chosen, summary)
+    return got
+
+
+@dataclass(frozen=True)
+class ProcessUnit:
+    opts: Options
+
+    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
+        prep = prepare(self.opts)
+        for name in prep.images[unit[0]:unit[1]]:
+            yield from self.image(prep, name)
+
+    def image(self, prep: Prepared, name: str) -> Iterator[dict[str, Any] | Reject]:
+        o = self.opts
+        rows = prep.rows[name]
+        src = F.image_path(name)
+        if C.clean_relative(src) != src or "/" in name:
+            yield Reject(src, "image_outside_root", f"imgname {name!r} is not a file name", num_persons=len(rows))
+            return
+        try:
+            image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
+        except C.ImageError as e:
+            yield Reject(src, e.reason, str(e), num_persons=len(rows))
+            return
+        h, w = image.shape[:2]
+        sx, sy = w / w0, h / h0
+        persons = []
+        for i in rows:
+            j2 = F.joints2d(prep.annot["part"][i])
+            j2[:, 0] *= sx
+            j2[:, 1] *= sy
+            p = W.WildPerson(int(i), j2, F.joint_box(j2), "joints2d", "2d")
+            n = int((j2[:, 2] > 0).sum())
+            if i in prep.chosen:
+                p.kind = "fit"
+            elif n < o.min_keypoints:
+                p.kind, p.message = "few_keypoints", f"{n} annotated joints (< {o.min_keypoints}) and no fit"
+            persons.append(p)
+        K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
+        meshed = [p for p in persons if p.kind == "fit"]
+        bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
+        scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_MPII16)
+        yield from W.wild_record(image, K, persons, bodies, scene)
+
+
+SELFCHECK: dict[str, Any] = {
+    "reproj_error_px": dict(what="per meshed person: mean over MPII's annotated ankles, knees, hips, wrists, elbows, "
+                                 "shoulders of |projected SMPL joint - joint| (stored pixels)"),
+    "reproj_error_box": dict(what="the same over the long side of the joints' box (grown by 10 %); persons above "
+                                  "max are rejected ('reprojection')"),
+}
+
+
+def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
+    model = C.cached_body_model(opts.smpl_dir, "neutral")
+    return ShardSpec(
+        dataset=DATASET, split=opts.split, joints2d_format="mpii16", joints3d_format="none", num_joints2d=16,
+        num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side, body_model=model.identity,
+        selfcheck=dict(SELFCHECK, max_reproj_box=opts.max_reproj_box),
+        options={
+            "images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
+            "min_keypoints": opts.min_keypoints, "max_reproj_box": opts.max_reproj_box, "pseudo_gt": prep.summary,
+            "annotation": Path(opts.annot).name,
+            "pixels": "train.h5 part / center are MATLAB 1-based: pmmd x = x - 1 + 0.5; (0, 0) = not annotated",
+            "camera": "K = [[f, 0, W // 2], [0, f, H // 2]] with CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit)",
+            "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % of its long side (box_source "
+                        "joints2d); their and the ignore regions' background pixels are 255 in the instance map",
+        },
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--root", help="MPII folder holding images/ (and annot/<split>.h5)")
+    p.add_argument("--split", choices=F.SPLITS, help="pose-hg-train's split (train.h5 / valid.h5)")
+    p.add_argument("--annot", help="the split's h5 (default ROOT/annot/SPLIT.h5)")
+    p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON", help="EFT fits, e.g. MPII_ver01.json")
+    p.add_argument("--cliff", metavar="CLIFF_NPZ", help="CLIFF pseudo-GT, cliffGT_v1/mpii_cliffGT.npz")
+    p.add_argument("--smpl-dir", help="folder of the neutral SMPL model (default $PMMD_SMPL_DIR)")
+    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
+    p.add_argument("--min-keypoints", type=int, default=DEFAULT_MIN_KEYPOINTS,
+                   help="annotated joints a person without a fit needs to be a 2D-only person (default %(default)s)")
+    p.add_argument("--max-reproj-box", type=float, default=0.08,
+                   help="reject a fit whose mean joint residual exceeds this share of the box's long side")
+    p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT)
+    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
+                   help="stored long side; larger images are downscaled (default %(default)s)")
+    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--sample", action="store_true",
+                   help="write pmmd's MPII-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
+    p.add_argument("--no-progress", action="store_true")
+    add_runner_arguments(p)
+
+
+def convert(args: argparse.Namespace) -> dict[str, Any] | None:
+    C.check_options(args, ("images_per_unit",))
+    if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
+        raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
+    root = str(Path(args.root).expanduser())
+    opts = Options(root=root, split=args.split, annot=str(Path(args.annot or F.annotation_file(root, args.split))),
+                   smpl_dir=args.smpl_dir, eft=tuple(str(Path(e).expanduser()) for e in args.eft),
+                   cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
+                   min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
+                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
+    prep = prepare(opts)
+    if not prep.images:
+        raise ValueError(f"{opts.annot} holds no person")
+    if not (Path(root) / "images").is_dir():
+        raise FileNotFoundError(f"no image folder {Path(root) / 'images'}")
+    n, per = len(prep.images), args.images_per_unit
+    units = [(s, min(n, s + per)) for s in range(0, n, per)]
+    files = [Path(opts.annot)] + [Path(e) for e in opts.eft] + ([Path(opts.cliff)] if opts.cliff else [])
+    return run_conversion(units, ProcessUnit(opts), args.out, make_spec(opts, args, prep), workers=args.workers,
+                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
+                          sources=describe_sources(root, files=files))
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sample:
+        from pmmd.converters.mpii.sample import write_sample
+
+        paths = write_sample(Path(args.out) / "mpii_sample_data")
+        args.root, args.split, args.annot = str(paths["root"]), args.split or "train", str(paths["annot"])
+        args.eft, args.cliff = args.eft or [str(paths["eft"])], args.cliff or str(paths["cliff"])
+        args.smpl_dir = str(standin_dir())
+    if not args.root or not args.split:
+        print("pmmd-prepare mpii: --root and --split are required (or --sample)", file=sys.stderr)
+        return 2
+    try:
+        manifest = convert(args)
+    except (ValueError, FileNotFoundError, BodyModelError) as e:
+        print(f"pmmd-prepare mpii: {e}", file=sys.stderr)
+        return 2
+    if manifest is None:
+        return 0
+    r, rb = manifest["selfcheck"]["reproj_error_px"], manifest["selfcheck"]["reproj_error_box"]
+    line = (f"fit reprojection px median {r['median']:.2f} p90 {r['p90']:.2f}; box units median {rb['median']:.3f}"
+            if r["count"] else None)
+    for f in manifest["options"]["pseudo_gt"]["files"]:
+        print(f"{f['source']} {Path(f['file']).name}: {f['entries']} entries, {f['used']} used, unmatched "
+              f"{f['unmatched']}")
+    C.print_summary(manifest, args.out, f"mpii/{args.split}", line)
+    return 0
