@@ -18,6 +18,7 @@ CARDS = {
     "agora": ("train_SMPL.zip", "validation_SMPL.zip", "smpl_gt.zip", "train_images_1280x720_", "smpl_kid_template.npy"),
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),
     "coco": ("train2014.zip", "annotations_trainval2014.zip"),
+    "mpii": ("mpii_human_pose_v1.tar.gz", "train.h5"),
 }
 
 

@@ -147,7 +147,13 @@ def message_tile(text: str, width: int = TILE_H, h: int = TILE_H) -> np.ndarray:
 
 
 def top_view(before: dict, afters: list[dict], h: int = TILE_H) -> np.ndarray:
-    """Canonical-focal pelvis positions, X (right) vs Z (forward), metres; a message when nobody is labelled."""
+    """Canonical-focal pelvis positions, X (right) vs Z (forward), metres, of the persons in front of the camera (2D-only
+    persons have no position); a message when nobody is labelled."""
+    def placed(rec: dict) -> dict:
+        ok = rec["pelvis_canonical"][:, 2] > 0
+        return {"person_id": rec["person_id"][ok], "pelvis_canonical": rec["pelvis_canonical"][ok]}
+
+    before, afters = placed(before), [placed(a) for a in afters]
     if not len(before["pelvis_canonical"]) and not any(len(a["pelvis_canonical"]) for a in afters):
         return message_tile("no labelled persons (P = 0)", h, h)
     import matplotlib
