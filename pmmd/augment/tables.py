@@ -18,6 +18,9 @@ COCO17_PAIRS = ((1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15
 # MPII 16: r ankle, r knee, r hip, l hip, l knee, l ankle, pelvis, thorax, upper neck, head top, r wrist, r elbow,
 # r shoulder, l shoulder, l elbow, l wrist.
 MPII16_PAIRS = ((0, 5), (1, 4), (2, 3), (10, 15), (11, 14), (12, 13))
+# LSP 14: r ankle, r knee, r hip, l hip, l knee, l ankle, r wrist, r elbow, r shoulder, l shoulder, l elbow, l wrist,
+# neck, head top.
+LSP14_PAIRS = ((0, 5), (1, 4), (2, 3), (6, 11), (7, 10), (8, 9))
 
 
 def permutation(n: int, pairs) -> np.ndarray:
@@ -33,6 +36,7 @@ SMPL45_PERM = permutation(45, SMPL_PAIRS + SMPL45_EXTRA_PAIRS)
 COCO18_PERM = permutation(18, COCO18_PAIRS)
 COCO17_PERM = permutation(17, COCO17_PAIRS)
 MPII16_PERM = permutation(16, MPII16_PAIRS)
+LSP14_PERM = permutation(14, LSP14_PAIRS)
 
 # Keypoint format name (shard attribute joints2d_format / joints3d_format, lower case) -> its joint family.
 FORMAT_FAMILY: dict[str, str] = {
@@ -41,11 +45,12 @@ FORMAT_FAMILY: dict[str, str] = {
     "coco_18": "coco18", "coco18": "coco18", "openpose_coco18": "coco18", "openpose_18": "coco18",
     "coco17": "coco17", "coco_17": "coco17",
     "mpii16": "mpii16", "mpii_16": "mpii16",
+    "lsp14": "lsp14", "lsp_14": "lsp14",
 }
 # Keypoint format name -> swap permutation.
 KEYPOINT_PERMS: dict[str, np.ndarray] = {
     name: {"smpl24": SMPL24_PERM, "smpl45": SMPL45_PERM, "coco18": COCO18_PERM, "coco17": COCO17_PERM,
-           "mpii16": MPII16_PERM}[fam]
+           "mpii16": MPII16_PERM, "lsp14": LSP14_PERM}[fam]
     for name, fam in FORMAT_FAMILY.items()
 }
 

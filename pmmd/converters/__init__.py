@@ -20,6 +20,8 @@ CONVERTERS: dict[str, str] = {
     "3dpw": "pmmd.converters.pw3d.command",
     "coco": "pmmd.converters.coco.command",
     "mpii": "pmmd.converters.mpii.command",
+    "lsp": "pmmd.converters.lsp.command",
+    "lspet": "pmmd.converters.lspet.command",
 }
 
 

@@ -24,6 +24,20 @@ from pmmd.converters import common as C
 from pmmd.converters import pseudo_gt as G
 
 
+JOINT_BOX_MARGIN = 0.1  # a 2D-only person's box without a dataset box: its joints' box grown by this share of its
+# long side on every side (MPII, LSP: the head top is annotated, the feet below the ankles are not)
+
+
+def joint_box(j2d: np.ndarray) -> np.ndarray:
+    """The labelled joints' box (J, 3) grown by JOINT_BOX_MARGIN of its long side on every side (NaN if none)."""
+    lab = j2d[:, 2] > 0
+    if not lab.any():
+        return np.full(4, np.nan)
+    lo, hi = j2d[lab, :2].min(0), j2d[lab, :2].max(0)
+    m = JOINT_BOX_MARGIN * float((hi - lo).max())
+    return np.concatenate([lo - m, hi + m])
+
+
 @dataclass
 class WildPerson:
     pid: int  # person id in the source annotation (COCO annotation id, MPII row, ...)

@@ -38,6 +38,10 @@ MPII16_NAMES = (
     "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle", "pelvis", "thorax", "upper_neck",
     "head_top", "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow", "left_wrist",
 )
+LSP14_NAMES = (
+    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle", "right_wrist", "right_elbow",
+    "right_shoulder", "left_shoulder", "left_elbow", "left_wrist", "upper_neck", "head_top",
+)  # LSP's "neck" is MPII's upper neck (SPIN puts both into its one neck slot)
 # Annotated joints no model joint or OpenPose joint stands for (MPII / LSP), slots of their own after OpenPose's.
 ANNOTATED_OWN = ("annotated_pelvis", "annotated_thorax", "annotated_upper_neck", "annotated_head_top")
 COMMON_JOINTS: tuple[str, ...] = (SMPL24_NAMES + SMPLX_LANDMARK_NAMES + tuple(f"openpose_{n}" for n in _OPENPOSE_OWN)
@@ -56,7 +60,8 @@ def _openpose_slot(name: str) -> int:
 _SLOTS = {"smpl45": np.arange(45), "smpl24": np.arange(24),
           "coco18": np.array([_openpose_slot(n) for n in OPENPOSE_COCO18_NAMES]),
           "coco17": np.array([_openpose_slot(n) for n in COCO17_NAMES]),
-          "mpii16": np.array([_openpose_slot(n) for n in MPII16_NAMES])}
+          "mpii16": np.array([_openpose_slot(n) for n in MPII16_NAMES]),
+          "lsp14": np.array([_openpose_slot(n) for n in LSP14_NAMES])}
 # shard attribute joints2d_format / joints3d_format (lower case) -> common slot of each of the format's joints
 TO_COMMON: dict[str, np.ndarray] = {name: _SLOTS[fam] for name, fam in FORMAT_FAMILY.items()}
 

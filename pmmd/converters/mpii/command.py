@@ -102,7 +102,7 @@ class ProcessUnit:
             j2 = F.joints2d(prep.annot["part"][i])
             j2[:, 0] *= sx
             j2[:, 1] *= sy
-            p = W.WildPerson(int(i), j2, F.joint_box(j2), "joints2d", "2d")
+            p = W.WildPerson(int(i), j2, W.joint_box(j2), "joints2d", "2d")
             n = int((j2[:, 2] > 0).sum())
             if i in prep.chosen:
                 p.kind = "fit"

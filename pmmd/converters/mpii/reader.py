@@ -26,7 +26,6 @@ H5_KEYS = {"center": (2,), "imgname": (), "part": (16, 2), "scale": ()}
 # shoulders 17 / 16; MPII's pelvis, thorax, upper neck and head top have no model joint (-1: not compared).
 SMPL45_TO_MPII16 = np.array([8, 5, 2, 1, 4, 7, -1, -1, -1, -1, 21, 19, 17, 16, 18, 20])
 MPII16_TO_SPIN24 = np.array([0, 1, 2, 3, 4, 5, 14, 15, 12, 13, 6, 7, 8, 9, 10, 11])  # [nkolot/SPIN mpii.py]
-JOINT_BOX_MARGIN = 0.1  # a 2D-only person's box: its joints' box grown by this share of its long side on each side
 
 
 def annotation_file(root: str | os.PathLike, split: str) -> Path:
@@ -68,16 +67,6 @@ def joints2d(part: np.ndarray) -> np.ndarray:
     out[lab, :2] = part[lab] + MATLAB_TO_PMMD
     out[lab, 2] = 1.0
     return out
-
-
-def joint_box(j2d: np.ndarray) -> np.ndarray:
-    """The labelled joints' box grown by JOINT_BOX_MARGIN of its long side on every side (NaN if none)."""
-    lab = j2d[:, 2] > 0
-    if not lab.any():
-        return np.full(4, np.nan)
-    lo, hi = j2d[lab, :2].min(0), j2d[lab, :2].max(0)
-    m = JOINT_BOX_MARGIN * float((hi - lo).max())
-    return np.concatenate([lo - m, hi + m])
 
 
 def load_fits(cliff: str | None, eft: tuple[str, ...]) -> dict[str, list[Fits]]:

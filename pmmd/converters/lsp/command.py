@@ -1,0 +1,188 @@
+"""``pmmd-prepare lsp``: Leeds Sports Pose (``images/im%04d.jpg`` + ``joints.mat``, the 1000 / 1000 train / test
+split) -> shards; one person per image, 14 joints (MATLAB 1-based, corrected), EFT fits where given (matched to the
+image's person by the nearest-centre rule). Person kinds, camera and self-check as ``pmmd-prepare coco``
+(pmmd/converters/wild.py); a 2D-only person's box is its joints' box grown by 10 %. ``pmmd-prepare lspet``
+(pmmd/converters/lspet) is this converter with HR-LSPET's layout. See datasets/lsp.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from pmmd.body import BodyModelError, standin_dir
+from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+
+from pmmd.converters import common as C
+from pmmd.converters import wild as W
+from pmmd.converters.lsp import reader as F
+from pmmd.converters.pseudo_gt import Persons, choose_fits
+
+HELP = "Leeds Sports Pose (images + joints.mat, 1000 / 1000 split, + EFT fits) -> shards"
+DATASET = "lsp"
+LAYOUT = F.LSP
+
+
+@dataclass(frozen=True)
+class Options:
+    root: str
+    split: str
+    layout: F.Layout
+    smpl_dir: str | None
+    eft: tuple[str, ...] = ()
+    max_reproj_box: float = 0.08
+    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    renderer: str = "zbuffer"
+
+
+@dataclass
+class Prepared:
+    joints: np.ndarray  # (N, 14, 3) MATLAB
+    indices: list[int]  # the split's 0-based image indices
+    fits: dict
+    chosen: dict
+    summary: dict
+
+
+_PREPARED: dict[Options, Prepared] = {}
+
+
+def prepare(opts: Options) -> Prepared:
+    got = _PREPARED.get(opts)
+    if got is None:
+        j = F.load_joints(Path(opts.root) / "joints.mat", opts.layout)
+        idx = list(F.split_range(opts.layout, opts.split, len(j)))
+        centre = lambda m: (m[:, :2].min(0) + m[:, :2].max(0)) / 2  # noqa: E731  (SPIN's centre, the fits')
+        persons = Persons.build([(i, Path(F.image_path(opts.layout, i)).name, centre(j[i]), False) for i in idx])
+        fits = F.load_fits(opts.eft)
+        chosen, files = choose_fits(persons, fits)
+        summary = {"priority": "eft (in --eft order) > 2D only", "files": files,
+                   "annotations": {"images_in_file": len(j), "images_in_split": len(idx)}}
+        got = _PREPARED[opts] = Prepared(j, idx, fits, chosen, summary)
+    return got
+
+
+@dataclass(frozen=True)
+class ProcessUnit:
+    opts: Options
+
+    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
+        prep = prepare(self.opts)
+        for i in prep.indices[unit[0]:unit[1]]:
+            yield from self.image(prep, i)
+
+    def image(self, prep: Prepared, i: int) -> Iterator[dict[str, Any] | Reject]:
+        o = self.opts
+        src = F.image_path(o.layout, i)
+        try:
+            image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
+        except C.ImageError as e:
+            yield Reject(src, e.reason, str(e), num_persons=1)
+            return
+        h, w = image.shape[:2]
+        sx, sy = w / w0, h / h0
+        j2 = F.joints2d(prep.joints[i])
+        j2[:, 0] *= sx
+        j2[:, 1] *= sy
+        p = W.WildPerson(i, j2, W.joint_box(j2), "joints2d", "fit" if i in prep.chosen else "2d")
+        K = W.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
+        meshed = [p] if p.kind == "fit" else []
+        bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
+        scene = W.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_LSP14)
+        yield from W.wild_record(image, K, [p], bodies, scene)
+
+
+SELFCHECK: dict[str, Any] = {
+    "reproj_error_px": dict(what="per meshed person: mean over the 12 limb joints of |projected SMPL joint - joint| "
+                                 "(stored pixels)"),
+    "reproj_error_box": dict(what="the same over the long side of the joints' box (grown by 10 %); above max: "
+                                  "rejected ('reprojection')"),
+}
+
+
+def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
+    model = C.cached_body_model(opts.smpl_dir, "neutral")
+    return ShardSpec(
+        dataset=opts.layout.name, split=opts.split, joints2d_format="lsp14", joints3d_format="none",
+        num_joints2d=14, num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
+        body_model=model.identity, selfcheck=dict(SELFCHECK, max_reproj_box=opts.max_reproj_box),
+        options={
+            "images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
+            "max_reproj_box": opts.max_reproj_box, "pseudo_gt": prep.summary,
+            "split_rule": {k: [a, b] for k, a, b in opts.layout.splits},
+            "pixels": "joints.mat is MATLAB 1-based: pmmd x = x - 1 + 0.5; confidence 1 for every joint (SPIN)",
+            "camera": "K = [[f, 0, W // 2], [0, f, H // 2]], f = sqrt(W^2 + H^2) (CLIFF's focal; EFT's assumed)",
+            "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % (box_source joints2d), its "
+                        "background pixels 255 in the instance map",
+        },
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None:
+    name = layout.name
+    p.add_argument("--root", help=f"{name.upper()} folder holding joints.mat and the images")
+    p.add_argument("--split", choices=[k for k, _, _ in layout.splits],
+                   help="split: " + ", ".join(f"{k} = images {a + 1}..{b if b else 'last'}"
+                                              for k, a, b in layout.splits))
+    p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON", help="EFT fits (e.g. LSPet_train_ver10.json)")
+    p.add_argument("--smpl-dir", help="folder of the neutral SMPL model (default $PMMD_SMPL_DIR)")
+    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
+    p.add_argument("--max-reproj-box", type=float, default=0.08,
+                   help="reject a fit whose mean joint residual exceeds this share of the box's long side")
+    p.add_argument("--images-per-unit", type=int, default=1000)
+    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE)
+    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--sample", action="store_true",
+                   help=f"write pmmd's {name.upper()}-format sample (stand-in bodies, NOT SMPL) under --out and "
+                        "convert it")
+    p.add_argument("--no-progress", action="store_true")
+    add_runner_arguments(p)
+
+
+def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, Any] | None:
+    C.check_options(args, ("images_per_unit",))
+    if not (args.max_reproj_box > 0):
+        raise ValueError("--max-reproj-box must be > 0")
+    root = str(Path(args.root).expanduser())
+    opts = Options(root=root, split=args.split, layout=layout, smpl_dir=args.smpl_dir,
+                   eft=tuple(str(Path(e).expanduser()) for e in args.eft), max_reproj_box=float(args.max_reproj_box),
+                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
+    prep = prepare(opts)
+    if not prep.indices:
+        raise ValueError(f"{Path(root) / 'joints.mat'} holds {len(prep.joints)} images: none in split {args.split}")
+    n, per = len(prep.indices), args.images_per_unit
+    units = [(s, min(n, s + per)) for s in range(0, n, per)]
+    files = [Path(root) / "joints.mat"] + [Path(e) for e in opts.eft]
+    return run_conversion(units, ProcessUnit(opts), args.out, make_spec(opts, args, prep), workers=args.workers,
+                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
+                          sources=describe_sources(root, files=files))
+
+
+def run(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> int:
+    label = f"pmmd-prepare {layout.name}"
+    if args.sample:
+        from pmmd.converters.lsp.sample import write_sample
+
+        paths = write_sample(Path(args.out) / f"{layout.name}_sample_data", layout)
+        args.root, args.split = str(paths["root"]), args.split or "train"
+        args.eft = args.eft or ([str(paths["eft"])] if paths["eft"] else [])
+        args.smpl_dir = str(standin_dir())
+    if not args.root or not args.split:
+        print(f"{label}: --root and --split are required (or --sample)", file=sys.stderr)
+        return 2
+    try:
+        manifest = convert(args, layout)
+    except (ValueError, FileNotFoundError, BodyModelError) as e:
+        print(f"{label}: {e}", file=sys.stderr)
+        return 2
+    if manifest is None:
+        return 0
+    r = manifest["selfcheck"]["reproj_error_px"]
+    line = f"fit reprojection px median {r['median']:.2f} p90 {r['p90']:.2f}" if r["count"] else None
+    C.print_summary(manifest, args.out, f"{layout.name}/{args.split}", line)
+    return 0

@@ -1,0 +1,84 @@
+"""LSP (``images/im%04d.jpg`` + ``joints.mat`` ``joints`` (3, 14, 2000)) and HR-LSPET (``im%05d.png`` +
+``joints.mat`` ``joints`` (14, 3, 10000)): one person per image, 14 joints, MATLAB 1-based pixel coordinates
+(datasets/lsp.md).
+
+Indexing as SPIN reads them: LSP ``joints[:2, :, i].T``, HR-LSPET ``joints[:, :2, i]`` [nkolot/SPIN:
+datasets/preprocess/lsp_dataset_original.py, hr_lspet.py]. The third row / column is a visibility flag whose
+polarity is UNVERIFIED; like SPIN, every joint gets confidence 1. pmmd pixel = MATLAB x - 1 + 0.5.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pmmd.converters.pseudo_gt import Fits, PseudoGtFormatError, load_eft
+
+NUM_JOINTS = 14
+MATLAB_TO_PMMD = -0.5
+# smplx SMPL joints for LSP's 14: r/l ankle 8 / 7, knee 5 / 4, hip 2 / 1, wrist 21 / 20, elbow 19 / 18, shoulder
+# 17 / 16; neck and head top have no model joint placed like the annotation (not compared).
+SMPL45_TO_LSP14 = np.array([8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, -1, -1])
+
+
+@dataclass(frozen=True)
+class Layout:
+    name: str
+    image: str  # file name pattern of image i (1-based number)
+    folder: str  # image folder relative to the root
+    axes: str  # 'xyz_joint_image' (LSP: 3, 14, N) or 'joint_xyz_image' (HR-LSPET: 14, 3, N)
+    splits: tuple  # (split, first, end): 0-based image range of each split (end None: to the last image)
+
+
+LSP = Layout("lsp", "im{:04d}.jpg", "images", "xyz_joint_image", (("train", 0, 1000), ("test", 1000, 2000)))
+LSPET = Layout("lspet", "im{:05d}.png", "", "joint_xyz_image", (("train", 0, None),))
+
+
+def image_path(layout: Layout, i: int) -> str:
+    """Image of 0-based index i, relative to the root."""
+    name = layout.image.format(i + 1)
+    return f"{layout.folder}/{name}" if layout.folder else name
+
+
+def load_joints(path: str | os.PathLike, layout: Layout) -> np.ndarray:
+    """(N, 14, 3) MATLAB x, y, visibility of every image, from ``joints.mat``."""
+    import scipy.io
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{layout.name.upper()} joints file not found: {p}")
+    try:
+        m = scipy.io.loadmat(p)
+    except (ValueError, OSError, TypeError, NotImplementedError) as e:
+        raise PseudoGtFormatError(f"{p}: not a readable MATLAB file ({str(e)[:120]})") from None
+    j = np.asarray(m.get("joints")) if "joints" in m else None
+    if j is None or j.ndim != 3:
+        raise PseudoGtFormatError(f"{p}: no 3-D variable 'joints' (has {sorted(k for k in m if not k.startswith('_'))})")
+    want = (3, NUM_JOINTS) if layout.axes == "xyz_joint_image" else (NUM_JOINTS, 3)
+    if j.shape[:2] != want:
+        raise PseudoGtFormatError(f"{p}: 'joints' has shape {j.shape}, {layout.name.upper()} stores "
+                                  f"{want + ('N',)}")
+    j = j.astype(np.float64)
+    return j.transpose(2, 1, 0) if layout.axes == "xyz_joint_image" else j.transpose(2, 0, 1)
+
+
+def joints2d(mat: np.ndarray) -> np.ndarray:
+    """(14, 3) pmmd pixels, confidence 1 where finite (SPIN's choice), from one image's (14, 3) MATLAB joints."""
+    out = np.zeros((NUM_JOINTS, 3))
+    ok = np.isfinite(mat[:, :2]).all(1)
+    out[ok, :2] = mat[ok, :2] + MATLAB_TO_PMMD
+    out[ok, 2] = 1.0
+    return out
+
+
+def split_range(layout: Layout, split: str, n: int) -> range:
+    first, end = next((a, b) for name, a, b in layout.splits if name == split)
+    return range(first, min(n, end if end is not None else n))
+
+
+def load_fits(eft: tuple[str, ...]) -> dict[str, list[Fits]]:
+    """EFT fits (e.g. LSPet_train_ver10.json) keyed by image basename."""
+    return {"cliff": [], "eft": [load_eft(p, lambda name: Path(str(name)).name) for p in eft]}

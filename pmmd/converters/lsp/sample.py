@@ -1,0 +1,67 @@
+"""Tiny LSP / HR-LSPET-format datasets made with pmmd's stand-in bodies (NOT SMPL).
+
+``write_sample(root, layout)`` writes the images (LSP: ``images/im%04d.jpg``; HR-LSPET: ``im%05d.png``) and
+``joints.mat`` with ``joints`` in the release's axis order (LSP (3, 14, N), HR-LSPET (14, 3, N)), MATLAB 1-based
+coordinates (float64, as ``scipy.io.savemat`` writes them), and for HR-LSPET an EFT ``LSPet_train_ver10.json`` for
+images 1 and 2 (image 3 has no fit: a 2D-only person). EFT released no fits for the original LSP.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import scipy.io
+import torch
+
+from pmmd.body import standin_body_model
+from pmmd.converters import pseudo_gt as G
+from pmmd.converters.coco.sample import _body
+from pmmd.converters.lsp import reader as F
+from pmmd.converters.mpii.sample import _eft_row, _mpii_joints
+from pmmd.converters.pw3d.sample import _image as shaded_image
+
+MPII_TO_LSP = [0, 1, 2, 3, 4, 5, 10, 11, 12, 13, 14, 15, 8, 9]  # LSP's 14 joints in MPII's 16
+SIZES = ((300, 200), (260, 180), (240, 240))  # (H, W): portrait sports photos
+
+
+def write_sample(root: str | os.PathLike, layout: F.Layout = F.LSP, seed: int = 0) -> dict[str, Path | None]:
+    """Write the sample under ``root``; returns the paths of root, joints.mat and the EFT JSON (None for LSP)."""
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    model = standin_body_model("neutral", kid=False)
+    joints, eft = [], []
+    for i, (h, w) in enumerate(SIZES):
+        K = G.intrinsics(w, h, G.cliff_focal(w, h))
+        b = _body(rng, 0.05, 4.2)
+        with torch.no_grad():
+            out = model(np.concatenate([b["betas"], [0.0]])[None], b["global_orient"][None], b["body_pose"][None],
+                        b["transl"][None])
+        v, j = out["vertices"][0].double().numpy(), out["joints"][0].double().numpy()
+        uv = _mpii_joints(j, v, K)[MPII_TO_LSP] + rng.normal(0, 0.7, (14, 2))
+        mat = np.column_stack([uv - F.MATLAB_TO_PMMD, np.ones(14)])  # 1-based, visibility 1
+        joints.append(mat)
+        path = root / F.image_path(layout, i)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(path), shaded_image(rng, (h, w), [v], model.faces, K))
+        if layout is F.LSPET and i < 2:
+            lo, hi = mat[:, :2].min(0), mat[:, :2].max(0)
+            part = np.zeros((16, 2))
+            part[MPII_TO_LSP] = mat[:, :2]
+            keep = np.zeros(16, bool)
+            keep[MPII_TO_LSP] = True
+            eft.append(_eft_row(path.name, (lo + hi) / 2, 1.2 * float((hi - lo).max()) / 200, b, K, part, keep))
+    arr = np.stack(joints)  # (N, 14, 3)
+    arr = arr.transpose(2, 1, 0) if layout.axes == "xyz_joint_image" else arr.transpose(1, 2, 0)
+    scipy.io.savemat(root / "joints.mat", {"joints": arr})
+    eft_path = None
+    if eft:
+        eft_path = root / "eft" / "LSPet_train_ver10.json"
+        eft_path.parent.mkdir(parents=True, exist_ok=True)
+        eft_path.write_text(json.dumps({"ver": 1.0, "data": eft}), encoding="utf-8")
+    (root / "README.txt").write_text(f"pmmd's {layout.name.upper()}-format sample: release layout, bodies from pmmd's "
+                                     "stand-in body model (NOT SMPL).\n")
+    return {"root": root, "joints": root / "joints.mat", "eft": eft_path}

@@ -1,0 +1,1 @@
+"""HR-LSPET (``pmmd-prepare lspet``): the LSP converter with HR-LSPET's layout."""

@@ -1,0 +1,80 @@
+"""pmmd-prepare lsp / lspet on the built-in samples: joints.mat axis orders, MATLAB's 1-based coordinates, the
+1000 / 1000 split, EFT fits on HR-LSPET. References from the raw files (scipy.io.loadmat)."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import scipy.io
+
+from pmmd.body import standin_dir
+from pmmd.converters.lsp import command as lsp
+from pmmd.converters.lsp import reader as F
+from pmmd.converters.lsp.sample import write_sample
+from pmmd.converters.lspet import command as lspet
+from pmmd.shards import ShardDataset, read_manifest
+
+
+def convert(module, paths, out):
+    ap = argparse.ArgumentParser()
+    module.add_arguments(ap)
+    argv = ["--root", str(paths["root"]), "--split", "train", "--out", str(out), "--no-progress"]
+    args = ap.parse_args(argv + (["--eft", str(paths["eft"])] if paths["eft"] else []))
+    args.smpl_dir = str(standin_dir())
+    lsp._PREPARED.clear()
+    assert module.run(args) == 0
+    return read_manifest(out)
+
+
+@pytest.fixture(scope="session")
+def samples(tmp_path_factory):
+    base = tmp_path_factory.mktemp("lsp")
+    return {"lsp": write_sample(base / "lsp", F.LSP), "lspet": write_sample(base / "lspet", F.LSPET)}
+
+
+def raw_joints(paths, name) -> np.ndarray:
+    """(N, 14, 2) MATLAB x, y indexed as SPIN does: LSP joints[:2, :, i].T, HR-LSPET joints[:, :2, i]."""
+    j = scipy.io.loadmat(paths["joints"])["joints"]
+    if name == "lsp":
+        assert j.shape[:2] == (3, 14)
+        return np.stack([j[:2, :, i].T for i in range(j.shape[2])])
+    assert j.shape[:2] == (14, 3)
+    return np.stack([j[:, :2, i] for i in range(j.shape[2])])
+
+
+@pytest.mark.parametrize("name", ["lsp", "lspet"])
+def test_one_based_joints_are_corrected_and_every_image_kept(samples, tmp_path, monkeypatch, name):
+    paths = samples[name]
+    module = lsp if name == "lsp" else lspet
+    m = convert(module, paths, tmp_path / "out")
+    ref = raw_joints(paths, name)
+    assert m["totals"]["persons_written"] == m["totals"]["persons_seen"] == len(ref)
+    ds = ShardDataset(str(tmp_path / "out"))
+    for i in range(len(ds)):
+        r = ds[i]
+        k = int(r["person_id"][0])
+        assert np.allclose(r["joints2d"][0][:, :2], ref[k] - 1 + 0.5)  # MATLAB pixel (1, 1) -> pmmd (0.5, 0.5)
+    if name == "lspet":
+        assert r["source"].endswith(".png") and m["joints2d_format"] == "lsp14"
+        assert sum(bool(ds[i]["has_smpl"][0]) for i in range(len(ds))) == 2  # the two EFT fits
+        assert m["selfcheck"]["reproj_error_px"]["median"] < 1.5
+    monkeypatch.setattr(F, "MATLAB_TO_PMMD", 0.5)  # read as 0-based pixel indices: one pixel off
+    convert(module, paths, tmp_path / "zero_based")
+    wrong = ShardDataset(str(tmp_path / "zero_based"))[0]
+    assert np.allclose(wrong["joints2d"][0][:, :2] - 1, ref[int(wrong["person_id"][0])] - 0.5)
+
+
+def test_lsp_split_is_the_first_and_second_thousand():
+    assert F.split_range(F.LSP, "train", 2000) == range(0, 1000)
+    assert F.split_range(F.LSP, "test", 2000) == range(1000, 2000)
+    assert F.split_range(F.LSPET, "train", 10000) == range(0, 10000)
+    assert F.image_path(F.LSP, 0) == "images/im0001.jpg" and F.image_path(F.LSPET, 9999) == "im10000.png"
+
+
+def test_a_wrong_axis_order_is_refused(samples, tmp_path):
+    j = scipy.io.loadmat(samples["lsp"]["joints"])["joints"]
+    scipy.io.savemat(tmp_path / "joints.mat", {"joints": j.transpose(1, 0, 2)})
+    with pytest.raises(ValueError, match=r"LSP stores \(3, 14, 'N'\)"):
+        F.load_joints(tmp_path / "joints.mat", F.LSP)
