@@ -19,6 +19,7 @@ CARDS = {
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),
     "coco": ("train2014.zip", "annotations_trainval2014.zip"),
     "mpii": ("mpii_human_pose_v1.tar.gz", "train.h5"),
+    "lsp": ("lsp_dataset_original.zip", "hr-lspet.zip"),
 }
 
 
@@ -38,7 +39,7 @@ def test_card_is_a_recipe(name):
     assert commands
     for c in commands:  # every option the recipe uses exists
         args = parse_args(shlex.split(c)[1:])
-        assert args.dataset == name and args.smpl_dir == "SMPL"
+        assert args.dataset in (name, f"{name}et") and args.smpl_dir == "SMPL"
 
 
 def test_old_pandas_dataframe_pickle_is_read(tmp_path):
