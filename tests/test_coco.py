@@ -30,7 +30,7 @@ def convert(paths: dict, out: Path, *argv: str, eft=None, cliff=None) -> tuple[i
     args = ap.parse_args(["--root", str(root), "--split", "train2014", "--out", str(out), "--no-progress",
                           "--eft", str(eft or paths["eft"]), "--cliff", str(cliff or paths["cliff"]), *argv])
     args.smpl_dir = str(standin_dir())
-    coco._PREPARED.clear()
+    coco.prepare.cache_clear()
     rc = coco.run(args)
     return rc, (read_manifest(out) if rc == 0 and (out / "manifest.json").exists() else None)
 

@@ -23,7 +23,7 @@ def convert(module, paths, out):
     argv = ["--root", str(paths["root"]), "--split", "train", "--out", str(out), "--no-progress"]
     args = ap.parse_args(argv + (["--eft", str(paths["eft"])] if paths["eft"] else []))
     args.smpl_dir = str(standin_dir())
-    lsp._PREPARED.clear()
+    lsp.prepare.cache_clear()
     assert module.run(args) == 0
     return read_manifest(out)
 

@@ -29,7 +29,7 @@ def convert(paths, out, *argv):
     args = ap.parse_args(["--root", str(paths["root"]), "--split", "train", "--out", str(out), "--no-progress",
                           "--eft", str(paths["eft"]), "--cliff", str(paths["cliff"]), *argv])
     args.smpl_dir = str(standin_dir())
-    mpii._PREPARED.clear()
+    mpii.prepare.cache_clear()
     assert mpii.run(args) == 0
     return read_manifest(out)
 

@@ -10,8 +10,10 @@ regions too. The background pixels of every 2D-only person's and ignore region's
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -59,6 +61,33 @@ class Scene:
     renderer: str
     max_reproj_box: float
     joint_map: np.ndarray  # model joint (of smplx's 45) standing for each dataset keypoint (-1: none)
+
+
+@dataclass(frozen=True)
+class Unit:
+    """The converters' ``process_unit``: a unit is (first, end) positions in ``prepare(opts).items`` (read once per
+    process), each item converted by ``image(opts, prepared, item)`` (module-level functions: picklable)."""
+
+    opts: Any
+    prepare: Callable[[Any], Any]
+    image: Callable[[Any, Any, Any], Iterator["dict[str, Any] | Reject"]]
+
+    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
+        prep = self.prepare(self.opts)
+        for item in prep.items[unit[0]:unit[1]]:
+            yield from self.image(self.opts, prep, item)
+
+
+def open_image(root: str | os.PathLike, src: str, max_long_side: int | None, num_persons: int
+               ) -> tuple[np.ndarray, int, int] | Reject:
+    """(stored image, file height, file width), or the image's Reject (outside the root, missing, unreadable)."""
+    if C.clean_relative(src) != src:
+        return Reject(src, "image_outside_root", f"{src!r} is not a path inside --root", num_persons=num_persons)
+    try:
+        image, (h0, w0) = C.load_image(Path(root) / src, max_long_side)
+    except C.ImageError as e:
+        return Reject(src, e.reason, str(e), num_persons=num_persons)
+    return image, h0, w0
 
 
 def camera(w0: int, h0: int, sx: float, sy: float, persons: list[WildPerson], chosen: dict, fits: dict) -> np.ndarray:

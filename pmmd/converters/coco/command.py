@@ -19,6 +19,7 @@ marked 255 (a body present, not a target) on the background pixels they cover, s
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,20 +63,15 @@ class Prepared:
     """The annotation index, the images to convert and the fit chosen per annotation."""
 
     coco: Any
-    image_ids: list[int]  # images with at least one person annotation, by id
+    items: list[int]  # ids of the images with at least one person annotation
     fits: dict[str, "list[G.Fits]"]
     chosen: dict[int, tuple[str, int, int]]  # annotation id -> (source, file index, row)
     summary: dict[str, Any]
 
 
-_PREPARED: dict[Options, Prepared] = {}
-
-
+@functools.lru_cache(maxsize=2)  # once per process and options
 def prepare(opts: Options) -> Prepared:
     """Read and match everything once per process (the main process for the spec, each worker for its units)."""
-    got = _PREPARED.get(opts)
-    if got is not None:
-        return got
     coco = F.load_coco(F.annotation_file(opts.root, opts.split))
     fits = F.load_fits(opts.cliff, opts.eft)
     chosen, files = choose_fits(F.persons(coco), fits)
@@ -86,8 +82,7 @@ def prepare(opts: Options) -> Prepared:
         "images": len(coco.imgs), "images_with_persons": len(ids), "images_without_persons": len(coco.imgs) - len(ids),
         "annotations": len(anns), "crowd_annotations": sum(1 for a in anns if a["iscrowd"]),
     }
-    got = _PREPARED[opts] = Prepared(coco, ids, fits, chosen, summary)
-    return got
+    return Prepared(coco, ids, fits, chosen, summary)
 
 
 def _stored_keypoints(ann: dict, sx: float, sy: float) -> np.ndarray:
@@ -97,55 +92,40 @@ def _stored_keypoints(ann: dict, sx: float, sy: float) -> np.ndarray:
     return kp
 
 
-@dataclass(frozen=True)
-class ProcessUnit:
-    """``process_unit`` for :func:`pmmd.shards.run_conversion`: unit = (first, end) positions in the image list."""
-
-    opts: Options
-
-    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
-        prep = prepare(self.opts)
-        for iid in prep.image_ids[unit[0]:unit[1]]:
-            yield from self.image(prep, iid)
-
-    def image(self, prep: Prepared, iid: int) -> Iterator[dict[str, Any] | Reject]:
-        o = self.opts
-        info = prep.coco.imgs[iid]
-        anns = sorted(prep.coco.imgToAnns[iid], key=lambda a: a["id"])
-        src = F.image_path(o.split, info["file_name"])
-        if C.clean_relative(src) != src:
-            yield Reject(src, "image_outside_root", f"file_name {info['file_name']!r} points outside --root",
-                         num_persons=len(anns))
-            return
-        try:
-            image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
-        except C.ImageError as e:
-            yield Reject(src, e.reason, str(e), num_persons=len(anns))
-            return
-        if (h0, w0) != (int(info["height"]), int(info["width"])):
-            yield Reject(src, "image_size_mismatch", f"image is {w0}x{h0}, the JSON says {info['width']}x"
-                         f"{info['height']}", num_persons=len(anns))
-            return
-        h, w = image.shape[:2]
-        sx, sy = w / w0, h / h0
-        persons = []
-        for a in anns:
-            kp = _stored_keypoints(a, sx, sy)
-            p = W.WildPerson(int(a["id"]), kp, F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]), "annotation", "2d")
-            n_kp = int((kp[:, 2] > 0).sum())
-            if a["iscrowd"]:
-                p.kind, p.message = "crowd", "crowd annotation: an ignore region"
-            elif p.pid in prep.chosen:
-                p.kind = "fit"
-            elif n_kp < o.min_keypoints:
-                p.kind, p.message = "few_keypoints", (f"{n_kp} labelled keypoints (< {o.min_keypoints}) and no fit: "
-                                                      "an ignore region")
-            persons.append(p)
-        K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
-        meshed = [p for p in persons if p.kind == "fit"]
-        bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.zeros(2))
-        scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_COCO17)
-        yield from W.wild_record(image, K, persons, bodies, scene)
+def image_items(o: Options, prep: Prepared, iid: int) -> Iterator[dict[str, Any] | Reject]:
+    """The record and rejects of COCO image ``iid``: every annotation a meshed, 2D-only or ignore person."""
+    info = prep.coco.imgs[iid]
+    anns = sorted(prep.coco.imgToAnns[iid], key=lambda a: a["id"])
+    src = F.image_path(o.split, info["file_name"])
+    got = W.open_image(o.root, src, o.max_long_side, len(anns))
+    if isinstance(got, Reject):
+        yield got
+        return
+    image, h0, w0 = got
+    if (h0, w0) != (int(info["height"]), int(info["width"])):
+        yield Reject(src, "image_size_mismatch", f"image is {w0}x{h0}, the JSON says {info['width']}x"
+                     f"{info['height']}", num_persons=len(anns))
+        return
+    h, w = image.shape[:2]
+    sx, sy = w / w0, h / h0
+    persons = []
+    for a in anns:
+        kp = _stored_keypoints(a, sx, sy)
+        p = W.WildPerson(int(a["id"]), kp, F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]), "annotation", "2d")
+        n_kp = int((kp[:, 2] > 0).sum())
+        if a["iscrowd"]:
+            p.kind, p.message = "crowd", "crowd annotation: an ignore region"
+        elif p.pid in prep.chosen:
+            p.kind = "fit"
+        elif n_kp < o.min_keypoints:
+            p.kind, p.message = "few_keypoints", (f"{n_kp} labelled keypoints (< {o.min_keypoints}) and no fit: "
+                                                  "an ignore region")
+        persons.append(p)
+    K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
+    meshed = [p for p in persons if p.kind == "fit"]
+    bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.zeros(2))
+    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_COCO17)
+    yield from W.wild_record(image, K, persons, bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck (datasets/coco.md, "Self-check")
@@ -217,17 +197,17 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
     prep = prepare(opts)
-    if not prep.image_ids:
+    if not prep.items:
         raise ValueError(f"{F.annotation_file(opts.root, opts.split)} has no image with a person annotation")
     if not (Path(opts.root) / opts.split).is_dir():
         raise FileNotFoundError(f"no image folder {Path(opts.root) / opts.split}")
-    n, per = len(prep.image_ids), args.images_per_unit
+    n, per = len(prep.items), args.images_per_unit
     units = [(s, min(n, s + per)) for s in range(0, n, per)]
     spec = make_spec(opts, args, prep)
     files = [F.annotation_file(opts.root, opts.split)] + [Path(e) for e in opts.eft] + (
         [Path(opts.cliff)] if opts.cliff else [])
     sources = describe_sources(opts.root, files=files)
-    return run_conversion(units, ProcessUnit(opts), args.out, spec, workers=args.workers, part=args.part,
+    return run_conversion(units, W.Unit(opts, prepare, image_items), args.out, spec, workers=args.workers, part=args.part,
                           mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
 
 

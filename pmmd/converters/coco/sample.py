@@ -52,6 +52,14 @@ def _body(rng: np.random.Generator, x: float, z: float) -> dict[str, np.ndarray]
                 transl=np.array([x, -0.25, z]))
 
 
+def pose(model, b: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and joints (45, 3) of one stand-in body of :func:`_body`, float64."""
+    with torch.no_grad():
+        out = model(np.concatenate([b["betas"], [0.0]])[None], b["global_orient"][None], b["body_pose"][None],
+                    b["transl"][None])
+    return out["vertices"][0].double().numpy(), out["joints"][0].double().numpy()
+
+
 def _rle(mask: np.ndarray) -> dict:
     """COCO's uncompressed RLE (column-major run lengths, starting with a run of zeros)."""
     flat = mask.T.ravel().astype(np.uint8)
@@ -95,10 +103,7 @@ def write_sample(root: str | os.PathLike, seed: int = 0, layout: tuple = IMAGES)
                              "area": float(mask.sum()), "segmentation": _rle(mask)})
                 continue
             b = _body(rng, x, z)
-            with torch.no_grad():
-                out = model(np.concatenate([b["betas"], [0.0]])[None], b["global_orient"][None],
-                            b["body_pose"][None], b["transl"][None])
-            v, j = out["vertices"][0].double().numpy(), out["joints"][0].double().numpy()
+            v, j = pose(model, b)
             verts.append(v)
             uv_v = (v @ K.T)[:, :2] / v[:, 2:3]
             box = np.concatenate([np.clip(uv_v.min(0), 0, [w, h]), np.clip(uv_v.max(0), 0, [w, h])])

@@ -8,6 +8,7 @@ image's person by the nearest-centre rule). Person kinds, camera and self-check 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,58 +44,44 @@ class Options:
 @dataclass
 class Prepared:
     joints: np.ndarray  # (N, 14, 3) MATLAB
-    indices: list[int]  # the split's 0-based image indices
+    items: list[int]  # the split's 0-based image indices
     fits: dict
     chosen: dict
     summary: dict
 
 
-_PREPARED: dict[Options, Prepared] = {}
-
-
+@functools.lru_cache(maxsize=2)  # once per process and options
 def prepare(opts: Options) -> Prepared:
-    got = _PREPARED.get(opts)
-    if got is None:
-        j = F.load_joints(Path(opts.root) / "joints.mat", opts.layout)
-        idx = list(F.split_range(opts.layout, opts.split, len(j)))
-        centre = lambda m: (m[:, :2].min(0) + m[:, :2].max(0)) / 2  # noqa: E731  (SPIN's centre, the fits')
-        persons = Persons.build([(i, Path(F.image_path(opts.layout, i)).name, centre(j[i]), False) for i in idx])
-        fits = F.load_fits(opts.eft)
-        chosen, files = choose_fits(persons, fits)
-        summary = {"priority": "eft (in --eft order) > 2D only", "files": files,
-                   "annotations": {"images_in_file": len(j), "images_in_split": len(idx)}}
-        got = _PREPARED[opts] = Prepared(j, idx, fits, chosen, summary)
-    return got
+    j = F.load_joints(Path(opts.root) / "joints.mat", opts.layout)
+    idx = list(F.split_range(opts.layout, opts.split, len(j)))
+    centre = lambda m: (m[:, :2].min(0) + m[:, :2].max(0)) / 2  # noqa: E731  (SPIN's centre, the fits')
+    persons = Persons.build([(i, Path(F.image_path(opts.layout, i)).name, centre(j[i]), False) for i in idx])
+    fits = F.load_fits(opts.eft)
+    chosen, files = choose_fits(persons, fits)
+    summary = {"priority": "eft (in --eft order) > 2D only", "files": files,
+               "annotations": {"images_in_file": len(j), "images_in_split": len(idx)}}
+    return Prepared(j, idx, fits, chosen, summary)
 
 
-@dataclass(frozen=True)
-class ProcessUnit:
-    opts: Options
-
-    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
-        prep = prepare(self.opts)
-        for i in prep.indices[unit[0]:unit[1]]:
-            yield from self.image(prep, i)
-
-    def image(self, prep: Prepared, i: int) -> Iterator[dict[str, Any] | Reject]:
-        o = self.opts
-        src = F.image_path(o.layout, i)
-        try:
-            image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
-        except C.ImageError as e:
-            yield Reject(src, e.reason, str(e), num_persons=1)
-            return
-        h, w = image.shape[:2]
-        sx, sy = w / w0, h / h0
-        j2 = F.joints2d(prep.joints[i])
-        j2[:, 0] *= sx
-        j2[:, 1] *= sy
-        p = W.WildPerson(i, j2, W.joint_box(j2), "joints2d", "fit" if i in prep.chosen else "2d")
-        K = W.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
-        meshed = [p] if p.kind == "fit" else []
-        bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
-        scene = W.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_LSP14)
-        yield from W.wild_record(image, K, [p], bodies, scene)
+def image_items(o: Options, prep: Prepared, i: int) -> Iterator[dict[str, Any] | Reject]:
+    """The record of image ``i`` (0-based): its one person, meshed (EFT fit) or 2D-only."""
+    src = F.image_path(o.layout, i)
+    got = W.open_image(o.root, src, o.max_long_side, 1)
+    if isinstance(got, Reject):
+        yield got
+        return
+    image, h0, w0 = got
+    h, w = image.shape[:2]
+    sx, sy = w / w0, h / h0
+    j2 = F.joints2d(prep.joints[i])
+    j2[:, 0] *= sx
+    j2[:, 1] *= sy
+    p = W.WildPerson(i, j2, W.joint_box(j2), "joints2d", "fit" if i in prep.chosen else "2d")
+    K = W.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
+    bodies = W.fit_bodies([p] if p.kind == "fit" else [], prep.chosen, prep.fits, K, sx, sy,
+                          np.full(2, F.MATLAB_TO_PMMD))
+    scene = W.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_LSP14)
+    yield from W.wild_record(image, K, [p], bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {
@@ -153,12 +140,12 @@ def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, An
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft), max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
     prep = prepare(opts)
-    if not prep.indices:
+    if not prep.items:
         raise ValueError(f"{Path(root) / 'joints.mat'} holds {len(prep.joints)} images: none in split {args.split}")
-    n, per = len(prep.indices), args.images_per_unit
+    n, per = len(prep.items), args.images_per_unit
     units = [(s, min(n, s + per)) for s in range(0, n, per)]
     files = [Path(root) / "joints.mat"] + [Path(e) for e in opts.eft]
-    return run_conversion(units, ProcessUnit(opts), args.out, make_spec(opts, args, prep), workers=args.workers,
+    return run_conversion(units, W.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
                           part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
                           sources=describe_sources(root, files=files))
 

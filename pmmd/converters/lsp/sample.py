@@ -15,11 +15,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import scipy.io
-import torch
 
 from pmmd.body import standin_body_model
 from pmmd.converters import pseudo_gt as G
-from pmmd.converters.coco.sample import _body
+from pmmd.converters.coco.sample import _body, pose
 from pmmd.converters.lsp import reader as F
 from pmmd.converters.mpii.sample import _eft_row, _mpii_joints
 from pmmd.converters.pw3d.sample import _image as shaded_image
@@ -37,10 +36,7 @@ def write_sample(root: str | os.PathLike, layout: F.Layout = F.LSP, seed: int = 
     for i, (h, w) in enumerate(SIZES):
         K = G.intrinsics(w, h, G.cliff_focal(w, h))
         b = _body(rng, 0.05, 4.2)
-        with torch.no_grad():
-            out = model(np.concatenate([b["betas"], [0.0]])[None], b["global_orient"][None], b["body_pose"][None],
-                        b["transl"][None])
-        v, j = out["vertices"][0].double().numpy(), out["joints"][0].double().numpy()
+        v, j = pose(model, b)
         uv = _mpii_joints(j, v, K)[MPII_TO_LSP] + rng.normal(0, 0.7, (14, 2))
         mat = np.column_stack([uv - F.MATLAB_TO_PMMD, np.ones(14)])  # 1-based, visibility 1
         joints.append(mat)

@@ -9,6 +9,7 @@ meshed (CLIFF, else EFT), 2D-only (box = its joints' box grown by 10 %, ``box_so
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,73 +48,56 @@ class Options:
 @dataclass
 class Prepared:
     annot: dict[str, np.ndarray]
-    images: list[str]  # basenames, sorted
+    items: list[str]  # image basenames, sorted
     rows: dict[str, list[int]]  # basename -> h5 rows (= person ids)
     fits: dict
     chosen: dict
     summary: dict
 
 
-_PREPARED: dict[Options, Prepared] = {}
-
-
+@functools.lru_cache(maxsize=2)  # once per process and options
 def prepare(opts: Options) -> Prepared:
-    got = _PREPARED.get(opts)
-    if got is None:
-        annot = F.load_annotations(opts.annot)
-        rows: dict[str, list[int]] = {}
-        for i, name in enumerate(annot["imgname"].tolist()):
-            rows.setdefault(name, []).append(i)
-        # fits' centres are in the h5's (1-based) pixels, as SPIN's preprocessing passed them on
-        persons = Persons.build([(i, name, annot["center"][i], False) for i, name in enumerate(annot["imgname"])])
-        fits = F.load_fits(opts.cliff, opts.eft)
-        chosen, files = choose_fits(persons, fits)
-        summary = {"priority": "cliff > eft (in --eft order) > 2D only", "files": files,
-                   "annotations": {"rows": len(annot["imgname"]), "images": len(rows)}}
-        got = _PREPARED[opts] = Prepared(annot, sorted(rows), rows, fits, chosen, summary)
-    return got
+    annot = F.load_annotations(opts.annot)
+    rows: dict[str, list[int]] = {}
+    for i, name in enumerate(annot["imgname"].tolist()):
+        rows.setdefault(name, []).append(i)
+    # fits' centres are in the h5's (1-based) pixels, as SPIN's preprocessing passed them on
+    persons = Persons.build([(i, name, annot["center"][i], False) for i, name in enumerate(annot["imgname"])])
+    fits = F.load_fits(opts.cliff, opts.eft)
+    chosen, files = choose_fits(persons, fits)
+    summary = {"priority": "cliff > eft (in --eft order) > 2D only", "files": files,
+               "annotations": {"rows": len(annot["imgname"]), "images": len(rows)}}
+    return Prepared(annot, sorted(rows), rows, fits, chosen, summary)
 
 
-@dataclass(frozen=True)
-class ProcessUnit:
-    opts: Options
-
-    def __call__(self, unit: tuple[int, int]) -> Iterator[dict[str, Any] | Reject]:
-        prep = prepare(self.opts)
-        for name in prep.images[unit[0]:unit[1]]:
-            yield from self.image(prep, name)
-
-    def image(self, prep: Prepared, name: str) -> Iterator[dict[str, Any] | Reject]:
-        o = self.opts
-        rows = prep.rows[name]
-        src = F.image_path(name)
-        if C.clean_relative(src) != src or "/" in name:
-            yield Reject(src, "image_outside_root", f"imgname {name!r} is not a file name", num_persons=len(rows))
-            return
-        try:
-            image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
-        except C.ImageError as e:
-            yield Reject(src, e.reason, str(e), num_persons=len(rows))
-            return
-        h, w = image.shape[:2]
-        sx, sy = w / w0, h / h0
-        persons = []
-        for i in rows:
-            j2 = F.joints2d(prep.annot["part"][i])
-            j2[:, 0] *= sx
-            j2[:, 1] *= sy
-            p = W.WildPerson(int(i), j2, W.joint_box(j2), "joints2d", "2d")
-            n = int((j2[:, 2] > 0).sum())
-            if i in prep.chosen:
-                p.kind = "fit"
-            elif n < o.min_keypoints:
-                p.kind, p.message = "few_keypoints", f"{n} annotated joints (< {o.min_keypoints}) and no fit"
-            persons.append(p)
-        K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
-        meshed = [p for p in persons if p.kind == "fit"]
-        bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
-        scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_MPII16)
-        yield from W.wild_record(image, K, persons, bodies, scene)
+def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any] | Reject]:
+    """The record and rejects of MPII image ``name``: every h5 row of it a meshed, 2D-only or ignore person."""
+    rows = prep.rows[name]
+    src = F.image_path(name)
+    got = W.open_image(o.root, src, o.max_long_side, len(rows))
+    if isinstance(got, Reject):
+        yield got
+        return
+    image, h0, w0 = got
+    h, w = image.shape[:2]
+    sx, sy = w / w0, h / h0
+    persons = []
+    for i in rows:
+        j2 = F.joints2d(prep.annot["part"][i])
+        j2[:, 0] *= sx
+        j2[:, 1] *= sy
+        p = W.WildPerson(int(i), j2, W.joint_box(j2), "joints2d", "2d")
+        n = int((j2[:, 2] > 0).sum())
+        if i in prep.chosen:
+            p.kind = "fit"
+        elif n < o.min_keypoints:
+            p.kind, p.message = "few_keypoints", f"{n} annotated joints (< {o.min_keypoints}) and no fit"
+        persons.append(p)
+    K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
+    meshed = [p for p in persons if p.kind == "fit"]
+    bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
+    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_MPII16)
+    yield from W.wild_record(image, K, persons, bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {
@@ -175,14 +159,14 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
     prep = prepare(opts)
-    if not prep.images:
+    if not prep.items:
         raise ValueError(f"{opts.annot} holds no person")
     if not (Path(root) / "images").is_dir():
         raise FileNotFoundError(f"no image folder {Path(root) / 'images'}")
-    n, per = len(prep.images), args.images_per_unit
+    n, per = len(prep.items), args.images_per_unit
     units = [(s, min(n, s + per)) for s in range(0, n, per)]
     files = [Path(opts.annot)] + [Path(e) for e in opts.eft] + ([Path(opts.cliff)] if opts.cliff else [])
-    return run_conversion(units, ProcessUnit(opts), args.out, make_spec(opts, args, prep), workers=args.workers,
+    return run_conversion(units, W.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
                           part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
                           sources=describe_sources(root, files=files))
 

@@ -19,12 +19,11 @@ from pathlib import Path
 import cv2
 import h5py
 import numpy as np
-import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
 from pmmd.converters import pseudo_gt as G
-from pmmd.converters.coco.sample import _body
+from pmmd.converters.coco.sample import _body, pose
 from pmmd.converters.mpii import reader as F
 from pmmd.converters.pw3d.sample import _image as shaded_image
 
@@ -61,10 +60,7 @@ def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
         verts = []
         for person, (kind, (x, z)) in enumerate(persons):
             b = _body(rng, x, z)
-            with torch.no_grad():
-                out = model(np.concatenate([b["betas"], [0.0]])[None], b["global_orient"][None],
-                            b["body_pose"][None], b["transl"][None])
-            v, j = out["vertices"][0].double().numpy(), out["joints"][0].double().numpy()
+            v, j = pose(model, b)
             verts.append(v)
             uv = _mpii_joints(j, v, K) + rng.normal(0, 0.7, (16, 2))
             part = np.round(uv - F.MATLAB_TO_PMMD)  # MATLAB 1-based integers
