@@ -20,7 +20,7 @@ import numpy as np
 from pmmd.geometry import project, scale_K
 from pmmd.geometry.projection import box_outside_share
 from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons
-from pmmd.shards import Reject
+from pmmd.shards import Reject, ShardSpec
 
 from pmmd.converters import common as C
 from pmmd.converters import pseudo_gt as G
@@ -203,3 +203,16 @@ def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bod
     record["instance"] = mark_unlabelled(record["instance"],
                                          np.concatenate([extra["bbox_body"], record["ignore_boxes"]]))
     return [record, *sorted(gone, key=lambda r: r.person_id)]
+
+
+def wild_spec(dataset: str, joints2d_format: str, num_joints: int, opts: Any, args: Any, selfcheck: dict,
+              options: dict) -> ShardSpec:
+    """The ShardSpec of an in-the-wild conversion: 2D joints only (no dataset 3D joints), the neutral body model,
+    the self-check's threshold, and the options every such converter records plus ``options``."""
+    model = C.cached_body_model(opts.smpl_dir, "neutral")
+    return ShardSpec(
+        dataset=dataset, split=opts.split, joints2d_format=joints2d_format, joints3d_format="none",
+        num_joints2d=num_joints, num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
+        body_model=model.identity, selfcheck=dict(selfcheck, max_reproj_box=opts.max_reproj_box),
+        options={"images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
+                 "max_reproj_box": opts.max_reproj_box, **options})

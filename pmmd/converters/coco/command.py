@@ -138,25 +138,18 @@ SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck (datasets/coco.md, "Self-ch
 
 
 def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
-    model = C.cached_body_model(opts.smpl_dir, "neutral")
-    return ShardSpec(
-        dataset=DATASET, split=opts.split, joints2d_format="coco17", joints3d_format="none", num_joints2d=17,
-        num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
-        body_model=model.identity, selfcheck=dict(SELFCHECK, max_reproj_box=opts.max_reproj_box),
-        options={
-            "images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
-            "min_keypoints": opts.min_keypoints, "max_reproj_box": opts.max_reproj_box,
-            "pseudo_gt": prep.summary,
-            "camera": "K = [[f, 0, W // 2], [0, f, H // 2]]: CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit) and "
-                      "principal point as CLIFF renders them",
-            "cliff": "pose[:3] global_orient, pose[3:] body_pose, shape betas[:10], global_t smplx transl; has_transl",
-            "eft": "parm_pose rotation matrices -> axis-angle; transl = CLIFF cam_crop2full(parm_cam, bbox_center, "
-                   "200 bbox_scale) under K; has_transl False (depth valid only under the assumed focal)",
-            "keypoints": "COCO (x, y) + 0.5 (pixel indices -> pmmd pixels), confidence 1 where v > 0 (SPIN), else 0",
-            "unmeshed": "2D-only persons: bbox_body = COCO bbox (box_source annotation); their and the ignore "
-                        "regions' background pixels are 255 in the instance map",
-        },
-    )
+    return W.wild_spec(DATASET, "coco17", 17, opts, args, SELFCHECK, {
+        "min_keypoints": opts.min_keypoints,
+        "pseudo_gt": prep.summary,
+        "camera": "K = [[f, 0, W // 2], [0, f, H // 2]]: CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit) and "
+                  "principal point as CLIFF renders them",
+        "cliff": "pose[:3] global_orient, pose[3:] body_pose, shape betas[:10], global_t smplx transl; has_transl",
+        "eft": "parm_pose rotation matrices -> axis-angle; transl = CLIFF cam_crop2full(parm_cam, bbox_center, "
+               "200 bbox_scale) under K; has_transl False (depth valid only under the assumed focal)",
+        "keypoints": "COCO (x, y) + 0.5 (pixel indices -> pmmd pixels), confidence 1 where v > 0 (SPIN), else 0",
+        "unmeshed": "2D-only persons: bbox_body = COCO bbox (box_source annotation); their and the ignore "
+                    "regions' background pixels are 255 in the instance map",
+    })
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

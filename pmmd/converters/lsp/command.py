@@ -93,21 +93,14 @@ SELFCHECK: dict[str, Any] = {
 
 
 def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
-    model = C.cached_body_model(opts.smpl_dir, "neutral")
-    return ShardSpec(
-        dataset=opts.layout.name, split=opts.split, joints2d_format="lsp14", joints3d_format="none",
-        num_joints2d=14, num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
-        body_model=model.identity, selfcheck=dict(SELFCHECK, max_reproj_box=opts.max_reproj_box),
-        options={
-            "images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
-            "max_reproj_box": opts.max_reproj_box, "pseudo_gt": prep.summary,
-            "split_rule": {k: [a, b] for k, a, b in opts.layout.splits},
-            "pixels": "joints.mat is MATLAB 1-based: pmmd x = x - 1 + 0.5; confidence 1 for every joint (SPIN)",
-            "camera": "K = [[f, 0, W // 2], [0, f, H // 2]], f = sqrt(W^2 + H^2) (CLIFF's focal; EFT's assumed)",
-            "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % (box_source joints2d), its "
-                        "background pixels 255 in the instance map",
-        },
-    )
+    return W.wild_spec(opts.layout.name, "lsp14", 14, opts, args, SELFCHECK, {
+        "pseudo_gt": prep.summary,
+        "split_rule": {k: [a, b] for k, a, b in opts.layout.splits},
+        "pixels": "joints.mat is MATLAB 1-based: pmmd x = x - 1 + 0.5; confidence 1 for every joint (SPIN)",
+        "camera": "K = [[f, 0, W // 2], [0, f, H // 2]], f = sqrt(W^2 + H^2) (CLIFF's focal; EFT's assumed)",
+        "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % (box_source joints2d), its "
+                    "background pixels 255 in the instance map",
+    })
 
 
 def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None:

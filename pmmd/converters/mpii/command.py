@@ -109,21 +109,14 @@ SELFCHECK: dict[str, Any] = {
 
 
 def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
-    model = C.cached_body_model(opts.smpl_dir, "neutral")
-    return ShardSpec(
-        dataset=DATASET, split=opts.split, joints2d_format="mpii16", joints3d_format="none", num_joints2d=16,
-        num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side, body_model=model.identity,
-        selfcheck=dict(SELFCHECK, max_reproj_box=opts.max_reproj_box),
-        options={
-            "images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
-            "min_keypoints": opts.min_keypoints, "max_reproj_box": opts.max_reproj_box, "pseudo_gt": prep.summary,
-            "annotation": Path(opts.annot).name,
-            "pixels": "train.h5 part / center are MATLAB 1-based: pmmd x = x - 1 + 0.5; (0, 0) = not annotated",
-            "camera": "K = [[f, 0, W // 2], [0, f, H // 2]] with CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit)",
-            "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % of its long side (box_source "
-                        "joints2d); their and the ignore regions' background pixels are 255 in the instance map",
-        },
-    )
+    return W.wild_spec(DATASET, "mpii16", 16, opts, args, SELFCHECK, {
+        "min_keypoints": opts.min_keypoints, "pseudo_gt": prep.summary,
+        "annotation": Path(opts.annot).name,
+        "pixels": "train.h5 part / center are MATLAB 1-based: pmmd x = x - 1 + 0.5; (0, 0) = not annotated",
+        "camera": "K = [[f, 0, W // 2], [0, f, H // 2]] with CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit)",
+        "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % of its long side (box_source "
+                    "joints2d); their and the ignore regions' background pixels are 255 in the instance map",
+    })
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
