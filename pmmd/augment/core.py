@@ -14,7 +14,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES
+from pmmd.geometry.projection import box_outside_share
+from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes
 from pmmd.render import check_renderer, get_renderer
 from pmmd.render.common import visible_boxes
 
@@ -31,6 +32,7 @@ def begin(record: dict[str, Any]) -> dict[str, Any]:
     rec = {k: (v.copy() if isinstance(v, np.ndarray) and k not in IMAGE_KEYS else v) for k, v in record.items()}
     rec["_inputs"] = {k: record[k] for k in IMAGE_KEYS if k in record}
     rec["K"] = np.asarray(rec["K"], np.float64)
+    rec["ignore_boxes"] = ignore_boxes(rec).copy()
     h, w = (int(v) for v in rec["image_size"])
     rec["_A"] = np.eye(3)
     rec["_src_size"] = (h, w)
@@ -38,6 +40,12 @@ def begin(record: dict[str, Any]) -> dict[str, Any]:
     rec["_ops"] = []
     rec.setdefault("augment", {})
     return rec
+
+
+def meshed(rec: dict[str, Any]) -> np.ndarray:
+    """(P,) bool: persons with a body mesh (SMPL parameters and a box from the mesh). The others (2D-only persons
+    of in-the-wild datasets) are never posed: their boxes move as boxes and they have no pixels in the maps."""
+    return np.asarray(rec["has_smpl"], bool) & (np.asarray(rec["box_source"]) == BOX_SOURCES.index("mesh"))
 
 
 def size_of(rec: dict[str, Any]) -> tuple[int, int]:
@@ -76,6 +84,8 @@ def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], 
         rec["joints2d"] = np.concatenate([apply_points(M, j[..., :2]), j[..., 2:]], -1).astype(j.dtype)
     if len(rec["bbox_body"]):
         rec["bbox_body"] = transform_boxes(M, rec["bbox_body"]).astype(np.float32)
+    if len(rec["ignore_boxes"]):  # exact for every op but the in-plane rotation (there: the box of the corners)
+        rec["ignore_boxes"] = transform_boxes(M, rec["ignore_boxes"]).astype(np.float32)
     rec["_stale_boxes"] = rec["_stale_boxes"] or stale_boxes
 
 
@@ -118,11 +128,11 @@ def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, face
                  warped: tuple | None, renderer: str) -> tuple[np.ndarray, np.ndarray] | None:
     """Depth and instance of the labelled bodies rendered for the new view (exact by construction); pixels of
     unlabelled bodies (255, no parameters) come from the warped maps where they are in front. ``verts`` are the
-    meshes of bodies ``which``; rendered: those whose box touches the canvas (:func:`touches`; bodies reaching
-    behind the camera are clipped at the near plane by the z-buffer, see docs/rendering.md), with
-    :func:`pmmd.render.render_bodies`'s renderer (back-face culled: exact for closed meshes such as SMPL's).
-    Returns the visible boxes and pixel counts of all P bodies when the render alone decides them (no warped
-    pixels merged in), else None."""
+    meshes of bodies ``which``; rendered: the meshed ones whose box touches the canvas (:func:`deferred.drawn`,
+    :func:`touches`; bodies reaching behind the camera are clipped at the near plane by the z-buffer, see
+    docs/rendering.md), with :func:`pmmd.render.render_bodies`'s renderer (back-face culled: exact for closed
+    meshes such as SMPL's). Returns the visible boxes and pixel counts of all P bodies when the render alone
+    decides them (no warped pixels merged in), else None."""
     h, w = size_of(rec)
     p = len(rec["global_orient"])
     on = np.flatnonzero(deferred.drawn(rec)[which])  # the bodies maps: deferred draws too
@@ -156,7 +166,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     body; see docs/augmentation.md for its measured error); ``"deferred"``: where ``render`` would render, ship
     what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). ``focus``: keep only
     this person (Step-1 crops; every other body becomes "present, not a target", id 255). ``renderer``:
-    ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`).
+    ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`). Persons
+    without a mesh (:func:`meshed`) are never posed: their boxes move as boxes.
     """
     if maps not in MAPS:
         raise ValueError(f"maps must be one of {', '.join(MAPS)}")
@@ -164,6 +175,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     h, w = size_of(rec)
     A, src = rec.pop("_A"), rec.pop("_src_size")
     p = len(rec["global_orient"])
+    mesh = meshed(rec)
     moved = not is_identity(A, src, (h, w))
     if moved:
         rec["image"] = warp_image(rec["image"], A, (h, w), pad_value)
@@ -171,7 +183,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     else:
         rec["valid"] = np.ones((h, w), bool)
     has_maps = "depth" in rec
-    render = has_maps and maps != "warp" and moved and p > 0
+    render = has_maps and maps != "warp" and moved and bool(mesh.any())
     defer = render and maps == "deferred"
     render &= not defer
     warped = None
@@ -183,7 +195,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         "warp" if moved and has_maps else "stored")
     rec["augment"]["ops"] = rec["_ops"]  # photometric ops append after this
     stale = rec.pop("_stale_boxes")
-    need = np.ones(p, bool) if stale else np.zeros(p, bool)
+    need = mesh.copy() if stale else np.zeros(p, bool)
     box = rec["bbox_body"].astype(np.float64)
 
     def where(b):
@@ -193,7 +205,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
 
     stats = None
     inside, outside = where(box)
-    partial = ~inside & ~outside & np.isfinite(box).all(1)
+    partial = ~inside & ~outside & np.isfinite(box).all(1) & mesh
     if focus is not None:  # Step-1: only the focus person's figures matter
         only = np.arange(p) == int(focus)
         need, partial = need & only, partial & only
@@ -202,9 +214,9 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
             raise ValueError("this augmentation needs the body model (pass bodies=BodyModels(...))")
         cached = rec.pop("_verts", None)
         if render and (stale or cached is not None):  # boxes from the meshes (or the meshes at hand): all
-            which = np.arange(p)
+            which = np.flatnonzero(mesh)
         elif render:  # exact boxes: pose only the bodies the canvas can show (and those needing truncation)
-            which = np.flatnonzero(touches(box, (h, w)) | partial)
+            which = np.flatnonzero((touches(box, (h, w)) & mesh) | partial)
         else:
             which = np.flatnonzero(need | partial)
         if cached is not None:
@@ -229,8 +241,13 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     for k, v in rec.pop("_inputs", {}).items():  # never hand the caller's arrays back (photometric ops write)
         if rec.get(k) is v:
             rec[k] = v.copy()
+    for k in np.flatnonzero(~mesh & np.isfinite(box).all(1)):  # no mesh: the box's share outside the canvas
+        rec["truncation"][k] = box_outside_share(box[k], (h, w))
     rec["truncation"][inside] = 0.0
     rec["truncation"][outside] = 1.0
+    g = rec["ignore_boxes"]  # regions that left the canvas (or have no area) are dropped; the rest stay unclipped
+    rec["ignore_boxes"] = g[(g[:, 2] > np.maximum(g[:, 0], 0)) & (g[:, 3] > np.maximum(g[:, 1], 0))
+                            & (g[:, 0] < w) & (g[:, 1] < h)]
     if has_maps and not defer:
         rec["bbox_visible"], rec["visible_pixels"] = stats if stats is not None else \
             visible_stats(rec["instance"], p)
@@ -242,8 +259,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     keep = np.ones(p, bool)
     if drop_outside:
         keep &= ~outside
-    if min_visible_pixels > 0:
-        keep &= rec["visible_pixels"] >= min_visible_pixels
+    if min_visible_pixels > 0:  # persons without a mesh have no pixels by construction
+        keep &= (rec["visible_pixels"] >= min_visible_pixels) | ~mesh
     if defer:
         deferred.select(rec, np.flatnonzero(keep))
     if not keep.all():

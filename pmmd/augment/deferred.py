@@ -27,11 +27,11 @@ KEYS = ("deferred_order", "deferred_draw", "stored_unlabelled_mask", "stored_unl
 
 
 def drawn(rec: dict[str, Any]) -> np.ndarray:
-    """(P,) bool: the bodies the re-render draws (:func:`pmmd.augment.core.touches`: box touching the canvas, or no
-    finite box: behind the camera)."""
-    from .core import touches  # core imports this module
+    """(P,) bool: the bodies the re-render draws: those with a mesh (:func:`pmmd.augment.core.meshed`) whose box
+    touches the canvas, or that have no finite box (behind the camera; :func:`pmmd.augment.core.touches`)."""
+    from .core import meshed, touches  # core imports this module
 
-    return touches(rec["bbox_body"], (int(rec["image_size"][0]), int(rec["image_size"][1])))
+    return touches(rec["bbox_body"], (int(rec["image_size"][0]), int(rec["image_size"][1]))) & meshed(rec)
 
 
 def defer(rec: dict[str, Any], warped: tuple | None) -> None:

@@ -20,6 +20,10 @@ CONVERTERS: dict[str, str] = {
     "3dpw": "pmmd.converters.pw3d.command",
     "h36m": "pmmd.converters.h36m.command",
     "mpi-inf-3dhp": "pmmd.converters.mpi_inf_3dhp.command",
+    "coco": "pmmd.converters.coco.command",
+    "mpii": "pmmd.converters.mpii.command",
+    "lsp": "pmmd.converters.lsp.command",
+    "lspet": "pmmd.converters.lspet.command",
 }
 
 

@@ -150,9 +150,11 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
         want[S.D_JPEG] = ((n,), None)
     if packed:
         want[S.D_PACKED_LENGTHS] = ((n,), "int64")
-    legacy = int(a["schema_version"]) < 4  # box_source, pseudo_gt: since schema 4
+    version = int(a["schema_version"])
+    if version >= 5:
+        want[S.D_IGNORE_OFFSETS] = ((n + 1,), "int64")
     for fld in PERSON_FIELDS:
-        if legacy and fld.name in S.LEGACY_PERSON_DEFAULTS:
+        if version < S.PERSON_FIELD_SINCE.get(fld.name, 0):
             continue
         want[f"{S.G_PERSONS}/{fld.name}"] = ((np_,) + person_shape(fld.name, j2, j3), fld.dtype)
     for path, (shape, dtype) in want.items():
