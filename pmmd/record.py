@@ -165,5 +165,9 @@ def validate_record(record: dict[str, Any]) -> None:
         b = np.asarray(record["ignore_boxes"])
         if b.ndim != 2 or b.shape[1] != 4 or b.dtype != np.float32 or not np.isfinite(b).all():
             raise ValueError(f"'ignore_boxes': expected finite (N, 4) float32, got {b.shape} {b.dtype}")
+    for name, names in (("gender", GENDERS), ("box_source", BOX_SOURCES), ("pseudo_gt", PSEUDO_GT)):
+        v = np.asarray(record[name])
+        if v.size and (int(v.min()) < 0 or int(v.max()) >= len(names)):
+            raise ValueError(f"{name!r} holds an index outside 0..{len(names) - 1} ({', '.join(names)})")
     if max_instance_id(record["instance"]) > p:
         raise ValueError("instance map holds an id larger than the number of persons")

@@ -113,6 +113,8 @@ def test_batched_forward_of_a_subset_is_within_float_rounding(ds, bodies):  # no
 def test_rgb_jpeg_decode_is_the_bgr_decode_swapped(ds, monkeypatch):  # noqa: F811
     import pmmd.shards.writer as W
 
+    if W._RGB_FLAG is None:
+        pytest.skip("this OpenCV has no IMREAD_COLOR_RGB: decode_jpeg is the BGR decode itself")
     blob = ShardDataset(ds.paths[0], decode_image=False, maps=False)[0]["image_jpeg"]
     got = W.decode_jpeg(blob)
     monkeypatch.setattr(W, "_RGB_FLAG", None)

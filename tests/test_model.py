@@ -408,3 +408,44 @@ def test_pmmd_predict_on_shards_is_scored_by_pmmd_eval(model, agora_sample, tmp_
     assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(out), "--smpl-dir",
                  str(tmp_path)]) == 2
     assert "stand-in body model" in capsys.readouterr().err
+
+
+def test_joint_losses_equal_the_former_per_format_layout_for_agora_and_3dpw():
+    """The common-layout losses give the values the former 45-joint model layout gave (mapping by joint count):
+    2D mean over 45 joints, 3D centred on SMPL's pelvis, for AGORA's smpl45 and 3DPW's coco18 / smpl24 formats;
+    formats without SMPL's pelvis are centred on their own pelvis or hips instead of counting nothing."""
+    from pmmd.data.joints import to_common
+    from pmmd.model.joints import NUM_MODEL_JOINTS, ROOT_GROUPS, common_targets, predicted_common
+
+    coco18_to_model = (24, 12, 17, 19, 21, 16, 18, 20, 2, 5, 8, 1, 4, 7, 25, 26, 27, 28)  # the former table
+    g = torch.Generator().manual_seed(0)
+    model = torch.rand(3, 45, 3, generator=g) * 100
+    boxes = torch.tensor([[10.0, 5.0, 90.0, 95.0]]).expand(3, 4)
+    flag = torch.ones(3, dtype=torch.bool)
+
+    def target(fmt2, j2, fmt3, j3):
+        c2, v2 = to_common(j2.numpy(), fmt2, confidence=True, present=np.ones(3, bool))
+        c3, v3 = to_common(j3.numpy(), fmt3, present=np.ones(3, bool))
+        return common_targets({"joints2d_common": torch.from_numpy(c2), "joints2d_common_valid": torch.from_numpy(v2),
+                               "joints3d_common": torch.from_numpy(c3), "joints3d_common_valid": torch.from_numpy(v3)},
+                              torch.device("cpu"))
+
+    def old_layout(points, index, fill):
+        out = torch.full((3, 45, points.shape[-1]), fill)
+        out[:, list(index)] = points
+        return out
+
+    for fmt2, n2, idx2, fmt3, n3 in (("agora_smpl45", 45, range(45), "agora_smpl45", 45),
+                                     ("openpose_coco18", 18, coco18_to_model, "smpl24_jointpositions", 24)):
+        j2 = torch.cat([torch.rand(3, n2, 2, generator=g) * 100, torch.rand(3, n2, 1, generator=g)], -1)
+        j3 = torch.rand(3, n3, 3, generator=g)
+        g2, g3 = target(fmt2, j2, fmt3, j3)
+        new2 = L.loss_j2d(predicted_common(model)[..., :2], g2, boxes, flag, NUM_MODEL_JOINTS)
+        old2 = L.loss_j2d(model[..., :2], old_layout(j2, idx2, 0.0), boxes, flag)
+        assert torch.allclose(new2, old2, rtol=1e-6), (fmt2, new2, old2)
+        new3 = L.loss_j3d(predicted_common(model), g3, flag, ROOT_GROUPS)
+        old3 = L.loss_j3d(model, old_layout(j3, range(n3), float("nan")), flag)
+        assert torch.allclose(new3, old3, rtol=1e-6), (fmt3, new3, old3)
+    # a 3D format without SMPL's pelvis (Human3.6M's 17 mocap joints) is centred on its own pelvis, not dropped
+    _, g3 = target("agora_smpl45", torch.zeros(3, 0, 3), "h36m17_d3_mono", torch.rand(3, 17, 3, generator=g))
+    assert float(L.loss_j3d(predicted_common(model), g3, flag, ROOT_GROUPS)) > 0

@@ -210,3 +210,11 @@ def test_schema_3_shards_are_still_read_with_the_documented_defaults(tmp_path):
         f.attrs["schema_version"] = 2
     with pytest.raises(reader_mod.ShardError, match="schema version 2"):
         ShardDataset(tmp_path, allow_unmerged=True)[0]
+
+
+@pytest.mark.parametrize("field, value", [("box_source", 3), ("pseudo_gt", -1), ("gender", 3)])
+def test_writer_refuses_an_index_field_out_of_its_table(tmp_path, field, value):
+    rec = records(1)[0]
+    rec[field] = np.full(len(rec[field]), value, np.int8)
+    with pytest.raises(ValueError, match=field):
+        write(tmp_path / "shard-00000.h5", [rec])

@@ -6,6 +6,7 @@ losses on the real targets); tests/test_train_pmmd.py runs the recipes with the 
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -100,7 +101,10 @@ def test_unknown_key_in_recipe_file(tmp_path, capsys, agora_sample, pw3d_sample)
 def test_missing_or_empty_shard_folder_fails_before_training(tmp_path, capsys, agora_sample):
     empty = tmp_path / "empty"
     empty.mkdir()
-    for folder, message in [(tmp_path / "nope", "no shard folder at"), (empty, "no shards in")]:
+    part = tmp_path / "part"  # a --part output before its merge: shards, no manifest
+    part.mkdir()
+    shutil.copy2(next(agora_sample.glob("shard-*.h5")), part)
+    for folder, message in [(tmp_path / "nope", "no shard folder at"), (empty, "no shards in"), (part, "merge")]:
         rc = main(["train_tiny", "--data", f"agora={agora_sample}", "--data", f"3dpw={folder}",
                    "--out", str(tmp_path / "run")])
         err = capsys.readouterr().err.strip()

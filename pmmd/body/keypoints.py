@@ -6,7 +6,7 @@ family and :data:`FAMILY_JOINTS` gives the family's joints in stored order. Left
 (``left_x`` <-> ``right_x``), so adding a dataset's format is one tuple of names plus its aliases. Joints keep the
 dataset's own definition: names say *which dataset's* joint it is where definitions differ (``openpose_`` for
 OpenPose's detector joints, ``lsp_`` for the hand-labelled LSP / MPII / COCO body joints SPIN's 24 "GT joints"
-share, ``h36m_`` for the mocap skeleton joints of Human3.6M and MPI-INF-3DHP); face points (nose, eyes, ears) are
+share, ``h36m_`` / ``mpi3dhp_`` for the mocap skeleton joints of Human3.6M / MPI-INF-3DHP); face points (nose, eyes, ears) are
 the points smplx's landmark vertices were picked for, so every format shares them (docs/joints.md).
 """
 
@@ -44,6 +44,11 @@ MPII16_NAMES = (  # MPII / pose-hg-train order; SPIN counts its upper neck as LS
     "head_top", "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow", "left_wrist",
 )
 
+MOCAP17_NAMES = (  # SPIN's 17-joint subsets of Human3.6M (32 CDF joints) and MPI-INF-3DHP (28), in SPIN's order
+    "pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle", "spine", "neck",
+    "head", "head_top", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist",
+)
+
 # family -> (names in stored order, prefix of its own body joints in the common layout; "" = smplx's own joints)
 FAMILIES: dict[str, tuple[tuple[str, ...], str]] = {
     "smpl24": (SMPL24_NAMES, ""),
@@ -52,6 +57,9 @@ FAMILIES: dict[str, tuple[tuple[str, ...], str]] = {
     "coco17": (COCO17_NAMES, "lsp_"),
     "lsp14": (LSP14_NAMES, "lsp_"),
     "mpii16": (MPII16_NAMES, "lsp_"),
+    # the two mocap skeletons stay apart: 3DHP's joints are its own skeleton's, not Human3.6M's (datasets/*.md)
+    "h36m17": (MOCAP17_NAMES, "h36m_"),
+    "mpi3dhp17": (MOCAP17_NAMES, "mpi3dhp_"),
 }
 # Keypoint format name (shard attribute joints2d_format / joints3d_format, lower case) -> its family.
 FORMAT_FAMILY: dict[str, str] = {
@@ -59,7 +67,8 @@ FORMAT_FAMILY: dict[str, str] = {
     "smpl_45": "smpl45", "smpl45": "smpl45", "agora_smpl45": "smpl45",
     "coco_18": "coco18", "coco18": "coco18", "openpose_coco18": "coco18", "openpose_18": "coco18",
     "coco17": "coco17", "coco_17": "coco17", "lsp14": "lsp14", "lsp_14": "lsp14", "mpii16": "mpii16",
-    "mpii_16": "mpii16",
+    "mpii_16": "mpii16", "h36m17": "h36m17", "h36m17_d2": "h36m17", "h36m17_d3_mono": "h36m17",
+    "mpi_inf_3dhp17": "mpi3dhp17",
 }
 
 

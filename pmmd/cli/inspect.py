@@ -99,12 +99,16 @@ def main(argv: list[str] | None = None) -> int:
             console.print(f"[red]verify: {len(problems)} problem(s)[/red]")
         return 1 if problems else 2
     render(stats, console)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({k: v for k, v in stats.items() if k != "arrays"}, f, indent=2)
-    if args.plot:
-        I.plot(stats, args.plot)
-        console.print(f"wrote {args.plot}")
+    try:
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({k: v for k, v in stats.items() if k != "arrays"}, f, indent=2)
+        if args.plot:
+            I.plot(stats, args.plot)
+            console.print(f"wrote {args.plot}")
+    except OSError as e:  # e.g. the disk filled up: the statistics are printed, the file is not written
+        Console(stderr=True).print(f"[red]cannot write:[/red] {e}", highlight=False, soft_wrap=True)
+        return 1
     if args.verify:
         if problems:
             console.print(f"[red]verify: {len(problems)} problem(s)[/red]")

@@ -147,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--focal must be > 0 pixels, got {args.focal}")
         if args.fov is not None and not 0 < args.fov < 180:
             raise ValueError(f"--fov must be in (0, 180) degrees, got {args.fov}")
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise ValueError(f"--out {args.out} is a file, not a folder")
         items = shard_items(args.data) if args.data else file_items(find_images(Path(args.input)), args)
         import torch
 

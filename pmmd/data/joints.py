@@ -38,7 +38,7 @@ def common_slots(fmt: str, num_joints: int) -> np.ndarray:
 
 def to_common(joints: np.ndarray, fmt: str, *, confidence: bool = False, present: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
-    """(P, J, D) joints of format ``fmt`` -> ((P, 58, D) common layout, (P, 58) bool validity).
+    """(P, J, D) joints of format ``fmt`` -> ((P, NUM_COMMON, D) common layout, (P, NUM_COMMON) bool validity).
 
     A slot is valid where the format has the joint and its values are finite; with ``confidence`` (2D joints
     stored as x, y, confidence) also where the confidence is > 0; ``present`` (P,) (e.g. ``has_joints2d``) masks

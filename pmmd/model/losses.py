@@ -38,25 +38,39 @@ def loss_pose(pred_rotmat: torch.Tensor, gt_rotmat: torch.Tensor, has_smpl: torc
     return masked_mean(((pred_rotmat - gt_rotmat) ** 2).flatten(1).mean(1), has_smpl)
 
 
-def loss_j3d(pred: torch.Tensor, gt: torch.Tensor, has_joints3d: torch.Tensor, root: int = 0) -> torch.Tensor:
-    """Root-centred 3D joints (K, J, 3), both sides centred on their own joint ``root``; non-finite GT ignored."""
-    valid = torch.isfinite(gt).all(-1) & torch.isfinite(gt[:, root:root + 1]).all(-1)
-    g = torch.nan_to_num(gt - gt[:, root:root + 1])
-    return masked_mean(point_sq(pred - pred[:, root:root + 1], g, valid), has_joints3d)
+def loss_j3d(pred: torch.Tensor, gt: torch.Tensor, has_joints3d: torch.Tensor,
+             roots: tuple[tuple[int, ...], ...] = ((0,),)) -> torch.Tensor:
+    """Root-centred 3D joints (K, J, 3); non-finite GT ignored. Per row the root is the mean of the first group of
+    ``roots`` (joint indices) whose GT joints are all finite, the same joints on both sides (a dataset without
+    SMPL's pelvis is centred on its own pelvis, or the mid-point of its hips); a row with no such group counts
+    nothing."""
+    fin = torch.isfinite(gt).all(-1)
+    have = torch.zeros(len(gt), dtype=torch.bool, device=gt.device)
+    cg, cp = torch.zeros_like(gt[:, 0]), torch.zeros_like(pred[:, 0])
+    for grp in reversed(roots):  # the first group that fits wins
+        g = list(grp)
+        ok = fin[:, g].all(1)
+        cg = torch.where(ok[:, None], torch.nan_to_num(gt[:, g]).mean(1), cg)
+        cp = torch.where(ok[:, None], pred[:, g].mean(1), cp)
+        have |= ok
+    g = torch.nan_to_num(gt - cg[:, None])
+    return masked_mean(point_sq(pred - cp[:, None], g, fin & have[:, None]), has_joints3d)
 
 
-def loss_j2d(pred_uv: torch.Tensor, gt: torch.Tensor, boxes: torch.Tensor, has_joints2d: torch.Tensor
-             ) -> torch.Tensor:
+def loss_j2d(pred_uv: torch.Tensor, gt: torch.Tensor, boxes: torch.Tensor, has_joints2d: torch.Tensor,
+             num_joints: int | None = None) -> torch.Tensor:
     """CRMH's box-normalised, confidence-weighted 2D joint MSE: (kp - box centre) / (box w, h) on both sides.
 
-    ``pred_uv`` (K, J, 2) projected with the canvas's perspective camera; ``gt`` (K, J, 3) = (x, y, conf)."""
+    ``pred_uv`` (K, J, 2) projected with the canvas's perspective camera; ``gt`` (K, J, 3) = (x, y, conf). The
+    sum over joints is divided by ``num_joints`` (default J): a fixed count keeps the loss's scale when a layout
+    grows slots no dataset of the batch fills."""
     centre = ((boxes[:, :2] + boxes[:, 2:]) / 2)[:, None]
     size = (boxes[:, 2:] - boxes[:, :2]).clamp_min(1.0)[:, None]
     conf = torch.nan_to_num(gt[..., 2]).clamp_min(0.0)
     ok = torch.isfinite(gt[..., :2]).all(-1) & torch.isfinite(pred_uv).all(-1)
     d = ((pred_uv - centre) / size - (torch.nan_to_num(gt[..., :2]) - centre) / size) ** 2
     d = torch.where(ok[..., None], d, torch.zeros_like(d)) * conf[..., None]
-    return masked_mean(d.mean((1, 2)), has_joints2d)
+    return masked_mean(d.sum((1, 2)) / (2 * (num_joints or d.shape[1])), has_joints2d)
 
 
 def loss_trans(pred: torch.Tensor, gt: torch.Tensor, has_transl: torch.Tensor) -> torch.Tensor:

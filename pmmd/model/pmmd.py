@@ -19,7 +19,7 @@ from .config import load_model_config
 from .depth_head import DepthHead, depth_loss
 from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect
 from .discriminator import SMPLDiscriminator, adversarial_losses
-from .joints import common_targets, predicted_common
+from .joints import NUM_MODEL_JOINTS, ROOT_GROUPS, common_targets, predicted_common
 from .poolers import CPRoIPooler, cp_roi_mask_targets, valid_boxes_from_masks
 from .smpl_head import SMPLHead
 from .translation import TranslationHead, decode_translation
@@ -157,9 +157,10 @@ class PMMD(nn.Module):
         verts, joints = body["vertices"] - root, predicted_common(body["joints"] - root)
         self._weighted(out, "betas", lambda: L.loss_betas(pred["betas"], gt["betas"], gt["has_smpl"]))
         self._weighted(out, "pose", lambda: L.loss_pose(pred["rotmat"], gt["rotmat"], gt["has_smpl"]))
-        self._weighted(out, "j3d", lambda: L.loss_j3d(joints, gt["joints3d"], gt["has_joints3d"]))
+        self._weighted(out, "j3d", lambda: L.loss_j3d(joints, gt["joints3d"], gt["has_joints3d"], ROOT_GROUPS))
         self._weighted(out, "j2d", lambda: L.loss_j2d(self._project(joints, pred["pelvis"], gt["K"], (h, w)),
-                                                     gt["joints2d"], gt["boxes"], gt["has_joints2d"]))
+                                                     gt["joints2d"], gt["boxes"], gt["has_joints2d"],
+                                                     NUM_MODEL_JOINTS))
         self._weighted(out, "mask", lambda: L.loss_mask(pred["mask_logits"][gt["has_mask"]],
                                                        gt["mask"][gt["has_mask"]]))
         self._weighted(out, "trans", lambda: L.loss_trans(pred["pelvis"], gt["pelvis"], gt["has_transl"]))

@@ -3,20 +3,25 @@ merge-only step, e.g. the dependent job of docs/slurm/prepare_merge.sbatch). Exi
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+from pathlib import Path
 
 from pmmd.shards.manifest import merge
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pmmd.shards")
+    from pmmd.cli import OneLineParser
+
+    ap = OneLineParser(prog="python -m pmmd.shards")
     sub = ap.add_subparsers(dest="cmd", required=True)
     m = sub.add_parser("merge", help="check all units are present; write manifest.json and rejects.jsonl")
     m.add_argument("out_dir")
     m.add_argument("--no-progress", action="store_true", help="no progress bar (e.g. in batch job logs)")
     args = ap.parse_args(argv)
+    if not Path(args.out_dir).is_dir():  # nothing to merge: the command line is wrong (exit 2, pmmd.cli's rule)
+        print(f"merge failed: {args.out_dir} is not a folder", file=sys.stderr)
+        return 2
     try:
         manifest = merge(args.out_dir, progress=not args.no_progress)
     except (ValueError, OSError) as e:  # incomplete, corrupted, unreadable or unwritable: one line

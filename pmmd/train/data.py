@@ -30,7 +30,7 @@ def parse_data_spec(text: str) -> tuple[str, Path]:
         raise ConfigError(f"data set '{name}': no shard folder at {path}")
     try:
         shard_files(path)  # raises, naming the folder, when it holds no shards
-    except (FileNotFoundError, OSError) as e:
+    except (OSError, ValueError) as e:  # ValueError: ShardError (e.g. an unmerged --part output)
         raise ConfigError(f"data set '{name}': {e}") from None
     return name, path
 
@@ -49,7 +49,12 @@ def build_datasets(cfg: Mapping[str, Any], sets: Mapping[str, os.PathLike], eval
                    smpl_dir: str | os.PathLike | None = None) -> dict[str, torch.utils.data.Dataset]:
     cls = DATASETS[cfg["data"]["dataset"]]
     aug = augment_config(cfg, evaluation)
-    out = {name: cls(str(path), aug, seed=int(cfg["seed"]), smpl_dir=smpl_dir) for name, path in sets.items()}
+    out = {}
+    for name, path in sets.items():
+        try:
+            out[name] = cls(str(path), aug, seed=int(cfg["seed"]), smpl_dir=smpl_dir)
+        except (OSError, ValueError) as e:  # a shard that does not open, a keypoint format without a table, ...
+            raise ConfigError(f"data set '{name}': {str(e).splitlines()[0]}") from None
     if evaluation:  # the same validation samples at every validation (reads would otherwise advance the epoch)
         for d in out.values():
             d.set_epoch(0)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmmd.body.keypoints import MOCAP17_NAMES
 from pmmd.geometry.rotation import rot_x, rot_y, rot_z
 
 CAMERAS = ("54138969", "55011271", "58860488", "60457274")  # metadata dbcameras/index2id order, index 0..3
@@ -33,9 +34,7 @@ PIXEL_OFFSET = 0.0
 
 # The 17 of the 32 CDF joints used by SPIN / mmhuman3d, in their order (the first is the root) (formats doc 4.1).
 H36M17_FROM_32 = (11, 6, 7, 8, 1, 2, 3, 12, 24, 14, 15, 17, 18, 19, 25, 26, 27)
-H36M17_NAMES = ("pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle", "spine",
-                "neck", "head", "headtop", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder",
-                "right_elbow", "right_wrist")
+H36M17_NAMES = MOCAP17_NAMES  # pmmd.body.keypoints (family h36m17)
 # Joint-set mapping of the 3D / 2D self-checks without a joint regressor: each H36M-17 joint's nearest smplx SMPL
 # joint (0-23 SMPL, 24 = smplx's nose landmark). An approximation: mocap joints are not SMPL joints (hips and
 # head differ by centimetres on real data), hence the thresholds' size; --joint-regressor makes it exact.

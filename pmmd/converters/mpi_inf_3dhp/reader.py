@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pmmd.body.keypoints import MOCAP17_NAMES
+
 TRAIN_CAMERAS = (0, 1, 2, 4, 5, 6, 7, 8)  # the field's training cameras (SPIN, mmhuman3d); 11-13 look down
 NUM_CAMERAS = 14
 JOINTS28 = ("spine_3", "spine_4", "spine_2", "spine", "pelvis", "neck", "head", "head_top", "left_clavicle",
@@ -24,9 +26,7 @@ JOINTS28 = ("spine_3", "spine_4", "spine_2", "spine", "pelvis", "neck", "head", 
             "left_toe", "right_hip", "right_knee", "right_ankle", "right_foot", "right_toe")
 # pmmd's 17 joints (joints2d / joints3d, format 'mpi_inf_3dhp17'): SPIN's 3DHP subset in its order. Not Human3.6M's
 # 17-joint order, which lists the right leg first; the joints are 3DHP's skeleton, not H36M's.
-JOINTS17 = ("pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle", "spine",
-            "neck", "head", "head_top", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow",
-            "right_wrist")
+JOINTS17 = MOCAP17_NAMES  # pmmd.body.keypoints (family mpi3dhp17)
 TRAIN_TO_17 = tuple(JOINTS28.index(n) for n in JOINTS17)  # = SPIN's [4, 18, 19, 20, 23, 24, 25, 3, 5, ...]
 # Test-set order (annot_data.mat): head_top, neck, r shoulder/elbow/wrist, l shoulder/elbow/wrist, r hip/knee/ankle,
 # l hip/knee/ankle, pelvis, spine, head.
