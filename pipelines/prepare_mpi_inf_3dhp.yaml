@@ -13,5 +13,5 @@ options:
   box_margin: 0.1              # joint box growth per side for persons without a mesh
   frames_per_unit: 500
   max_long_side: 1280
-  jpeg_quality: 95
+  jpeg_quality: 92             # the size / PSNR knee (docs/shard-format.md, "JPEG quality")
   workers: 1

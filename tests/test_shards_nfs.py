@@ -207,14 +207,16 @@ def test_a_merge_killed_midway_then_run_again_ends_correct(reference, tmp_path, 
     assert len(ShardDataset(out)) == len(ShardDataset(reference))
 
 
-
 def test_the_merge_only_command_is_one_line_when_it_cannot_merge(reference, tmp_path, capsys):
     out = tmp_path / "out"
     run_conversion(H.make_units(), H.process_unit, out, H.SPEC, part=(0, 2), progress=False)
     capsys.readouterr()
-    for folder, says in ((out, r"shards incomplete: missing units \[1, 3, 5\] of 6"),
-                         (tmp_path / "nowhere", r"no shard-\*\.h5 in ")):
-        assert shards_main(["merge", str(folder), "--no-progress"]) == 1
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for folder, says, status in ((out, r"shards incomplete: missing units \[1, 3, 5\] of 6", 1),
+                                 (empty, r"no shard-\*\.h5 in ", 1),
+                                 (tmp_path / "nowhere", r"nowhere is not a folder", 2)):  # nothing to merge: usage
+        assert shards_main(["merge", str(folder), "--no-progress"]) == status
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("merge failed: ") and re.search(says, err), err
     assert not (out / "manifest.json").exists()

@@ -171,7 +171,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="images per shard / work unit (default %(default)s)")
     p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
                    help="stored long side; larger images are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
+                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
     p.add_argument("--sample", action="store_true",
                    help="write pmmd's COCO / EFT / CLIFF-format sample (stand-in bodies, NOT SMPL) under --out and "
                         "convert it")

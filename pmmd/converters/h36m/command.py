@@ -362,7 +362,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="reject a person whose mean 2D joint error vs D2 exceeds this (default %(default)s px)")
     p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
                    help="stored long side; larger frames are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
+                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
     p.add_argument("--sample", action="store_true",
                    help="write pmmd's Human3.6M-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
     p.add_argument("--no-progress", action="store_true")

@@ -116,7 +116,8 @@ def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None
                    help="reject a fit whose mean joint residual exceeds this share of the box's long side")
     p.add_argument("--images-per-unit", type=int, default=1000)
     p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE)
-    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
+                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
     p.add_argument("--sample", action="store_true",
                    help=f"write pmmd's {name.upper()}-format sample (stand-in bodies, NOT SMPL) under --out and "
                         "convert it")

@@ -134,7 +134,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT)
     p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
                    help="stored long side; larger images are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=95)
+    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
+                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
     p.add_argument("--sample", action="store_true",
                    help="write pmmd's MPII-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
     p.add_argument("--no-progress", action="store_true")
