@@ -116,3 +116,19 @@ def test_smpl_standin_out_naming_a_file_is_one_line(tmp_path, capsys):
     assert smpl(["standin", "--out", str(afile)]) == 2
     err = capsys.readouterr().err
     assert "is a file" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("module", ["prepare", "eval", "predict", "inspect", "smpl", "augment"])
+def test_ctrl_c_is_one_line_and_exit_130(module, monkeypatch, capsys):
+    import importlib
+    import argparse as ap
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ap.ArgumentParser, "parse_args", interrupted)
+    mod = importlib.import_module(f"pmmd.cli.{module}")
+    argv = {"prepare": ["agora"], "augment": ["preview", "x"]}.get(module, ["x"])
+    assert mod.main(argv) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err

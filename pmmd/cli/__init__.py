@@ -15,6 +15,7 @@ Exit status, the same for every pmmd command (docs/reliability.md):
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import sys
 from typing import NoReturn
@@ -39,7 +40,22 @@ def positive_int(text: str) -> int:
     return value
 
 
-EXIT_FAILED, EXIT_USAGE = 1, 2
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
+def interruptible(prog: str, hint: str = ""):
+    """Decorator for a command's ``main``: Ctrl-C is one line on stderr and exit 130, not a traceback (what was
+    finished stays; converters resume with the same command)."""
+    def wrap(main):
+        @functools.wraps(main)
+        def run(*args, **kwargs):
+            try:
+                return main(*args, **kwargs)
+            except KeyboardInterrupt:
+                print(f"{prog}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
+                return EXIT_INTERRUPTED
+        return run
+    return wrap
 
 
 def fail(prog: str, error: BaseException | str, status: int = EXIT_USAGE) -> int:

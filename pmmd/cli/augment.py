@@ -17,6 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pmmd.cli import interruptible
+
 TILE_H = 240  # rows of 3 to 5 tiles stay under ~2000 px wide for --k 3
 GREY = np.array([128, 128, 128], np.uint8)
 
@@ -285,6 +287,7 @@ def preview(args: argparse.Namespace) -> Path:
     return out
 
 
+@interruptible("pmmd-augment")
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from pmmd.cli import HelpFormatter, OneLineParser, fail, positive_int

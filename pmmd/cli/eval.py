@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pmmd.body import BodyModelError
-from pmmd.cli import fail
+from pmmd.cli import fail, interruptible
 from pmmd.predictions import PredictionFormatError
 
 DEFAULT_PROTOCOL = {"agora": "agora", "3dpw": "3dpw"}
@@ -248,6 +248,7 @@ def submission_main(argv: list[str]) -> int:
     return 0
 
 
+@interruptible("pmmd-eval")
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     from pmmd.evaluate.checkpoint import EvalError

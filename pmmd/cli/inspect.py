@@ -9,6 +9,7 @@ import sys
 from rich.console import Console
 from rich.table import Table
 
+from pmmd.cli import interruptible
 from pmmd.shards import inspect as I
 
 
@@ -61,6 +62,7 @@ def render(stats: dict, console: Console) -> None:
     console.print(f"supervision over {stats['persons']:,} persons: {sup}")
 
 
+@interruptible("pmmd-inspect")
 def main(argv: list[str] | None = None) -> int:
     from pmmd.cli import HelpFormatter, OneLineParser
 

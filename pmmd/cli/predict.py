@@ -19,6 +19,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from pmmd.cli import interruptible
 from pmmd.geometry import intrinsics_from_px
 
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp")
@@ -130,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+@interruptible("pmmd-predict", "the files written so far are complete")
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     ap = build_parser()

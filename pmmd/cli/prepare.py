@@ -13,7 +13,7 @@ import sys
 from typing import Any
 
 from pmmd.body.files import BodyModelError
-from pmmd.cli import EXIT_FAILED, EXIT_USAGE, HelpFormatter, OneLineParser, fail, plain
+from pmmd.cli import EXIT_FAILED, EXIT_USAGE, HelpFormatter, OneLineParser, fail, interruptible, plain
 from pmmd.converters import CONVERTERS, converter_help, load_converter
 
 
@@ -69,6 +69,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+@interruptible("pmmd-prepare", "finished shards are kept: run the same command again to resume")
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     args = parse_args(argv)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from pmmd.body.files import (GENDERS, BodyModelError, convert_to_npz, find_kid_template, find_model_file,
                              read_kid_template, resolve_smpl_dir)
-from pmmd.cli import HelpFormatter, OneLineParser, fail, plain
+from pmmd.cli import HelpFormatter, OneLineParser, fail, interruptible, plain
 
 
 def _convert(args: argparse.Namespace) -> int:
@@ -53,6 +53,7 @@ def _check(args: argparse.Namespace) -> int:
     return status
 
 
+@interruptible("pmmd-smpl")
 def main(argv: list[str] | None = None) -> int:
     ap = OneLineParser(prog="pmmd-smpl", description=plain(__doc__), formatter_class=HelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)

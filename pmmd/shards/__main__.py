@@ -7,12 +7,12 @@ import json
 import sys
 from pathlib import Path
 
+from pmmd.cli import OneLineParser, interruptible
 from pmmd.shards.manifest import merge
 
 
+@interruptible("python -m pmmd.shards", "run the merge again: it ends with the same files")
 def main(argv: list[str] | None = None) -> int:
-    from pmmd.cli import OneLineParser
-
     ap = OneLineParser(prog="python -m pmmd.shards")
     sub = ap.add_subparsers(dest="cmd", required=True)
     m = sub.add_parser("merge", help="check all units are present; write manifest.json and rejects.jsonl")
