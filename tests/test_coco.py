@@ -5,7 +5,6 @@ not from the converter's reader."""
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -24,14 +23,14 @@ SMPL45_TO_COCO17 = [24, 26, 25, 28, 27, 16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8
 
 
 def convert(paths: dict, out: Path, *argv: str, eft=None, cliff=None) -> tuple[int, dict | None]:
-    ap = argparse.ArgumentParser()
-    coco.add_arguments(ap)
+    """pmmd-prepare coco as a user runs it (exit status and one-line errors from pmmd.cli.prepare)."""
+    from pmmd.cli.prepare import main as prepare
+
     root = paths["coco"].parent.parent
-    args = ap.parse_args(["--root", str(root), "--split", "train2014", "--out", str(out), "--no-progress",
-                          "--eft", str(eft or paths["eft"]), "--cliff", str(cliff or paths["cliff"]), *argv])
-    args.smpl_dir = str(standin_dir())
     coco.prepare.cache_clear()
-    rc = coco.run(args)
+    rc = prepare(["coco", "--root", str(root), "--split", "train2014", "--out", str(out), "--no-progress",
+                  "--eft", str(eft or paths["eft"]), "--cliff", str(cliff or paths["cliff"]), *argv,
+                  "--smpl-dir", str(standin_dir())])
     return rc, (read_manifest(out) if rc == 0 and (out / "manifest.json").exists() else None)
 
 

@@ -312,19 +312,21 @@ def test_a_part_with_other_options_is_refused_before_any_work(tmp_path, capsys):
     assert sorted(p.name for p in out.glob("shard-*.h5")) == before  # part 1 converted nothing
 
 
+@pytest.mark.parametrize("dataset", ["3dpw", "coco"])
 @pytest.mark.parametrize("error, exit_status, says", [
     (OSError(28, "No space left on device"), 1, "disk full writing"),  # ran, then could not go on: resumable
     (KeyError("a converter bug"), 1, "failed: KeyError"),
 ])
 def test_a_conversion_that_stops_part_way_is_exit_1_and_one_line(tmp_path, capsys, monkeypatch, error, exit_status,
-                                                                    says):
+                                                                    says, dataset):
     """The exit-status rule: 2 = nothing done (command line / inputs wrong), 1 = the run started and failed."""
+    from pmmd.converters import wild
     from pmmd.converters.pw3d import command as pw3d_command
 
     def boom(self, unit):
         raise error
         yield  # a generator, like the real one
 
-    monkeypatch.setattr(pw3d_command.ProcessUnit, "__call__", boom)
-    rc, err = _cli(capsys, ["3dpw", "--sample", "--out", str(tmp_path / "o"), "--workers", "1", "--no-progress"])
+    monkeypatch.setattr({"3dpw": pw3d_command.ProcessUnit, "coco": wild.Unit}[dataset], "__call__", boom)
+    rc, err = _cli(capsys, [dataset, "--sample", "--out", str(tmp_path / "o"), "--workers", "1", "--no-progress"])
     assert rc == exit_status and says in err, (rc, err)

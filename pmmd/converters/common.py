@@ -23,6 +23,7 @@ lazily inside workers and never pickle them into units.
 
 from __future__ import annotations
 
+import argparse
 import io
 import os
 import time
@@ -37,7 +38,7 @@ import numpy as np
 from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH
 from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
-from pmmd.shards import Reject
+from pmmd.shards import Reject, add_runner_arguments
 from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M  # noqa: F401  (DEFAULT_JPEG_QUALITY: converters)
 from pmmd.threads import torch_threads
 
@@ -81,6 +82,28 @@ def check_options(args: Any, counts: tuple[str, ...]) -> None:
     out = Path(str(getattr(args, "out", "") or "."))
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder (give a folder for shards and manifest)")
+
+
+def require_root_and_split(args: Any) -> None:
+    """ValueError (one line; pmmd-prepare exits 2) unless ``--root`` and ``--split`` are given or ``--sample`` set
+    them."""
+    if not getattr(args, "root", None) or not getattr(args, "split", None):
+        raise ValueError("--root and --split are required (or --sample)")
+
+
+def add_output_arguments(p: argparse.ArgumentParser, sample_format: str, converts: str = "it") -> None:
+    """The options every converter shares: stored long side, JPEG quality, ``--sample`` (pmmd's sample in
+    ``sample_format``, then converting ``converts``), ``--no-progress`` and the runner's (workers, threads, part,
+    start method, renderer)."""
+    sample_help = (f"write pmmd's {sample_format}-format sample (stand-in bodies, NOT SMPL) under --out and convert "
+                   f"{converts}")
+    p.add_argument("--max-long-side", type=int, default=DEFAULT_MAX_LONG_SIDE,
+                   help="stored long side; larger images are downscaled (default %(default)s)")
+    p.add_argument("--jpeg-quality", type=int, default=DEFAULT_JPEG_QUALITY,
+                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
+    p.add_argument("--sample", action="store_true", help=sample_help)
+    p.add_argument("--no-progress", action="store_true")
+    add_runner_arguments(p)
 
 
 def clean_relative(path: str | os.PathLike) -> str | None:

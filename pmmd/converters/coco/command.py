@@ -20,15 +20,14 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from pmmd.body import BodyModelError, standin_dir
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.body import standin_dir
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters import pseudo_gt as G
@@ -169,15 +168,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default %(default)s)")
     p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT,
                    help="images per shard / work unit (default %(default)s)")
-    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
-                   help="stored long side; larger images are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true",
-                   help="write pmmd's COCO / EFT / CLIFF-format sample (stand-in bodies, NOT SMPL) under --out and "
-                        "convert it")
-    p.add_argument("--no-progress", action="store_true")
-    add_runner_arguments(p)
+    C.add_output_arguments(p, "COCO / EFT / CLIFF")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
@@ -214,14 +205,8 @@ def run(args: argparse.Namespace) -> int:
         args.root, args.split = str(data), args.split or "train2014"
         args.eft, args.cliff = args.eft or [str(paths["eft"])], args.cliff or str(paths["cliff"])
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
-    if not args.root or not args.split:
-        print("pmmd-prepare coco: --root and --split are required (or --sample)", file=sys.stderr)
-        return 2
-    try:
-        manifest = convert(args)
-    except (ValueError, FileNotFoundError, BodyModelError) as e:  # CocoFormatError is a ValueError
-        print(f"pmmd-prepare coco: {e}", file=sys.stderr)
-        return 2
+    C.require_root_and_split(args)
+    manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
     sc = manifest["selfcheck"]

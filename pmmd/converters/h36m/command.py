@@ -14,7 +14,6 @@ beyond ``--max-joints3d-error-mm`` / ``--max-reproj-px`` the person is rejected.
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 from pmmd.body import standin_dir
 from pmmd.geometry import rigid_transform_smpl, scale_K
 from pmmd.record import GENDERS, NUM_BETAS, PSEUDO_GT
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters.h36m import reader as F
@@ -360,14 +359,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="reject a fit whose mean 3D joint error exceeds this (default %(default)s mm)")
     p.add_argument("--max-reproj-px", type=float, default=DEFAULT_MAX_REPROJ_PX,
                    help="reject a person whose mean 2D joint error vs D2 exceeds this (default %(default)s px)")
-    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
-                   help="stored long side; larger frames are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true",
-                   help="write pmmd's Human3.6M-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
-    p.add_argument("--no-progress", action="store_true")
-    add_runner_arguments(p)
+    C.add_output_arguments(p, "Human3.6M")
 
 
 def _options(args: argparse.Namespace) -> Options:
@@ -419,11 +411,7 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        C.check_options(args, ("frame_step",))
-    except ValueError as e:
-        print(f"pmmd-prepare h36m: {e}", file=sys.stderr)
-        return 2
+    C.check_options(args, ("frame_step",))  # before --sample writes anything
     if args.sample:
         from pmmd.converters.h36m.sample import write_sample
 
@@ -433,9 +421,7 @@ def run(args: argparse.Namespace) -> int:
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
         if args.smpl_fits != "none" and not args.smpl_fits_dir:
             args.smpl_fits_dir = str(data / "fits" / args.smpl_fits)
-    if not args.root or not args.split:
-        print("pmmd-prepare h36m: --root and --split are required (or --sample)", file=sys.stderr)
-        return 2
+    C.require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0

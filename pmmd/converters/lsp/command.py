@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from pmmd.body import BodyModelError, standin_dir
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.body import standin_dir
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters import wild as W
@@ -115,14 +114,7 @@ def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None
     p.add_argument("--max-reproj-box", type=float, default=0.08,
                    help="reject a fit whose mean joint residual exceeds this share of the box's long side")
     p.add_argument("--images-per-unit", type=int, default=1000)
-    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE)
-    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true",
-                   help=f"write pmmd's {name.upper()}-format sample (stand-in bodies, NOT SMPL) under --out and "
-                        "convert it")
-    p.add_argument("--no-progress", action="store_true")
-    add_runner_arguments(p)
+    C.add_output_arguments(p, name.upper())
 
 
 def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, Any] | None:
@@ -145,7 +137,6 @@ def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, An
 
 
 def run(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> int:
-    label = f"pmmd-prepare {layout.name}"
     if args.sample:
         from pmmd.converters.lsp.sample import write_sample
 
@@ -153,14 +144,8 @@ def run(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> int:
         args.root, args.split = str(paths["root"]), args.split or "train"
         args.eft = args.eft or ([str(paths["eft"])] if paths["eft"] else [])
         args.smpl_dir = str(standin_dir())
-    if not args.root or not args.split:
-        print(f"{label}: --root and --split are required (or --sample)", file=sys.stderr)
-        return 2
-    try:
-        manifest = convert(args, layout)
-    except (ValueError, FileNotFoundError, BodyModelError) as e:
-        print(f"{label}: {e}", file=sys.stderr)
-        return 2
+    C.require_root_and_split(args)
+    manifest = convert(args, layout)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
     r = manifest["selfcheck"]["reproj_error_px"]

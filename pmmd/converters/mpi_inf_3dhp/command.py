@@ -24,7 +24,7 @@ import numpy as np
 from pmmd.body import standin_dir
 from pmmd.geometry import project, scale_K
 from pmmd.record import NUM_BETAS, PSEUDO_GT
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters.mpi_inf_3dhp import reader as F
@@ -404,15 +404,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint box growth per side, share of its size (default %(default)s)")
     p.add_argument("--frames-per-unit", type=int, default=DEFAULT_FRAMES_PER_UNIT,
                    help="test frames per shard / work unit (train: one unit per video; default %(default)s)")
-    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
-                   help="stored long side; larger frames are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true",
-                   help="write pmmd's MPI-INF-3DHP-format sample (stand-in bodies, NOT SMPL) under --out and "
-                        "convert its train split with its fits")
-    p.add_argument("--no-progress", action="store_true")
-    add_runner_arguments(p)
+    C.add_output_arguments(p, "MPI-INF-3DHP", "its train split with its fits")
 
 
 def options_from(args: argparse.Namespace) -> Options:
@@ -479,9 +471,7 @@ def run(args: argparse.Namespace) -> int:
         if args.split == "train" and not args.smpl_fits:
             args.smpl_fits = str(data / "spin_fits" / "mpi_inf_3dhp_train.npz")
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
-    if not args.root or not args.split:
-        print(f"{name}: --root and --split are required (or --sample)", file=sys.stderr)
-        return 2
+    C.require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0

@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from pmmd.body import BodyModelError, standin_dir
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.body import standin_dir
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters import wild as W
@@ -132,14 +131,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-reproj-box", type=float, default=0.08,
                    help="reject a fit whose mean joint residual exceeds this share of the box's long side")
     p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT)
-    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
-                   help="stored long side; larger images are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true",
-                   help="write pmmd's MPII-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
-    p.add_argument("--no-progress", action="store_true")
-    add_runner_arguments(p)
+    C.add_output_arguments(p, "MPII")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
@@ -173,14 +165,8 @@ def run(args: argparse.Namespace) -> int:
         args.root, args.split, args.annot = str(paths["root"]), args.split or "train", str(paths["annot"])
         args.eft, args.cliff = args.eft or [str(paths["eft"])], args.cliff or str(paths["cliff"])
         args.smpl_dir = str(standin_dir())
-    if not args.root or not args.split:
-        print("pmmd-prepare mpii: --root and --split are required (or --sample)", file=sys.stderr)
-        return 2
-    try:
-        manifest = convert(args)
-    except (ValueError, FileNotFoundError, BodyModelError) as e:
-        print(f"pmmd-prepare mpii: {e}", file=sys.stderr)
-        return 2
+    C.require_root_and_split(args)
+    manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
     r, rb = manifest["selfcheck"]["reproj_error_px"], manifest["selfcheck"]["reproj_error_box"]

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
@@ -22,7 +21,7 @@ import numpy as np
 from pmmd.body import BodyModelError, standin_dir
 from pmmd.geometry import project, scale_K
 from pmmd.record import GENDERS, NUM_BETAS
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
 from pmmd.converters.pw3d import reader as F
@@ -271,14 +270,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the official flag")
     p.add_argument("--frames-per-unit", type=int, default=DEFAULT_FRAMES_PER_UNIT,
                    help="frames per shard / work unit (default %(default)s)")
-    p.add_argument("--max-long-side", type=int, default=C.DEFAULT_MAX_LONG_SIDE,
-                   help="stored long side; larger images are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=C.DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true",
-                   help="write pmmd's 3DPW-format sample (stand-in bodies, NOT SMPL) under --out and convert it")
-    p.add_argument("--no-progress", action="store_true")
-    add_runner_arguments(p)
+    C.add_output_arguments(p, "3DPW")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
@@ -298,11 +290,7 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        C.check_options(args, ("frames_per_unit",))
-    except ValueError as e:
-        print(f"pmmd-prepare 3dpw: {e}", file=sys.stderr)
-        return 2
+    C.check_options(args, ("frames_per_unit",))  # before --sample writes anything
     if args.sample:
         from pmmd.converters.pw3d.sample import write_sample
 
@@ -310,9 +298,7 @@ def run(args: argparse.Namespace) -> int:
         write_sample(data)
         args.root, args.split = str(data), args.split or "train"
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
-    if not args.root or not args.split:
-        print("pmmd-prepare 3dpw: --root and --split are required (or --sample)", file=sys.stderr)
-        return 2
+    C.require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
