@@ -23,16 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from timing import command_seconds as wall  # benchmarks/timing.py (scripts run from this folder)
+from timing import command_seconds, fresh_process_rates, prepare_command  # benchmarks/timing.py (run from here)
 
-_CONVERT = """
-import sys
-from pmmd.converters.mpi_inf_3dhp import command as M
-if __name__ == "__main__":
-    import argparse
-    ap = argparse.ArgumentParser(); M.add_arguments(ap)
-    sys.exit(M.run(ap.parse_args(sys.argv[1:])))
-"""
 _STARTUP = """
 from pmmd.body import standin_dir
 from pmmd.converters import common as C
@@ -78,24 +70,16 @@ def main() -> None:
     decode_fps = n / statistics.median(times)
     print(f"video decode only (read_frames, 1 process): {decode_fps:7.1f} frames/s")
 
-    script = tmp / "convert.py"
-    script.write_text(_CONVERT)
-    startup = statistics.median(wall([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
+    startup = statistics.median(command_seconds([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
     print(f"start-up (imports + stand-in model), fresh process: {startup:.1f} s")
     runs = [("SPIN fits", 1, ["--smpl-fits", str(fits)]), ("SPIN fits", 2, ["--smpl-fits", str(fits)]),
             ("joints only", 1, ["--frame-step", "5"])]
     for label, workers, extra in runs:
-        times = []
-        for r in range(args.reps):
-            out = tmp / f"out-{label.replace(' ', '')}-{workers}-{r}"
-            times.append(wall([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
-                                str(out), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
-                                "--no-progress", *extra]))
-        dt = statistics.median(times)
-        fps = n / dt
-        steady = f", {n / (dt - startup):6.2f} without the parent's start-up" if "fits" in label else ""
-        print(f"convert ({label}) --workers {workers}: {fps:6.2f} frames/s end to end ({dt:.1f} s){steady}; "
-              f"decode-only / convert = {decode_fps / fps:.1f}")
+        fresh_process_rates(f"({label}) --workers {workers}", lambda r, w=workers, x=extra, tag=label.replace(" ", ""):
+                            prepare_command("mpi-inf-3dhp", "--root", str(root), "--split", "train", "--out",
+                                            str(tmp / f"out-{tag}-{w}-{r}"), "--smpl-dir", str(standin_dir()),
+                                            "--workers", str(w), "--no-progress", *x),
+                            n, startup, args.reps, "frames", decode_fps)
 
     from pmmd.converters import common as C
     from pmmd.converters.mpi_inf_3dhp import command as M

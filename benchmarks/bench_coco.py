@@ -16,20 +16,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-_CONVERT = """
-import sys
-from pmmd.converters.coco import command as coco
-if __name__ == "__main__":
-    import argparse
-    ap = argparse.ArgumentParser(); coco.add_arguments(ap)
-    sys.exit(coco.run(ap.parse_args(sys.argv[1:])))
-"""
+from timing import command_seconds, fresh_process_rates, prepare_command  # benchmarks/timing.py (run from here)
+
 _STARTUP = """
 import sys
 from pmmd.body import standin_dir
@@ -39,12 +32,6 @@ C.cached_body_model(standin_dir(), "neutral")
 coco.prepare(coco.Options(root=sys.argv[1], split="train2014", smpl_dir=str(standin_dir()), eft=(sys.argv[2],),
                           cliff=sys.argv[3]))
 """
-
-
-def _wall(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -78,22 +65,14 @@ def main() -> None:
     decode = n / (time.perf_counter() - t0)
     print(f"decode only (cv2.imread, 1 process): {decode:7.1f} images/s")
 
-    script = tmp / "convert.py"
-    script.write_text(_CONVERT)
-    startup = statistics.median(_wall([sys.executable, "-c", _STARTUP, str(root), str(paths["eft"]),
+    startup = statistics.median(command_seconds([sys.executable, "-c", _STARTUP, str(root), str(paths["eft"]),
                                        str(paths["cliff"])]) for _ in range(args.reps))
     print(f"start-up (imports + body model + annotations), fresh process: {startup:.1f} s")
     for workers in (1, 2):
-        times = []
-        for r in range(args.reps):
-            times.append(_wall([sys.executable, str(script), "--root", str(root), "--split", "train2014", "--out",
-                                str(tmp / f"out{workers}-{r}"), "--eft", str(paths["eft"]), "--cliff",
-                                str(paths["cliff"]), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
-                                "--images-per-unit", str(max(1, n // 4)), "--no-progress"]))
-        dt = statistics.median(times)
-        ips, steady = n / dt, n / max(dt - startup, 1e-9)
-        print(f"convert --workers {workers}: {ips:6.2f} images/s end to end ({dt:.1f} s for {n} images), "
-              f"{steady:6.2f} images/s without the parent's start-up; decode-only / convert = {decode / ips:.0f}x")
+        fresh_process_rates(f"--workers {workers}", lambda r, w=workers: prepare_command(
+            "coco", "--root", str(root), "--split", "train2014", "--out", str(tmp / f"out{w}-{r}"), "--eft",
+            str(paths["eft"]), "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()), "--workers", str(w),
+            "--images-per-unit", str(max(1, n // 4)), "--no-progress"), n, startup, args.reps, "images", decode)
 
     from pmmd.converters import common as C
     from pmmd.converters.coco import command as coco

@@ -24,16 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from timing import command_seconds  # benchmarks/timing.py (scripts run from this folder)
+from timing import command_seconds, fresh_process_rates, prepare_command  # benchmarks/timing.py (run from here)
 
-_CONVERT = """
-import sys
-from pmmd.converters.h36m import command as h36m
-if __name__ == "__main__":
-    import argparse
-    ap = argparse.ArgumentParser(); h36m.add_arguments(ap)
-    sys.exit(h36m.run(ap.parse_args(sys.argv[1:])))
-"""
 _STARTUP = """
 from pmmd.body import standin_dir
 from pmmd.converters import common as C
@@ -75,23 +67,15 @@ def main() -> None:
     decode_fps = n / (time.perf_counter() - t0)
     print(f"video decode only (read_frames, sequential, 1 process): {decode_fps:7.1f} converted frames/s")
 
-    script = tmp / "convert.py"
-    script.write_text(_CONVERT)
     fit_args = ["--smpl-fits", args.fits] + (["--smpl-fits-dir", str(root / "fits" / args.fits)]
                                              if args.fits != "none" else [])
     startup = statistics.median(command_seconds([sys.executable, "-c", _STARTUP]) for _ in range(args.reps))
     print(f"start-up (imports + neutral model), fresh process: {startup:.1f} s")
     for workers in (1, 2):
-        times = []
-        for r in range(args.reps):
-            out = tmp / f"out{workers}-{r}"
-            times.append(command_seconds([sys.executable, str(script), "--root", str(root), "--split", "train", "--out",
-                                str(out), "--smpl-dir", str(standin_dir()), "--workers", str(workers),
-                                "--no-progress", *fit_args]))
-        dt = statistics.median(times)
-        fps, steady = n / dt, n / max(dt - startup, 1e-9)
-        print(f"convert --workers {workers}: {fps:6.2f} frames/s end to end ({dt:.1f} s for {n} frames), "
-              f"{steady:6.2f} frames/s without the parent's start-up; decode-only / convert = {decode_fps / fps:.1f}")
+        fresh_process_rates(f"--workers {workers}", lambda r, w=workers: prepare_command(
+            "h36m", "--root", str(root), "--split", "train", "--out", str(tmp / f"out{w}-{r}"), "--smpl-dir",
+            str(standin_dir()), "--workers", str(w), "--no-progress", *fit_args), n, startup, args.reps, "frames",
+            decode_fps)
 
     ap2 = argparse.ArgumentParser()
     h36m.add_arguments(ap2)

@@ -36,6 +36,26 @@ def command_seconds(cmd: list[str]) -> float:
     return time.perf_counter() - t
 
 
+def prepare_command(dataset: str, *args: str) -> list[str]:
+    """``pmmd-prepare DATASET ARGS`` as a fresh process of this interpreter."""
+    import sys
+
+    return [sys.executable, "-m", "pmmd.cli.prepare", dataset, *args]
+
+
+def fresh_process_rates(label: str, command: Callable[[int], list[str]], n: int, startup: float, reps: int,
+                        what: str, decode_rate: float) -> None:
+    """Print the end-to-end rate of ``command(rep)`` (a conversion of ``n`` items as a fresh process, median of
+    ``reps``), the rate without the parent's ``startup`` seconds, and how many times faster decoding alone is."""
+    import statistics
+
+    dt = statistics.median(command_seconds(command(r)) for r in range(reps))
+    rate = n / dt
+    print(f"convert {label}: {rate:6.2f} {what}/s end to end ({dt:.1f} s for {n} {what}), "
+          f"{n / max(dt - startup, 1e-9):6.2f} {what}/s without the parent's start-up; "
+          f"decode-only / convert = {decode_rate / rate:.1f}")
+
+
 def conversion_times(run_times: dict, items_of_unit: Callable[[int], int]) -> dict:
     """Start-up and steady state of the last :func:`pmmd.shards.run_conversion` (its ``RUN_TIMES``):
 
