@@ -199,7 +199,8 @@ def test_world_to_camera_mistakes_are_caught_by_the_self_check(sample, tmp_path,
     assert len(rows) == 12 and {r["reason"] for r in rows} == {"joints3d_mismatch"}
 
 
-def test_neuralannot_camera_json_disagreeing_with_metadata_rejects(sample, tmp_path):
+def root_with_own_fits(sample: Path, tmp_path: Path) -> tuple[Path, Path]:
+    """A release root linking the sample's files, with an empty NeuralAnnot folder of its own to fill."""
     root = tmp_path / "root"
     root.mkdir()
     for p in sample.iterdir():
@@ -207,6 +208,11 @@ def test_neuralannot_camera_json_disagreeing_with_metadata_rejects(sample, tmp_p
             (root / p.name).symlink_to(p)
     fits = root / "fits" / "neuralannot"
     fits.mkdir(parents=True)
+    return root, fits
+
+
+def test_neuralannot_camera_json_disagreeing_with_metadata_rejects(sample, tmp_path):
+    root, fits = root_with_own_fits(sample, tmp_path)
     (fits / "Human36M_subject9_SMPL_NeuralAnnot.json").symlink_to(
         sample / "fits/neuralannot/Human36M_subject9_SMPL_NeuralAnnot.json")
     cams = json.loads((sample / "fits/neuralannot/Human36M_subject9_camera.json").read_text())
@@ -278,13 +284,7 @@ def test_pmmd_prepare_h36m_sample_cli(tmp_path, capsys):
 
 
 def test_a_broken_neuralannot_file_rejects_its_frames_as_bad_fit(sample, tmp_path):
-    root = tmp_path / "root"
-    root.mkdir()
-    for p in sample.iterdir():
-        if p.name != "fits":
-            (root / p.name).symlink_to(p)
-    fits = root / "fits" / "neuralannot"
-    fits.mkdir(parents=True)
+    root, fits = root_with_own_fits(sample, tmp_path)
     (fits / "Human36M_subject9_SMPL_NeuralAnnot.json").write_text('{"2": {"0": {"smpl_param"')  # truncated
     (fits / "Human36M_subject9_camera.json").symlink_to(sample / "fits/neuralannot/Human36M_subject9_camera.json")
     m = convert(root, tmp_path / "o", "--split", "test")
