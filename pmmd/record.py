@@ -109,6 +109,8 @@ def person_shape(name: str, num_joints2d: int, num_joints3d: int) -> tuple[int, 
 def max_instance_id(instance: np.ndarray) -> int:
     """Largest person id (k + 1) in an instance map, ignoring background and INSTANCE_UNLABELLED; 0 if none."""
     ids = np.asarray(instance)
+    if ids.dtype == np.uint8 and INSTANCE_UNLABELLED == 255:  # ids + 1 wraps 255 to 0: two cheap passes, no where
+        return max(int(np.max(ids + np.uint8(1), initial=0)) - 1, 0)
     return int(np.max(np.where(ids == INSTANCE_UNLABELLED, 0, ids), initial=0))
 
 

@@ -168,3 +168,37 @@ def test_docs_have_the_measured_tables():
     assert f"default {S.DEFAULT_JPEG_QUALITY}" in section
     maps = doc[doc.index("### Map codec"):]
     assert "rle-planar" in maps and re.search(r"\| agora-like .*kB", maps)
+
+
+def _numpy_depth_mm(d: np.ndarray) -> np.ndarray:
+    """The reference quantisation: float32 product, numpy's rint (round half to even)."""
+    return np.rint(d * np.float32(1000.0)).astype(np.uint16)
+
+
+def test_encode_depth_is_numpys_rint_and_names_each_bad_value():
+    """The one-pass kernel gives numpy's millimetres (ties at .5 mm included) and each rule's message."""
+    rng = np.random.default_rng(3)
+    d = (0.01 + rng.random((40, 64)) * 60).astype(np.float32)
+    d[rng.random(d.shape) < 0.6] = 0
+    d.flat[:200] = ((np.arange(200) + 1.5) / 1000).astype(np.float32)  # exact half-millimetre ties
+    d.flat[200], d.flat[201], d.flat[202] = S.DEPTH_MAX_M, np.float32(0.00051), -0.0
+    assert np.array_equal(S.encode_depth(d), _numpy_depth_mm(d))
+    assert np.array_equal(S.encode_depth(d[:, ::2]), _numpy_depth_mm(d[:, ::2]))  # a strided view
+    for bad, msg in ((np.nan, "NaN or inf"), (np.inf, "NaN or inf"), (-1e-3, "negative depth"),
+                     (np.nextafter(np.float32(S.DEPTH_MAX_M), np.float32(70)), "storable maximum"),
+                     (4e-4, "below 0.5 mm")):
+        e = d.copy()
+        e[7, 9] = bad
+        with pytest.raises(ValueError, match=msg):
+            S.encode_depth(e)
+
+
+def test_max_instance_id_skips_unlabelled():
+    from pmmd.record import INSTANCE_UNLABELLED, max_instance_id
+
+    for ids, want in (([], 0), ([0, 0], 0), ([255, 255], 0), ([0, 3, 255, 2], 3), ([254, 255], 254), ([1], 1)):
+        assert max_instance_id(np.array(ids, np.uint8)) == want
+    rng = np.random.default_rng(4)
+    ids = rng.integers(0, 256, (33, 47)).astype(np.uint8)
+    assert max_instance_id(ids) == int(ids[ids != INSTANCE_UNLABELLED].max())
+    assert max_instance_id(ids.astype(np.int32)) == max_instance_id(ids)

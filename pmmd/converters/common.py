@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import cv2
 import numpy as np
 
+from pmmd.converters.resize import area_resize
 from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH
 from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
@@ -188,8 +189,8 @@ def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_
     """RGB uint8 image at the stored resolution and the (H, W) of the file.
 
     Raises :class:`ImageError` ('missing_image', 'truncated_image' (:func:`incomplete_image`), 'unreadable_image').
-    Downscaling uses ``cv2.INTER_AREA``, which is pixel-area aligned, so K and 2D points scale by exactly
-    (W'/W, H'/H) (docs/conventions.md).
+    Downscaling (:func:`downscale_to_stored`) is ``cv2.INTER_AREA``'s pixel-area average, which is pixel-area
+    aligned, so K and 2D points scale by exactly (W'/W, H'/H) (docs/conventions.md).
     """
     p = Path(path)
     if not p.is_file():
@@ -207,13 +208,22 @@ def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_
     if img is None:
         raise ImageError("unreadable_image", f"image does not decode: {p}")
     h, w = img.shape[:2]
-    H, W = stored_size(h, w, max_long_side)
-    with Timer("resize"):
-        if (H, W) != (h, w):  # per channel: the same pixels in either channel order
-            img = cv2.resize(img, (W, H), interpolation=cv2.INTER_AREA)
-        if not _DECODES_RGB:
+    img = downscale_to_stored(img, max_long_side)  # per channel: the same pixels in either channel order
+    if not _DECODES_RGB:
+        with Timer("resize"):
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=img)
     return img, (h, w)
+
+
+def downscale_to_stored(image: np.ndarray, max_long_side: int | None) -> np.ndarray:
+    """``image`` at its :func:`stored_size` by pixel-area averaging (:func:`pmmd.converters.resize.area_resize`,
+    ``cv2.INTER_AREA``'s result), or ``image`` itself if it is small enough."""
+    h, w = image.shape[:2]
+    H, W = stored_size(h, w, max_long_side)
+    if (H, W) == (h, w):
+        return image
+    with Timer("resize"):
+        return area_resize(image, (H, W))
 
 
 # ------------------------------------------------------------------------------------------------ body model

@@ -228,3 +228,19 @@ def decode(s, mm, inst, out_m, scale):
     if ps != seg_end or t != npx or px != x_end or pe != n_all:
         return -10
     return 0
+
+
+@nb.njit(cache=True)
+def depth_to_mm(d, out, max_m):
+    """float32 metres ``d`` (1-D) -> ``out`` uint16 millimetres, ``rint(d * float32(1000))`` as numpy computes it
+    (float32 product, round half to even), in one branch-free pass; False (``out`` then holds garbage) if a value is
+    NaN, inf, negative, above ``max_m`` or positive but rounds to 0: :func:`pmmd.shards.schema.encode_depth` then
+    says which."""
+    k = np.float32(1000.0)
+    bad = False
+    for i in range(d.size):
+        v = d[i]
+        m = np.rint(v * k)
+        bad |= not (v >= 0) or v > max_m or (m == 0 and v > 0)  # NaN fails v >= 0
+        out[i] = np.uint16(m)
+    return not bad

@@ -80,8 +80,13 @@ def map_filter(codec: str) -> dict[str, Any]:
 
 def encode_depth(depth: np.ndarray) -> np.ndarray:
     """float32 metres -> uint16 millimetres (round half to even); ValueError where it cannot be stored."""
+    from pmmd.shards.mapcodec_kernel import depth_to_mm  # numba, loaded on first use
+
     d = np.asarray(depth, dtype=np.float32)
-    if not np.all(np.isfinite(d)):
+    mm = np.empty(d.shape, np.uint16)
+    if depth_to_mm(np.ascontiguousarray(d).reshape(-1), mm.reshape(-1), DEPTH_MAX_M):  # one pass, no temporaries
+        return mm
+    if not np.all(np.isfinite(d)):  # which rule it breaks, for the message
         raise ValueError("depth map holds NaN or inf (background must be 0)")
     lo, hi = float(d.min(initial=0.0)), float(d.max(initial=0.0))
     if lo < 0:

@@ -19,7 +19,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterator
 
-import cv2
 import numpy as np
 
 from pmmd.body import standin_dir
@@ -246,10 +245,8 @@ class ProcessUnit:
                ) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
         h0, w0 = rgb.shape[:2]
-        h, w = C.stored_size(h0, w0, o.max_long_side)
-        if (h, w) != (h0, w0):
-            with C.Timer("resize"):
-                rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
+        rgb = C.downscale_to_stored(rgb, o.max_long_side)
+        h, w = rgb.shape[:2]
         sx, sy = w / w0, h / h0
         K = scale_K(cam.K, sx, sy)
         j2 = fr.joints2d.copy()

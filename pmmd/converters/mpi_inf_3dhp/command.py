@@ -18,7 +18,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterator
 
-import cv2
 import numpy as np
 
 from pmmd.body import standin_dir
@@ -113,10 +112,8 @@ def pmmd_K(K: np.ndarray) -> np.ndarray:
 def stored_frame(rgb: np.ndarray, K0: np.ndarray, max_long_side: int | None) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The frame at the stored resolution, its K and the scale factors (x, y)."""
     h0, w0 = rgb.shape[:2]
-    h, w = C.stored_size(h0, w0, max_long_side)
-    if (h, w) != (h0, w0):
-        with C.Timer("resize"):
-            rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
+    rgb = C.downscale_to_stored(rgb, max_long_side)
+    h, w = rgb.shape[:2]
     return rgb, scale_K(K0, w / w0, h / h0), w / w0, h / h0
 
 
