@@ -6,10 +6,8 @@ import os
 from typing import Any
 
 import numpy as np
-import torch
 
 from pmmd.record import GENDERS
-from pmmd.threads import torch_threads
 
 
 class BodyModels:
@@ -102,13 +100,11 @@ class BodyModels:
     def faces(self) -> np.ndarray:
         return self.get("neutral").faces
 
-    @torch.no_grad()
     def forward(self, rec: dict[str, Any], which: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Vertices (P', 6890, 3) and joints (P', 45, 3), float64, of the record's persons ``which`` (default all),
-        with the converters' fixed torch thread count, so that a sample is the same in the main process and in a
-        DataLoader worker (float32 sums depend on the thread count)."""
-        with torch_threads():
-            return self._forward(rec, which)
+        posed on the CPU by :meth:`pmmd.body.BodyModel.pose` (its products under the fixed forward thread count,
+        so that a sample is the same in the main process and in a DataLoader worker)."""
+        return self._forward(rec, which)
 
     def _forward(self, rec: dict[str, Any], which: np.ndarray | None) -> dict[str, np.ndarray]:
         idx = np.arange(len(rec["global_orient"])) if which is None else np.asarray(which, int)
@@ -118,10 +114,10 @@ class BodyModels:
         for gi in np.unique(g):
             sel = np.flatnonzero(g == gi)
             k = idx[sel]
-            out = self.get(GENDERS[int(gi)])(rec["betas"][k], rec["global_orient"][k], rec["body_pose"][k],
-                                              rec["transl"][k])
-            verts[sel] = out["vertices"].double().numpy()
-            joints[sel] = out["joints"].double().numpy()
+            out = self.get(GENDERS[int(gi)]).pose(rec["betas"][k], rec["global_orient"][k], rec["body_pose"][k],
+                                                   rec["transl"][k])
+            verts[sel] = out["vertices"]
+            joints[sel] = out["joints"]
         return {"vertices": verts, "joints": joints}
 
 

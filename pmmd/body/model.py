@@ -51,6 +51,7 @@ class BodyModel(torch.nn.Module):
         self.identity = dict(identity, gender=gender, kid_template=Path(kid_template_path).name
                              if kid_template_path else None)
         self.has_kid = kid_template_path is not None
+        self._tables = None  # pmmd.body.lbs.PoseTables, built on the first CPU pose
         self.faces = np.asarray(self.smpl.faces, dtype=np.int64)
         # J0(betas) = a + B @ betas, exactly the pelvis smplx regresses from the shaped rest body
         jreg0 = self.smpl.J_regressor[0]
@@ -88,6 +89,23 @@ class BodyModel(torch.nn.Module):
         tr = b.new_zeros(go.shape[0], 3) if transl is None else _to_tensor(transl, b).reshape(-1, 3)
         out = self.smpl(betas=b, global_orient=go, body_pose=bp, transl=tr)
         return {"vertices": out.vertices, "joints": out.joints, "pelvis": self.rest_pelvis(b) + tr}
+
+    def pose(self, betas: Any, global_orient: Any, body_pose: Any, transl: Any = None) -> dict[str, np.ndarray]:
+        """:meth:`forward` on the CPU without autograd (:mod:`pmmd.body.lbs`, float32 rounding apart the same
+        bodies), as numpy: vertices (B, 6890, 3) and joints (B, 45, 3) float32, pelvis (B, 3) float32. What the
+        loaders, converters and the CPU training step pose with."""
+        from . import lbs
+
+        with torch.no_grad():
+            b = self._betas(betas).cpu()
+            if self._tables is None:
+                self._tables = lbs.pose_tables(self.smpl)
+            go = np.asarray(global_orient, np.float32).reshape(-1, 3)
+            bp = np.asarray(body_pose, np.float32).reshape(-1, 69)
+            tr = np.zeros((len(go), 3), np.float32) if transl is None else np.asarray(transl, np.float32).reshape(-1, 3)
+            verts, joints = lbs.pose(self._tables, b.numpy(), np.concatenate([go, bp], 1), tr)
+            pelvis = (self.rest_pelvis(b).cpu() + torch.from_numpy(tr)).numpy()
+        return {"vertices": verts, "joints": joints, "pelvis": pelvis}
 
 
 def load_body_model(smpl_dir: str | os.PathLike | None = None, gender: str = "neutral",

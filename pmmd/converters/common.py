@@ -235,17 +235,16 @@ def cached_body_model(smpl_dir: str | os.PathLike | None, gender: str = "neutral
 def pose_bodies(model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
                 transl: np.ndarray, batch_size: int = 64) -> dict[str, np.ndarray]:
     """Vertices (P, V, 3), joints (P, J, 3) and pelvis (P, 3) as float64 numpy, in batches without grad, with a
-    fixed torch thread count so that the result does not depend on --workers or the machine's cores."""
-    import torch
-
+    fixed thread count (:meth:`pmmd.body.BodyModel.pose`), so that the result does not depend on --workers or
+    the machine's cores."""
     n = len(betas)
     out: dict[str, list[np.ndarray]] = {"vertices": [], "joints": [], "pelvis": []}
-    with Timer("body_model"), torch.no_grad(), torch_threads():
+    with Timer("body_model"):
         for s in range(0, n, batch_size):
-            r = model(betas[s:s + batch_size], global_orient[s:s + batch_size], body_pose[s:s + batch_size],
-                      transl[s:s + batch_size])
+            r = model.pose(betas[s:s + batch_size], global_orient[s:s + batch_size], body_pose[s:s + batch_size],
+                           transl[s:s + batch_size])
             for k in out:
-                out[k].append(r[k].double().numpy())
+                out[k].append(r[k].astype(np.float64))
     return {k: np.concatenate(v) if v else np.zeros((0,) + s) for (k, v), s in zip(out.items(), _shapes(model))}
 
 

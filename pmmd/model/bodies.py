@@ -78,7 +78,8 @@ class ModelBodies:
     def pose(self, betas, global_orient, body_pose, gender, rows: torch.Tensor, device: torch.device
              ) -> tuple[torch.Tensor, torch.Tensor]:
         """Vertices (N, V, 3) and joints (N, 45, 3) at zero transl of the bodies ``rows`` (bool (N,); NaN
-        elsewhere), one forward per gender in body order (as :meth:`pmmd.augment.BodyModels.forward` batches)."""
+        elsewhere), one forward per gender in body order (as :meth:`pmmd.augment.BodyModels.forward` batches;
+        on the CPU with its forward, :meth:`pmmd.body.BodyModel.pose`)."""
         go, bp = global_orient.float().to(device), body_pose.float().to(device)
         n = len(go)
         verts = torch.full((n, 6890, 3), float("nan"), device=device)
@@ -86,8 +87,12 @@ class ModelBodies:
         gender, rows = gender.long().cpu(), rows.bool().cpu()
         for g in torch.unique(gender[rows]).tolist():
             sel = torch.nonzero(rows & (gender == g)).flatten().to(device)
-            m = _on(self.gt.get(GENDERS[int(g)]), device)
-            out = m(betas.float().to(device)[sel], go[sel], bp[sel])
+            m = self.gt.get(GENDERS[int(g)])
+            if device.type == "cpu":  # the loaders' CPU forward (pmmd.body.lbs), so that maps: deferred draws
+                out = m.pose(betas.float().cpu()[sel], go[sel], bp[sel])  # the loader's vertices bit for bit
+                verts[sel], joints[sel] = torch.from_numpy(out["vertices"]), torch.from_numpy(out["joints"])
+                continue
+            out = _on(m, device)(betas.float().to(device)[sel], go[sel], bp[sel])
             verts[sel], joints[sel] = out["vertices"], out["joints"]
         return verts, joints
 
