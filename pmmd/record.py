@@ -66,6 +66,9 @@ PERSON_FIELDS: tuple[Field, ...] = (
     Field("joints2d", ("J", 3), "float32", "dataset's own 2D keypoints (x, y, confidence), stored pixels"),
     Field("joints3d", ("J3", 3), "float32", "dataset's own 3D joints, camera frame, metres"),
     Field("bbox_body", (4,), "float32", "whole-body box xyxy, NOT clipped (from the projected mesh: see box_source)"),
+    Field("bbox_body_flipped", (4,), "float32",
+          "whole-body box xyxy of the mirrored body (HorizontalFlip's parameters) in the horizontally flipped image, "
+          "from its mesh; NaN without a mesh"),
     Field("box_source", (), "int8", "index into BOX_SOURCES: what bbox_body was made from"),
     Field("bbox_visible", (4,), "float32", "box of the visible pixels xyxy (NaN if none visible)"),
     Field("truncation", (), "float32", "share of the projected body outside the image"),

@@ -155,6 +155,20 @@ def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, face
     return stats
 
 
+def _load_maps(rec: dict[str, Any], maps: str, redrawn: bool) -> bool:
+    """Read a lazily read record's stored maps (:class:`pmmd.shards.ShardDataset` ``maps="lazy"``) unless the
+    sample does not use them, and say so (True: not read, not needed). Maps re-rendered or deferred for a moved
+    view with bodies (``redrawn``) use the stored ones only for the pixels of unlabelled bodies (id 255), which the
+    shard counts (schema 6; an older shard's count is unknown, so its maps are read)."""
+    load = rec.pop("_maps", None)
+    if load is None:
+        return False
+    if maps != "warp" and redrawn and int(rec.get("unlabelled_pixels", -1)) == 0:
+        return True
+    rec["depth"], rec["instance"] = load()
+    return False
+
+
 def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render", truncation_samples: int = 64,
            drop_outside: bool = True, min_visible_pixels: int = 0, focus: int | None = None,
            renderer: str | None = None) -> dict[str, Any]:
@@ -177,17 +191,19 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     p = len(rec["global_orient"])
     mesh = meshed(rec)
     moved = not is_identity(A, src, (h, w))
+    skipped = _load_maps(rec, maps, moved and bool(mesh.any()))
     if moved:
         rec["image"] = warp_image(rec["image"], A, (h, w), pad_value)
         rec["valid"] = warp_nearest(np.ones(src, np.uint8), A, (h, w)).astype(bool)
     else:
         rec["valid"] = np.ones((h, w), bool)
-    has_maps = "depth" in rec
+    has_maps = "depth" in rec or skipped
     render = has_maps and maps != "warp" and moved and bool(mesh.any())
     defer = render and maps == "deferred"
     render &= not defer
     warped = None
-    if has_maps and moved and (not (render or defer) or (rec["instance"] == INSTANCE_UNLABELLED).any()):
+    if has_maps and moved and not skipped and (
+            not (render or defer) or (rec["instance"] == INSTANCE_UNLABELLED).any()):
         warped = warp_depth_instance(rec["depth"], rec["instance"], A, (h, w))
         rec["depth"], rec["instance"] = warped
     rec["augment"]["A"] = A

@@ -42,8 +42,8 @@ def defer(rec: dict[str, Any], warped: tuple | None) -> None:
         un = wi == INSTANCE_UNLABELLED
         rec["stored_unlabelled_mask"] = un
         rec["stored_unlabelled_depth"] = np.where(un, wd, 0).astype(np.float32)
-    rec.pop("depth")
-    rec.pop("instance")
+    rec.pop("depth", None)  # absent where the stored maps were not read (pmmd.augment.core._load_maps)
+    rec.pop("instance", None)
     p = len(rec["global_orient"])
     rec["visible_pixels"] = np.full(p, -1, np.int32)  # known once drawn (pmmd.train.targets)
     rec["bbox_visible"] = np.full((p, 4), np.nan, np.float32)

@@ -35,7 +35,8 @@ def _exact_boxes(rec: dict[str, Any]) -> bool:
 class HorizontalFlip:
     """Mirror image and scene: u' = W - u, X' = -X; SMPL pose mirrored (left/right swapped, axis-angle
     (x, y, z) -> (x, -y, -z)), pelvis mirrored and transl' = pelvis' - J0(betas); keypoints mirrored and
-    swapped by format; whole-body boxes recomputed from the mirrored-parameter mesh."""
+    swapped by format; whole-body boxes of the mirrored-parameter mesh (stored by the converter as
+    ``bbox_body_flipped`` for the stored view, schema 6; otherwise posed here)."""
 
     def __init__(self, p: float = 0.5) -> None:
         self.p = float(p)
@@ -48,6 +49,7 @@ class HorizontalFlip:
 
 def apply_flip(rec: dict[str, Any]) -> None:
     h, w = size_of(rec)
+    first = not rec["_ops"] and np.array_equal(rec["_A"], np.eye(3))  # the stored view: its flipped boxes hold
     rec["_verts"] = None
     M = np.array([[-1.0, 0, w], [0, 1.0, 0], [0, 0, 1.0]])
     image_affine(rec, M, (h, w), K=flip_K(rec["K"], w))
@@ -56,14 +58,28 @@ def apply_flip(rec: dict[str, Any]) -> None:
     j3 = rec["joints3d"]
     p3 = keypoint_permutation(rec.get("joints3d_format", ""), j3.shape[1])
     rec["joints3d"] = (j3[:, p3] * np.array([-1, 1, 1], j3.dtype)).astype(j3.dtype)
-    rec["global_orient"], rec["body_pose"] = mirror_smpl_pose(rec["global_orient"], rec["body_pose"])
-    j0 = rec["pelvis"].astype(np.float64) - rec["transl"]
-    pel = rec["pelvis"] * np.array([-1, 1, 1], np.float32)
-    rec["transl"] = (pel - j0).astype(np.float32)
-    rec["pelvis"] = pel
+    rec["global_orient"], rec["body_pose"], rec["transl"], rec["pelvis"] = mirror_bodies(
+        rec["global_orient"], rec["body_pose"], rec["transl"], rec["pelvis"])
     b = rec["bbox_body"]  # the mirrored box; replaced by the exact one of the mirrored parameters
-    _exact_boxes(rec)
-    rec["_ops"].append({"op": "flip", "width": w, "exact_boxes": not rec["_stale_boxes"], "mirrored_box": b})
+    mesh = meshed(rec)
+    stored = rec.get("bbox_body_flipped")
+    if first and stored is not None and np.isfinite(stored[mesh]).all():
+        b = b.copy()  # the converter posed the mirrored bodies (schema 6): their boxes without a forward here
+        rec["bbox_body"][mesh] = stored[mesh]
+        exact = True
+    else:
+        exact = _exact_boxes(rec)
+    rec["_ops"].append({"op": "flip", "width": w, "exact_boxes": exact, "mirrored_box": b})
+
+
+def mirror_bodies(global_orient: np.ndarray, body_pose: np.ndarray, transl: np.ndarray, pelvis: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """HorizontalFlip's bodies (float32, as stored): pose mirrored, pelvis mirrored (X' = -X) and
+    transl' = pelvis' - J0(betas), J0 = pelvis - transl (the converters pose these for ``bbox_body_flipped``)."""
+    go, bp = mirror_smpl_pose(global_orient, body_pose)
+    j0 = np.asarray(pelvis).astype(np.float64) - transl
+    pel = pelvis * np.array([-1, 1, 1], np.float32)
+    return go, bp, (pel - j0).astype(np.float32), pel
 
 
 class InPlaneRotation:

@@ -462,12 +462,35 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     out["visible_pixels"][:] = res.visible_pixels[written_q]
     for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d", "pseudo_gt"):
         out[name][:] = np.broadcast_to(np.asarray(getattr(bodies, name)), (p,))[wk]
+    out["bbox_body_flipped"][:] = flipped_boxes(model, wk, out, K, w)
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=res.depth, instance=instance,
                   ignore_boxes=np.zeros((0, 4), np.float32), **out)
     rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
                if r is not None]
     return record, rejects
+
+
+def flipped_boxes(model: "BodyModel | list[BodyModel]", idx: np.ndarray, persons: dict[str, np.ndarray],
+                  K: np.ndarray, width: int) -> np.ndarray:
+    """(Q, 4) ``bbox_body_flipped`` of the written persons ``persons`` (bodies ``idx``): the whole-body boxes
+    :class:`pmmd.augment.HorizontalFlip` gives the mirrored bodies in the flipped image, so that a loader flips the
+    stored view without posing (the same mirroring, forward and box as the loader's)."""
+    from pmmd.augment.geometric import mirror_bodies
+    from pmmd.geometry import flip_K, whole_body_box
+
+    go, bp, tr, _ = mirror_bodies(persons["global_orient"], persons["body_pose"], persons["transl"],
+                                  persons["pelvis"])
+    out = np.full((len(idx), 4), np.nan, np.float32)
+    models = model if isinstance(model, (list, tuple)) else [model] * (int(max(idx, default=0)) + 1)
+    groups: dict[int, list[int]] = {}
+    for q, k in enumerate(idx):
+        groups.setdefault(id(models[k]), []).append(q)
+    Kf = flip_K(K, width)
+    for qs in groups.values():
+        v = pose_bodies(models[idx[qs[0]]], persons["betas"][qs], go[qs], bp[qs], tr[qs])["vertices"]
+        out[qs] = whole_body_box(v, Kf)
+    return out
 
 
 def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: str, selfcheck_line: str | None,

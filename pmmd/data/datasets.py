@@ -152,7 +152,7 @@ class _Base(torch.utils.data.Dataset):
     def __init__(self, shards, config=None, *, seed: int | None = None, smpl_dir: str | os.PathLike | None = None,
                  allow_other_model: bool = False) -> None:
         self.config = load_config(config, self.step)
-        self.shards = ShardDataset(shards)
+        self.shards = ShardDataset(shards, maps="lazy")  # maps read only where a sample uses them
         for k in range(len(self.shards.paths)):  # refuse here, not in a worker, what to_target cannot map
             a = self.shards.shard_attrs(k)
             common_slots(a["joints2d_format"], int(a["spec"]["num_joints2d"]))

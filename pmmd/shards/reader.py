@@ -7,6 +7,7 @@ touch; a sample then reads only its JPEG and the chunk(s) of its maps.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections import OrderedDict
@@ -17,7 +18,7 @@ from typing import Any, Sequence
 import h5py
 import numpy as np
 
-from pmmd.record import PERSON_FIELD_NAMES
+from pmmd.record import PERSON_FIELD, PERSON_FIELD_NAMES
 from pmmd.shards import schema as S
 from pmmd.shards.mapcodec import decode_maps
 from pmmd.shards.writer import decode_jpeg
@@ -155,6 +156,7 @@ class _Shard:
     persons: dict[str, np.ndarray]
     ignore_offsets: np.ndarray
     ignore_boxes: np.ndarray
+    unlabelled: np.ndarray  # (N,) instance pixels of id 255 per image; -1: unknown (schema < 6)
     blobs: dict[str, h5py.Dataset] | None = None
 
     def datasets(self) -> dict[str, h5py.Dataset]:
@@ -203,6 +205,7 @@ def load_shard_index(f: h5py.File) -> _Shard:
         map_offsets=f[S.D_MAP_OFFSETS][()],
         map_lengths=f[S.D_PACKED_LENGTHS][()] if S.D_PACKED_LENGTHS in f else None,
         persons=read_persons(f),
+        unlabelled=f[S.D_UNLABELLED][()] if S.D_UNLABELLED in f else np.full(int(f.attrs["num_images"]), -1, np.int64),
         **read_ignore(f),
     )
 
@@ -226,7 +229,7 @@ def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
         if name in f:
             out[k] = f[name][()]
         elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < S.PERSON_FIELD_SINCE[k]:
-            out[k] = np.full(n, S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
+            out[k] = np.full((n,) + tuple(PERSON_FIELD[k].shape), S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
         else:
             raise ShardError(f"{f.filename}: lacks {name}")
     return out
@@ -238,7 +241,9 @@ class ShardDataset:
     ``dataset[i]`` is a record dict (pmmd.record fields: ``image`` RGB uint8, ``K``, ``image_size``, ``dataset``,
     ``split``, ``source``, ``depth`` float32 metres, ``instance`` uint8, ``ignore_boxes`` (N, 4) float32, person arrays with a leading P axis), plus
     ``index``, ``joints2d_format`` and ``joints3d_format``. With ``decode_image=False`` it holds ``image_jpeg``
-    (bytes) instead of ``image``; with ``maps=False`` it skips ``depth`` and ``instance``.
+    (bytes) instead of ``image``; with ``maps=False`` it skips ``depth`` and ``instance``, with ``maps="lazy"`` it
+    holds ``_maps``, a function that reads them (the augmentation calls it only where it needs the stored maps).
+    ``unlabelled_pixels``: the image's instance pixels of id 255 (-1 for shards older than schema 6).
     ``max_open`` bounds the open HDF5 handles per process (index data stays cached).
 
     Cheap checks at construction (see :func:`shard_files`): a folder must be a merged output whose listed shards
@@ -252,7 +257,7 @@ class ShardDataset:
         paths: str | os.PathLike | Sequence[str | os.PathLike],
         *,
         decode_image: bool = True,
-        maps: bool = True,
+        maps: bool | str = True,
         max_open: int = 64,
         allow_unmerged: bool = False,
         recursive: bool = False,
@@ -356,7 +361,10 @@ class ShardDataset:
             out["image"] = decode_jpeg(blob)
         else:
             out["image_jpeg"] = blob.tobytes()
-        if self.maps:
+        out["unlabelled_pixels"] = int(s.unlabelled[j])
+        if self.maps == "lazy":  # decoded only if the augmentation needs them (pmmd.augment.core.load_maps)
+            out["_maps"] = functools.partial(self._maps, k, j)
+        elif self.maps:
             out["depth"], out["instance"] = s.maps(j)
         g0, g1 = int(s.ignore_offsets[j]), int(s.ignore_offsets[j + 1])
         out["ignore_boxes"] = s.ignore_boxes[g0:g1].copy()
@@ -364,6 +372,12 @@ class ShardDataset:
         for name in PERSON_FIELD_NAMES:
             out[name] = s.persons[name][p0:p1].copy()
         return out
+
+    def _maps(self, k: int, j: int) -> tuple[np.ndarray, np.ndarray]:
+        try:
+            return self._shard(k).maps(j)
+        except (OSError, ValueError, KeyError) as e:
+            raise ShardError(f"{self.paths[k]}: image {j}'s maps do not read: {str(e).splitlines()[0][:200]}") from None
 
     def close(self) -> None:
         """Close this process's handles (the dataset stays usable; they reopen on demand)."""

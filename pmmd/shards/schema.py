@@ -1,4 +1,4 @@
-"""Shard layout (schema version 5): names, dtypes, codecs and the shard-level spec.
+"""Shard layout (schema version 6): names, dtypes, codecs and the shard-level spec.
 
 See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
 """
@@ -16,16 +16,17 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 5  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
+SCHEMA_VERSION = 6  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
 # 4: person fields box_source, pseudo_gt; 5: JPEGs one vlen element each (no 1 MiB-chunk dead tail), maps in the
 # joint rle-planar codec (maps/packed), image-level ignore regions (images/ignore_boxes + ignore_offsets: a
 # schema-4 reader, which would not see them and train on those regions as background, refuses these shards) and
-# the person field reproj_error_box
-READABLE_SCHEMAS = (3, 4, 5)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS;
+# the person field reproj_error_box; 6: the person field bbox_body_flipped and images/unlabelled_pixels (what a loader
+# needs to flip without posing, and to leave the maps undecoded when it re-renders them)
+READABLE_SCHEMAS = (3, 4, 5, 6)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS;
 # 3 and 4 store the JPEGs as one flat blob and the maps as maps/depth + maps/instance (read as they are), and have
 # no ignore regions; schema 3: every box from the mesh, no pseudo-GT; schema < 5: no box-unit self-check
-LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0, "reproj_error_box": np.nan}
-PERSON_FIELD_SINCE = {"box_source": 4, "pseudo_gt": 4, "reproj_error_box": 5}  # schema that added the field
+LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0, "reproj_error_box": np.nan, "bbox_body_flipped": np.nan}
+PERSON_FIELD_SINCE = {"box_source": 4, "pseudo_gt": 4, "reproj_error_box": 5, "bbox_body_flipped": 6}  # schema that added the field
 SHARD_GLOB = "shard-*.h5"
 SHARD_NAME_RE = r"shard-(\d{5,})\.h5"  # shard_name(i) = f"shard-{i:05d}.h5"
 CHECKSUM_SUFFIX = ".sha256"  # shard-00007.h5.sha256, written before the shard is published
@@ -51,6 +52,7 @@ D_K, D_SIZE, D_SOURCE, D_PERSON_OFFSETS = "images/K", "images/image_size", "imag
 D_DEPTH, D_INSTANCE, D_MAP_OFFSETS = "maps/depth", "maps/instance", "maps/offsets"
 D_PACKED, D_PACKED_LENGTHS = "maps/packed", "maps/lengths"  # rle-planar: image i's stream is packed[o[i]:o[i]+len[i]]
 D_IGNORE_BOXES, D_IGNORE_OFFSETS = "images/ignore_boxes", "images/ignore_offsets"  # schema >= 5; else no boxes
+D_UNLABELLED = "images/unlabelled_pixels"  # schema >= 6: instance-map pixels of id 255 per image (-1 read: unknown)
 D_REJECTS = "meta/rejects"
 
 PACKED_CODEC = "rle-planar"  # depth + instance in one stream (pmmd.shards.mapcodec); set for both or neither

@@ -13,7 +13,8 @@ import h5py
 import numpy as np
 
 import pmmd
-from pmmd.record import PERSON_FIELD_NAMES, ignore_boxes, num_persons, person_shape, validate_record
+from pmmd.record import (INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes, num_persons, person_shape,
+                         validate_record)
 from pmmd.shards import schema as S
 from pmmd.shards.files import GuardedFile, publish_new, sha256_file, temp_path_for, write_checksum
 from pmmd.shards.ledger import Reject
@@ -90,6 +91,7 @@ class ShardWriter:
         self._source_set: set[str] = set()
         self._person_offsets = [0]
         self._ignore: list[np.ndarray] = []
+        self._unlabelled: list[int] = []
         self._persons: dict[str, list[np.ndarray]] = {k: [] for k in PERSON_FIELD_NAMES}
         self._rejects: list[Reject] = []
         self.closed = False
@@ -145,6 +147,7 @@ class ShardWriter:
         self._source_set.add(src)
         self._person_offsets.append(self._person_offsets[-1] + p)
         self._ignore.append(ignore_boxes(record))
+        self._unlabelled.append(int(np.count_nonzero(np.asarray(record["instance"]) == INSTANCE_UNLABELLED)))
         for k in PERSON_FIELD_NAMES:
             self._persons[k].append(np.asarray(record[k]))
 
@@ -251,6 +254,7 @@ class ShardWriter:
         f.create_dataset(S.D_PERSON_OFFSETS, data=np.asarray(self._person_offsets, np.int64))
         f.create_dataset(S.D_IGNORE_OFFSETS, data=np.cumsum([0] + [len(b) for b in self._ignore]).astype(np.int64))
         f.create_dataset(S.D_IGNORE_BOXES, data=np.concatenate([np.zeros((0, 4), np.float32)] + self._ignore))
+        f.create_dataset(S.D_UNLABELLED, data=np.asarray(self._unlabelled, np.int64).reshape(n))
         for k in PERSON_FIELD_NAMES:
             shape = (0,) + person_shape(k, sp.num_joints2d, sp.num_joints3d)
             parts = self._persons[k]
