@@ -86,6 +86,8 @@ def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], 
         rec["bbox_body"] = transform_boxes(M, rec["bbox_body"]).astype(np.float32)
     if len(rec["ignore_boxes"]):  # exact for every op but the in-plane rotation (there: the box of the corners)
         rec["ignore_boxes"] = transform_boxes(M, rec["ignore_boxes"]).astype(np.float32)
+    if "bbox_body_flipped" in rec:  # the flipped boxes of the stored view only (HorizontalFlip reads them first)
+        rec["bbox_body_flipped"] = np.full_like(rec["bbox_body_flipped"], np.nan)
     rec["_stale_boxes"] = rec["_stale_boxes"] or stale_boxes
 
 

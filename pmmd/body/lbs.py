@@ -12,7 +12,9 @@ arranged for posing the ~10 bodies of one image cheaply (benchmarks/bench_body.p
 
 Vertices and joints are float32 at zero translation; ``transl`` is then added in float32, as smplx adds it, so
 that a body posed here with its translation equals one posed at zero translation plus that translation, bit for
-bit (:mod:`pmmd.train.targets` relies on it). Against smplx the difference is float32 rounding only (measured in
+bit, and a body's vertices do not depend on which other bodies share its forward (:data:`BLOCK_ROWS`): the
+loaders pose subsets of an image's bodies (those a crop or canvas shows) and :mod:`pmmd.train.targets` poses them
+all, and the maps must agree bit for bit. Against smplx the difference is float32 rounding only (measured in
 tests/test_body_lbs.py).
 """
 
@@ -25,6 +27,12 @@ import numpy as np
 import torch
 
 from pmmd.threads import torch_threads
+
+
+#: rows of the two blend products, padded with zero rows to a multiple of this: BLAS computes a row differently
+#: for 1, 2-8 and more rows (measured: the last float32 bit of a vertex moves), so a body posed alone, with its
+#: neighbours of a crop or with all bodies of the image gets the same vertices bit for bit (tested)
+BLOCK_ROWS = 16
 
 
 @dataclass(frozen=True)
@@ -83,9 +91,13 @@ def pose(tables: PoseTables, betas: np.ndarray, full_pose: np.ndarray, transl: n
     rodrigues(full_pose.reshape(-1, 3).astype(np.float64), rot)
     rot = rot.reshape(b, nj, 3, 3)
     # smplx's pose feature, float32 (its rotation matrices are float32)
-    feat = (rot[:, 1:].astype(np.float32) - np.eye(3, dtype=np.float32)).reshape(b, -1)
+    rows = -(-b // BLOCK_ROWS) * BLOCK_ROWS  # zero rows up to whole blocks: see BLOCK_ROWS
+    feat = np.zeros((rows, rot.shape[1] * 9 - 9), np.float32)
+    feat[:b] = (rot[:, 1:].astype(np.float32) - np.eye(3, dtype=np.float32)).reshape(b, -1)
+    shape = np.zeros((rows, betas.shape[1]), np.float32)
+    shape[:b] = betas
     with torch_threads():
-        offsets = torch.addmm(torch.from_numpy(betas) @ tables.shapedirs, torch.from_numpy(feat),
+        offsets = torch.addmm(torch.from_numpy(shape) @ tables.shapedirs, torch.from_numpy(feat),
                               tables.posedirs).numpy()
     nv = len(tables.v_template)
     verts = np.empty((b, nv, 3), np.float32)
