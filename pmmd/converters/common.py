@@ -360,19 +360,87 @@ def _stored(x: np.ndarray, name: str) -> np.ndarray:
         return np.asarray(x).astype(PERSON_FIELD[name].dtype)
 
 
-def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np.ndarray) -> dict[str, np.ndarray]:
-    """:func:`pose_bodies` of the bodies at ``idx`` from their stored (float32) parameters; with one model per
-    body, batched per model."""
-    sel = lambda i: tuple(_stored(getattr(bodies, n)[i], n)  # noqa: E731
-                          for n in ("betas", "global_orient", "body_pose", "transl"))
+_POSE_PARAMS = ("betas", "global_orient", "body_pose", "transl")
+
+
+class PosePrefetch:
+    """Bodies posed ahead in big batches and handed out by model and exact parameters.
+
+    :meth:`pmmd.body.BodyModel.pose` gives a body the same arrays bit for bit whatever batch it is posed in
+    (pmmd.body.lbs, ``BLOCK_ROWS``), and a batch of 1 costs about what 16 bodies cost (~2.5 vs ~0.3 ms a body
+    on this machine), so a converter that knows the parameters of its next frames (3DPW: a unit's camera-frame
+    fits) poses them together with :meth:`add` and :meth:`add_mirrored`, then passes this to :func:`build_record`,
+    whose :meth:`pose` takes the prefetched rows and poses only the rest. Rows are keyed by the float32
+    parameters the forward sees, so a miss costs time, never a different result; :meth:`clear` drops what is left.
+    """
+
+    def __init__(self) -> None:
+        self._rows: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    @staticmethod
+    def _keys(model: BodyModel, params: tuple[np.ndarray, ...]) -> list[tuple[int, bytes]]:
+        flat = np.concatenate([np.asarray(a, np.float32).reshape(len(params[0]), -1) for a in params], 1)
+        return [(id(model), row.tobytes()) for row in flat]
+
+    def add(self, model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
+            transl: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Pose the bodies whose stored (float32) parameters are finite in one batched :func:`pose_bodies`
+        call and keep them; returns the stored parameters and posed pelvis of those bodies, and their mask."""
+        stored = {n: _stored(a, n) for a, n in zip((betas, global_orient, body_pose, transl), _POSE_PARAMS)}
+        ok = np.isfinite(np.concatenate([a.reshape(len(a), -1) for a in stored.values()], 1)).all(1)
+        params = tuple(a[ok] for a in stored.values())
+        r = pose_bodies(model, *params)
+        for q, key in enumerate(self._keys(model, params)):
+            self._rows[key] = (r["vertices"][q], r["joints"][q], r["pelvis"][q])
+        return dict(zip(_POSE_PARAMS, params), pelvis=_stored(r["pelvis"], "pelvis")), ok
+
+    def add_mirrored(self, model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
+                     transl: np.ndarray) -> None:
+        """:meth:`add`, and then the mirrored bodies :func:`flipped_boxes` poses for those of them that are
+        written (from their stored parameters and posed pelvis)."""
+        persons, _ = self.add(model, betas, global_orient, body_pose, transl)
+        self.add(model, persons["betas"], *mirrored_bodies(persons)[:3])
+
+    def pose(self, model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
+             transl: np.ndarray) -> dict[str, np.ndarray]:
+        """:func:`pose_bodies`' result: prefetched rows taken out of the store, the others posed in one batch."""
+        params = (betas, global_orient, body_pose, transl)
+        got = [self._rows.pop(k, None) for k in self._keys(model, params)]
+        miss = np.array([g is None for g in got], bool)
+        if miss.all():
+            return pose_bodies(model, *params)
+        out = {k: np.zeros((len(got),) + s) for k, s in zip(("vertices", "joints", "pelvis"), _shapes(model))}
+        for q, g in enumerate(got):
+            if g is not None:
+                for k, v in zip(("vertices", "joints", "pelvis"), g):
+                    out[k][q] = v
+        if miss.any():
+            r = pose_bodies(model, *(np.asarray(a)[miss] for a in params))
+            for k in out:
+                out[k][miss] = r[k]
+        return out
+
+    def clear(self) -> None:
+        self._rows.clear()
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+
+def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np.ndarray,
+                   poses: PosePrefetch | None = None) -> dict[str, np.ndarray]:
+    """:func:`pose_bodies` (or ``poses.pose``) of the bodies at ``idx`` from their stored (float32) parameters;
+    with one model per body, batched per model."""
+    sel = lambda i: tuple(_stored(getattr(bodies, n)[i], n) for n in _POSE_PARAMS)  # noqa: E731
+    pose = poses.pose if poses is not None else pose_bodies
     if not isinstance(model, (list, tuple)):
-        return pose_bodies(model, *sel(idx))
+        return pose(model, *sel(idx))
     groups: dict[int, list[int]] = {}
     for q, k in enumerate(idx):
         groups.setdefault(id(model[k]), []).append(q)
     out = {k: np.zeros((len(idx),) + s) for k, s in zip(("vertices", "joints", "pelvis"), _shapes(model[0]))}
     for qs in groups.values():
-        r = pose_bodies(model[idx[qs[0]]], *sel(idx[qs]))
+        r = pose(model[idx[qs[0]]], *sel(idx[qs]))
         for k, v in r.items():
             out[k][qs] = v
     return out
@@ -394,8 +462,8 @@ def is_closed(faces: np.ndarray) -> bool:
 
 def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyModel | list[BodyModel]", *,
                  dataset: str, split: str, source: str, min_joints_in_image: int = 0, count_joints: int = 25,
-                 check: Check | None = None, check_joints3d: bool = False, renderer: str | None = None
-                 ) -> tuple[dict[str, Any], list[Reject]]:
+                 check: Check | None = None, check_joints3d: bool = False, renderer: str | None = None,
+                 poses: PosePrefetch | None = None) -> tuple[dict[str, Any], list[Reject]]:
     """The record of one image (written persons only) and a Reject for every other person; see the module doc.
 
     ``check_joints3d``: ``bodies.joints3d`` are the body model's first J3 output joints (e.g. AGORA's 45, 3DPW's
@@ -405,6 +473,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
 
     ``model``: one body model for every body, or a list with one per body (e.g. 3DPW's gendered actors; the
     models must share the faces, as SMPL's genders do). ``renderer``: :func:`pmmd.render.render_bodies`'s.
+    ``poses``: bodies posed ahead (:class:`PosePrefetch`); the record is the same with or without.
     """
     from pmmd.render import render_bodies
 
@@ -417,7 +486,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
         if reason[k] is None and not np.isfinite(params[k]).all():
             reason[k] = ("nan_params", "SMPL parameters hold NaN or inf")
     idx = np.array([k for k in range(p) if reason[k] is None], dtype=np.int64)
-    posed = _pose_selected(model, bodies, idx)
+    posed = _pose_selected(model, bodies, idx, poses)
     verts = posed["vertices"]
     for q, k in enumerate(idx):
         zmin, zmax = float(verts[q, :, 2].min()), float(verts[q, :, 2].max())
@@ -472,7 +541,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     out["visible_pixels"][:] = res.visible_pixels[written_q]
     for name in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d", "pseudo_gt"):
         out[name][:] = np.broadcast_to(np.asarray(getattr(bodies, name)), (p,))[wk]
-    out["bbox_body_flipped"][:] = flipped_boxes(model, wk, out, K, w)
+    out["bbox_body_flipped"][:] = flipped_boxes(model, wk, out, K, w, poses)
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=res.depth, instance=instance,
                   ignore_boxes=np.zeros((0, 4), np.float32), **out)
@@ -481,16 +550,22 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     return record, rejects
 
 
+def mirrored_bodies(persons: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pmmd.augment.geometric.mirror_bodies` of stored persons (global_orient, body_pose, transl, pelvis)."""
+    from pmmd.augment.geometric import mirror_bodies
+
+    return mirror_bodies(persons["global_orient"], persons["body_pose"], persons["transl"], persons["pelvis"])
+
+
 def flipped_boxes(model: "BodyModel | list[BodyModel]", idx: np.ndarray, persons: dict[str, np.ndarray],
-                  K: np.ndarray, width: int) -> np.ndarray:
+                  K: np.ndarray, width: int, poses: PosePrefetch | None = None) -> np.ndarray:
     """(Q, 4) ``bbox_body_flipped`` of the written persons ``persons`` (bodies ``idx``): the whole-body boxes
     :class:`pmmd.augment.HorizontalFlip` gives the mirrored bodies in the flipped image, so that a loader flips the
     stored view without posing (the same mirroring, forward and box as the loader's)."""
-    from pmmd.augment.geometric import mirror_bodies
     from pmmd.geometry import flip_K, whole_body_box
 
-    go, bp, tr, _ = mirror_bodies(persons["global_orient"], persons["body_pose"], persons["transl"],
-                                  persons["pelvis"])
+    go, bp, tr, _ = mirrored_bodies(persons)
+    pose = poses.pose if poses is not None else pose_bodies
     out = np.full((len(idx), 4), np.nan, np.float32)
     models = model if isinstance(model, (list, tuple)) else [model] * (int(max(idx, default=0)) + 1)
     groups: dict[int, list[int]] = {}
@@ -498,7 +573,7 @@ def flipped_boxes(model: "BodyModel | list[BodyModel]", idx: np.ndarray, persons
         groups.setdefault(id(models[k]), []).append(q)
     Kf = flip_K(K, width)
     for qs in groups.values():
-        v = pose_bodies(models[idx[qs[0]]], persons["betas"][qs], go[qs], bp[qs], tr[qs])["vertices"]
+        v = pose(models[idx[qs[0]]], persons["betas"][qs], go[qs], bp[qs], tr[qs])["vertices"]
         out[qs] = whole_body_box(v, Kf)
     return out
 

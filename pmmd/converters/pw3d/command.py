@@ -31,6 +31,7 @@ DATASET = "3dpw"
 MODELS = ("gendered", "neutral")
 VALIDITY = ("official", "campose", "all")
 DEFAULT_FRAMES_PER_UNIT = 500
+PREFETCH_FRAMES = 32  # frames whose bodies are posed in one batch per actor (C.PosePrefetch)
 
 
 @dataclass(frozen=True)
@@ -132,13 +133,32 @@ def _reproj_check(K: np.ndarray):
     return check
 
 
+def _betas(seq: F.Sequence) -> np.ndarray:
+    """(A, 11) betas of the actors (adults: betas[10] = 0)."""
+    betas = np.zeros((seq.num_actors, NUM_BETAS))
+    betas[:, :10] = seq.betas
+    return betas
+
+
+def _prefetch(poses: C.PosePrefetch, seq: F.Sequence, models: list, cam: dict[str, np.ndarray], frames: slice
+              ) -> None:
+    """Pose the actors of the unit's frames ``frames`` (positions in ``cam``) and their mirrored bodies in one
+    batch per actor (:class:`pmmd.converters.common.PosePrefetch`: the records do not change, the forwards get
+    cheaper)."""
+    poses.clear()
+    betas = _betas(seq)
+    for i, model in enumerate(models):
+        go = cam["global_orient"][i, frames]
+        poses.add_mirrored(model, np.repeat(betas[i:i + 1], len(go), 0), go, cam["body_pose"][i, frames],
+                           cam["transl"][i, frames])
+
+
 def _bodies(seq: F.Sequence, opts: Options, cam: dict[str, np.ndarray], valid: np.ndarray, k: int, q: int,
             sx: float, sy: float) -> C.Bodies:
     """Bodies of frame ``k``; ``cam`` holds :func:`camera_frame` of the unit, ``q`` is k's position in it,
     ``valid`` the sequence's official validity (A, N)."""
     a = seq.num_actors
-    betas = np.zeros((a, NUM_BETAS))
-    betas[:, :10] = seq.betas
+    betas = _betas(seq)
     j2d = F.pmmd_joints2d(seq.poses2d[:, k])
     j2d[..., 0] *= sx
     j2d[..., 1] *= sy
@@ -179,7 +199,10 @@ class ProcessUnit:
         cam = camera_frame(seq, o, slice(start, stop))
         valid = seq.valid()
         K0 = F.pmmd_intrinsics(seq.K)
+        poses = C.PosePrefetch()
         for q, k in enumerate(range(start, stop)):
+            if q % PREFETCH_FRAMES == 0:
+                _prefetch(poses, seq, models, cam, slice(q, q + PREFETCH_FRAMES))
             src = F.image_path(seq.name, k)
             try:
                 image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
@@ -191,7 +214,7 @@ class ProcessUnit:
             bodies = _bodies(seq, o, cam, valid, k, q, w / w0, h / h0)
             record, rejects = C.build_record(image, K, bodies, models, dataset=DATASET, split=o.split, source=src,
                                              check=_reproj_check(K), check_joints3d=True,
-                                             renderer=o.renderer)
+                                             renderer=o.renderer, poses=poses)
             yield record
             yield from rejects
 
