@@ -409,16 +409,11 @@ class PosePrefetch:
         miss = np.array([g is None for g in got], bool)
         if miss.all():
             return pose_bodies(model, *params)
-        out = {k: np.zeros((len(got),) + s) for k, s in zip(("vertices", "joints", "pelvis"), _shapes(model))}
-        for q, g in enumerate(got):
-            if g is not None:
-                for k, v in zip(("vertices", "joints", "pelvis"), g):
-                    out[k][q] = v
         if miss.any():
             r = pose_bodies(model, *(np.asarray(a)[miss] for a in params))
-            for k in out:
-                out[k][miss] = r[k]
-        return out
+            posed = iter(zip(r["vertices"], r["joints"], r["pelvis"]))
+            got = [next(posed) if g is None else g for g in got]
+        return {k: np.stack([g[i] for g in got]) for i, k in enumerate(("vertices", "joints", "pelvis"))}
 
     def clear(self) -> None:
         self._rows.clear()
