@@ -32,7 +32,7 @@ def test_prefetched_rows_are_the_bodies_posed_alone():
     betas, go, bp, tr = _bodies(20)
     go[4] = np.nan  # not posed ahead (build_record rejects it before posing)
     poses = C.PosePrefetch()
-    poses.add_mirrored(model, betas, go, bp, tr)
+    poses.add(model, betas, go, bp, tr, mirrored=True)
     assert len(poses) == 2 * 19
     stored = [C._stored(a, n) for a, n in zip((betas, go, bp, tr), C._POSE_PARAMS)]
     for idx in ([3], [0, 5, 7, 19], [6, 5, 100]):  # 100: not prefetched -> posed on the spot

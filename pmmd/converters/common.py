@@ -369,7 +369,7 @@ class PosePrefetch:
     :meth:`pmmd.body.BodyModel.pose` gives a body the same arrays bit for bit whatever batch it is posed in
     (pmmd.body.lbs, ``BLOCK_ROWS``), and a batch of 1 costs about what 16 bodies cost (~2.5 vs ~0.3 ms a body
     on this machine), so a converter that knows the parameters of its next frames (3DPW: a unit's camera-frame
-    fits) poses them together with :meth:`add` and :meth:`add_mirrored`, then passes this to :func:`build_record`,
+    fits) poses them together with :meth:`add`, then passes this to :func:`build_record`,
     whose :meth:`pose` takes the prefetched rows and poses only the rest. Rows are keyed by the float32
     parameters the forward sees, so a miss costs time, never a different result; :meth:`clear` drops what is left.
     """
@@ -383,23 +383,21 @@ class PosePrefetch:
         return [(id(model), row.tobytes()) for row in flat]
 
     def add(self, model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
-            transl: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Pose the bodies whose stored (float32) parameters are finite in one batched :func:`pose_bodies`
-        call and keep them; returns the stored parameters and posed pelvis of those bodies, and their mask."""
+            transl: np.ndarray, mirrored: bool = False) -> None:
+        """Pose the bodies whose stored (float32) parameters are finite, in one batched :func:`pose_bodies` call,
+        and keep them; with ``mirrored`` also (in the same call) the mirrored bodies :func:`flipped_boxes` poses
+        for those of them that are written (their pelvis is J0(betas) + transl in float32, as
+        :meth:`pmmd.body.BodyModel.pose` adds it: a mismatch would only cost a miss)."""
         stored = {n: _stored(a, n) for a, n in zip((betas, global_orient, body_pose, transl), _POSE_PARAMS)}
         ok = np.isfinite(np.concatenate([a.reshape(len(a), -1) for a in stored.values()], 1)).all(1)
-        params = tuple(a[ok] for a in stored.values())
+        params = [a[ok] for a in stored.values()]
+        if mirrored:
+            persons = dict(zip(_POSE_PARAMS, params))
+            persons["pelvis"] = _stored(rest_pelvis(model, persons["betas"]), "pelvis") + persons["transl"]
+            params = [np.concatenate([a, m]) for a, m in zip(params, (persons["betas"], *mirrored_bodies(persons)[:3]))]
         r = pose_bodies(model, *params)
         for q, key in enumerate(self._keys(model, params)):
             self._rows[key] = (r["vertices"][q], r["joints"][q], r["pelvis"][q])
-        return dict(zip(_POSE_PARAMS, params), pelvis=_stored(r["pelvis"], "pelvis")), ok
-
-    def add_mirrored(self, model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
-                     transl: np.ndarray) -> None:
-        """:meth:`add`, and then the mirrored bodies :func:`flipped_boxes` poses for those of them that are
-        written (from their stored parameters and posed pelvis)."""
-        persons, _ = self.add(model, betas, global_orient, body_pose, transl)
-        self.add(model, persons["betas"], *mirrored_bodies(persons)[:3])
 
     def pose(self, model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
              transl: np.ndarray) -> dict[str, np.ndarray]:

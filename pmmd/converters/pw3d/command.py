@@ -149,8 +149,8 @@ def _prefetch(poses: C.PosePrefetch, seq: F.Sequence, models: list, cam: dict[st
     betas = _betas(seq)
     for i, model in enumerate(models):
         go = cam["global_orient"][i, frames]
-        poses.add_mirrored(model, np.repeat(betas[i:i + 1], len(go), 0), go, cam["body_pose"][i, frames],
-                           cam["transl"][i, frames])
+        poses.add(model, np.repeat(betas[i:i + 1], len(go), 0), go, cam["body_pose"][i, frames],
+                  cam["transl"][i, frames], mirrored=True)
 
 
 def _bodies(seq: F.Sequence, opts: Options, cam: dict[str, np.ndarray], valid: np.ndarray, k: int, q: int,
