@@ -11,8 +11,10 @@ process's CPU time, which a loaded shared machine disturbs far less than wall ti
 
 - JPEG decode of the stored images alone (cv2.imdecode): the bound the loaders are measured against;
 - ``Step2Dataset`` (pipelines/augment_step2.yaml: flip, 3D padding onto 512 x 832, colour jitter, maps re-rendered
-  exactly) and ``Step1CropDataset`` (pipelines/augment_step1.yaml: 256 x 256 crops), samples/s and their ratio to
-  the JPEG decode rate (issue 14's targets: Step-2 >= 0.15, Step-1 >= 0.3);
+  exactly; and with ``maps: deferred``, the maps left to the step) and ``Step1CropDataset``
+  (pipelines/augment_step1.yaml: 256 x 256 crops), samples/s and their ratio to the JPEG decode rate (issue 14's
+  targets: Step-2 >= 0.15, deferred >= 0.35, Step-1 >= 0.3); the deferred step's draw (pose + torch z-buffer) of
+  a batch as its own figure, per sample on this CPU (1 thread) and on CUDA where there is one;
 - a ROMP / mmhuman3d-style loader as users run one without prepared data: read the release PNG and decode it
   (mmhuman3d's LoadImageFromFile: file bytes + cv2.imdecode; BGR -> RGB), a random horizontal flip (image and SMPL
   pose mirrored), pose SMPL with the body model (all persons in one batch), project the joints, whole-body boxes
@@ -36,6 +38,7 @@ import numpy as np
 import torch
 
 from loader_scene import model, write_scene  # benchmarks/ (scripts run from this folder)
+from pmmd.augment import load_config
 from pmmd.augment.tables import mirror_smpl_pose
 from pmmd.data import Step1CropDataset, Step2Dataset
 from pmmd.geometry import project, whole_body_box
@@ -90,6 +93,29 @@ class BaselineLoader(torch.utils.data.Dataset):
                   "global_orient": torch.from_numpy(go), "body_pose": torch.from_numpy(bp),
                   "betas": torch.from_numpy(self.params["betas"][i]), "transl": torch.from_numpy(tr)}
         return torch.from_numpy(canvas.transpose(2, 0, 1).copy()), target
+
+
+def draw_row(ds: Step2Dataset, jpeg: list[float], loader: list[float], reps: int, batch: int = 8) -> None:
+    """maps: deferred's other half, the step's draw (pmmd.train.targets.DeferredMaps: pose + z-buffer in torch) of
+    a batch on this CPU, 1 thread, as its own figure, and loader + draw on one core as a ratio to the JPEG decode;
+    on CUDA too when there is one."""
+    from pmmd.data import collate
+    from pmmd.train.targets import maps_for
+
+    items = [ds[k % len(ds)] for k in range(batch)]
+    maps = maps_for(torch.nn.Module(), {"x": ds})
+    for dev in ["cpu"] + (["cuda"] if torch.cuda.is_available() else []):
+        def draw():
+            images, targets = collate(items)
+            targets = [{k: v.to(dev) if torch.is_tensor(v) else v for k, v in t.items()} for t in targets]
+            maps(images.to(dev), targets, dev)
+
+        per = [1e3 * t / batch for t in run_times(draw, reps, sync=torch.cuda.synchronize if dev == "cuda" else None)]
+        line = f"maps: deferred, the step's draw on {dev}: {min(per):.1f} / {statistics.median(per):.1f} ms per sample"
+        if dev == "cpu":
+            eq = [1e3 / (1e3 / r + p) / j for r, p, j in zip(loader, per, jpeg)]
+            line += f"; loader + draw on one core: {min(eq):.3f} / {statistics.median(eq):.3f} of the JPEG decode rate"
+        print(line)
 
 
 def parts(blob: np.ndarray, reps: int, clock) -> None:
@@ -152,9 +178,11 @@ def main() -> None:
     def rate(get, count):
         return lambda: [get(k % count) for k in range(a.n)]
 
+    deferred = Step2Dataset(shard, dict(load_config(None, 2), maps="deferred"))
     rows = {
         "JPEG decode of the stored image (bound)": rate(lambda k: cv2.imdecode(blobs[k], cv2.IMREAD_COLOR), len(blobs)),
         "Step2Dataset 512x832, maps re-rendered": rate(Step2Dataset(shard).__getitem__, len(blobs)),
+        "Step2Dataset 512x832, maps: deferred": rate(deferred.__getitem__, len(blobs)),
         "Step1CropDataset 256x256, maps re-rendered": None,
         "baseline: 1280x720 PNG, pose, project, resize/pad": None,
         "baseline: 3840x2160 PNG, pose, project, resize/pad": None,
@@ -181,12 +209,13 @@ def main() -> None:
     base = {k: v for k, v in rates.items() if k.startswith("baseline")}
     print(f"{'loader (1 thread, in-process = per worker)':52} {'samples/s min / med':>20} {'/ JPEG decode':>16}"
           f" {'target':>7}")
-    targets = {"Step2Dataset": 0.15, "Step1CropDataset": 0.3}
+    targets = {"Step2Dataset 512x832, maps: deferred": 0.35, "Step2Dataset": 0.15, "Step1CropDataset": 0.3}
     for name, r in rates.items():
         ratio = [x / j for x, j in zip(r, jpeg)]
         t = next((f">= {v}" for k, v in targets.items() if name.startswith(k)), "")
         print(f"{name:52} {min(r):9.1f} / {statistics.median(r):6.1f} {min(ratio):7.3f} / "
               f"{statistics.median(ratio):5.3f} {t:>7}")
+    draw_row(deferred, jpeg, rates["Step2Dataset 512x832, maps: deferred"], a.reps)
     parts(blobs[0], a.reps, clock)
     step2 = rates["Step2Dataset 512x832, maps re-rendered"]
     for name, r in base.items():
