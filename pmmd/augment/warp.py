@@ -30,46 +30,81 @@ def pixel_exact(A: np.ndarray) -> bool:
             and float(A[0, 2]).is_integer() and float(A[1, 2]).is_integer())
 
 
-def linear_scale(A: np.ndarray) -> float:
-    """Geometric mean of the axis scales of ``A`` (for choosing anti-aliasing)."""
-    return float(np.sqrt(abs(np.linalg.det(np.asarray(A, float)[:2, :2]))))
+def axis_scales(A: np.ndarray) -> np.ndarray:
+    """Output pixels per source pixel along the source x and y axes (1 / the source extent of an output pixel's
+    step, ``1 / |row of A^-1|``): the axis scales of an axis-aligned ``A``, the scale of a similarity."""
+    Ai = np.linalg.inv(np.asarray(A, float))[:2, :2]
+    return 1.0 / np.hypot(Ai[:, 0], Ai[:, 1])
+
+
+def prefilter_sigma(scale: float) -> float:
+    """Gaussian low-pass sigma (source pixels) before a bilinear warp that shrinks an axis by ``scale``: fitted
+    against float64 area and Lanczos-3 resamples of the same map on photo-like images and a zone plate
+    (benchmarks/bench_antialias.py, docs/augmentation.md)."""
+    return 0.35 / scale - 0.1
+
+
+def antialias(image: np.ndarray, A: np.ndarray, size: tuple[int, int], below: float = 0.75):
+    """``(source, A')``: what the bilinear warp of a map ``A`` that shrinks an axis below ``below`` reads, and
+    the map from it to the output. The source window the output shows (:func:`source_window`) is area-shrunk
+    by a whole factor k = floor(0.5 / scale) per axis where that is >= 2 (an exact u' = u / k step: OpenCV's
+    integer INTER_AREA), then blurred by a separable Gaussian of :func:`prefilter_sigma` of the remaining
+    scale. Both are symmetric averages over whole source pixels, so no point moves: only ``A`` is composed
+    with the window offset and k. Maps that do not shrink come back unchanged."""
+    A = np.asarray(A, float)
+    scale = axis_scales(A)
+    if scale.min() >= below:
+        return image, A
+    k = np.maximum(1, np.floor(0.5 / scale)).astype(int)
+    rest = scale * k
+    sigma = np.array([prefilter_sigma(r) if r < below else 0.0 for r in rest])
+    radius = np.where(sigma > 0, np.maximum(1, np.rint(2.5 * sigma)), 0).astype(int)
+    (x0, x1), (y0, y1) = source_window(A, image.shape[:2], size, margin=k * (radius + 2))
+    sub = image[y0:y1, x0:x1]
+    if k.max() > 1:
+        # whole groups of k: move the window's start back, else reflect the last partial group
+        # (beyond the image edge by < k source pixels, under half an output pixel)
+        x0, y0 = max(0, x0 - (-(x1 - x0)) % k[0]), max(0, y0 - (-(y1 - y0)) % k[1])
+        sub = image[y0:y1, x0:x1]
+        px, py = (-sub.shape[1]) % k[0], (-sub.shape[0]) % k[1]
+        if px or py:
+            sub = cv2.copyMakeBorder(sub, 0, int(py), 0, int(px), cv2.BORDER_REFLECT_101)
+        sub = cv2.resize(sub, (sub.shape[1] // k[0], sub.shape[0] // k[1]), interpolation=cv2.INTER_AREA)
+    if radius.any():
+        sub = cv2.GaussianBlur(sub, (2 * int(radius[0]) + 1, 2 * int(radius[1]) + 1), sigmaX=float(sigma[0]),
+                               sigmaY=float(sigma[1]) or float(sigma[0]))
+    return sub, A @ np.array([[k[0], 0, x0], [0, k[1], y0], [0, 0, 1.0]])
 
 
 def warp_image(image: np.ndarray, A: np.ndarray, size: tuple[int, int], pad_value=0,
                antialias_below: float = 0.75) -> np.ndarray:
-    """Resample an (H, W, C) image with bilinear interpolation; when ``A`` shrinks it by more than
-    ``antialias_below``, first area-resize the source window the output shows (:func:`source_window`) to
-    whole pixels (an exact u' = s u step), then warp with the small residual."""
+    """Resample an (H, W, C) image with bilinear interpolation; a map that shrinks an axis below
+    ``antialias_below`` is low-passed first (:func:`antialias`)."""
     h, w = int(size[0]), int(size[1])
     A = np.asarray(A, float)
     if pixel_exact(A):
         return warp_nearest(image, A, size, pad_value)
-    s = linear_scale(A)
-    if s < antialias_below and A[0, 1] == 0 and A[1, 0] == 0:
-        (x0, x1), (y0, y1) = source_window(A, image.shape[:2], (h, w))
-        sub = image[y0:y1, x0:x1]
-        nw, nh = max(1, round((x1 - x0) * abs(A[0, 0]))), max(1, round((y1 - y0) * abs(A[1, 1])))
-        image = cv2.resize(sub, (nw, nh), interpolation=cv2.INTER_AREA)
-        A = A @ np.array([[(x1 - x0) / nw, 0, x0], [0, (y1 - y0) / nh, y0], [0, 0, 1.0]])
+    image, A = antialias(image, A, (h, w), antialias_below)
     border = pad_value if np.isscalar(pad_value) else tuple(float(v) for v in pad_value)
     return cv2.warpAffine(image, to_cv(A), (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=border)
 
 
-def source_window(A: np.ndarray, src_size: tuple[int, int], size: tuple[int, int]):
-    """((x0, x1), (y0, y1)): the whole source pixels an axis-aligned shrinking map ``A`` brings onto the output
-    of ``size``, with a margin of 2 output pixels (the bilinear taps), clipped to the source (at least 1 px).
-    Pre-shrinking only this window is an exact u' = s u map like shrinking all of it: what a sub-window
-    changes is the phase of the area grid, never where a point lands."""
+def source_window(A: np.ndarray, src_size: tuple[int, int], size: tuple[int, int], margin=None):
+    """((x0, x1), (y0, y1)): the whole source pixels a shrinking map ``A`` brings onto the output of ``size``,
+    with ``margin`` source pixels per axis (default: 2 output pixels, the bilinear taps), clipped to the
+    source (at least 1 px). Filtering only this window is exact like filtering all of it when the margin
+    covers the filter's taps: what a sub-window changes is where a box grid starts, never where a point lands."""
     sh, sw = int(src_size[0]), int(src_size[1])
     h, w = int(size[0]), int(size[1])
-    Ai = np.linalg.inv(np.asarray(A, float))
+    A = np.asarray(A, float)
+    Ai = np.linalg.inv(A)
     corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], float) @ Ai[:2, :2].T + Ai[:2, 2]
+    m = 2.0 / axis_scales(A) if margin is None else np.broadcast_to(np.asarray(margin, float), (2,))
     out = []
     for ax, n in ((0, sw), (1, sh)):
-        m = 2.0 / abs(A[ax, ax])
-        lo = int(np.clip(np.floor(corners[:, ax].min() - m), 0, n - 1))
-        hi = int(np.clip(np.ceil(corners[:, ax].max() + m), lo + 1, n))
+        lo = int(np.clip(np.floor(corners[:, ax].min() - m[ax]), 0, n - 1))
+        hi = int(np.clip(np.ceil(corners[:, ax].max() + m[ax]), lo + 1, n))
         out.append((lo, hi))
     return out
 
