@@ -27,15 +27,21 @@ def _centroid(img, bg):
 
 
 @pytest.mark.parametrize("sx, sy, deg", [(0.65, 0.65, 0), (0.52, 0.52, 0), (0.3, 0.3, 0), (0.2, 0.2, 0),
-                                         (0.13, 0.13, 0), (0.6, 0.3, 0), (0.5, 0.5, 30), (0.23, 0.23, -20)])
-def test_content_lands_where_the_map_says(sx, sy, deg):
+                                         (0.13, 0.13, 0), (0.09, 0.09, 0), (0.6, 0.3, 0), (0.5, 0.5, 30),
+                                         (0.23, 0.23, -20)])
+@pytest.mark.parametrize("window", ["whole", "part"])
+def test_content_lands_where_the_map_says(sx, sy, deg, window):
     """A smooth blob's centroid after the warp is A applied to its centre (pixel-corner) on every path: Gaussian
-    prefilter, whole-factor area shrink (s <= 0.25), anisotropic, rotated. To 0.003 output px in float32 (what
-    is left is OpenCV's 1/32-px bilinear weights), 0.02 px in uint8 (its rounding)."""
-    h, w, cx, cy = 600, 800, 403.37, 291.81
+    prefilter, 2 x 2 area halvings (s <= 0.25; the 603 x 805 image needs the reflected partial group), the
+    output showing the whole image or a part of it (a source window inside the image), anisotropic, rotated.
+    To 0.003 output px in float32 (what is left is OpenCV's 1/32-px bilinear weights), 0.02 px in uint8."""
+    h, w, cx, cy = 603, 805, 403.37, 291.81
     src = _blob(h, w, cx, cy, 9.0)
     A = _map(sx, sy, 7.43, 5.29, deg)
     out_size = (int(h * sy) + 20, int(w * sx) + 20)
+    if window == "part":  # a third of the width and height around the blob
+        out_size = (out_size[0] // 3, out_size[1] // 3)
+        A[:2, 2] += np.array(out_size[::-1]) / 2 - (A @ [cx, cy, 1.0])[:2]
     want = (A @ [cx, cy, 1.0])[:2]
     for img, tol in ((src.astype(np.float32), 0.003), (np.rint(src).astype(np.uint8), 0.02)):
         img = np.repeat(img[..., None], 3, 2)

@@ -47,15 +47,16 @@ def prefilter_sigma(scale: float) -> float:
 def antialias(image: np.ndarray, A: np.ndarray, size: tuple[int, int], below: float = 0.75):
     """``(source, A')``: what the bilinear warp of a map ``A`` that shrinks an axis below ``below`` reads, and
     the map from it to the output. The source window the output shows (:func:`source_window`) is area-shrunk
-    by a whole factor k = floor(0.5 / scale) per axis where that is >= 2 (an exact u' = u / k step: OpenCV's
-    integer INTER_AREA), then blurred by a separable Gaussian of :func:`prefilter_sigma` of the remaining
-    scale. Both are symmetric averages over whole source pixels, so no point moves: only ``A`` is composed
-    with the window offset and k. Maps that do not shrink come back unchanged."""
+    by the power of two k <= 0.5 / scale per axis where that is >= 2 (exact u' = u / 2 steps: OpenCV's 2 x 2
+    INTER_AREA, 4x faster than its other whole factors), then blurred by a separable Gaussian of
+    :func:`prefilter_sigma` of the remaining scale (in (0.25, 0.75)). Both are symmetric averages over whole
+    source pixels, so no point moves: only ``A`` is composed with the window offset and k. Maps that do not
+    shrink come back unchanged."""
     A = np.asarray(A, float)
     scale = axis_scales(A)
     if scale.min() >= below:
         return image, A
-    k = np.maximum(1, np.floor(0.5 / scale)).astype(int)
+    k = 2 ** np.maximum(0, np.floor(np.log2(0.5 / scale))).astype(int)
     rest = scale * k
     sigma = np.array([prefilter_sigma(r) if r < below else 0.0 for r in rest])
     radius = np.where(sigma > 0, np.maximum(1, np.rint(2.5 * sigma)), 0).astype(int)
@@ -69,7 +70,11 @@ def antialias(image: np.ndarray, A: np.ndarray, size: tuple[int, int], below: fl
         px, py = (-sub.shape[1]) % k[0], (-sub.shape[0]) % k[1]
         if px or py:
             sub = cv2.copyMakeBorder(sub, 0, int(py), 0, int(px), cv2.BORDER_REFLECT_101)
-        sub = cv2.resize(sub, (sub.shape[1] // k[0], sub.shape[0] // k[1]), interpolation=cv2.INTER_AREA)
+        left = k.copy()
+        while left.max() > 1:
+            f = np.where(left > 1, 2, 1)
+            sub = cv2.resize(sub, (sub.shape[1] // f[0], sub.shape[0] // f[1]), interpolation=cv2.INTER_AREA)
+            left //= f
     if radius.any():
         sub = cv2.GaussianBlur(sub, (2 * int(radius[0]) + 1, 2 * int(radius[1]) + 1), sigmaX=float(sigma[0]),
                                sigmaY=float(sigma[1]) or float(sigma[0]))
