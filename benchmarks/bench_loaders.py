@@ -94,9 +94,11 @@ class BaselineLoader(torch.utils.data.Dataset):
 
 def parts(blob: np.ndarray, reps: int, clock) -> None:
     """Two steps of Step-2 measured alone against the JPEG decode, min / median of ``reps`` x 20 calls: the
-    colour jitter on the 512 x 832 canvas and the area pre-shrink (anti-aliasing of the fitted 0.65 scale)."""
+    colour jitter on the 512 x 832 canvas and the image warp of the fitted 0.65 scale with its anti-aliasing
+    (the functions the loader calls), beside the previous pre-shrink (cv2 INTER_AREA to 832 x 468) and a bare
+    bilinear warp."""
     from pmmd.augment import ColorJitter
-    from pmmd.augment.warp import warp_image
+    from pmmd.augment.warp import antialias, warp_image
 
     img = decode_jpeg(blob)
     s = 832 / 1280
@@ -113,9 +115,12 @@ def parts(blob: np.ndarray, reps: int, clock) -> None:
 
     rows = {"JPEG decode (1280x720)": lambda: [cv2.imdecode(blob, cv2.IMREAD_COLOR) for _ in range(20)],
             "ColorJitter p=1 on the 512x832 canvas (with its copy)": jit,
-            "area pre-shrink 1280x720 -> 832x468 (cv2 INTER_AREA)":
+            "anti-aliasing of x0.65 (warp.antialias: Gaussian)": lambda: [antialias(img, A, CANVAS) for _ in range(20)],
+            "warp_image 1280x720 -> 512x832 (antialias + bilinear)":
+                lambda: [warp_image(img, A, CANVAS) for _ in range(20)],
+            "previous pre-shrink 1280x720 -> 832x468 (INTER_AREA)":
                 lambda: [cv2.resize(img, (832, 468), interpolation=cv2.INTER_AREA) for _ in range(20)],
-            "bilinear warp 1280x720 -> 512x832 (no pre-shrink)":
+            "bilinear warp 1280x720 -> 512x832 (no anti-aliasing)":
                 lambda: [cv2.warpAffine(img, A[:2], CANVAS[::-1]) for _ in range(20)]}
     ms = {k: [1e3 * t / 20 for t in run_times(f, reps, clock=clock)] for k, f in rows.items()}
     jpeg = ms["JPEG decode (1280x720)"]

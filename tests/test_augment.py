@@ -283,13 +283,19 @@ def test_warp_depth_is_exact_on_a_plane_and_never_blends_a_jump():
     assert (np.minimum(np.abs(got - lo), np.abs(got - lo - 0.3)) < 0.01).all()  # one side or the other
 
 
-def test_color_jitter_matches_a_float_reference():
+@pytest.mark.parametrize("region", ["box", "rotated", "all"])
+def test_color_jitter_matches_a_float_reference(region):
+    """On the valid pixels only, whether they fill a box (worked on as that box), not (masked), or the image."""
     from pmmd.augment import ColorJitter
 
     rng = np.random.default_rng(5)
     img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
     valid = np.zeros((40, 50), bool)
     valid[5:35, 4:46] = True
+    if region == "rotated":
+        valid &= np.add.outer(np.arange(40), np.arange(50)) > 20
+    elif region == "all":
+        valid[:] = True
     gray_w = np.array([0.299, 0.587, 0.114])
     for s in range(20):
         rec = {"image": img.copy(), "valid": valid, "_ops": []}
@@ -311,6 +317,33 @@ def test_color_jitter_matches_a_float_reference():
         out = rec["image"].astype(np.float64)
         assert np.abs(out - ref)[valid].max() <= 1 and (out != ref)[valid].mean() < 1e-3
         assert np.array_equal(rec["image"][~valid], img[~valid])
+
+
+def test_color_jitter_hue_is_torchvision_hue_within_the_uint8_hsv_rounding():
+    """The hue step (a uint8 HSV hue shift of round(h 180) steps of 2 degrees) against torchvision's float
+    ``adjust_hue`` by the same h, on a photo-like image, valid pixels only: mean < 1 level, p99 <= 5, max <= 10
+    (the 1-degree rounding of the shift and of the stored hue moves the middle channel of a saturated pixel by
+    up to 255 / 60 levels each). Dropping the step or turning the wrong way is off by tens of levels."""
+    import torch
+    import torchvision.transforms.functional as TF
+
+    from pmmd.augment import ColorJitter
+
+    rng = np.random.default_rng(3)
+    field = cv2.resize(rng.uniform(0, 255, (8, 10, 3)).astype(np.float32), (200, 160), interpolation=cv2.INTER_CUBIC)
+    img = np.clip(field + rng.normal(0, 5, field.shape), 0, 255).astype(np.uint8)
+    valid = np.zeros((160, 200), bool)
+    valid[10:150, 7:190] = True
+    err = []
+    for s in range(12):
+        rec = {"image": img.copy(), "valid": valid, "_ops": []}
+        ColorJitter(p=1.0, brightness=0, contrast=0, saturation=0, hue=0.05)(rec, np.random.default_rng(s))
+        h = rec["_ops"][0]["h"]
+        ref = TF.adjust_hue(torch.from_numpy(img.astype(np.float32) / 255).permute(2, 0, 1), h)
+        err.append(np.abs(rec["image"] - 255 * ref.permute(1, 2, 0).numpy())[valid])
+        assert np.array_equal(rec["image"][~valid], img[~valid])
+    err = np.concatenate(err)
+    assert err.mean() < 1 and np.percentile(err, 99) <= 5 and err.max() <= 10
 
 
 def test_zbuffer_and_raycast_re_render_agree(ds, bodies):
