@@ -122,6 +122,12 @@ def rasterize(verts, faces, face_lo, face_hi, vert_start, cam, grid, near, cull,
                 area = _edge(ax, ay, bx, by, ccx, ccy)
                 if not (area != 0.0 and abs(area) < np.inf) or (cull and area * front < 0.0):  # 0, NaN, inf: skip
                     continue
+                c0 = max(0.0, min(float(w), np.ceil(min(ax, bx, ccx) - 0.5)))
+                c1 = max(-1.0, min(float(w - 1), np.floor(max(ax, bx, ccx) - 0.5)))
+                r0 = max(0.0, min(float(h), np.ceil(min(ay, by, ccy) - 0.5)))
+                r1 = max(-1.0, min(float(h - 1), np.floor(max(ay, by, ccy) - 0.5)))
+                if c1 < c0 or r1 < r0:  # no sample centre in its box (small or off-grid triangles): no setup
+                    continue
                 if area < 0.0:  # orient to positive area (both windings drawn when not culling)
                     bx, by, bz, ccx, ccy, ccz = ccx, ccy, ccz, bx, by, bz
                     area = -area
@@ -132,10 +138,6 @@ def rasterize(verts, faces, face_lo, face_hi, vert_start, cam, grid, near, cull,
                 x0, y0, dx0, dy0, s0 = _edge_setup(bx, by, ccx, ccy)
                 x1, y1, dx1, dy1, s1 = _edge_setup(ccx, ccy, ax, ay)
                 x2, y2, dx2, dy2, s2 = _edge_setup(ax, ay, bx, by)
-                c0 = max(0.0, min(float(w), np.ceil(min(ax, bx, ccx) - 0.5)))
-                c1 = max(-1.0, min(float(w - 1), np.floor(max(ax, bx, ccx) - 0.5)))
-                r0 = max(0.0, min(float(h), np.ceil(min(ay, by, ccy) - 0.5)))
-                r1 = max(-1.0, min(float(h - 1), np.floor(max(ay, by, ccy) - 0.5)))
                 for r in range(int(r0), int(r1) + 1):
                     py = r + 0.5
                     q0, q1, q2 = py - y0, py - y1, py - y2
