@@ -57,11 +57,14 @@ def test_deferred_targets_equal_the_cpu_loader(agora_sample, cls):
     cpu = cls(agora_sample, cfg, seed=5)
     dev = cls(agora_sample, dict(cfg, maps="deferred"), seed=5)
     idx = range(len(cpu)) if cls is Step2Dataset else range(0, len(cpu), 9)
-    others = 0
+    others = pending = 0
     for i in idx:
         (ia, ta), (ib, tb) = cpu[i], dev[i]
         assert torch.equal(ia, ib) and "instance" not in tb and "depth" not in tb
         assert (tb["visible_pixels"] == -1).all()  # known only once drawn
+        cut = tb["deferred_truncation"] > 0  # the canvas cuts these: truncation estimated in the step
+        assert torch.isnan(tb["truncation"][cut]).all() and not torch.isnan(ta["truncation"][cut]).any()
+        pending += int(cut.sum())
         others += int((tb["deferred_order"] < 0).sum())
         if i == 0:  # dense batches would need every image's draw list padded: refused in one line
             with pytest.raises(ValueError, match="DeferredMaps"):
@@ -70,6 +73,8 @@ def test_deferred_targets_equal_the_cpu_loader(agora_sample, cls):
         _same_targets(ta, _draw(dev, targets, images)[0])
     if cls is Step1CropDataset:
         assert others > 0  # the crops' other persons are drawn from their parameters, as 255
+    else:
+        assert pending > 0
 
 
 def _with_unlabelled(rec: dict, k: int) -> dict:

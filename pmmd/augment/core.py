@@ -224,9 +224,10 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     stats = None
     inside, outside = where(box)
     partial = ~inside & ~outside & np.isfinite(box).all(1) & mesh
-    if focus is not None:  # Step-1: only the focus person's figures matter
-        only = np.arange(p) == int(focus)
-        need, partial = need & only, partial & only
+    only = np.ones(p, bool) if focus is None else np.arange(p) == int(focus)
+    need, partial = need & only, partial & only  # Step-1: only the focus person's figures matter
+    if defer:  # the step draws the truncation grids of bodies the canvas cuts (pmmd.train.targets): not posed here
+        partial = np.zeros(p, bool)
     if p and (need.any() or partial.any() or render):
         if bodies is None:
             raise ValueError("this augmentation needs the body model (pass bodies=BodyModels(...))")
@@ -245,7 +246,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
 
         sel = need[which] | partial[which]
         b, t = boxes_and_truncation(verts[sel], bodies.faces(), rec["K"], (h, w), truncation_samples,
-                                    renderer=renderer)
+                                    renderer=renderer, truncation=not defer)
         ws = which[sel]
         box[ws] = np.where(need[ws, None], b, box[ws])
         rec["bbox_body"] = box.astype(np.float32)
@@ -254,7 +255,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         if render:
             stats = _render_maps(rec, which, verts, bodies.faces(), warped, renderer)
     if defer:
-        deferred.defer(rec, warped)
+        pending = ~inside & ~outside & np.isfinite(box).all(1) & mesh & only
+        deferred.defer(rec, warped, pending, truncation_samples)
     rec.pop("_verts", None)
     for k, v in rec.pop("_inputs", {}).items():  # never hand the caller's arrays back (photometric ops write)
         if rec.get(k) is v:

@@ -8,7 +8,10 @@ target", id 255: Step-1's other persons, dropped persons), the latter's paramete
 of unlabelled bodies (id 255, no parameters) with their depth. The
 trainer poses all of them in one forward per gender in that order (the loader's batch, so the float32 vertices are
 the loader's on CPU), draws with the torch twin of the z-buffer and merges the stored unlabelled pixels with the
-same rule. ``visible_pixels`` / ``boxes_visible`` are -1 / NaN until then. docs/training.md, "maps: deferred".
+same rule. ``visible_pixels`` / ``boxes_visible`` are -1 / NaN until then, and so is the ``truncation`` of persons
+whose box the canvas cuts (``deferred_truncation``: the grid size the trainer estimates it on from the bodies it
+poses), so that the loader poses nothing at all where the shards hold the flipped boxes (schema 6).
+docs/training.md, "maps: deferred".
 """
 
 from __future__ import annotations
@@ -22,8 +25,8 @@ from pmmd.record import INSTANCE_UNLABELLED
 #: body parameters shipped for the bodies that are drawn but not targets
 OTHER_FIELDS = ("global_orient", "body_pose", "betas", "transl", "gender")
 #: target keys of a deferred sample (besides the person fields); the stored-unlabelled pair only where it has pixels
-KEYS = ("deferred_order", "deferred_draw", "stored_unlabelled_mask", "stored_unlabelled_depth") + tuple(
-    f"other_{k}" for k in OTHER_FIELDS)
+KEYS = ("deferred_order", "deferred_draw", "deferred_truncation", "stored_unlabelled_mask",
+        "stored_unlabelled_depth") + tuple(f"other_{k}" for k in OTHER_FIELDS)
 
 
 def drawn(rec: dict[str, Any]) -> np.ndarray:
@@ -34,9 +37,14 @@ def drawn(rec: dict[str, Any]) -> np.ndarray:
     return touches(rec["bbox_body"], (int(rec["image_size"][0]), int(rec["image_size"][1]))) & meshed(rec)
 
 
-def defer(rec: dict[str, Any], warped: tuple | None) -> None:
-    """Instead of :func:`pmmd.augment.core._render_maps`: drop the maps, keep what the trainer needs to draw them."""
+def defer(rec: dict[str, Any], warped: tuple | None, pending: np.ndarray, samples: int) -> None:
+    """Instead of :func:`pmmd.augment.core._render_maps`: drop the maps, keep what the trainer needs to draw them.
+    ``pending`` (P,): persons whose box the canvas cuts; the trainer estimates their truncation on ``samples`` x
+    ``samples`` grids from the bodies it poses (:func:`pmmd.augment.truncation.boxes_and_truncation`, as ``render``
+    does on the CPU); NaN until then."""
     rec["_draw"] = drawn(rec)
+    rec["_truncation_pending"] = np.where(pending, int(samples), 0).astype(np.int32)
+    rec["truncation"][pending] = np.nan
     if warped is not None:
         wd, wi = warped
         un = wi == INSTANCE_UNLABELLED
@@ -61,5 +69,6 @@ def select(rec: dict[str, Any], kept: np.ndarray) -> None:
     order[other] = -(np.arange(len(other)) + 1)
     rec["deferred_order"] = order
     rec["deferred_draw"] = rec.pop("_draw")
+    rec["deferred_truncation"] = rec.pop("_truncation_pending")[kept]
     for k in OTHER_FIELDS:
         rec[f"other_{k}"] = np.ascontiguousarray(rec[k][other])

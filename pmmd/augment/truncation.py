@@ -31,12 +31,16 @@ def _hits_raycast(v: np.ndarray, faces: np.ndarray, K: np.ndarray, box, n: int, 
 
 
 def boxes_and_truncation(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray, size: tuple[int, int],
-                         n: int = 64, *, renderer: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(P, 4) whole-body boxes (exact, from the vertices) and (P,) truncation against ``size`` = (H, W)."""
+                         n: int = 64, *, renderer: str | None = None, truncation: bool = True
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(P, 4) whole-body boxes (exact, from the vertices) and (P,) truncation against ``size`` = (H, W)
+    (NaN without ``truncation``: boxes only)."""
     renderer = check_renderer(renderer)
     h, w = int(size[0]), int(size[1])
     boxes = whole_body_box(vertices, K)
     trunc = np.full(len(boxes), np.nan, np.float32)
+    if not truncation:
+        return boxes, trunc
     K = np.asarray(K, np.float64)
     for k in range(len(boxes)):
         decided = box_truncation(boxes[k], (h, w))

@@ -94,7 +94,9 @@ class DeferredMaps:
                 t[GT_KEY] = self.bodies.centred(t["global_orient"], t["body_pose"], v0[person], j0[person],
                                                 t["has_smpl"])
                 draw = t["deferred_draw"].to(device).bool()
-                verts.append((v0 + full["transl"].float().to(device)[:, None])[draw])
+                posed = v0 + full["transl"].float().to(device)[:, None]
+                self._truncation(t, posed[person], h, w)
+                verts.append(posed[draw])
                 labels.append(torch.where(order >= 0, order + 1, INSTANCE_UNLABELLED)[draw])
         n = max(len(v) for v in verts)
         V = torch.zeros(len(todo), n, 6890, 3, dtype=torch.float64, device=device)
@@ -109,6 +111,28 @@ class DeferredMaps:
         for b, i in enumerate(todo):
             self._fill(targets[i], depth[b], inst[b])
         return targets
+
+    def _truncation(self, t: dict[str, Any], verts: torch.Tensor, h: int, w: int) -> None:
+        """The truncation the loader left to the step (persons the canvas cuts): the CPU loader's estimate
+        (:func:`pmmd.augment.truncation.boxes_and_truncation`, its z-buffer kernel on the CPU) from these
+        bodies, bit for bit the loader's on CPU; a few grids of a few partial bodies per image."""
+        n = t.get("deferred_truncation")
+        if n is None or not bool((n > 0).any()):
+            return
+        from pmmd.augment.truncation import boxes_and_truncation
+
+        rows = torch.nonzero(n > 0).flatten().tolist()
+        v = verts[rows].detach().to("cpu", torch.float64).numpy()
+        K = t["K"].detach().cpu().double().numpy()
+        trunc = t["truncation"].clone()
+        for q, j in enumerate(rows):
+            _, tj = boxes_and_truncation(v[q:q + 1], self.faces_np, K, (h, w), int(n[j]), renderer="zbuffer")
+            trunc[j] = float(tj[0])
+        t["truncation"] = trunc.to(t["truncation"].device)
+
+    @property
+    def faces_np(self):
+        return self.bodies.gt.faces()
 
     @staticmethod
     def _fill(t: dict[str, Any], depth: torch.Tensor, inst: torch.Tensor) -> None:
