@@ -16,7 +16,8 @@ decoded) and on a 1280 x 720 zone plate (local frequency 0 at the centre, 0.5 cy
 references: ``area`` (each output pixel = the mean of the source over its footprint, exact box overlaps) and
 ``lanczos`` (Lanczos-3 scaled to the output grid, as PIL's antialiased resize), both normalised over the source
 pixels inside the image and compared only where the reference's support lies inside the image. Then the time of
-``new`` and ``old`` for the 1280 x 720 source (ms, min / median of ``--reps`` x 10 calls, JPEG decode beside).
+``new`` and ``old`` for the 1280 x 720 source (ms, min / median of ``--reps`` x 10 calls, each repetition timing
+every row once, and the ratio to the JPEG decode of the stored image in the same repetition).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import cv2
@@ -94,6 +96,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--keep", help="scene folder of bench_loaders.py (written there when missing)")
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall time (default) or this process's CPU time (steadier on a loaded machine)")
     a = ap.parse_args()
     cv2.setNumThreads(1)
     tmp = Path(a.keep or tempfile.mkdtemp(prefix="bench-antialias-"))
@@ -123,10 +127,18 @@ def main() -> None:
         size = (int(720 * s) - 4, int(1280 * s) - 4)
         rows[f"x{s:.2f} new"] = (lambda A, size: lambda: [warp_image(img, A, size) for _ in range(10)])(A, size)
         rows[f"x{s:.2f} old"] = (lambda A, size: lambda: [old_warp(img, A, size) for _ in range(10)])(A, size)
-    ms = {k: [100 * t for t in run_times(f, a.reps)] for k, f in rows.items()}
-    print(f"\n{'warp of the 1280x720 image (1 thread)':40} {'ms min / med':>14}")
+    clock = time.process_time if a.clock == "cpu" else time.perf_counter
+    for f in rows.values():
+        f()
+    ms: dict[str, list[float]] = {k: [] for k in rows}
+    for _ in range(a.reps):  # every row once per repetition: ratios within a repetition
+        for k, f in rows.items():
+            ms[k].append(100 * run_times(f, 1, warmup=False, clock=clock)[0])
+    jpeg = ms["JPEG decode (1280x720)"]
+    print(f"\n{'warp of the 1280x720 image (1 thread, ' + a.clock + ')':40} {'ms min / med':>14} {'/ JPEG decode':>14}")
     for k, v in ms.items():
-        print(f"{k:40} {min(v):6.2f} / {statistics.median(v):5.2f}")
+        r = [x / j for x, j in zip(v, jpeg)]
+        print(f"{k:40} {min(v):6.2f} / {statistics.median(v):5.2f} {min(r):6.2f} / {statistics.median(r):5.2f}")
 
 
 if __name__ == "__main__":
