@@ -142,7 +142,7 @@ def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, face
     boxes, counts = np.full((p, 4), np.nan, np.float32), np.zeros(p, np.int32)
     if len(on):
         r = get_renderer(renderer, threads=1, cull_backfaces=True).render(
-            verts[on], faces, rec["K"], (h, w), alone=False)
+            verts[on], faces, rec["K"], (h, w), alone=False, boxes=False)
         lut = np.zeros(256, np.uint8)
         lut[np.arange(1, len(on) + 1)] = which[on] + 1
         depth, inst = r.depth, (cv2.LUT(r.instance, lut) if r.instance.size else r.instance)

@@ -36,10 +36,11 @@ def empty_result(p: int, h: int, w: int, bbox_body: np.ndarray, maps: bool = Tru
         truncation=np.full(p, nan, np.float32), bbox_body=bbox_body.astype(np.float32))
 
 
-def start_render(vertices, faces, K: np.ndarray, image_size, alone: bool, dtype=np.float32):
+def start_render(vertices, faces, K: np.ndarray, image_size, alone: bool, dtype=np.float32, boxes: bool = True):
     """Checked inputs of a render and its result initialised: (bodies, faces per body, K, h, w, result, done);
     ``done`` when there is nothing to draw (no bodies, empty image): the result is then final; otherwise the
-    renderer sets its depth and instance maps (none are allocated here)."""
+    renderer sets its depth and instance maps (none are allocated here). ``boxes=False`` (maps only, no alone
+    pass): ``bbox_body`` is left NaN instead of projecting every vertex once more."""
     from .rays import check_intrinsics
 
     bodies = as_bodies(vertices, dtype)
@@ -48,7 +49,8 @@ def start_render(vertices, faces, K: np.ndarray, image_size, alone: bool, dtype=
     K = check_intrinsics(K)
     per = faces_per_body(faces, bodies)
     done = p == 0 or h == 0 or w == 0
-    res = empty_result(p, h, w, project_boxes(bodies, K), maps=done)
+    box = project_boxes(bodies, K) if boxes or alone else np.full((p, 4), np.nan)
+    res = empty_result(p, h, w, box, maps=done)
     if done and alone:
         res.alone_pixels[:] = 0
     return bodies, per, K, h, w, res, done

@@ -54,9 +54,9 @@ class RayRenderer:
         self._rays = RayGridCache()
 
     def render(self, vertices, faces, K: np.ndarray, image_size: tuple[int, int], *,
-               alone: bool = True) -> RenderResult:
+               alone: bool = True, boxes: bool = True) -> RenderResult:
         """Render bodies ``vertices`` (camera frame) with ``faces``; see :func:`render_bodies`."""
-        bodies, per, K, h, w, res, done = start_render(vertices, faces, K, image_size, alone)
+        bodies, per, K, h, w, res, done = start_render(vertices, faces, K, image_size, alone, boxes=boxes)
         if done:
             return res
         p = len(bodies)

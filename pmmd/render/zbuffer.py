@@ -98,9 +98,9 @@ class ZBufferRenderer:
         self.truncation_samples = int(truncation_samples)
 
     def render(self, vertices, faces, K: np.ndarray, image_size: tuple[int, int], *,
-               alone: bool = True) -> RenderResult:
+               alone: bool = True, boxes: bool = True) -> RenderResult:
         """Render bodies ``vertices`` (camera frame) with ``faces``; see :func:`pmmd.render.render_bodies`."""
-        bodies, per, K, h, w, res, done = start_render(vertices, faces, K, image_size, alone, np.float64)
+        bodies, per, K, h, w, res, done = start_render(vertices, faces, K, image_size, alone, np.float64, boxes)
         if done:
             return res
         ras = rasterize(pack(bodies, per), K, (h, w), cull=self.cull_backfaces)
