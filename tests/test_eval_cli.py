@@ -293,3 +293,16 @@ def test_several_data_sets_need_one_named_protocol(agora_sample, pw3d_sample, tm
     assert "several data sets (3dpw, agora)" in capsys.readouterr().err
     assert main(["--data", str(agora_sample), str(pw3d_sample), "--baseline", "gt", "--protocol", "generic",
                  "--out", str(tmp_path / "o"), "--no-plots", "--no-progress"]) == 0
+
+
+def test_a_report_that_cannot_be_written_after_scoring_is_a_failed_run(pw3d_sample, tmp_path, monkeypatch, capsys):
+    import pmmd.evaluate.report as report
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report, "write_report", full)
+    assert main(["--data", str(pw3d_sample), "--baseline", "gt", "--out", str(tmp_path / "ev"), "--no-progress",
+                 "--no-plots"]) == 1  # it ran and failed (1), not a wrong command line (2)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "could not be written" in err[0] and "No space left" in err[0]

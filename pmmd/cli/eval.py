@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pmmd.body import BodyModelError
-from pmmd.cli import fail, interruptible
+from pmmd.cli import EXIT_FAILED, fail, interruptible
 from pmmd.predictions import PredictionFormatError
 
 DEFAULT_PROTOCOL = {"agora": "agora", "3dpw": "3dpw"}
@@ -220,11 +220,14 @@ def evaluate(args: argparse.Namespace) -> int:
     if note:
         doc["counting_note"] = note
         print(f"pmmd-eval: note: {note}", file=sys.stderr)
-    metrics_path, table_path = write_report(doc, args.out)
-    write_pairs_csv(runs, args.out)
-    if not args.no_plots:
-        error_vs_distance(runs, args.out)
-        top_view(runs, args.out)
+    try:  # scored: a write that fails now is a failed run (1), not a wrong command line
+        metrics_path, table_path = write_report(doc, args.out)
+        write_pairs_csv(runs, args.out)
+        if not args.no_plots:
+            error_vs_distance(runs, args.out)
+            top_view(runs, args.out)
+    except OSError as e:
+        return fail("pmmd-eval", f"scored, but the report could not be written to {args.out}: {e}", EXIT_FAILED)
     print(table_path.read_text())
     print(f"wrote {metrics_path}, {table_path}, {Path(args.out) / 'per_pair.csv'}" + ("" if args.no_plots else
           f", {Path(args.out) / 'error_vs_distance.png'}, {Path(args.out) / 'top_view.png'}"))
