@@ -330,3 +330,16 @@ def test_a_conversion_that_stops_part_way_is_exit_1_and_one_line(tmp_path, capsy
     monkeypatch.setattr({"3dpw": pw3d_command.ProcessUnit, "coco": wild.Unit}[dataset], "__call__", boom)
     rc, err = _cli(capsys, [dataset, "--sample", "--out", str(tmp_path / "o"), "--workers", "1", "--no-progress"])
     assert rc == exit_status and says in err, (rc, err)
+
+
+def test_a_conversion_that_wrote_no_image_is_not_exit_0(tmp_path, capsys):
+    """Every converter closes with C.print_summary: when every image was rejected it says so and returns 1."""
+    from pmmd.converters import common as C
+
+    totals = {"images_written": 0, "images_seen": 3, "persons_written": 0, "persons_seen": 4,
+              "rejects_by_reason": {"outside_image": 3}}
+    assert C.print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing written" in err[0] and "rejects.jsonl" in err[0]
+    totals["images_written"] = 1
+    assert C.print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 0

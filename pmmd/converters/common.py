@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import io
 import os
+import sys
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -39,7 +40,7 @@ from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH
 from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
 from pmmd.shards import Reject, add_runner_arguments
-from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M  # noqa: F401  (DEFAULT_JPEG_QUALITY: converters)
+from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M, LEDGER  # noqa: F401  (DEFAULT_JPEG_QUALITY: converters)
 from pmmd.threads import torch_threads
 
 if TYPE_CHECKING:  # torch, smplx and open3d are imported when a conversion runs (fast `pmmd-prepare --help`)
@@ -494,8 +495,10 @@ def flipped_boxes(model: "BodyModel | list[BodyModel]", idx: np.ndarray, persons
 
 
 def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: str, selfcheck_line: str | None,
-                  what: str = "persons") -> None:
-    """The closing lines of a converter CLI: totals, rejects, the self-check, a stand-in warning, the manifest."""
+                  what: str = "persons") -> int:
+    """The closing lines of a converter CLI: totals, rejects, the self-check, a stand-in warning, the manifest;
+    returns the run's exit status: 1 (and a line on stderr) when every image was rejected, so that a conversion
+    that wrote nothing never exits 0."""
     import json
 
     t = manifest["totals"]
@@ -506,6 +509,11 @@ def print_summary(manifest: dict[str, Any], out_dir: str | os.PathLike, label: s
     if (manifest.get("body_model") or {}).get("standin"):
         print("NOTE: made with pmmd's stand-in body model (NOT SMPL): for trying pmmd out, not for training.")
     print(f"manifest: {Path(out_dir) / 'manifest.json'}")
+    if t["images_written"] == 0:
+        print(f"{label}: nothing written: every image was rejected (reasons in {Path(out_dir) / LEDGER})",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 

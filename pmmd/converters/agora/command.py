@@ -523,8 +523,7 @@ def run(args: argparse.Namespace) -> int:
     r2, r3 = manifest["selfcheck"]["reproj_error_px"], manifest["selfcheck"]["joints3d_error_m"]
     line = (f"reprojection px mean {r2['mean']:.2e} median {r2['median']:.2e} max {r2['max']:.2e}; "
             f"3D joints m mean {r3['mean']:.2e} max {r3['max']:.2e}") if r2["count"] else None
-    C.print_summary(manifest, args.out, f"agora/{args.split}", line)
-    return 0
+    return C.print_summary(manifest, args.out, f"agora/{args.split}", line)
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:

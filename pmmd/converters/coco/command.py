@@ -218,5 +218,4 @@ def run(args: argparse.Namespace) -> int:
         if f["unmatched"]:
             print(f"{f['source']} {Path(f['file']).name}: {f['entries']} entries, {f['used']} used, unmatched "
                   f"{f['unmatched']}")
-    C.print_summary(manifest, args.out, f"coco/{args.split}", line)
-    return 0
+    return C.print_summary(manifest, args.out, f"coco/{args.split}", line)

@@ -431,5 +431,4 @@ def run(args: argparse.Namespace) -> int:
         parts.append(f"CDF joints residual mm mean {r3['mean'] * 1000:.3g} max {r3['max'] * 1000:.3g}")
     if r2["count"]:
         parts.append(f"D2 residual px mean {r2['mean']:.3g} max {r2['max']:.3g}")
-    C.print_summary(manifest, args.out, f"h36m/{args.split}", "; ".join(parts) or None, what="person-frames")
-    return 0
+    return C.print_summary(manifest, args.out, f"h36m/{args.split}", "; ".join(parts) or None, what="person-frames")

@@ -150,5 +150,4 @@ def run(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> int:
         return 0
     r = manifest["selfcheck"]["reproj_error_px"]
     line = f"fit reprojection px median {r['median']:.2f} p90 {r['p90']:.2f}" if r["count"] else None
-    C.print_summary(manifest, args.out, f"{layout.name}/{args.split}", line)
-    return 0
+    return C.print_summary(manifest, args.out, f"{layout.name}/{args.split}", line)

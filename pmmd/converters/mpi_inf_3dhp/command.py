@@ -12,7 +12,6 @@ solved in closed form from the camera-frame joints and its residual is the self-
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -460,7 +459,6 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    name = "pmmd-prepare mpi-inf-3dhp"
     if args.sample:
         from pmmd.converters.mpi_inf_3dhp.sample import write_sample
 
@@ -475,15 +473,9 @@ def run(args: argparse.Namespace) -> int:
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
-    t = manifest["totals"]
     sc = manifest["selfcheck"]
     r3, r2 = sc["joints3d_error_m"], sc["reproj_error_px"]
     line = f"annot3 -> annot2 reprojection px median {r2['median']:.3f} max {r2['max']:.3f}" if r2["count"] else None
     if r3["count"]:
         line = f"{line}; SPIN fit residual m mean {r3['mean']:.2e} max {r3['max']:.2e} ({r3['count']} fits)"
-    C.print_summary(manifest, args.out, f"{DATASET}/{args.split}", line, what="person-frames")
-    if t["images_written"] == 0:
-        print(f"{name}: nothing written: every frame was rejected (reasons in {Path(args.out) / 'rejects.jsonl'})",
-              file=sys.stderr)
-        return 1
-    return 0
+    return C.print_summary(manifest, args.out, f"{DATASET}/{args.split}", line, what="person-frames")

@@ -175,5 +175,4 @@ def run(args: argparse.Namespace) -> int:
     for f in manifest["options"]["pseudo_gt"]["files"]:
         print(f"{f['source']} {Path(f['file']).name}: {f['entries']} entries, {f['used']} used, unmatched "
               f"{f['unmatched']}")
-    C.print_summary(manifest, args.out, f"mpii/{args.split}", line)
-    return 0
+    return C.print_summary(manifest, args.out, f"mpii/{args.split}", line)

@@ -307,5 +307,4 @@ def run(args: argparse.Namespace) -> int:
     if r3["count"]:
         p2 = f"median {r2['median']:.2f} p90 {r2['p90']:.2f}" if r2["count"] else "none (no confident joints)"
         line = f"jointPositions residual m mean {r3['mean']:.2e} max {r3['max']:.2e}; poses2d residual px {p2}"
-    C.print_summary(manifest, args.out, f"3dpw/{args.split}", line, what="person-frames")
-    return 0
+    return C.print_summary(manifest, args.out, f"3dpw/{args.split}", line, what="person-frames")
