@@ -44,7 +44,7 @@ def _top_left(ax, ay, bx, by):
     return dy < 0 or (dy == 0 and bx - ax > 0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rasterize(verts, faces, face_lo, face_hi, vert_start, cam, grid, near, cull, iz_buf, inst, stamp, alone,
               depth, visible, vbox):
     """Draw bodies b = 0..P-1 (faces[face_lo[b]:face_hi[b]] index verts[vert_start[b]:]) into
