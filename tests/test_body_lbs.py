@@ -77,3 +77,33 @@ def test_a_tree_with_a_child_before_its_parent_is_refused(standin_model):
     f.parents = parents
     with pytest.raises(ValueError, match="parent"):
         lbs.pose_tables(f)
+
+
+_BLOCKS = """
+import numpy as np
+from pmmd.body import standin_body_model
+m = standin_body_model()
+g = np.random.default_rng(5)
+n = 40
+betas = g.normal(0, 1, (n, 11)).astype(np.float32); betas[:, 10] = 0
+go = g.normal(0, 1, (n, 3)).astype(np.float32); bp = g.normal(0, 0.4, (n, 69)).astype(np.float32)
+alone = np.concatenate([m.pose(betas[i:i + 1], go[i:i + 1], bp[i:i + 1])["vertices"] for i in range(n)])
+for k in (2, 9, 16, 17, 31, 32, 33, 40):
+    assert np.array_equal(m.pose(betas[:k], go[:k], bp[:k])["vertices"], alone[:k]), k
+print("ok")
+"""
+
+
+@pytest.mark.parametrize("isa", [None, "AVX2"])
+def test_any_batch_size_gives_the_bodies_posed_alone(isa, tmp_path):
+    """Batches past one block (17-40 bodies), also with MKL on its AVX2 path (as on AMD hosts), where one large
+    product computes its last rows differently; a subprocess, as MKL reads the setting when it loads."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PMMD_CACHE=os.environ.get("PMMD_CACHE", str(tmp_path)))
+    if isa:
+        env["MKL_ENABLE_INSTRUCTIONS"] = isa
+    r = subprocess.run([sys.executable, "-c", _BLOCKS], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]

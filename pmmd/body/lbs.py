@@ -29,9 +29,11 @@ import torch
 from pmmd.threads import torch_threads
 
 
-#: rows of the two blend products, padded with zero rows to a multiple of this: BLAS computes a row differently
-#: for 1, 2-8 and more rows (measured: the last float32 bit of a vertex moves), so a body posed alone, with its
-#: neighbours of a crop or with all bodies of the image gets the same vertices bit for bit (tested)
+#: rows of each of the two blend products: the bodies are posed in blocks of this many rows (zero rows pad the
+#: last), one product of one shape per block. BLAS computes a row differently for 1, 2-8 and more rows, and on
+#: some instruction sets also by its position in a large product (MKL's AVX2 path: the last rows of a 31- or
+#: 32-row product; measured, the last float32 bit of a vertex moves), so a body posed alone, with its neighbours
+#: of a crop or with all bodies of the image gets the same vertices bit for bit (tested, also under AVX2)
 BLOCK_ROWS = 16
 
 
@@ -96,9 +98,12 @@ def pose(tables: PoseTables, betas: np.ndarray, full_pose: np.ndarray, transl: n
     feat[:b] = (rot[:, 1:].astype(np.float32) - np.eye(3, dtype=np.float32)).reshape(b, -1)
     shape = np.zeros((rows, betas.shape[1]), np.float32)
     shape[:b] = betas
+    offsets = np.empty((rows, tables.posedirs.shape[1]), np.float32)
     with torch_threads():
-        offsets = torch.addmm(torch.from_numpy(shape) @ tables.shapedirs, torch.from_numpy(feat),
-                              tables.posedirs).numpy()
+        for i in range(0, rows, BLOCK_ROWS):  # one product of one shape per block: see BLOCK_ROWS
+            s = slice(i, i + BLOCK_ROWS)
+            torch.addmm(torch.from_numpy(shape[s]) @ tables.shapedirs, torch.from_numpy(feat[s]), tables.posedirs,
+                        out=torch.from_numpy(offsets[s]))
     nv = len(tables.v_template)
     verts = np.empty((b, nv, 3), np.float32)
     joints = np.empty((b, nj + len(tables.extra), 3), np.float32)
