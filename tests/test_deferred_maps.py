@@ -51,9 +51,19 @@ def bodies(agora_sample):
     return body_models_for(ShardDataset(agora_sample))
 
 
-@pytest.mark.parametrize("cls", [Step2Dataset, Step1CropDataset])
-def test_deferred_targets_equal_the_cpu_loader(agora_sample, cls):
-    cfg = load_config(f"augment_step{cls.step}")
+def _tight_crops():
+    """Step-1 crops smaller than the focus body's box (scale < 1 / context): the crop cuts the focus, whose
+    truncation the deferred step then estimates."""
+    cfg = load_config("augment_step1")
+    for op in cfg["ops"]:
+        if op["type"] == "SquareCrop":
+            op["scale"] = [0.55, 0.75]
+    return cfg
+
+
+@pytest.mark.parametrize("cls, tight", [(Step2Dataset, False), (Step1CropDataset, False), (Step1CropDataset, True)])
+def test_deferred_targets_equal_the_cpu_loader(agora_sample, cls, tight):
+    cfg = _tight_crops() if tight else load_config(f"augment_step{cls.step}")
     cpu = cls(agora_sample, cfg, seed=5)
     dev = cls(agora_sample, dict(cfg, maps="deferred"), seed=5)
     idx = range(len(cpu)) if cls is Step2Dataset else range(0, len(cpu), 9)
@@ -71,7 +81,7 @@ def test_deferred_targets_equal_the_cpu_loader(agora_sample, cls):
                 collate_padded([(ib, tb)])
         images, targets = collate([(ib, tb)])
         _same_targets(ta, _draw(dev, targets, images)[0])
-    if cls is Step1CropDataset:
+    if cls is Step1CropDataset and not tight:
         assert others > 0  # the crops' other persons are drawn from their parameters, as 255
     else:
         assert pending > 0

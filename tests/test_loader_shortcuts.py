@@ -42,8 +42,8 @@ def test_stored_flipped_boxes_are_the_boxes_of_the_posed_mirrored_bodies(agora_s
         assert stored["_verts"] is None and stored["_ops"][-1]["exact_boxes"]  # nothing posed
         posed = _flip(dict(r, bbox_body_flipped=np.full_like(r["bbox_body_flipped"], np.nan)), bodies)
         assert posed["_verts"] is not None
-        # the same mirrored parameters and forward; float32 rounding of the boxes apart
-        assert np.abs(stored["bbox_body"] - posed["bbox_body"]).max() < 1e-3
+        # the same mirrored parameters, forward (batch-independent) and box function: the same boxes
+        assert np.array_equal(stored["bbox_body"], posed["bbox_body"])
         assert not np.allclose(stored["bbox_body"], r["bbox_body"])  # flipped, not the stored view's boxes
 
 
@@ -108,3 +108,44 @@ def test_older_shards_say_nothing_and_are_read_as_before():
     r = ShardDataset(SCHEMA3)[0]
     assert r["unlabelled_pixels"] == -1  # unknown: the loaders read the maps
     assert r["bbox_body_flipped"].shape == (len(r["global_orient"]), 4) and np.isnan(r["bbox_body_flipped"]).all()
+
+
+def _copy_shard(agora_sample, tmp_path):
+    import shutil
+
+    src = sorted(Path(agora_sample).glob("shard-*.h5"))[0]
+    dst = tmp_path / src.name
+    shutil.copy(src, dst)
+    return dst
+
+
+def test_a_wrong_unlabelled_count_is_found_by_verify_and_a_wrong_length_refused(agora_sample, tmp_path):
+    import h5py
+
+    from pmmd.shards import ShardError
+    from pmmd.shards import schema as S
+    from pmmd.shards.files import sha256_file, write_checksum
+    from pmmd.shards.inspect import verify
+
+    path = _copy_shard(agora_sample, tmp_path)
+    with h5py.File(path, "r+") as f:
+        f[S.D_UNLABELLED][1] = 5  # the loaders would skip the maps of an image that holds id-255 pixels, or not
+    write_checksum(path, sha256_file(path))
+    problems, _ = verify(path, progress=False)
+    assert any("unlabelled_pixels says 5" in p for p in problems), problems
+    with h5py.File(path, "r+") as f:
+        del f[S.D_UNLABELLED]
+        f.create_dataset(S.D_UNLABELLED, data=np.zeros(1, np.int64))
+    with pytest.raises(ShardError, match="unlabelled_pixels"):
+        ShardDataset(path)[0]
+
+
+def test_an_in_memory_record_without_flipped_boxes_is_augmented(agora_sample, bodies):
+    r = dict(ShardDataset(agora_sample)[0])
+    del r["bbox_body_flipped"]
+    cfg = load_config("augment_step1")
+    for op in cfg["ops"]:
+        if op["type"] == "HorizontalFlip":
+            op["p"] = 1.0
+    out = Pipeline(cfg, bodies)(r, sample_rng(0, 0, 0), focus=0)
+    assert len(out["global_orient"]) == 1 and out["augment"]["ops"][0]["exact_boxes"]

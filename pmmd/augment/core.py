@@ -98,7 +98,8 @@ def select_persons(rec: dict[str, Any], keep: np.ndarray) -> None:
     if len(idx) == p and np.array_equal(idx, np.arange(p)):
         return
     for name in PERSON_FIELD_NAMES:
-        rec[name] = rec[name][idx]
+        if name in rec or name != "bbox_body_flipped":  # in memory that one is optional (a flip then poses)
+            rec[name] = rec[name][idx]
     lut = np.zeros(256, np.uint8)
     lut[INSTANCE_UNLABELLED] = INSTANCE_UNLABELLED
     lut[idx + 1] = np.arange(1, len(idx) + 1)

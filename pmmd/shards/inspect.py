@@ -11,7 +11,7 @@ from typing import Any, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from pmmd.record import PERSON_FIELDS, max_instance_id, person_shape
+from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELDS, max_instance_id, person_shape
 from pmmd.shards import schema as S
 from pmmd.shards.files import read_checksum, sha256_file
 from pmmd.shards.ledger import read_ledger
@@ -153,6 +153,8 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
     version = int(a["schema_version"])
     if version >= 5:
         want[S.D_IGNORE_OFFSETS] = ((n + 1,), "int64")
+    if version >= 6:
+        want[S.D_UNLABELLED] = ((n,), "int64")
     for fld in PERSON_FIELDS:
         if version < S.PERSON_FIELD_SINCE.get(fld.name, 0):
             continue
@@ -203,6 +205,10 @@ def _check_blobs(f, bar) -> list[str]:
                 raise ValueError("depth holds out-of-range values")
             if max_instance_id(m) > int(s.person_offsets[j + 1] - s.person_offsets[j]):
                 raise ValueError("instance map holds an id larger than the number of persons")
+            stored = int(s.unlabelled[j])  # the loaders skip the maps where it says 0 (-1: older schema)
+            if stored >= 0 and stored != int(np.count_nonzero(m == INSTANCE_UNLABELLED)):
+                raise ValueError(f"images/unlabelled_pixels says {stored}, the instance map holds "
+                                 f"{int(np.count_nonzero(m == INSTANCE_UNLABELLED))} pixels of id 255")
         except Exception as e:  # any decode failure is a finding, not a crash
             errs.append(f"image {j}: {e}")
             if len(errs) >= 5:

@@ -205,9 +205,22 @@ def load_shard_index(f: h5py.File) -> _Shard:
         map_offsets=f[S.D_MAP_OFFSETS][()],
         map_lengths=f[S.D_PACKED_LENGTHS][()] if S.D_PACKED_LENGTHS in f else None,
         persons=read_persons(f),
-        unlabelled=f[S.D_UNLABELLED][()] if S.D_UNLABELLED in f else np.full(int(f.attrs["num_images"]), -1, np.int64),
+        unlabelled=read_unlabelled(f),
         **read_ignore(f),
     )
+
+
+def read_unlabelled(f: h5py.File) -> np.ndarray:
+    """(N,) int64 pixels of id 255 per image (schema >= 6); -1 (unknown) for older shards."""
+    n = int(f.attrs["num_images"])
+    if S.D_UNLABELLED not in f:
+        if int(f.attrs["schema_version"]) >= 6:
+            raise ShardError(f"{f.filename}: lacks {S.D_UNLABELLED}")
+        return np.full(n, -1, np.int64)
+    a = f[S.D_UNLABELLED][()]
+    if a.shape != (n,) or a.dtype.kind not in "iu":
+        raise ShardError(f"{f.filename}: {S.D_UNLABELLED} is {a.shape} {a.dtype}, expected ({n},) int64")
+    return a.astype(np.int64, copy=False)
 
 
 def read_ignore(f: h5py.File) -> dict[str, np.ndarray]:
