@@ -1,9 +1,11 @@
 """Speed of ``pmmd-prepare 3dpw`` against decoding the same JPEGs (issue 14, point 3), on a synthetic 3DPW-format
 set (stand-in bodies, NOT SMPL).
 
-Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 48] [--size 1920x1080] [--reps 3] [--keep DIR]``. Writes 2
+Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 192] [--size 1920x1080] [--reps 3] [--keep DIR]``. Writes 2
 sequences x ``--frames`` frames (two actors each, 3DPW's portrait size by default, stored at long side 1280),
-``--frames-per-unit`` 8, and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then
+``--frames-per-unit`` 64 (6 units: each of 2 workers runs 3, and its steady state is its last 2 = 128 frames; a
+unit's fixed costs, closing its shard and reading its sequence file, ~15 ms, are spread over its frames as in a
+real conversion, whose default unit is 500 frames), and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then
 ``--workers 1`` (in-process, one thread, the default), ``--workers 1 --threads 2`` and ``--workers 2`` (forkserver
 pool, one thread per worker).
 Steady state, pool start-up and worker warm-up as in bench_agora.py (benchmarks/timing.py); lines end with
@@ -32,9 +34,11 @@ from pmmd.converters.pw3d.sample import SampleSequence, write_sample  # noqa: E4
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=48, help="frames per sequence (2 sequences)")
+    ap.add_argument("--frames", type=int, default=192, help="frames per sequence (2 sequences)")
     ap.add_argument("--size", default="1920x1080", help="image H x W (default: 3DPW's portrait 1920x1080)")
-    ap.add_argument("--frames-per-unit", type=int, default=8)
+    ap.add_argument("--frames-per-unit", type=int, default=64,
+                    help="frames per work unit (the converter's default is 500; 64 leaves each of 2 workers 3 units, "
+                         "the first of which is its warm-up)")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--keep", help="folder to keep the synthetic input in (default: a temp folder)")
     ap.add_argument("--no-spawn", action="store_true", help="skip the spawn pool start-up comparison")

@@ -125,6 +125,8 @@ def compare_workers(convert: Callable[[int, int, str], object], items_of_unit: C
                 startups.append(ct["startup_s"])
                 warmups.append(first_unit_extra(R.RUN_TIMES))
         one, two = res["1 worker"]["steady"][-1], res["2 workers"]["steady"][-1]
+        if one is None or two is None:
+            raise SystemExit("a worker ran a single unit: no steady state to measure (more frames or smaller units)")
         print(f"rep {rep}: load {load0} -> {_load()}; decode {bound[-1]:.1f} ms/{what}; 1 worker {1000 / one:.1f} "
               f"ms/{what} ({1000 / one / bound[-1]:.2f}x decode); 1 worker 2 threads "
               f"{1000 / res['1 worker, 2 threads']['steady'][-1]:.1f} ms/{what}; 2 workers {two:.2f} {what}s/s "
