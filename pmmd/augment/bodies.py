@@ -108,14 +108,14 @@ class BodyModels:
 
     def _forward(self, rec: dict[str, Any], which: np.ndarray | None) -> dict[str, np.ndarray]:
         idx = np.arange(len(rec["global_orient"])) if which is None else np.asarray(which, int)
-        verts = np.zeros((len(idx), 6890, 3))
-        joints = np.zeros((len(idx), 45, 3))
+        verts = np.empty((len(idx), 6890, 3))  # every row is filled (one forward per gender)
+        joints = np.empty((len(idx), 45, 3))
         g = np.asarray(rec["gender"])[idx]
         for gi in np.unique(g):
             sel = np.flatnonzero(g == gi)
             k = idx[sel]
             out = self.get(GENDERS[int(gi)]).pose(rec["betas"][k], rec["global_orient"][k], rec["body_pose"][k],
-                                                   rec["transl"][k])
+                                                   rec["transl"][k], pelvis=False)
             verts[sel] = out["vertices"]
             joints[sel] = out["joints"]
         return {"vertices": verts, "joints": joints}

@@ -90,10 +90,11 @@ class BodyModel(torch.nn.Module):
         out = self.smpl(betas=b, global_orient=go, body_pose=bp, transl=tr)
         return {"vertices": out.vertices, "joints": out.joints, "pelvis": self.rest_pelvis(b) + tr}
 
-    def pose(self, betas: Any, global_orient: Any, body_pose: Any, transl: Any = None) -> dict[str, np.ndarray]:
+    def pose(self, betas: Any, global_orient: Any, body_pose: Any, transl: Any = None, *, pelvis: bool = True
+             ) -> dict[str, np.ndarray]:
         """:meth:`forward` on the CPU without autograd (:mod:`pmmd.body.lbs`, float32 rounding apart the same
-        bodies), as numpy: vertices (B, 6890, 3) and joints (B, 45, 3) float32, pelvis (B, 3) float32. What the
-        loaders, converters and the CPU training step pose with."""
+        bodies), as numpy: vertices (B, 6890, 3) and joints (B, 45, 3) float32, pelvis (B, 3) float32 (left out
+        with ``pelvis=False``). What the loaders, converters and the CPU training step pose with."""
         from . import lbs
 
         with torch.no_grad():
@@ -104,8 +105,10 @@ class BodyModel(torch.nn.Module):
             bp = np.asarray(body_pose, np.float32).reshape(-1, 69)
             tr = np.zeros((len(go), 3), np.float32) if transl is None else np.asarray(transl, np.float32).reshape(-1, 3)
             verts, joints = lbs.pose(self._tables, b.numpy(), np.concatenate([go, bp], 1), tr)
-            pelvis = (self.rest_pelvis(b).cpu() + torch.from_numpy(tr)).numpy()
-        return {"vertices": verts, "joints": joints, "pelvis": pelvis}
+            out = {"vertices": verts, "joints": joints}
+            if pelvis:
+                out["pelvis"] = (self.rest_pelvis(b).cpu() + torch.from_numpy(tr)).numpy()
+        return out
 
 
 def load_body_model(smpl_dir: str | os.PathLike | None = None, gender: str = "neutral",

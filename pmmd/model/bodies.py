@@ -88,8 +88,8 @@ class ModelBodies:
         for g in torch.unique(gender[rows]).tolist():
             sel = torch.nonzero(rows & (gender == g)).flatten().to(device)
             m = self.gt.get(GENDERS[int(g)])
-            if device.type == "cpu":  # the loaders' CPU forward (pmmd.body.lbs), so that maps: deferred draws
-                out = m.pose(betas.float().cpu()[sel], go[sel], bp[sel])  # the loader's vertices bit for bit
+            if device.type == "cpu":  # the loaders' CPU forward (pmmd.body.lbs): maps: deferred then draws the
+                out = m.pose(betas.float().cpu()[sel], go[sel], bp[sel], pelvis=False)  # loader's vertices exactly
                 verts[sel], joints[sel] = torch.from_numpy(out["vertices"]), torch.from_numpy(out["joints"])
                 continue
             out = _on(m, device)(betas.float().to(device)[sel], go[sel], bp[sel])

@@ -61,20 +61,21 @@ class Raster:
 
 
 def rasterize(packed, K: np.ndarray, size: tuple[int, int], *, cull: bool, grid=(0.0, 0.0, 1.0, 1.0),
-              near: float = NEAR) -> Raster:
-    """Run the kernel on :func:`pack`'s bodies over an (H, W) sample grid (``grid``: see the kernel)."""
+              near: float = NEAR, alone: bool = True) -> Raster:
+    """Run the kernel on :func:`pack`'s bodies over an (H, W) sample grid (``grid``: see the kernel);
+    ``alone=False`` leaves ``Raster.alone`` 0 (no per-sample stamp buffer, no counting)."""
     verts, f_all, lo, hi, vstart = packed
     h, w = int(size[0]), int(size[1])
     p = len(lo)
     iz = np.zeros((h, w), np.float64)
     inst = np.zeros((h, w), np.uint8)
     depth = np.zeros((h, w), np.float32)
-    alone, visible = np.zeros(p, np.int64), np.zeros(p, np.int64)
+    n_alone, visible = np.zeros(p, np.int64), np.zeros(p, np.int64)
     vbox = np.tile(np.array([w, h, 0, 0], np.int64), (p, 1))
     _kernel()(verts, f_all, lo, hi, vstart, _cam(K), np.asarray(grid, np.float64), float(near), bool(cull),
-              iz, inst, np.full((h, w), -1, np.int32), alone, depth, visible, vbox)
+              iz, inst, np.full((h, w) if alone else (0, 0), -1, np.int32), n_alone, depth, visible, vbox)
     box = np.where((visible > 0)[:, None], vbox, np.nan).astype(np.float32)
-    return Raster(iz, inst, depth, alone, visible, box)
+    return Raster(iz, inst, depth, n_alone, visible, box)
 
 
 def covered_outside(v: np.ndarray, faces: np.ndarray, K: np.ndarray, box, nx: int, ny: int,
@@ -103,7 +104,7 @@ class ZBufferRenderer:
         bodies, per, K, h, w, res, done = start_render(vertices, faces, K, image_size, alone, np.float64, boxes)
         if done:
             return res
-        ras = rasterize(pack(bodies, per), K, (h, w), cull=self.cull_backfaces)
+        ras = rasterize(pack(bodies, per), K, (h, w), cull=self.cull_backfaces, alone=alone)
         res.depth, res.instance, res.visible_pixels, res.bbox_visible = ras.depth, ras.instance, ras.visible, \
             ras.visible_box
         n_alone = ras.alone

@@ -49,13 +49,15 @@ def rasterize(verts, faces, face_lo, face_hi, vert_start, cam, grid, near, cull,
               depth, visible, vbox):
     """Draw bodies b = 0..P-1 (faces[face_lo[b]:face_hi[b]] index verts[vert_start[b]:]) into
     ``iz_buf`` (1/z, 0 = empty) and ``inst`` (b + 1), and count in ``alone[b]`` the samples b covers at all
-    (``stamp`` holds the last body that covered a sample; initialise it to -1). Then, in one pass over the
+    (``stamp`` holds the last body that covered a sample; initialise it to -1; an empty ``stamp``: no
+    counts). Then, in one pass over the
     samples: ``depth`` (float32 z, 0 = empty), ``visible[b]`` samples won by b and ``vbox[b]`` their box
     [cmin, rmin, cmax + 1, rmax + 1] (initialise to (w, h, 0, 0): empty).
 
     cam = (fx, skew, cx, fy, cy); grid = (ox, oy, sx, sy): sample (r, c) is the image point
     (ox + (c + 0.5) sx, oy + (r + 0.5) sy). ``cull``: drop faces whose projected area has the sign of a
     back face, the winding of each body taken from the sign of its volume."""
+    counting = stamp.size > 0
     fx, sk, cx, fy, cy = cam[0], cam[1], cam[2], cam[3], cam[4]
     ox, oy, sx, sy = grid[0], grid[1], grid[2], grid[3]
     h, w = iz_buf.shape
@@ -153,7 +155,7 @@ def rasterize(verts, faces, face_lo, face_hi, vert_start, cam, grid, near, cull,
                         if not (e2 > 0.0 or (e2 == 0.0 and tl2)):  # NaN: not covered
                             continue
                         iz = (e0 * ia + e1 * ib + e2 * ic) / (e0 + e1 + e2)
-                        if stamp[r, c] != b:
+                        if counting and stamp[r, c] != b:
                             stamp[r, c] = b
                             alone[b] += 1
                         if iz > iz_buf[r, c]:
