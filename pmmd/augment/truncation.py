@@ -12,7 +12,7 @@ import numpy as np
 
 from pmmd.geometry.projection import box_outside_share, box_truncation, whole_body_box
 from pmmd.render import check_renderer
-from pmmd.render.common import grid_points, outside
+from pmmd.render.common import grid_points, is_closed, outside
 
 
 def _hits_raycast(v: np.ndarray, faces: np.ndarray, K: np.ndarray, box, n: int, h: int, w: int) -> tuple[int, int]:
@@ -52,8 +52,9 @@ def boxes_and_truncation(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
         else:
             from pmmd.render.zbuffer import covered_outside
 
+            # front faces only on a closed mesh (the model's faces: is_closed caches per array): the same silhouette
             total, out = covered_outside(np.asarray(vertices[k], np.float64), np.asarray(faces, np.uint32), K,
-                                         boxes[k], n, n, (h, w), cull=False)
+                                         boxes[k], n, n, (h, w), cull=is_closed(np.asarray(faces)))
         # too thin to be sampled: the box's share outside the canvas
         trunc[k] = out / total if total else box_outside_share(boxes[k], (h, w))
     return boxes, trunc

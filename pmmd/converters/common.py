@@ -42,6 +42,7 @@ from pmmd.geometry.projection import MIN_DEPTH
 from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
 from pmmd.shards import Reject, add_runner_arguments
 from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M, LEDGER  # noqa: F401  (DEFAULT_JPEG_QUALITY: converters)
+from pmmd.render.common import is_closed  # noqa: F401  (converters.common.is_closed: API)
 from pmmd.threads import torch_threads
 
 if TYPE_CHECKING:  # torch, smplx and open3d are imported when a conversion runs (fast `pmmd-prepare --help`)
@@ -438,20 +439,6 @@ def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np
         for k, v in r.items():
             out[k][qs] = v
     return out
-
-
-_CLOSED: dict[tuple[int, tuple[int, ...]], bool] = {}
-
-
-def is_closed(faces: np.ndarray) -> bool:
-    """Every edge shared by exactly two faces (cached per faces array). Back-face culling is exact only then
-    (SMPL's and the stand-in's meshes are closed); it halves the render's scene build."""
-    key = (faces.__array_interface__["data"][0], faces.shape)
-    if key not in _CLOSED:
-        e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
-        _, counts = np.unique(e, axis=0, return_counts=True)
-        _CLOSED[key] = bool((counts == 2).all())
-    return _CLOSED[key]
 
 
 def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyModel | list[BodyModel]", *,

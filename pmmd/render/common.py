@@ -130,3 +130,17 @@ def grid_points(box, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
 
 def outside(uu: np.ndarray, vv: np.ndarray, h: int, w: int) -> np.ndarray:
     return (uu < 0) | (uu >= w) | (vv < 0) | (vv >= h)
+
+
+_CLOSED: dict[tuple[int, tuple[int, ...]], bool] = {}
+
+
+def is_closed(faces: np.ndarray) -> bool:
+    """Every edge shared by exactly two faces (cached per faces array). Back-face culling is exact only then
+    (SMPL's and the stand-in's meshes are closed); it halves the render's scene build."""
+    key = (faces.__array_interface__["data"][0], faces.shape)
+    if key not in _CLOSED:
+        e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
+        _, counts = np.unique(e, axis=0, return_counts=True)
+        _CLOSED[key] = bool((counts == 2).all())
+    return _CLOSED[key]
