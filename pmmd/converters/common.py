@@ -467,6 +467,14 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
         if reason[k] is None and not np.isfinite(params[k]).all():
             reason[k] = ("nan_params", "SMPL parameters hold NaN or inf")
     idx = np.array([k for k in range(p) if reason[k] is None], dtype=np.int64)
+    if poses is None and len(idx):  # this image's bodies and their mirrored twins (flipped_boxes): one call a model
+        poses = PosePrefetch()
+        models = model if isinstance(model, (list, tuple)) else [model] * p
+        groups: dict[int, list[int]] = {}
+        for k in idx:
+            groups.setdefault(id(models[k]), []).append(int(k))
+        for ks in groups.values():
+            poses.add(models[ks[0]], *(getattr(bodies, n)[ks] for n in _POSE_PARAMS), mirrored=True)
     posed = _pose_selected(model, bodies, idx, poses)
     verts = posed["vertices"]
     for q, k in enumerate(idx):
