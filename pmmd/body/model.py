@@ -58,6 +58,11 @@ class BodyModel(torch.nn.Module):
         self.register_buffer("_j0_template", jreg0 @ self.smpl.v_template)
         self.register_buffer("_j0_dirs", torch.einsum("v,vkb->kb", jreg0, self.smpl.shapedirs))
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()  # copies and pickles rebuild the CPU tables (an MKL-packed matrix is opaque)
+        state["_tables"] = None
+        return state
+
     @property
     def num_betas(self) -> int:
         return 11 if self.has_kid else 10
