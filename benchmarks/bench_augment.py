@@ -27,7 +27,7 @@ from pmmd.augment import load_config
 from pmmd.data import Step1CropDataset, Step2Dataset, collate, worker_init
 from pmmd.shards import ShardDataset
 
-from timing import run_times  # benchmarks/timing.py (scripts run from this folder)
+from timing import deferred_draw_ms  # benchmarks/timing.py (scripts run from this folder)
 
 
 def jpeg_rate(shards, n: int) -> float:
@@ -68,8 +68,6 @@ def _stats(xs) -> str:
 
 def deferred_rows(shards, n: int, batch: int = 8, reps: int = 3) -> None:
     """maps: deferred against maps: render (Step-2) and the JPEG decode, then the step's draw of a batch."""
-    from pmmd.train.targets import maps_for
-
     rates: dict[str, list[float]] = {"render": [], "deferred": []}
     jpegs = []
     sets = {m: Step2Dataset(shards, dict(load_config(None, 2), maps=m)) for m in rates}
@@ -85,27 +83,15 @@ def deferred_rows(shards, n: int, batch: int = 8, reps: int = 3) -> None:
         print(f"Step-2 512x832 maps={m:8s}: {_stats(r)} samples/s (min / median of {reps}); rate / JPEG decode rate "
               f"{_stats(ratio)}")
     ds = sets["deferred"]
-    items = [ds[k % len(ds)] for k in range(batch)]
-    persons = sum(len(t["boxes"]) for _, t in items)
-    maps = maps_for(torch.nn.Module(), {"x": ds})
-    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    for dev in devices:
-        sync = torch.cuda.synchronize if dev == "cuda" else None
-
-        def draw():
-            images, targets = collate(items)
-            targets = [{k: v.to(dev) if torch.is_tensor(v) else v for k, v in t.items()} for t in targets]
-            maps(images.to(dev), targets, dev)
-
-        ts = run_times(draw, reps, sync=sync)
-        per = [t / batch for t in ts]
+    persons = sum(len(ds[k % len(ds)][1]["boxes"]) for k in range(batch))
+    for dev, per in deferred_draw_ms(ds, reps, batch).items():
         extra = ""
         if dev == "cpu":
             # one CPU core per sample: the loader's deferred time plus this draw, as a rate vs the JPEG decode
-            eq = [1.0 / (1.0 / r + p) / j for r, p, j in zip(rates["deferred"], per, jpegs)]
+            eq = [1.0 / (1.0 / r + p / 1e3) / j for r, p, j in zip(rates["deferred"], per, jpegs)]
             extra = f"; loader + draw on one core: rate / JPEG decode rate {_stats(eq)}"
-        print(f"deferred draw of a batch of {batch} ({persons} persons, pose + z-buffer) on {dev}: {_stats(ts)} s "
-              f"per batch, {_stats([1e3 * x for x in per])} ms per sample{extra}")
+        print(f"deferred draw of a batch of {batch} ({persons} persons, pose + z-buffer) on {dev}: "
+              f"{_stats([batch * x / 1e3 for x in per])} s per batch, {_stats(per)} ms per sample{extra}")
 
 
 def main() -> None:

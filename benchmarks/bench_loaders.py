@@ -45,7 +45,7 @@ from pmmd.geometry import project, whole_body_box
 from pmmd.shards import ShardDataset
 from pmmd.shards.writer import decode_jpeg
 from pmmd.threads import torch_threads
-from timing import run_times
+from timing import deferred_draw_ms, run_times
 
 CANVAS = (512, 832)
 
@@ -99,18 +99,7 @@ def draw_row(ds: Step2Dataset, jpeg: list[float], loader: list[float], reps: int
     """maps: deferred's other half, the step's draw (pmmd.train.targets.DeferredMaps: pose + z-buffer in torch) of
     a batch on this CPU, 1 thread, as its own figure, and loader + draw on one core as a ratio to the JPEG decode;
     on CUDA too when there is one."""
-    from pmmd.data import collate
-    from pmmd.train.targets import maps_for
-
-    items = [ds[k % len(ds)] for k in range(batch)]
-    maps = maps_for(torch.nn.Module(), {"x": ds})
-    for dev in ["cpu"] + (["cuda"] if torch.cuda.is_available() else []):
-        def draw():
-            images, targets = collate(items)
-            targets = [{k: v.to(dev) if torch.is_tensor(v) else v for k, v in t.items()} for t in targets]
-            maps(images.to(dev), targets, dev)
-
-        per = [1e3 * t / batch for t in run_times(draw, reps, sync=torch.cuda.synchronize if dev == "cuda" else None)]
+    for dev, per in deferred_draw_ms(ds, reps, batch).items():
         line = f"maps: deferred, the step's draw on {dev}: {min(per):.1f} / {statistics.median(per):.1f} ms per sample"
         if dev == "cpu":
             eq = [1e3 / (1e3 / r + p) / j for r, p, j in zip(loader, per, jpeg)]

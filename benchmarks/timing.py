@@ -183,3 +183,26 @@ def time_shard_writer() -> None:
                 return _fn(self, *a, **k)
 
         setattr(W.ShardWriter, name, timed)
+
+
+def deferred_draw_ms(ds, reps: int, batch: int = 8) -> dict[str, list[float]]:
+    """{device: ms per sample of each of ``reps`` draws}: the training step's draw (pose + torch z-buffer,
+    :class:`pmmd.train.targets.DeferredMaps`) of a batch of ``batch`` samples of a ``maps: deferred`` dataset
+    ``ds``, on the CPU and on CUDA when there is one (the batch moved to the device inside the timed call)."""
+    import torch
+
+    from pmmd.data import collate
+    from pmmd.train.targets import maps_for
+
+    items = [ds[k % len(ds)] for k in range(batch)]
+    maps = maps_for(torch.nn.Module(), {"x": ds})
+    out = {}
+    for dev in ["cpu"] + (["cuda"] if torch.cuda.is_available() else []):
+        def draw():
+            images, targets = collate(items)
+            targets = [{k: v.to(dev) if torch.is_tensor(v) else v for k, v in t.items()} for t in targets]
+            maps(images.to(dev), targets, dev)
+
+        sync = torch.cuda.synchronize if dev == "cuda" else None
+        out[dev] = [1e3 * t / batch for t in run_times(draw, reps, sync=sync)]
+    return out

@@ -104,9 +104,6 @@ class BodyModels:
         """Vertices (P', 6890, 3) and joints (P', 45, 3), float64, of the record's persons ``which`` (default all),
         posed on the CPU by :meth:`pmmd.body.BodyModel.pose` (its products under the fixed forward thread count,
         so that a sample is the same in the main process and in a DataLoader worker)."""
-        return self._forward(rec, which)
-
-    def _forward(self, rec: dict[str, Any], which: np.ndarray | None) -> dict[str, np.ndarray]:
         idx = np.arange(len(rec["global_orient"])) if which is None else np.asarray(which, int)
         verts = np.empty((len(idx), 6890, 3))  # every row is filled (one forward per gender)
         joints = np.empty((len(idx), 45, 3))

@@ -33,6 +33,8 @@ def begin(record: dict[str, Any]) -> dict[str, Any]:
     rec["_inputs"] = {k: record[k] for k in IMAGE_KEYS if k in record}
     rec["K"] = np.asarray(rec["K"], np.float64)
     rec["ignore_boxes"] = ignore_boxes(rec).copy()
+    if "bbox_body_flipped" not in rec:  # optional in memory (schema < 6 shards read NaN): a flip then poses
+        rec["bbox_body_flipped"] = np.full((len(rec["global_orient"]), 4), np.nan, np.float32)
     h, w = (int(v) for v in rec["image_size"])
     rec["_A"] = np.eye(3)
     rec["_src_size"] = (h, w)
@@ -98,8 +100,7 @@ def select_persons(rec: dict[str, Any], keep: np.ndarray) -> None:
     if len(idx) == p and np.array_equal(idx, np.arange(p)):
         return
     for name in PERSON_FIELD_NAMES:
-        if name in rec or name != "bbox_body_flipped":  # in memory that one is optional (a flip then poses)
-            rec[name] = rec[name][idx]
+        rec[name] = rec[name][idx]
     lut = np.zeros(256, np.uint8)
     lut[INSTANCE_UNLABELLED] = INSTANCE_UNLABELLED
     lut[idx + 1] = np.arange(1, len(idx) + 1)

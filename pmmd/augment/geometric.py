@@ -49,7 +49,7 @@ class HorizontalFlip:
 
 def apply_flip(rec: dict[str, Any]) -> None:
     h, w = size_of(rec)
-    stored = rec.get("bbox_body_flipped")  # of the stored view; NaN once any op moved it (core.image_affine)
+    stored = rec["bbox_body_flipped"]  # of the stored view; NaN once any op moved it (core.image_affine)
     rec["_verts"] = None
     M = np.array([[-1.0, 0, w], [0, 1.0, 0], [0, 0, 1.0]])
     image_affine(rec, M, (h, w), K=flip_K(rec["K"], w))
@@ -62,7 +62,7 @@ def apply_flip(rec: dict[str, Any]) -> None:
         rec["global_orient"], rec["body_pose"], rec["transl"], rec["pelvis"])
     b = rec["bbox_body"]  # the mirrored box; replaced by the exact one of the mirrored parameters
     mesh = meshed(rec)
-    if stored is not None and np.isfinite(stored[mesh]).all():
+    if np.isfinite(stored[mesh]).all():
         b = b.copy()  # the converter posed the mirrored bodies (schema 6): their boxes without a forward here
         rec["bbox_body"][mesh] = stored[mesh]
         exact = True

@@ -40,9 +40,9 @@ from pmmd.converters.resize import area_resize
 from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH
 from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
+from pmmd.render.common import is_closed
 from pmmd.shards import Reject, add_runner_arguments
-from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M, LEDGER  # noqa: F401  (DEFAULT_JPEG_QUALITY: converters)
-from pmmd.render.common import is_closed  # noqa: F401  (converters.common.is_closed: API)
+from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M, LEDGER  # noqa: F401  (the first: converters')
 from pmmd.threads import torch_threads
 
 if TYPE_CHECKING:  # torch, smplx and open3d are imported when a conversion runs (fast `pmmd-prepare --help`)
@@ -369,9 +369,9 @@ class PosePrefetch:
     """Bodies posed ahead in big batches and handed out by model and exact parameters.
 
     :meth:`pmmd.body.BodyModel.pose` gives a body the same arrays bit for bit whatever batch it is posed in
-    (pmmd.body.lbs, ``BLOCK_ROWS``), and a batch of 1 costs about what 16 bodies cost (~2.5 vs ~0.3 ms a body
-    on this machine), so a converter that knows the parameters of its next frames (3DPW: a unit's camera-frame
-    fits) poses them together with :meth:`add`, then passes this to :func:`build_record`,
+    (pmmd.body.lbs, ``BLOCK_ROWS``), and a batch of 1 costs about what 16 bodies cost (~1.9 ms vs ~0.3 ms a body
+    on this machine, benchmarks/bench_body.py), so a converter that knows the parameters of its next frames (3DPW:
+    a unit's camera-frame fits) poses them together with :meth:`add`, then passes this to :func:`build_record`,
     whose :meth:`pose` takes the prefetched rows and poses only the rest. Rows are keyed by the float32
     parameters the forward sees, so a miss costs time, never a different result; :meth:`clear` drops what is left.
     """
@@ -422,6 +422,17 @@ class PosePrefetch:
         return len(self._rows)
 
 
+def _by_model(model: "BodyModel | list[BodyModel]", idx: np.ndarray) -> list[tuple["BodyModel", list[int]]]:
+    """(model, positions q in ``idx``) for each distinct body model of the bodies ``idx``: ``model`` is one model
+    for every body or a list with one per body (one forward per model)."""
+    if not isinstance(model, (list, tuple)):
+        return [(model, list(range(len(idx))))]
+    groups: dict[int, tuple[BodyModel, list[int]]] = {}
+    for q, k in enumerate(idx):
+        groups.setdefault(id(model[k]), (model[k], []))[1].append(q)
+    return list(groups.values())
+
+
 def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np.ndarray,
                    poses: PosePrefetch | None = None) -> dict[str, np.ndarray]:
     """:func:`pose_bodies` (or ``poses.pose``) of the bodies at ``idx`` from their stored (float32) parameters;
@@ -430,12 +441,9 @@ def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np
     pose = poses.pose if poses is not None else pose_bodies
     if not isinstance(model, (list, tuple)):
         return pose(model, *sel(idx))
-    groups: dict[int, list[int]] = {}
-    for q, k in enumerate(idx):
-        groups.setdefault(id(model[k]), []).append(q)
     out = {k: np.zeros((len(idx),) + s) for k, s in zip(("vertices", "joints", "pelvis"), _shapes(model[0]))}
-    for qs in groups.values():
-        r = pose(model[idx[qs[0]]], *sel(idx[qs]))
+    for m, qs in _by_model(model, idx):
+        r = pose(m, *sel(idx[qs]))
         for k, v in r.items():
             out[k][qs] = v
     return out
@@ -469,12 +477,8 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     idx = np.array([k for k in range(p) if reason[k] is None], dtype=np.int64)
     if poses is None and len(idx):  # this image's bodies and their mirrored twins (flipped_boxes): one call a model
         poses = PosePrefetch()
-        models = model if isinstance(model, (list, tuple)) else [model] * p
-        groups: dict[int, list[int]] = {}
-        for k in idx:
-            groups.setdefault(id(models[k]), []).append(int(k))
-        for ks in groups.values():
-            poses.add(models[ks[0]], *(getattr(bodies, n)[ks] for n in _POSE_PARAMS), mirrored=True)
+        for m, qs in _by_model(model, idx):
+            poses.add(m, *(getattr(bodies, n)[idx[qs]] for n in _POSE_PARAMS), mirrored=True)
     posed = _pose_selected(model, bodies, idx, poses)
     verts = posed["vertices"]
     for q, k in enumerate(idx):
@@ -556,14 +560,11 @@ def flipped_boxes(model: "BodyModel | list[BodyModel]", idx: np.ndarray, persons
     go, bp, tr, _ = mirrored_bodies(persons)
     pose = poses.pose if poses is not None else pose_bodies
     out = np.full((len(idx), 4), np.nan, np.float32)
-    models = model if isinstance(model, (list, tuple)) else [model] * (int(max(idx, default=0)) + 1)
-    groups: dict[int, list[int]] = {}
-    for q, k in enumerate(idx):
-        groups.setdefault(id(models[k]), []).append(q)
     Kf = flip_K(K, width)
-    for qs in groups.values():
-        v = pose(models[idx[qs[0]]], persons["betas"][qs], go[qs], bp[qs], tr[qs])["vertices"]
-        out[qs] = whole_body_box(v, Kf)
+    for m, qs in _by_model(model, idx):
+        if qs:
+            v = pose(m, persons["betas"][qs], go[qs], bp[qs], tr[qs])["vertices"]
+            out[qs] = whole_body_box(v, Kf)
     return out
 
 

@@ -7,13 +7,14 @@ touch; a sample then reads only its JPEG and the chunk(s) of its maps.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import h5py
 import numpy as np
@@ -349,12 +350,18 @@ class ShardDataset:
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         k, j = self.locate(index)
-        try:
+        with self._reading(k, f"image {j} does not read"):
             return self._read(k, j)
+
+    @contextlib.contextmanager
+    def _reading(self, k: int, what: str) -> Iterator[None]:
+        """A damaged shard's read error as one ShardError naming the file and ``what``."""
+        try:
+            yield
         except ShardError:
             raise
         except (OSError, ValueError, KeyError) as e:
-            raise ShardError(f"{self.paths[k]}: image {j} does not read: {str(e).splitlines()[0][:200]}") from None
+            raise ShardError(f"{self.paths[k]}: {what}: {str(e).splitlines()[0][:200]}") from None
 
     def _read(self, k: int, j: int) -> dict[str, Any]:
         s = self._shard(k)
@@ -387,10 +394,8 @@ class ShardDataset:
         return out
 
     def _maps(self, k: int, j: int) -> tuple[np.ndarray, np.ndarray]:
-        try:
+        with self._reading(k, f"image {j}'s maps do not read"):
             return self._shard(k).maps(j)
-        except (OSError, ValueError, KeyError) as e:
-            raise ShardError(f"{self.paths[k]}: image {j}'s maps do not read: {str(e).splitlines()[0][:200]}") from None
 
     def close(self) -> None:
         """Close this process's handles (the dataset stays usable; they reopen on demand)."""

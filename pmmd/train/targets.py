@@ -121,18 +121,15 @@ class DeferredMaps:
             return
         from pmmd.augment.truncation import boxes_and_truncation
 
-        rows = torch.nonzero(n > 0).flatten().tolist()
-        v = verts[rows].detach().to("cpu", torch.float64).numpy()
+        n = n.cpu()
         K = t["K"].detach().cpu().double().numpy()
-        trunc = t["truncation"].clone()
-        for q, j in enumerate(rows):
-            _, tj = boxes_and_truncation(v[q:q + 1], self.faces_np, K, (h, w), int(n[j]), renderer="zbuffer")
-            trunc[j] = float(tj[0])
+        trunc = t["truncation"].cpu().clone()
+        for size in torch.unique(n[n > 0]).tolist():  # one call per grid size (the loader gives all persons one)
+            rows = torch.nonzero(n == size).flatten()
+            v = verts[rows.to(verts.device)].detach().to("cpu", torch.float64).numpy()
+            _, tr = boxes_and_truncation(v, self.bodies.gt.faces(), K, (h, w), int(size), renderer="zbuffer")
+            trunc[rows] = torch.from_numpy(tr)
         t["truncation"] = trunc.to(t["truncation"].device)
-
-    @property
-    def faces_np(self):
-        return self.bodies.gt.faces()
 
     @staticmethod
     def _fill(t: dict[str, Any], depth: torch.Tensor, inst: torch.Tensor) -> None:
