@@ -41,12 +41,14 @@ def unit_items(unit: str) -> Iterator[dict[str, Any] | Reject]:
             yield Reject(src, "missing_image", f"{src} is not on disk", num_persons=p + 1)
         elif i == 1:
             yield Reject(src, "behind_camera", "all persons behind the camera", num_persons=p + 1)
-        elif i == 0:
-            yield Reject(src, "reprojection", "reprojection error 9.1 px", person_id=0)
+        elif i == 0:  # person 0 rejected and marked: its box an ignore region, its pixels unlabelled
+            box = tuple(float(v) for v in rec["bbox_body"][0])
+            yield Reject(src, "reprojection", "reprojection error 9.1 px", person_id=0, mark="ignore_box", box=box)
             keep = slice(1, None)
             for f in rec:
                 if isinstance(rec[f], np.ndarray) and f not in ("image", "K", "image_size", "depth", "instance"):
                     rec[f] = rec[f][keep]
+            rec["ignore_boxes"] = np.array([box], np.float32)
             # the rejected person stays in the maps as a rendered-but-unwritten body (INSTANCE_UNLABELLED)
             inst = rec["instance"]
             rec["instance"] = np.where(inst == 0, 0, np.where(inst == 1, 255, inst - 1)).astype(np.uint8)

@@ -21,7 +21,7 @@ from pmmd.converters import load_converter
 from pmmd.converters import common as C
 from pmmd.converters.mpi_inf_3dhp import command as M
 from pmmd.converters.mpi_inf_3dhp.sample import TEST, TRAIN, read_frame_code, write_sample
-from pmmd.record import BOX_SOURCES, PSEUDO_GT
+from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PSEUDO_GT
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
 
 J17 = [4, 18, 19, 20, 23, 24, 25, 3, 5, 6, 7, 9, 10, 11, 14, 15, 16]  # SPIN's train subset (formats doc §6.1)
@@ -192,7 +192,10 @@ def test_joints_only_persons(sample, joints_only):
         assert r["box_source"][0] == BOX_SOURCES.index("joints2d")
         np.testing.assert_allclose(r["bbox_body"][0], C.box_from_joints2d(r["joints2d"][0], 0.1), atol=1e-4)
         np.testing.assert_allclose(r["pelvis"][0], r["joints3d"][0][0], atol=1e-6)
-        assert not r["depth"].any() and not r["instance"].any()
+        # no mesh: no depth, and the person's box is unlabelled (a body present, not a pixel target)
+        assert not r["depth"].any() and set(np.unique(r["instance"]).tolist()) <= {0, INSTANCE_UNLABELLED}
+        assert (r["instance"] == C.mark_unlabelled(np.zeros_like(r["instance"]), r["bbox_body"])).all()
+        assert (r["instance"] == INSTANCE_UNLABELLED).any()
         assert r["reproj_error"][0] < 1e-3  # the sample's annot2 is annot3 projected exactly
     # expected frames from the raw files: every 10th of cameras 0,1,2,4..8 with all 17 joints inside 192 x 192
     mat = raw_annot(sample, 1, 1)

@@ -52,7 +52,8 @@ def test_ledger_and_manifest_reconcile(reference):
     assert t["persons_seen"] == t["persons_written"] + t["persons_rejected"] + t["persons_in_rejected_images"]
     rows = read_ledger(out / "rejects.jsonl")
     assert len(rows) == t["images_rejected"] + t["persons_rejected"]
-    assert all(set(r) == {"unit", "source", "person_id", "reason", "message", "num_persons"} for r in rows)
+    base = {"unit", "source", "person_id", "reason", "message", "num_persons"}
+    assert all(set(r) == (base if r["person_id"] is None else base | {"mark", "box"}) for r in rows)
     # every source image is written or rejected, exactly once
     written = [ShardDataset(out)[i]["source"] for i in range(len(ShardDataset(out)))]
     rejected = [r["source"] for r in rows if r["person_id"] is None]

@@ -14,11 +14,14 @@ A converter reads its dataset, brings every body of an image into the OpenCV cam
 3. renders every renderable body of the image in one pass (rejected bodies too: they occlude the others) and fills
    the render-derived person fields; written persons get instance ids k + 1, bodies that are rendered but not
    written get :data:`pmmd.record.INSTANCE_UNLABELLED` (255),
-4. returns the record and one :class:`pmmd.shards.Reject` per rejected person.
+4. marks every rejected person that is in the image (section "rejected persons": an ignore box, unlabelled pixels)
+   and returns the record and one :class:`pmmd.shards.Reject` per rejected person, its mark in it.
 
-Bodies rejected before posing (``Bodies.reject``: missing or broken parameter files) and bodies behind the camera or
-too far are not rendered. Body models are cached per process (:func:`cached_body_model`), so converters create them
-lazily inside workers and never pickle them into units.
+A converter yields what :func:`finish_image` makes of that record and its rejects (the image, or its reject where a
+rejected person cannot be located or ``--rejected-persons drop-image`` is set). Bodies rejected before posing
+(``Bodies.reject``: missing or broken parameter files) and bodies behind the camera or too far are not rendered.
+Body models are cached per process (:func:`cached_body_model`), so converters create them lazily inside workers
+and never pickle them into units.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import os
 import sys
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -38,10 +41,11 @@ import numpy as np
 
 from pmmd.converters.resize import area_resize
 from pmmd.geometry import project
-from pmmd.geometry.projection import MIN_DEPTH
-from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons
+from pmmd.geometry.projection import MIN_DEPTH, front_part_box, whole_body_box
+from pmmd.record import INSTANCE_UNLABELLED, NUM_BETAS, PERSON_FIELD, empty_persons, ignore_boxes, num_persons
 from pmmd.render.common import is_closed
 from pmmd.shards import Reject, add_runner_arguments
+from pmmd.shards.ledger import REJECTED_PERSONS
 from pmmd.shards.schema import DEFAULT_JPEG_QUALITY, DEPTH_MAX_M, LEDGER  # noqa: F401  (the first: converters')
 from pmmd.threads import torch_threads
 
@@ -96,8 +100,8 @@ def require_root_and_split(args: Any) -> None:
 
 def add_output_arguments(p: argparse.ArgumentParser, sample_format: str, converts: str = "it") -> None:
     """The options every converter shares: stored long side, JPEG quality, ``--sample`` (pmmd's sample in
-    ``sample_format``, then converting ``converts``), ``--no-progress`` and the runner's (workers, threads, part,
-    start method, renderer)."""
+    ``sample_format``, then converting ``converts``), ``--no-progress``, ``--rejected-persons`` and the runner's
+    (workers, threads, part, start method, renderer)."""
     sample_help = (f"write pmmd's {sample_format}-format sample (stand-in bodies, NOT SMPL) under --out and convert "
                    f"{converts}")
     p.add_argument("--max-long-side", type=int, default=DEFAULT_MAX_LONG_SIDE,
@@ -106,6 +110,7 @@ def add_output_arguments(p: argparse.ArgumentParser, sample_format: str, convert
                    help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
     p.add_argument("--sample", action="store_true", help=sample_help)
     p.add_argument("--no-progress", action="store_true")
+    add_label_arguments(p)
     add_runner_arguments(p)
 
 
@@ -280,8 +285,9 @@ class Bodies:
 
     ``reject[k]``: (reason, message) decided before posing (e.g. a missing parameter file); such a body is neither
     posed nor rendered and its parameters may hold anything. ``filtered[k]``: a dataset filter's (reason, message);
-    the body is still posed and rendered (instance 255). ``reproj_error`` may be filled by the converter's check;
-    ``joints3d_error`` is filled by :func:`build_record` (``check_joints3d``).
+    the body is still posed and rendered (instance 255). ``joints2d`` (confidence > 0) and ``box`` locate a
+    rejected body in the image whatever its parameters are (its ignore box). ``reproj_error`` may be filled by the
+    converter's check; ``joints3d_error`` is filled by :func:`build_record` (``check_joints3d``).
     """
 
     person_id: np.ndarray  # (P,) int
@@ -302,6 +308,7 @@ class Bodies:
     pseudo_gt: int | np.ndarray = 0  # index into pmmd.record.PSEUDO_GT, one or (P,)
     reject: list = field(default_factory=list)
     filtered: list = field(default_factory=list)
+    box: np.ndarray | None = None  # (P, 4) the dataset's own box xyxy, stored pixels (NaN rows: none), or None
     reproj_error: np.ndarray | None = None  # (P,) pixels, NaN if unchecked
     reproj_error_box: np.ndarray | None = None  # (P,) in units of the annotated box's long side, NaN if unchecked
     joints3d_error: np.ndarray | None = None  # (P,) metres, NaN if unchecked
@@ -317,6 +324,8 @@ class Bodies:
             self.reproj_error_box = np.full(p, np.nan)
         if self.joints3d_error is None:
             self.joints3d_error = np.full(p, np.nan)
+        if self.box is None:
+            self.box = np.full((p, 4), np.nan)
         if self.betas.shape[-1] != NUM_BETAS:
             raise ValueError(f"Bodies.betas must have {NUM_BETAS} entries, got {self.betas.shape}")
 
@@ -449,11 +458,124 @@ def _pose_selected(model: "BodyModel | list[BodyModel]", bodies: Bodies, idx: np
     return out
 
 
+# ---------------------------------------------------------------------------------------------- rejected persons
+# Every person of a written image is a labelled person or a marked region (docs/shard-format.md, "Rejected
+# persons"). A rejected person that is in the image gets an ignore box from whatever locates it (the union of its
+# mesh's box where it can be posed, its confident 2D joints' box and the dataset's own box) and unlabelled pixels
+# (instance 255): its rendered silhouette where its mesh is trusted, else the background pixels of its ignore box.
+# A person that is in the image but cannot be located makes the image a reject; ``--rejected-persons drop-image``
+# rejects every image holding a rejected person instead of marking it.
+DEFAULT_REJECTED_PERSONS = "ignore"  # of pmmd.shards.ledger.REJECTED_PERSONS
+
+
+def add_label_arguments(p: argparse.ArgumentParser) -> None:
+    """``--rejected-persons``: what a converter does with an image holding a person it cannot label."""
+    p.add_argument("--rejected-persons", choices=REJECTED_PERSONS, default=DEFAULT_REJECTED_PERSONS,
+                   help="a person that is in an image but cannot be labelled exactly: 'ignore' writes the image with "
+                        "the person as an ignore region and unlabelled pixels, 'drop-image' rejects the image "
+                        "(default %(default)s; recorded in the manifest)")
+
+
+def label_options(policy: str) -> dict[str, Any]:
+    """The manifest's record of the rejected-persons rule (``ShardSpec.options``; ``pmmd-inspect --verify`` reads
+    ``rejected_persons``)."""
+    if policy not in REJECTED_PERSONS:
+        raise ValueError(f"--rejected-persons must be one of {', '.join(REJECTED_PERSONS)}, got {policy!r}")
+    return dict(rejected_persons=policy, rejected_persons_rule=(
+        "a rejected person in a written image is an ignore box (union of its mesh box, confident 2D joints' box "
+        "and dataset box) with unlabelled pixels (its silhouette where its mesh is trusted, else its box's "
+        "background); an unlocatable one rejects the image" if policy == "ignore" else
+        "an image holding a rejected person that is in the image is rejected ('rejected_person')"))
+
+
+def union_box(*boxes: np.ndarray | None) -> np.ndarray | None:
+    """float32 xyxy box around every finite box of ``boxes`` ((4,) each, None / NaN rows left out), or None."""
+    ok = [np.asarray(b, np.float64) for b in boxes if b is not None and np.isfinite(b).all()]
+    if not ok:
+        return None
+    b = np.stack(ok)
+    return np.concatenate([b[:, :2].min(0), b[:, 2:].max(0)]).astype(np.float32)
+
+
+def overlaps_image(box: np.ndarray, image_size: tuple[int, int]) -> bool:
+    """The box xyxy covers part of the image rectangle [0, W] x [0, H] with positive area."""
+    h, w = image_size
+    return bool(min(box[2], w) > max(box[0], 0) and min(box[3], h) > max(box[1], 0))
+
+
+def marked_reject(source: str, person_id: int, reason: tuple[str, str], box: np.ndarray | None,
+                  image_size: tuple[int, int], seen_outside: bool = False) -> Reject:
+    """The Reject of a person, with its mark: 'ignore_box' with ``box`` (the region :func:`apply_marks` adds to the
+    image's ``ignore_boxes``) where ``box`` covers part of the image; 'not_in_image' where it misses the closed image
+    rectangle, or where there is no box and ``seen_outside`` (its body was posed and no pixel of the image sees it);
+    else 'unlocated' (no box, or a box of no area in the image, e.g. one 2D joint: nothing to mark it by)."""
+    code, message = reason
+    b = None if box is None or not np.isfinite(box).all() else np.asarray(box, np.float32)
+    h, w = image_size
+    if b is None:
+        mark = "not_in_image" if seen_outside else "unlocated"
+    elif overlaps_image(b, image_size):
+        mark = "ignore_box"
+    elif b[0] <= w and b[2] >= 0 and b[1] <= h and b[3] >= 0 and (b[2] <= b[0] or b[3] <= b[1]):
+        mark = "unlocated"  # a point or a line in the image: a person is there, but the box covers no pixel
+    else:
+        mark = "not_in_image"
+    return Reject(source, code, message, person_id=int(person_id), mark=mark,
+                  box=None if b is None else tuple(float(v) for v in b))
+
+
+def mark_unlabelled(instance: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Background pixels whose centres lie in any of ``boxes`` (xyxy) set to INSTANCE_UNLABELLED."""
+    h, w = instance.shape
+    out = instance.copy()
+    for x0, y0, x1, y1 in np.asarray(boxes, float).reshape(-1, 4):
+        c0, c1 = max(0, int(np.ceil(x0 - 0.5))), min(w, int(np.ceil(x1 - 0.5)))
+        r0, r1 = max(0, int(np.ceil(y0 - 0.5))), min(h, int(np.ceil(y1 - 0.5)))
+        if c1 > c0 and r1 > r0:
+            win = out[r0:r1, c0:c1]
+            win[win == 0] = INSTANCE_UNLABELLED
+    return out
+
+
+def apply_marks(record: dict[str, Any], rejects: list[Reject], fill: list[bool]) -> None:
+    """Add the ignore box of every 'ignore_box' reject of ``rejects`` to ``record['ignore_boxes']`` and, where
+    ``fill`` says so (no trusted silhouette of the person was rendered), set its box's background pixels to
+    INSTANCE_UNLABELLED."""
+    marked = [(r, f) for r, f in zip(rejects, fill) if r.mark == "ignore_box"]
+    if not marked:
+        return
+    boxes = np.array([r.box for r, _ in marked], np.float32).reshape(-1, 4)
+    record["ignore_boxes"] = np.concatenate([ignore_boxes(record), boxes])
+    filled = boxes[[f for _, f in marked]]
+    if len(filled):
+        record["instance"] = mark_unlabelled(record["instance"], filled)
+
+
+def finish_image(record: dict[str, Any], rejects: list[Reject], policy: str = DEFAULT_REJECTED_PERSONS
+                 ) -> list[dict[str, Any] | Reject]:
+    """What a converter yields for one image: ``[record, *rejects]``, or, where a rejected person of it is in the
+    image but 'unlocated', or is marked and ``policy`` is 'drop-image', the image's Reject ('unlocated_person' /
+    'rejected_person', counting the record's persons) and the person rejects (their ignore marks now
+    'image_rejected')."""
+    inside = [r for r in rejects if r.mark in ("ignore_box", "unlocated")]
+    lost = [r for r in inside if r.mark == "unlocated"]
+    if not lost and not (policy == "drop-image" and inside):
+        return [record, *rejects]
+    first = (lost or inside)[0]
+    code, why = (("unlocated_person", "is in the image but has no 2D joints, box or posable body to mark it by")
+                 if lost else ("rejected_person", "is in the image and --rejected-persons is drop-image"))
+    image_reject = Reject(record["source"], code, f"person {first.person_id} ({first.reason}) {why}",
+                          num_persons=num_persons(record))
+    return [image_reject, *(replace(r, mark="image_rejected", box=None) if r.mark == "ignore_box" else r
+                            for r in rejects)]
+
+
 def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyModel | list[BodyModel]", *,
                  dataset: str, split: str, source: str, min_joints_in_image: int = 0, count_joints: int = 25,
                  check: Check | None = None, check_joints3d: bool = False, renderer: str | None = None,
                  poses: PosePrefetch | None = None) -> tuple[dict[str, Any], list[Reject]]:
-    """The record of one image (written persons only) and a Reject for every other person; see the module doc.
+    """The record of one image (written persons only, every rejected one in the image marked: ignore box and
+    unlabelled pixels) and a marked Reject for every other person; see the module doc and :func:`finish_image`.
 
     ``check_joints3d``: ``bodies.joints3d`` are the body model's first J3 output joints (e.g. AGORA's 45, 3DPW's
     24 SMPL joints), so ``joints3d_error`` = :func:`joints3d_error` of the joints posed from the stored parameters
@@ -492,14 +614,16 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     if check_joints3d and len(posed_ok.index):
         bodies.joints3d_error[posed_ok.index] = joints3d_error(
             posed_ok.joints, _stored(bodies.joints3d[posed_ok.index], "joints3d"))
+    untrusted: set[int] = set()  # bodies whose mesh the converter's check refuted: their silhouette is no mark
     if check is not None and len(posed_ok.index):
         for k, r in zip(posed_ok.index, check(posed_ok, bodies)):
             if r is not None and reason[k] is None:
                 reason[k] = r
+                untrusted.add(int(k))
 
     # Render every body that is in front of the camera, rejected by a check or not: it occludes the others.
+    faces = (model[0] if isinstance(model, (list, tuple)) else model).faces
     with Timer("render"):
-        faces = (model[0] if isinstance(model, (list, tuple)) else model).faces
         res = render_bodies(posed_ok.vertices, faces, K, (h, w), alone=True, cull_backfaces=is_closed(faces),
                             renderer=renderer)
     uv = project(posed_ok.joints[:, :count_joints], K) if len(posed_ok.index) else np.zeros((0, count_joints, 2))
@@ -538,8 +662,30 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=res.depth, instance=instance,
                   ignore_boxes=np.zeros((0, 4), np.float32), **out)
-    rejects = [Reject(source, r[0], r[1], person_id=int(bodies.person_id[k])) for k, r in enumerate(reason)
-               if r is not None]
+    # Marks of the rejected persons: the mesh box of every posed body (rendered, too far, or the part in front of
+    # the camera plane), the confident 2D joints' box and the dataset's box, their union the ignore region.
+    mesh_box: dict[int, np.ndarray | None] = {int(k): res.bbox_body[q] for q, k in enumerate(posed_ok.index)}
+    in_front: dict[int, bool] = {}
+    for q, k in enumerate(idx):
+        if reason[k] is not None and reason[k][0] == "too_far":
+            mesh_box[int(k)] = whole_body_box(verts[q], K)[0]
+        elif reason[k] is not None and reason[k][0] == "behind_camera":
+            mesh_box[int(k)] = front_part_box(verts[q], faces, K, (h, w))
+            in_front[int(k)] = mesh_box[int(k)] is not None
+    joint_boxes = box_from_joints2d(bodies.joints2d) if p and bodies.joints2d.shape[1] else np.full((p, 4), np.nan)
+    rejects, fill = [], []
+    rendered = set(int(k) for k in posed_ok.index)
+    for k, r in enumerate(reason):
+        if r is None:
+            continue
+        outside = r[0] == "outside_image" or in_front.get(k) is False  # posed, and no pixel of the image sees it
+        if k in in_front:  # straddles or is behind the camera plane: only its part in front can be seen (the 2D
+            box = mesh_box[k]  # joints of points behind the camera are no evidence of a pixel)
+        else:  # the dataset's own evidence marks a person whose posed body misses the image (a wrong fit)
+            box = union_box(None if outside else mesh_box.get(k), joint_boxes[k], bodies.box[k])
+        rejects.append(marked_reject(source, int(bodies.person_id[k]), r, box, (h, w), outside))
+        fill.append(k not in rendered or k in untrusted or outside)
+    apply_marks(record, rejects, fill)
     return record, rejects
 
 
@@ -625,10 +771,13 @@ def build_joints_record(image: np.ndarray, K: np.ndarray, person_id: np.ndarray,
                         ) -> tuple[dict[str, Any], list[Reject]]:
     """Record of an image whose persons have 3D / 2D joints but no mesh (``has_smpl`` 0): ``bbox_body`` from
     :func:`box_from_joints2d` (``box_source`` 'joints2d'), ``pelvis`` = joint ``pelvis_joint`` of ``joints3d``
-    (metric, camera frame; ``has_transl`` stays 0: there is no SMPL ``transl``), empty depth and instance maps,
-    and NaN for the render-derived fields (truncation, occlusion, bbox_visible). Person rejects, in order:
-    ``nan_joints`` (non-finite joints3d), ``behind_camera`` (pelvis z < 1 mm), ``no_joints2d`` (no confident
-    2D joint), ``outside_image`` (the joint box misses the image), then ``filtered``."""
+    (metric, camera frame; ``has_transl`` stays 0: there is no SMPL ``transl``), an empty depth map, an instance
+    map whose pixels in each person's box are unlabelled (255: a body present, no mesh to draw), and NaN for the
+    render-derived fields (truncation, occlusion, bbox_visible). Person rejects, in order: ``nan_joints``
+    (non-finite joints3d), ``behind_camera`` (pelvis z < 1 mm), ``no_joints2d`` (no confident 2D joint),
+    ``outside_image`` (the joint box misses the image), then ``filtered``; each rejected person in the image is an
+    ignore box of its joints (an 'unlocated' one without confident joints: :func:`finish_image` rejects the
+    image)."""
     from pmmd.record import BOX_SOURCES
 
     h, w = image.shape[:2]
@@ -659,6 +808,9 @@ def build_joints_record(image: np.ndarray, K: np.ndarray, person_id: np.ndarray,
     out["has_joints3d"][:] = True
     record = dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=dataset,
                   split=split, source=source, depth=np.zeros((h, w), np.float32),
-                  instance=np.zeros((h, w), np.uint8), **out)
-    rejects = [Reject(source, r[0], r[1], person_id=int(person_id[k])) for k, r in enumerate(reason) if r is not None]
+                  instance=mark_unlabelled(np.zeros((h, w), np.uint8), boxes[keep]),
+                  ignore_boxes=np.zeros((0, 4), np.float32), **out)
+    rejects = [marked_reject(source, int(person_id[k]), r, boxes[k], (h, w)) for k, r in enumerate(reason)
+               if r is not None]
+    apply_marks(record, rejects, [True] * len(rejects))
     return record, rejects

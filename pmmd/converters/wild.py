@@ -4,7 +4,8 @@ Shared by the COCO / MPII / LSP converters. Each annotated person of the image i
 ``kind``: ``fit`` (a pseudo-GT fit was matched: a meshed person, posed, rendered and self-checked), ``2d`` (written
 without SMPL: its keypoints and box, no pixels) or a reject reason (``crowd``, ``few_keypoints``, ...: not written,
 its box an ignore region). Meshed persons that fail a check (``reprojection``, ``behind_camera``, ...) become ignore
-regions too. The background pixels of every 2D-only person's and ignore region's box are
+regions too (the union of the dataset's box, the keypoints' box and the fit's mesh box: :mod:`pmmd.converters.common`,
+"rejected persons"). The background pixels of every 2D-only person's and ignore region's box are
 :data:`pmmd.record.INSTANCE_UNLABELLED` in the instance map (a body present, not a target), so depth losses skip them.
 """
 
@@ -61,6 +62,7 @@ class Scene:
     renderer: str
     max_reproj_box: float
     joint_map: np.ndarray  # model joint (of smplx's 45) standing for each dataset keypoint (-1: none)
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS  # --rejected-persons
 
 
 @dataclass(frozen=True)
@@ -164,32 +166,19 @@ def two_d_only(persons: list[WildPerson], num_joints: int, size: tuple[int, int]
     return out
 
 
-def mark_unlabelled(instance: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """Background pixels whose centres lie in any of ``boxes`` (xyxy) set to INSTANCE_UNLABELLED."""
-    h, w = instance.shape
-    out = instance.copy()
-    for x0, y0, x1, y1 in np.asarray(boxes, float).reshape(-1, 4):
-        c0, c1 = max(0, int(np.ceil(x0 - 0.5))), min(w, int(np.ceil(x1 - 0.5)))
-        r0, r1 = max(0, int(np.ceil(y0 - 0.5))), min(h, int(np.ceil(y1 - 0.5)))
-        if c1 > c0 and r1 > r0:
-            win = out[r0:r1, c0:c1]
-            win[win == 0] = INSTANCE_UNLABELLED
-    return out
-
-
 def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bodies: C.Bodies, scene: Scene
                 ) -> list[dict[str, Any] | Reject]:
-    """The record of one image and the rejects of its persons (see the module doc); ``bodies`` are the ``fit``
-    persons' (:func:`fit_bodies`), in their order."""
+    """The record of one image and the rejects of its persons (see the module doc), through
+    :func:`pmmd.converters.common.finish_image`; ``bodies`` are the ``fit`` persons' (:func:`fit_bodies`), in
+    their order."""
     h, w = image.shape[:2]
     num_joints = len(scene.joint_map)
     box = {p.pid: p.box for p in persons}
     meshed = [p for p in persons if p.kind == "fit"]
     flat = [p for p in persons if p.kind == "2d"]
-    rejects = [Reject(scene.source, p.kind, p.message, person_id=p.pid) for p in persons
-               if p.kind not in ("fit", "2d")]
     if not len(bodies):
         bodies.joints2d = np.zeros((0, num_joints, 3))
+    bodies.box = np.array([box[p.pid] for p in meshed], np.float64).reshape(-1, 4)
     side = np.array([max(box[p.pid][2] - box[p.pid][0], box[p.pid][3] - box[p.pid][1]) for p in meshed]).reshape(-1)
     model = C.cached_body_model(scene.smpl_dir, "neutral")
     record, fit_rejects = C.build_record(image, K, bodies, model, dataset=scene.dataset, split=scene.split,
@@ -198,11 +187,11 @@ def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bod
     extra = two_d_only(flat, num_joints, (h, w))
     for k in PERSON_FIELD_NAMES:
         record[k] = np.concatenate([record[k], extra[k]])
-    gone = rejects + fit_rejects
-    record["ignore_boxes"] = np.array([box[r.person_id] for r in gone], np.float32).reshape(-1, 4)
-    record["instance"] = mark_unlabelled(record["instance"],
-                                         np.concatenate([extra["bbox_body"], record["ignore_boxes"]]))
-    return [record, *sorted(gone, key=lambda r: r.person_id)]
+    record["instance"] = C.mark_unlabelled(record["instance"], extra["bbox_body"])
+    rejects = [C.marked_reject(scene.source, p.pid, (p.kind, p.message), p.box, (h, w)) for p in persons
+               if p.kind not in ("fit", "2d")]
+    C.apply_marks(record, rejects, [True] * len(rejects))
+    return C.finish_image(record, sorted(rejects + fit_rejects, key=lambda r: r.person_id), scene.rejected_persons)
 
 
 def wild_spec(dataset: str, joints2d_format: str, num_joints: int, opts: Any, args: Any, selfcheck: dict,
@@ -215,4 +204,4 @@ def wild_spec(dataset: str, joints2d_format: str, num_joints: int, opts: Any, ar
         num_joints2d=num_joints, num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
         body_model=model.identity, selfcheck=dict(selfcheck, max_reproj_box=opts.max_reproj_box),
         options={"images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
-                 "max_reproj_box": opts.max_reproj_box, **options})
+                 "max_reproj_box": opts.max_reproj_box, **C.label_options(opts.rejected_persons), **options})

@@ -31,6 +31,35 @@ def whole_body_box(vertices: np.ndarray, K: np.ndarray) -> np.ndarray:
     return out
 
 
+def front_part_box(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray, image_size: tuple[int, int]
+                   ) -> np.ndarray | None:
+    """Box xyxy of the part of one mesh (V, 3) in front of the plane z = MIN_DEPTH, projected and clipped to the
+    image (H, W); None if no part of it is in front or the box misses the image.
+
+    For a body that straddles the camera plane: its surface in front of the plane projects inside the box of its
+    front vertices and of the points where its edges cross the plane. Those crossings project arbitrarily far out,
+    so the box is clipped to the image, which still covers every pixel the body can cover.
+    """
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    z = v[:, 2] - MIN_DEPTH
+    front = z >= 0
+    if not front.any():
+        return None
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    a, b = edges[:, 0], edges[:, 1]
+    cross = front[a] != front[b]
+    t = z[a[cross]] / (z[a[cross]] - z[b[cross]])  # the crossing's share of the way from a to b
+    pts = np.concatenate([v[front], v[a[cross]] + t[:, None] * (v[b[cross]] - v[a[cross]])])
+    uv = project(pts, K)
+    h, w = image_size
+    lo = np.maximum(uv.min(0), 0.0)
+    hi = np.minimum(uv.max(0), (w, h))
+    if not (hi > lo).all():
+        return None
+    return np.concatenate([lo, hi])
+
+
 def in_front(vertices: np.ndarray) -> np.ndarray:
     """Per body (P,): every vertex is at z >= MIN_DEPTH."""
     v = np.asarray(vertices, float)

@@ -14,7 +14,7 @@ from tqdm import tqdm
 from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELDS, max_instance_id, person_shape
 from pmmd.shards import schema as S
 from pmmd.shards.files import read_checksum, sha256_file
-from pmmd.shards.ledger import read_ledger
+from pmmd.shards.ledger import REJECTED_PERSONS, read_ledger, unmarked_persons
 from pmmd.shards.outdir import shard_index
 from pmmd.shards.reader import (  # noqa: F401  (find_shard_sets: API)
     find_shard_sets, load_shard_index, open_shard, shard_attrs,
@@ -189,9 +189,20 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
     return errs
 
 
-def _check_blobs(f, bar) -> list[str]:
+def _check_marks(f, s) -> list[str]:
+    """The rejected-persons rule (docs/shard-format.md, "Rejected persons"): every person the shard's rejects
+    name in an image it wrote (``s``: its :func:`load_shard_index`) is an ignore region of that image or was not in
+    the image."""
+    boxes = {src: s.ignore_boxes[s.ignore_offsets[j]:s.ignore_offsets[j + 1]] for j, src in enumerate(s.source)}
+    bad = unmarked_persons(json.loads(f[S.D_REJECTS].asstr()[()]), boxes)
+    if bad:
+        return [f"{len(bad)} rejected person(s) of written images stand there unmarked (as background): "
+                f"{'; '.join(bad[:3])}"]
+    return []
+
+
+def _check_blobs(f, s, bar) -> list[str]:
     errs = []
-    s = load_shard_index(f)
     for j in range(len(s.source)):
         h, w = (int(v) for v in s.image_size[j])
         try:
@@ -294,7 +305,12 @@ def _check_file(p: Path, entry: dict[str, Any] | None, notes: list[str], bar) ->
             if shard_index(p.name) is not None and shard_index(p.name) != a["unit"]["index"]:
                 errs.append(f"holds unit {a['unit']['index']}, not the unit its name says")
             if not schema:
-                errs += _check_blobs(f, bar)
+                index = load_shard_index(f)
+                errs += _check_marks(f, index)
+                errs += _check_blobs(f, index, bar)
+            if a.get("spec", {}).get("options", {}).get("rejected_persons") not in REJECTED_PERSONS:
+                notes.append(f"{p}: its options record no 'rejected_persons' (what the converter did with images "
+                             "holding a rejected person)")
     except Exception as e:
         errs.append(f"does not open or read: {str(e).splitlines()[0][:300]}")
     return errs

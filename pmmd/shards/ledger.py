@@ -3,9 +3,22 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+
+# How a rejected person stands in its image. 'ignore_box': in a written image, marked by an ignore region (and by
+# unlabelled pixels where its body was rendered); 'not_in_image': no part of it is in the image, nothing to mark;
+# 'image_rejected': its image was not written; 'unlocated': in the image but nowhere to mark (the converter rejects
+# the image; never in a written one).
+MARKS = ("ignore_box", "not_in_image", "image_rejected", "unlocated")
+# What a converter does with an image holding a rejected person that is in it (``--rejected-persons``, recorded as
+# the shard options' ``rejected_persons``): mark the person, or reject the image.
+REJECTED_PERSONS = ("ignore", "drop-image")
 
 
 @dataclass(frozen=True)
@@ -15,6 +28,11 @@ class Reject:
     ``reason`` is a short code ('missing_image', 'reprojection', 'behind_camera', ...), ``message`` the details.
     For a rejected image, ``num_persons`` is how many persons it had that were not already rejected one by one,
     so that person totals reconcile (see docs/shard-format.md, "Counting rule").
+
+    A person reject says how the person stands in its image (docs/shard-format.md, "Rejected persons"): ``mark``
+    is one of :data:`MARKS` and ``box`` (xyxy, stored pixels) the ignore region it was given (``mark`` 'ignore_box':
+    the written image's ``ignore_boxes`` hold exactly this box) or the box that locates it. An image reject has
+    neither.
     """
 
     source: str
@@ -22,6 +40,8 @@ class Reject:
     message: str
     person_id: int | None = None
     num_persons: int = 0
+    mark: str | None = None
+    box: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str) or not self.source:
@@ -32,11 +52,24 @@ class Reject:
             raise ValueError("a person reject has num_persons = 0")
         if self.num_persons < 0:
             raise ValueError("Reject.num_persons must be >= 0")
+        if self.mark is not None and (self.person_id is None or self.mark not in MARKS):
+            raise ValueError(f"Reject.mark is for person rejects and one of {MARKS}, got {self.mark!r}")
+        if self.box is not None:
+            box = tuple(float(v) for v in self.box)
+            if len(box) != 4 or not all(math.isfinite(v) for v in box):
+                raise ValueError(f"Reject.box must be 4 finite numbers (xyxy), got {self.box!r}")
+            object.__setattr__(self, "box", box)
 
     def to_dict(self) -> dict[str, Any]:
+        """The ledger row: the fields above; ``mark`` and ``box`` only where set (person rejects)."""
         d = asdict(self)
         d["person_id"] = None if self.person_id is None else int(self.person_id)
         d["num_persons"] = int(self.num_persons)
+        for k in ("mark", "box"):
+            if d[k] is None:
+                del d[k]
+        if self.box is not None:
+            d["box"] = list(self.box)
         return d
 
 
@@ -59,3 +92,24 @@ def read_ledger(path: str | Path) -> list[dict[str, Any]]:
     """Rows of a ``rejects.jsonl``: unit, source, person_id (None for a whole image), reason, message, num_persons."""
     with open(path, encoding="utf-8") as f:
         return [json.loads(line) for line in f if line.strip()]
+
+
+def unmarked_persons(rows: Iterable[dict[str, Any]], written: Mapping[str, np.ndarray]) -> list[str]:
+    """The rejected-persons rule over ledger rows (docs/shard-format.md, "Rejected persons"): one line per person
+    reject of a written image (``written``: its source -> its (N, 4) ``ignore_boxes``) that is neither
+    'not_in_image' nor an 'ignore_box' whose box the image's ignore regions hold."""
+    out = []
+    for r in rows:
+        src, mark = r.get("source"), r.get("mark")
+        if r.get("person_id") is None or src not in written or mark == "not_in_image":
+            continue
+        if mark == "ignore_box" and r.get("box") is not None:
+            box = np.asarray(r["box"], np.float32).reshape(1, 4)
+            if (np.asarray(written[src], np.float32).reshape(-1, 4) == box).all(1).any():
+                continue
+            out.append(f"{src}: person {r['person_id']} ({r.get('reason')}): its ignore box {list(r['box'])} is not "
+                       "among the image's ignore_boxes")
+        else:
+            out.append(f"{src}: person {r['person_id']} ({r.get('reason')}) is rejected in a written image "
+                       f"without a mark ({'mark ' + repr(mark) if mark else 'no mark recorded'})")
+    return out

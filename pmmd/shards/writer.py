@@ -17,7 +17,7 @@ from pmmd.record import (INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes, 
                          validate_record)
 from pmmd.shards import schema as S
 from pmmd.shards.files import GuardedFile, publish_new, sha256_file, temp_path_for, write_checksum
-from pmmd.shards.ledger import Reject
+from pmmd.shards.ledger import Reject, unmarked_persons
 from pmmd.shards.mapcodec import encode_maps
 
 JPEG_READ_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
@@ -225,6 +225,10 @@ class ShardWriter:
         orphans = sorted({r.source for r in self._rejects if r.person_id is not None} - known)
         if orphans:
             raise ValueError(f"person rejects for images neither written nor rejected: {orphans[:5]}")
+        bad = unmarked_persons((r.to_dict() for r in self._rejects), dict(zip(self._source, self._ignore)))
+        if bad:
+            raise ValueError(f"{len(bad)} rejected person(s) of written images without their mark "
+                             f"(docs/shard-format.md, 'Rejected persons'): {'; '.join(bad[:3])}")
 
     def close(self) -> dict[str, int]:
         """Finish the shard: write index arrays and attributes, fsync, write its checksum sidecar, publish it under

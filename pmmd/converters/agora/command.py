@@ -72,6 +72,7 @@ class Job:
     count_joints: int
     duplicates: tuple[tuple[str, int, str], ...] = ()  # (dataframe, row, where the image was first named)
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 # ---------------------------------------------------------------------------------------------- discovery
@@ -301,8 +302,7 @@ def process_row(job: Job, row: pd.Series) -> Iterator[dict[str, Any] | Reject]:
     record, rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=job.split, source=source,
                                      min_joints_in_image=job.min_joints_in_image, count_joints=job.count_joints,
                                      check=check, check_joints3d=True, renderer=job.renderer)
-    yield record
-    yield from rejects
+    yield from C.finish_image(record, rejects, job.rejected_persons)
 
 
 def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, int]) -> C.Bodies:
@@ -429,6 +429,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="write the built-in sample (stand-in bodies, NOT SMPL) under --out and convert it")
     ap.add_argument("--sample-images", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--no-progress", action="store_true")
+    C.add_label_arguments(ap)
     add_runner_arguments(ap)
 
 
@@ -465,7 +466,8 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
               min_occlusion=args.min_occlusion, max_occlusion=args.max_occlusion,
               min_joints_in_image=args.min_joints_in_image, count_joints=args.count_joints,
               duplicates=find_duplicates(frames, args.image_res),
-              renderer=getattr(args, "renderer", "zbuffer"))
+              renderer=getattr(args, "renderer", "zbuffer"),
+              rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
     import hashlib
 
     options = dict(
@@ -478,6 +480,7 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
         camera="by image file name: hdri, cam00-cam03, ag2, else dataframe camX/camY/camZ/camYaw + ground plane "
                "(0, -1.7, 0) m; sensor 36 x 20.25 mm; principal point W/2, H/2 (pixel-corner convention, no shift)",
         joints2d="gt_joints_2d (4K pixels) scaled by stored W/3840, H/2160; confidence 1",
+        **C.label_options(job.rejected_persons),
     )
     return job, list(extra), options
 

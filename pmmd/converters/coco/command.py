@@ -55,6 +55,7 @@ class Options:
     max_reproj_box: float = DEFAULT_MAX_REPROJ_BOX
     max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 @dataclass
@@ -123,7 +124,8 @@ def image_items(o: Options, prep: Prepared, iid: int) -> Iterator[dict[str, Any]
     K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
     meshed = [p for p in persons if p.kind == "fit"]
     bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.zeros(2))
-    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_COCO17)
+    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_COCO17,
+                    o.rejected_persons)
     yield from W.wild_record(image, K, persons, bodies, scene)
 
 
@@ -180,7 +182,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft),
                    cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
-                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
+                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
+                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{F.annotation_file(opts.root, opts.split)} has no image with a person annotation")

@@ -53,6 +53,7 @@ class Options:
     joint_regressor: str | None = None
     max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 @lru_cache(maxsize=2)
@@ -260,8 +261,7 @@ class ProcessUnit:
             if len(record["person_id"]):  # the dataset's own consistency: CDF 3D projected vs D2
                 record["reproj_error"][:] = joint_errors(fr.joints3d[None], fr.joints3d[None], j2[None], cam,
                                                          sx, sy)[1]
-            yield record
-            yield from rejects
+            yield from C.finish_image(record, rejects, o.rejected_persons)
             return
         model = C.cached_body_model(o.smpl_dir, "neutral")
         regressor = read_regressor(o.joint_regressor, model.smpl.v_template.shape[0]) if o.joint_regressor else None
@@ -286,8 +286,7 @@ class ProcessUnit:
                           reject=[reject], reproj_error=np.array([e2]), joints3d_error=np.array([e3]))
         record, rejects = C.build_record(rgb, K, bodies, model, renderer=o.renderer, **common)
         record["pseudo_gt"][:] = PSEUDO_GT.index(o.fits)
-        yield record
-        yield from rejects
+        yield from C.finish_image(record, rejects, o.rejected_persons)
 
 
 SELFCHECK: dict[str, Any] = {
@@ -316,6 +315,7 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list, cameras: tup
         options={
             "smpl_fits": opts.fits, "frame_step": opts.frame_step, "cameras": list(cameras),
             "protocol": args.protocol, "subjects": list(F.SUBJECTS[opts.split]), "renderer": opts.renderer,
+            **C.label_options(opts.rejected_persons),
             "sample": bool(args.sample), "max_joints3d_error_m": opts.max_joints3d_m,
             "max_reproj_px": opts.max_reproj_px, "joint_regressor": bool(opts.joint_regressor),
             "joints": list(F.H36M17_NAMES), "joints_from_32": list(F.H36M17_FROM_32),
@@ -378,7 +378,8 @@ def _options(args: argparse.Namespace) -> Options:
                    fits=args.smpl_fits, fits_dir=args.smpl_fits_dir, frame_step=args.frame_step,
                    max_joints3d_m=args.max_joints3d_error_mm / 1000, max_reproj_px=args.max_reproj_px,
                    joint_regressor=args.joint_regressor, max_long_side=args.max_long_side,
-                   renderer=getattr(args, "renderer", "zbuffer"))
+                   renderer=getattr(args, "renderer", "zbuffer"),
+                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:

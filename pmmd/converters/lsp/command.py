@@ -38,6 +38,7 @@ class Options:
     max_reproj_box: float = 0.08
     max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 @dataclass
@@ -79,7 +80,8 @@ def image_items(o: Options, prep: Prepared, i: int) -> Iterator[dict[str, Any] |
     K = W.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
     bodies = W.fit_bodies([p] if p.kind == "fit" else [], prep.chosen, prep.fits, K, sx, sy,
                           np.full(2, F.MATLAB_TO_PMMD))
-    scene = W.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_LSP14)
+    scene = W.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_LSP14,
+                    o.rejected_persons)
     yield from W.wild_record(image, K, [p], bodies, scene)
 
 
@@ -124,7 +126,8 @@ def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, An
     root = str(Path(args.root).expanduser())
     opts = Options(root=root, split=args.split, layout=layout, smpl_dir=args.smpl_dir,
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft), max_reproj_box=float(args.max_reproj_box),
-                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
+                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
+                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{Path(root) / 'joints.mat'} holds {len(prep.joints)} images: none in split {args.split}")

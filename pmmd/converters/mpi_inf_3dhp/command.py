@@ -57,6 +57,7 @@ class Options:
     box_margin: float = C.JOINTS_BOX_MARGIN
     max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 @lru_cache(maxsize=1)
@@ -232,8 +233,7 @@ class ProcessUnit:
                                                     split=o.split, source=src, pelvis_joint=F.PELVIS17,
                                                     margin=o.box_margin)
             record["reproj_error"][:] = reproj
-            yield record
-            yield from rejects
+            yield from C.finish_image(record, rejects, o.rejected_persons)
             return
         model = C.cached_body_model(o.smpl_dir, "neutral")
         pose, shape = fits.pose[key], fits.shape[key]
@@ -251,8 +251,7 @@ class ProcessUnit:
             pseudo_gt=PSEUDO_GT.index("spin"))
         record, rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=o.split, source=src,
                                          check=_fit_check(o.max_fit_error), renderer=o.renderer)
-        yield record
-        yield from rejects
+        yield from C.finish_image(record, rejects, o.rejected_persons)
 
     # -------------------------------------------------------------------------------------------- test
     def test(self, ts_rel: str, start: int, stop: int) -> Iterator[dict[str, Any] | Reject]:
@@ -288,8 +287,7 @@ class ProcessUnit:
                                                     split=o.split, source=src, pelvis_joint=F.PELVIS17,
                                                     margin=o.box_margin)
             record["reproj_error"][:] = reproj_median(a3, j2, K)
-            yield record
-            yield from rejects
+            yield from C.finish_image(record, rejects, o.rejected_persons)
 
 
 def _timed(it: Iterator) -> Iterator:
@@ -331,6 +329,7 @@ def body_model_identity(opts: Options) -> dict[str, Any]:
 def make_spec(opts: Options, args: argparse.Namespace) -> ShardSpec:
     options: dict[str, Any] = {
         "renderer": opts.renderer, "sample": bool(args.sample), "frame_step": opts.frame_step,
+        **C.label_options(opts.rejected_persons),
         "outside_joints": opts.outside, "box_margin": opts.box_margin, "pixel_offset": F.PIXEL_OFFSET,
         "joints": "17 joints (SPIN's 3DHP subset, left leg first): " + ", ".join(F.JOINTS17),
         "box": "without a fit: bbox_body = box of the 17 annot2 joints grown by box_margin x its size per side "
@@ -428,7 +427,8 @@ def options_from(args: argparse.Namespace) -> Options:
                    max_fit_error=float(args.max_fit_error), test_joints3d=args.test_joints3d,
                    test_frames=args.test_frames, test_intrinsics=args.test_intrinsics,
                    box_margin=float(args.box_margin), max_long_side=args.max_long_side,
-                   renderer=getattr(args, "renderer", "zbuffer"))
+                   renderer=getattr(args, "renderer", "zbuffer"),
+                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
 
 
 def annotation_files(opts: Options, units: list[tuple]) -> list[Path]:

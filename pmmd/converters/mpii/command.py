@@ -42,6 +42,7 @@ class Options:
     max_reproj_box: float = 0.08
     max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 @dataclass
@@ -69,6 +70,16 @@ def prepare(opts: Options) -> Prepared:
     return Prepared(annot, sorted(rows), rows, fits, chosen, summary)
 
 
+def scale_box(center: np.ndarray, scale: float, sx: float, sy: float) -> np.ndarray:
+    """The square of side 200 x ``scale`` (the person's height) about the h5's MATLAB ``center``, in stored pmmd
+    pixels: the region that marks a person without annotated joints (NaN if the h5's values are not usable)."""
+    c = np.asarray(center, np.float64) + F.MATLAB_TO_PMMD
+    half = 100.0 * float(scale)
+    if not (np.isfinite(c).all() and np.isfinite(half) and half > 0):
+        return np.full(4, np.nan)
+    return np.concatenate([c - half, c + half]) * np.array([sx, sy, sx, sy])
+
+
 def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any] | Reject]:
     """The record and rejects of MPII image ``name``: every h5 row of it a meshed, 2D-only or ignore person."""
     rows = prep.rows[name]
@@ -87,6 +98,12 @@ def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any
         j2[:, 1] *= sy
         p = W.WildPerson(int(i), j2, W.joint_box(j2), "joints2d", "2d")
         n = int((j2[:, 2] > 0).sum())
+        jb = p.box
+        if n == 0 or not (jb[2] > jb[0] and jb[3] > jb[1]):  # no annotated joint, or one point (a box of no area,
+            # which would mark nothing): the h5's centre and scale (person height / 200) still locate the person
+            u = C.union_box(jb, scale_box(prep.annot["center"][i], prep.annot["scale"][i], sx, sy))
+            p.box = np.full(4, np.nan) if u is None else u.astype(np.float64)
+            p.box_source = "annotation"
         if i in prep.chosen:
             p.kind = "fit"
         elif n < o.min_keypoints:
@@ -95,7 +112,8 @@ def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any
     K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
     meshed = [p for p in persons if p.kind == "fit"]
     bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
-    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_MPII16)
+    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_MPII16,
+                    o.rejected_persons)
     yield from W.wild_record(image, K, persons, bodies, scene)
 
 
@@ -143,7 +161,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
                    smpl_dir=args.smpl_dir, eft=tuple(str(Path(e).expanduser()) for e in args.eft),
                    cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
-                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))
+                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
+                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{opts.annot} holds no person")

@@ -45,6 +45,7 @@ class Options:
     validity: str = "official"
     max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
+    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
 
 
 def model_gender(opts: Options, gender: str) -> str:
@@ -215,8 +216,7 @@ class ProcessUnit:
             record, rejects = C.build_record(image, K, bodies, models, dataset=DATASET, split=o.split, source=src,
                                              check=_reproj_check(K), check_joints3d=True,
                                              renderer=o.renderer, poses=poses)
-            yield record
-            yield from rejects
+            yield from C.finish_image(record, rejects, o.rejected_persons)
 
 
 SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck: what the figures compare (datasets/3dpw.md, "Self-checks")
@@ -264,7 +264,7 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list) -> ShardSpec
         selfcheck=SELFCHECK,
         options={
             "model": opts.model, "validity": opts.validity, "frames_per_unit": args.frames_per_unit,
-            "renderer": opts.renderer,
+            "renderer": opts.renderer, **C.label_options(opts.rejected_persons),
             "sample": bool(args.sample), "sequences": sorted({u[0] for u in units}),
             "body_model_use": "gendered SMPL of `genders` per actor" if opts.model == "gendered" else
                               "neutral SMPL for every actor (not the model jointPositions were made with)",
@@ -303,7 +303,8 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     C.check_options(args, ("frames_per_unit",))
     opts = Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
                    model=args.model, validity=args.validity, max_long_side=args.max_long_side,
-                   renderer=getattr(args, "renderer", "zbuffer"))
+                   renderer=getattr(args, "renderer", "zbuffer"),
+                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
     scanned = scan_sequences(opts.root, opts.split, args.frames_per_unit)
     check_images(opts.root, scanned)
     units = [u for _, _, us in scanned for u in us]
