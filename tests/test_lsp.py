@@ -34,14 +34,22 @@ def samples(tmp_path_factory):
     return {"lsp": write_sample(base / "lsp", F.LSP), "lspet": write_sample(base / "lspet", F.LSPET)}
 
 
-def raw_joints(paths, name) -> np.ndarray:
-    """(N, 14, 2) MATLAB x, y indexed as SPIN does: LSP joints[:2, :, i].T, HR-LSPET joints[:, :2, i]."""
+def raw_joints(paths, name, rows: int = 2) -> np.ndarray:
+    """(N, 14, rows) MATLAB x, y (and the flag with rows=3) indexed as SPIN does: LSP joints[:2, :, i].T, HR-LSPET
+    joints[:, :2, i]."""
     j = scipy.io.loadmat(paths["joints"])["joints"]
     if name == "lsp":
         assert j.shape[:2] == (3, 14)
-        return np.stack([j[:2, :, i].T for i in range(j.shape[2])])
+        return np.stack([j[:rows, :, i].T for i in range(j.shape[2])])
     assert j.shape[:2] == (14, 3)
-    return np.stack([j[:, :2, i] for i in range(j.shape[2])])
+    return np.stack([j[:, :rows, i] for i in range(j.shape[2])])
+
+
+def annotated(paths, name) -> np.ndarray:
+    """(N, 14) bool: the joint is annotated, by the release's own polarity read from the raw file: every LSP joint
+    (flag 1 = occluded but annotated), HR-LSPET's where the flag is 1 (0 = missing)."""
+    flag = raw_joints(paths, name, 3)[..., 2]
+    return np.ones(flag.shape, bool) if name == "lsp" else flag == 1
 
 
 @pytest.mark.parametrize("name", ["lsp", "lspet"])
@@ -55,7 +63,8 @@ def test_one_based_joints_are_corrected_and_every_image_kept(samples, tmp_path, 
     for i in range(len(ds)):
         r = ds[i]
         k = int(r["person_id"][0])
-        assert np.allclose(r["joints2d"][0][:, :2], ref[k] - 1 + 0.5)  # MATLAB pixel (1, 1) -> pmmd (0.5, 0.5)
+        ok = annotated(paths, name)[k]
+        assert np.allclose(r["joints2d"][0][ok, :2], ref[k][ok] - 1 + 0.5)  # MATLAB pixel (1, 1) -> pmmd (0.5, 0.5)
     if name == "lspet":
         assert r["source"].endswith(".png") and m["joints2d_format"] == "lsp14"
         assert sum(bool(ds[i]["has_smpl"][0]) for i in range(len(ds))) == 2  # the two EFT fits
@@ -64,6 +73,45 @@ def test_one_based_joints_are_corrected_and_every_image_kept(samples, tmp_path, 
     convert(module, paths, tmp_path / "zero_based")
     wrong = ShardDataset(str(tmp_path / "zero_based"))[0]
     assert np.allclose(wrong["joints2d"][0][:, :2] - 1, ref[int(wrong["person_id"][0])] - 0.5)
+
+
+@pytest.mark.parametrize("name", ["lsp", "lspet"])
+def test_visibility_flags_follow_each_release(samples, tmp_path, name):
+    """LSP's flag 1 is an occluded joint that was annotated (a keypoint); HR-LSPET's flag 0 is a missing joint at
+    placeholder coordinates: no keypoint, outside the box."""
+    paths = samples[name]
+    flag = raw_joints(paths, name, 3)[..., 2]
+    if name == "lsp":
+        assert (flag == 1).any() and (flag == 0).any()  # the fixture holds both kinds
+    else:
+        missing = flag == 0
+        assert missing.any() and (raw_joints(paths, name)[missing] <= 0).any(-1).all()  # placeholders
+    convert(lsp if name == "lsp" else lspet, paths, tmp_path / "out")
+    ds = ShardDataset(str(tmp_path / "out"))
+    ok = annotated(paths, name)
+    for i in range(len(ds)):
+        r = ds[i]
+        k = int(r["person_id"][0])
+        j2 = r["joints2d"][0]
+        assert np.array_equal(j2[:, 2] > 0, ok[k])
+        assert (j2[~ok[k]] == 0).all()
+        if not r["has_smpl"][0]:  # a 2D-only person's box is its annotated joints' box grown by 10 %
+            xy = j2[ok[k], :2]
+            lo, hi = xy.min(0), xy.max(0)
+            m = 0.1 * float((hi - lo).max())
+            assert np.allclose(r["bbox_body"][0], np.concatenate([lo - m, hi + m]), atol=1e-3)
+            if name == "lspet":
+                assert r["bbox_body"][0][0] > 1 and r["bbox_body"][0][1] > 1  # no placeholder stretched it
+
+
+def test_hr_lspet_missing_joints_are_not_keypoints():
+    """The reader alone: the same MATLAB joints read in each polarity."""
+    mat = np.array([[10.0, 20.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 30.0, 0.0]] + [[5.0, 5.0, 1.0]] * 11)
+    lspet_j = F.joints2d(mat, F.LSPET)
+    assert lspet_j[:3, 2].tolist() == [1.0, 0.0, 0.0] and (lspet_j[1:3] == 0).all()
+    assert np.allclose(lspet_j[0, :2], [9.5, 19.5])
+    lsp_j = F.joints2d(mat, F.LSP)  # LSP: the flag says occluded, the joint is annotated
+    assert (lsp_j[:, 2] == 1).all() and np.allclose(lsp_j[2, :2], [-1.5, 29.5])
 
 
 def test_lsp_split_is_the_first_and_second_thousand():

@@ -54,7 +54,9 @@ class Prepared:
 def prepare(opts: Options) -> Prepared:
     j = F.load_joints(Path(opts.root) / "joints.mat", opts.layout)
     idx = list(F.split_range(opts.layout, opts.split, len(j)))
-    centre = lambda m: (m[:, :2].min(0) + m[:, :2].max(0)) / 2  # noqa: E731  (SPIN's centre, the fits')
+    # SPIN's centre over all 14 entries (HR-LSPET's placeholders too), as the EFT fits' centres were made: it only
+    # matches fits to images; keypoints and boxes use the annotated joints alone (F.joints2d)
+    centre = lambda m: (m[:, :2].min(0) + m[:, :2].max(0)) / 2  # noqa: E731
     persons = Persons.build([(i, Path(F.image_path(opts.layout, i)).name, centre(j[i]), False) for i in idx])
     fits = F.load_fits(opts.eft)
     chosen, files = choose_fits(persons, fits)
@@ -73,10 +75,12 @@ def image_items(o: Options, prep: Prepared, i: int) -> Iterator[dict[str, Any] |
     image, h0, w0 = got
     h, w = image.shape[:2]
     sx, sy = w / w0, h / h0
-    j2 = F.joints2d(prep.joints[i])
+    j2 = F.joints2d(prep.joints[i], o.layout)
     j2[:, 0] *= sx
     j2[:, 1] *= sy
     p = W.WildPerson(i, j2, W.joint_box(j2), "joints2d", "fit" if i in prep.chosen else "2d")
+    if p.kind == "2d" and not (j2[:, 2] > 0).any():  # every joint missing (HR-LSPET flag 0): nothing locates it
+        p.kind, p.message = "no_keypoints", "no annotated joint and no fit"
     K = W.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
     bodies = W.fit_bodies([p] if p.kind == "fit" else [], prep.chosen, prep.fits, K, sx, sy,
                           np.full(2, F.MATLAB_TO_PMMD))

@@ -3,8 +3,13 @@
 (datasets/lsp.md).
 
 Indexing as SPIN reads them: LSP ``joints[:2, :, i].T``, HR-LSPET ``joints[:, :2, i]`` [nkolot/SPIN:
-datasets/preprocess/lsp_dataset_original.py, hr_lspet.py]. The third row / column is a visibility flag whose
-polarity is UNVERIFIED; like SPIN, every joint gets confidence 1. pmmd pixel = MATLAB x - 1 + 0.5.
+datasets/preprocess/lsp_dataset_original.py, hr_lspet.py]. pmmd pixel = MATLAB x - 1 + 0.5.
+
+The third row / column is a flag of opposite polarity in the two releases, as HMR's converter reads them
+[akanazawa/hmr: src/datasets/lsp_to_tfrecords.py: ``visible = label[2]`` for LSP-extended,
+``np.logical_not(label[2])`` for LSP]: in LSP 1 marks an *occluded* joint whose position was still annotated (a
+keypoint, confidence 1, as COCO's v = 1); in HR-LSPET 0 marks a joint that is *missing* (not annotated: its
+coordinates are placeholders at x <= 0 or y <= 0), which is no keypoint (confidence 0, x = y = 0).
 """
 
 from __future__ import annotations
@@ -30,11 +35,12 @@ class Layout:
     image: str  # file name pattern of image i (1-based number)
     folder: str  # image folder relative to the root
     axes: str  # 'xyz_joint_image' (LSP: 3, 14, N) or 'joint_xyz_image' (HR-LSPET: 14, 3, N)
+    flag: str  # the third row / column: 'occluded' (LSP: 1 = occluded, annotated) or 'present' (HR-LSPET: 0 = missing)
     splits: tuple  # (split, first, end): 0-based image range of each split (end None: to the last image)
 
 
-LSP = Layout("lsp", "im{:04d}.jpg", "images", "xyz_joint_image", (("train", 0, 1000), ("test", 1000, 2000)))
-LSPET = Layout("lspet", "im{:05d}.png", "", "joint_xyz_image", (("train", 0, None),))
+LSP = Layout("lsp", "im{:04d}.jpg", "images", "xyz_joint_image", "occluded", (("train", 0, 1000), ("test", 1000, 2000)))
+LSPET = Layout("lspet", "im{:05d}.png", "", "joint_xyz_image", "present", (("train", 0, None),))
 
 
 def image_path(layout: Layout, i: int) -> str:
@@ -65,10 +71,14 @@ def load_joints(path: str | os.PathLike, layout: Layout) -> np.ndarray:
     return j.transpose(2, 1, 0) if layout.axes == "xyz_joint_image" else j.transpose(2, 0, 1)
 
 
-def joints2d(mat: np.ndarray) -> np.ndarray:
-    """(14, 3) pmmd pixels, confidence 1 where finite (SPIN's choice), from one image's (14, 3) MATLAB joints."""
+def joints2d(mat: np.ndarray, layout: Layout) -> np.ndarray:
+    """(14, 3) pmmd pixels and confidence from one image's (14, 3) MATLAB joints: confidence 1 for every annotated
+    joint (LSP: all, occluded ones too; HR-LSPET: flag 1), 0 and x = y = 0 for HR-LSPET's missing joints (flag 0)
+    and non-finite entries."""
     out = np.zeros((NUM_JOINTS, 3))
     ok = np.isfinite(mat[:, :2]).all(1)
+    if layout.flag == "present":
+        ok &= mat[:, 2] != 0
     out[ok, :2] = mat[ok, :2] + MATLAB_TO_PMMD
     out[ok, 2] = 1.0
     return out

@@ -4,6 +4,10 @@
 ``joints.mat`` with ``joints`` in the release's axis order (LSP (3, 14, N), HR-LSPET (14, 3, N)), MATLAB 1-based
 coordinates (float64, as ``scipy.io.savemat`` writes them), and for HR-LSPET an EFT ``LSPet_train_ver10.json`` for
 images 1 and 2 (image 3 has no fit: a 2D-only person). EFT released no fits for the original LSP.
+
+The flags follow each release's polarity (pmmd/converters/lsp/reader.py): LSP writes 0 for a visible joint and 1
+for an occluded one (image 1's left wrist and right knee); HR-LSPET writes 1 for an annotated joint and 0 for a
+missing one, whose coordinates are placeholders at x <= 0 or y <= 0 (image 3's two ankles).
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ from pmmd.converters.mpii.sample import _eft_row, _mpii_joints
 from pmmd.converters.pw3d.sample import _image as shaded_image
 
 MPII_TO_LSP = [0, 1, 2, 3, 4, 5, 10, 11, 12, 13, 14, 15, 8, 9]  # LSP's 14 joints in MPII's 16
+LSP_OCCLUDED = {0: (11, 1)}  # image -> LSP joints flagged 1 (occluded, still annotated)
+LSPET_MISSING = {2: {0: (0.0, 0.0), 5: (-1.0, 87.0)}}  # image -> HR-LSPET joint -> placeholder (MATLAB x, y), flag 0
 SIZES = ((300, 200), (260, 180), (240, 240))  # (H, W): portrait sports photos
 
 
@@ -38,7 +44,13 @@ def write_sample(root: str | os.PathLike, layout: F.Layout = F.LSP, seed: int = 
         b = _body(rng, 0.05, 4.2)
         v, j = pose(model, b)
         uv = _mpii_joints(j, v, K)[MPII_TO_LSP] + rng.normal(0, 0.7, (14, 2))
-        mat = np.column_stack([uv - F.MATLAB_TO_PMMD, np.ones(14)])  # 1-based, visibility 1
+        mat = np.column_stack([uv - F.MATLAB_TO_PMMD, np.zeros(14)])  # 1-based; LSP: flag 0 = visible
+        if layout is F.LSP:
+            mat[list(LSP_OCCLUDED.get(i, ())), 2] = 1.0
+        else:
+            mat[:, 2] = 1.0
+            for jj, xy in LSPET_MISSING.get(i, {}).items():
+                mat[jj] = (*xy, 0.0)
         joints.append(mat)
         path = root / F.image_path(layout, i)
         path.parent.mkdir(parents=True, exist_ok=True)
