@@ -1,4 +1,5 @@
-"""The evaluation loop: per image, GT and predicted meshes, both matchers, per-pair errors, per-GT rows.
+"""The evaluation loop: per image, GT and predicted meshes, both matchers, per-pair errors, per-GT rows, and the
+unmatched detections that lie on ignore regions (:mod:`pmmd.evaluate.ignore`).
 
 Nothing here averages: :mod:`pmmd.evaluate.report` turns the collected rows into metrics, tables and plots.
 """
@@ -11,18 +12,22 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from pmmd.geometry import CANVAS_SIZE, canvas_K, project, to_canonical_focal
-from pmmd.record import GENDERS
+from pmmd.geometry import CANVAS_SIZE, canvas_K, project, to_canonical_focal, whole_body_box
+from pmmd.record import GENDERS, ignore_boxes
 
+from . import ignore as I
 from . import metrics as M
 from .bodies import Bodies
-from .matching import AGORA_IOU_THRESH, match_agora, match_nearest
+from .matching import AGORA_COST_JOINTS, AGORA_IOU_THRESH, Matching, match_agora, match_nearest
 from .protocols import SMPL_HIPS, Protocol
 
 MATCHERS = ("agora", "nearest")
 PAIR_ERRORS = ("mpjpe", "pa_mpjpe", "pve", "pa_pve", "gpe", "gpve", "gpe_f1000", "gpve_f1000")
 ATTRIBUTES = ("distance", "depth", "altitude", "truncation", "occlusion", "is_kid")
 PARAM_KEYS = ("global_orient", "body_pose", "betas", "transl")
+# The box of an unmatched detection that is compared with the ignore regions: what each matcher sees of it.
+DETECTION_BOX = {"agora": f"box of its first {AGORA_COST_JOINTS} projected joints (the joints the matcher uses)",
+                 "nearest": "box of its projected vertices (its whole-body box, as bbox_body)"}
 
 
 def canonical(points: np.ndarray, K: np.ndarray, image_size, canvas: tuple[int, int] | None) -> np.ndarray:
@@ -36,11 +41,13 @@ def canonical(points: np.ndarray, K: np.ndarray, image_size, canvas: tuple[int, 
 
 @dataclass
 class Collected:
-    """Rows of one evaluation: ``gt`` per counted GT person, ``pairs[matcher]`` per matched pair."""
+    """Rows of one evaluation: ``gt`` per counted GT person, ``pairs[matcher]`` per matched pair; ``counts``:
+    ``fp`` the unmatched detections on no ignore region, ``ignored`` those on one (``ignore_thresh``)."""
 
     protocol: Protocol
     canvas: tuple[int, int] | None
     matchers: tuple[str, ...]
+    ignore_thresh: float = I.IGNORE_THRESH
     gt: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("image", "index", *ATTRIBUTES)})
     matched: dict[str, list] = field(default_factory=dict)  # matcher -> per counted GT: matched?
     pairs: dict[str, dict[str, list]] = field(default_factory=dict)
@@ -93,12 +100,15 @@ class Evaluator:
     """Feeds images through both matchers and the metric functions, collecting rows."""
 
     def __init__(self, protocol: Protocol, bodies: Bodies, canvas: tuple[int, int] | None = CANVAS_SIZE,
-                 matchers: Sequence[str] = MATCHERS, iou_thresh: float = AGORA_IOU_THRESH) -> None:
+                 matchers: Sequence[str] = MATCHERS, iou_thresh: float = AGORA_IOU_THRESH,
+                 ignore_thresh: float = I.IGNORE_THRESH) -> None:
         unknown = set(matchers) - set(MATCHERS)
         if unknown:
             raise ValueError(f"unknown matcher(s) {sorted(unknown)}; known: {', '.join(MATCHERS)}")
+        if not 0.0 < ignore_thresh <= 1.0:
+            raise ValueError(f"the ignore threshold must lie in (0, 1], got {ignore_thresh}")
         self.protocol, self.bodies, self.iou_thresh = protocol, bodies, float(iou_thresh)
-        self.out = Collected(protocol, canvas, tuple(matchers))
+        self.out = Collected(protocol, canvas, tuple(matchers), float(ignore_thresh))
 
     def add(self, rec: dict[str, Any], persons: Sequence[dict[str, Any]] | None) -> None:
         """One GT record and its predicted persons (None: the image has no prediction file)."""
@@ -126,6 +136,7 @@ class Evaluator:
         size = tuple(int(v) for v in rec["image_size"])
         img = out.info["images"]
         out.info["images"] += 1
+        out.info["ignore_boxes"] += len(ignore_boxes(rec))
         out.sources.append(str(rec.get("source", img)))
         counted, valid = proto.counted(rec), proto.valid(rec)
         n_gt = len(counted)
@@ -150,13 +161,15 @@ class Evaluator:
             out.info["max_pelvis_field_mismatch_mm"] = max(out.info["max_pelvis_field_mismatch_mm"], float(
                 np.abs(given - pred["pelvis"]).max() * 1000.0))
         matches = {m: self._match(m, rec, gt, pred, K, size, valid) for m in out.matchers}
+        ignored = self._ignored(rec, matches, pred, K, counted)
         union = np.unique(np.concatenate([mt.pairs for mt in matches.values()]), axis=0)
         errs = self._pair_errors(union, gt, pred, K, size) if len(union) else {}
         for m, match in matches.items():
             pairs = match.pairs
             c = out.counts[m]
             c["tp"] += match.tp
-            c["fp"] += match.fp
+            c["fp"] += match.fp - ignored[m]
+            c["ignored"] += ignored[m]
             matched = np.zeros(n_gt, bool)
             matched[pairs[:, 1]] = True
             miss = counted & ~matched
@@ -179,6 +192,20 @@ class Evaluator:
         gt_c = project(gt["joints"][:, list(SMPL_HIPS)], K).mean(1)
         pred_c = [] if pred is None else project(pred["joints"][:, list(SMPL_HIPS)], K).mean(1)
         return match_nearest(pred_c, gt_c, valid)
+
+    def _ignored(self, rec, matches: dict[str, Matching], pred, K, counted) -> dict[str, int]:
+        """Per matcher: how many of its unmatched detections lie on an ignore region (module ignore); the
+        unlabelled pixels are read only for an image with unmatched detections."""
+        n_pred = 0 if pred is None else len(pred["pelvis"])
+        free = {m: np.setdiff1d(np.arange(n_pred), mt.pairs[:, 0]) for m, mt in matches.items()}
+        if not any(len(f) for f in free.values()):
+            return {m: 0 for m in matches}
+        regions, mask = I.ignore_regions(rec, counted), I.unlabelled_mask(rec)
+        out = {}
+        for m, f in free.items():
+            points = pred["joints"][f, :AGORA_COST_JOINTS] if m == "agora" else pred["vertices"][f]
+            out[m] = int(I.on_ignore_region(whole_body_box(points, K), regions, mask, self.out.ignore_thresh).sum())
+        return out
 
     def _pair_errors(self, pairs: np.ndarray, gt, pred, K, size) -> dict[str, np.ndarray]:
         """Every error of each (prediction, GT) pair, plus the four pelvis positions."""

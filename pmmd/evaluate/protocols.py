@@ -7,6 +7,9 @@
 * ``3dpw`` (3DPW test, SPIN ``eval.py`` practice): gendered GT meshes; with an H36M regressor the 14 LSP joints
   (``H36M_TO_J14``) rooted on H36M joint 0, else the 24 SMPL joints rooted on the hips, and the report says which.
 * ``generic``: 24 SMPL joints, hip root, matching in stored pixels, GT valid and counted when ``is_valid``.
+
+Unmatched detections on ignore regions (:mod:`pmmd.evaluate.ignore`) are no false positives, except in the
+headline figures of ``agora`` (``Protocol.ignored_are_fp``): the official code counts them.
 """
 
 from __future__ import annotations
@@ -40,6 +43,12 @@ class Protocol:
     @property
     def root(self) -> str:
         return "H36M joint 0 (pelvis)" if self.h36m_regressor is not None else "mean of SMPL joints 1 and 2 (hips)"
+
+    @property
+    def ignored_are_fp(self) -> bool:
+        """Headline FP count the unmatched detections on ignore regions too: ``agora``, whose official code has no
+        ignore regions (its figures stay official; the ignore-aware ones are reported beside them)."""
+        return self.name == "agora"
 
     def match_scale(self, image_size) -> float:
         """Factor from stored pixels to the pixels persons are matched in."""

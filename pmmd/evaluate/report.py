@@ -12,16 +12,18 @@ from typing import Any
 import numpy as np
 
 from .breakdown import breakdown
-from .engine import PAIR_ERRORS, Collected
+from .engine import DETECTION_BOX, PAIR_ERRORS, Collected
 from .matching import prf1
+from .protocols import Protocol
 
 FORMAT = "pmmd-eval"
 VERSION = 1
 MATCHER_LABELS = {
     "agora": "AGORA official greedy 2D matcher (spectral-norm cost on 24 joints, joint-box IoU >= {iou}, "
-             "+1 px rule); FP = unmatched predictions",
+             "+1 px rule); FP = unmatched predictions (those on ignore regions: ignore_rule)",
     "nearest": "CRMH-style: every valid GT takes the nearest prediction (2D hip centre), no threshold; "
-               "false positives NOT penalised by the protocol (FP column: predictions no GT took, for audit)",
+               "false positives NOT penalised by the protocol (FP: predictions no GT took, for audit; "
+               "those on ignore regions: ignore_rule)",
 }
 ERROR_LABELS = {
     "mpjpe": "MPJPE, root-aligned protocol joints", "pa_mpjpe": "PA-MPJPE, similarity Procrustes on the joints",
@@ -51,28 +53,58 @@ def official_rounding(precision: float, recall: float, f1: float, mpjpe: float |
     return out
 
 
+def ignore_rule(protocol: Protocol, thresh: float) -> dict[str, Any]:
+    """What the report says about ignore regions (pmmd.evaluate.ignore): threshold, regions, detection boxes, and
+    whether the headline FP include the ignored detections."""
+    official = protocol.ignored_are_fp
+    return {
+        "threshold": thresh,
+        "rule": f"a detection no GT took is ignored (neither TP nor FP) where >= {thresh:g} of its box lies inside "
+                "one ignore region (intersection over the detection box's area: COCO's crowd rule)",
+        "regions": "ignore_boxes; whole-body boxes of GT persons not counted; the tight box of the unlabelled pixels "
+                   "(instance 255) that overlap the detection box (clipped to the image)",
+        "detection_box": dict(DETECTION_BOX),
+        "headline_fp": (f"Protocol {protocol.name}: FP / precision / F1 / NMJE / NMVE count the ignored detections as "
+                        "false positives, as the official code does (it has no ignore regions); the ignore-aware "
+                        "figures are under ignore_aware" if official else
+                        f"Protocol {protocol.name}: FP / precision / F1 / NMJE / NMVE exclude the ignored detections"),
+    }
+
+
+def _scores(c, fp: int, errors: dict[str, float | None]) -> dict[str, Any]:
+    """The figures that depend on the false-positive count ``fp``: P/R/F1 (all, kids), NMJE / NMVE, rounding."""
+    precision, recall, f1 = prf1(c["tp"], fp, c["fn"])
+    kp, kr, kf = prf1(c["kid_tp"], fp, c["kid_fn"])
+    return {"fp": fp, "precision": precision, "recall": recall, "f1": f1,
+            "kids": {"precision": kp, "recall": kr, "f1": kf},
+            "NMJE": errors["mpjpe"] / f1 if f1 and errors["mpjpe"] is not None else None,
+            "NMVE": errors["pve"] / f1 if f1 and errors["pve"] is not None else None,
+            "agora_official_rounding": official_rounding(precision, recall, f1, errors["mpjpe"], errors["pve"])}
+
+
 def summarise(col: Collected, iou_thresh: float) -> dict[str, Any]:
-    """Per matcher: counts, P/R/F1 (all and kids), mean errors (mm), NMJE / NMVE, breakdowns."""
+    """Per matcher: counts, P/R/F1 (all and kids), mean errors (mm), NMJE / NMVE, breakdowns; ``ignored``
+    detections, and where the protocol's headline counts them as FP, the ``ignore_aware`` figures."""
     gt = {k: np.asarray(v) for k, v in col.gt.items()}
+    official = col.protocol.ignored_are_fp
     out: dict[str, Any] = {}
     for m in col.matchers:
         c, a = col.counts[m], col.arrays(m)
-        precision, recall, f1 = prf1(c["tp"], c["fp"], c["fn"])
-        kp, kr, kf = prf1(c["kid_tp"], c["fp"], c["kid_fn"])
         errors = {e: _mean(a[e]) for e in PAIR_ERRORS}
         kids = a["is_kid"].astype(bool) if len(a["is_kid"]) else np.zeros(0, bool)
+        head = _scores(c, c["fp"] + c["ignored"] if official else c["fp"], errors)
+        kid_scores = head.pop("kids")
         res: dict[str, Any] = {
-            "matcher": MATCHER_LABELS[m].format(iou=iou_thresh),
-            "tp": c["tp"], "fp": c["fp"], "fn": c["fn"], "precision": precision, "recall": recall, "f1": f1,
-            "kids": {"tp": c["kid_tp"], "fn": c["kid_fn"], "precision": kp, "recall": kr, "f1": kf,
+            "matcher": MATCHER_LABELS[m].format(iou=iou_thresh), "tp": c["tp"], "fn": c["fn"], **head,
+            "ignored": c["ignored"],
+            "kids": {"tp": c["kid_tp"], "fn": c["kid_fn"], **kid_scores,
                      "note": "kid P/R/F1 use all false positives, as compute_avg_error does",
                      **{e: _mean(a[e][kids]) for e in PAIR_ERRORS}},
             "pairs": int(len(a["gpe"])), "errors_mm": errors,
-            "NMJE": errors["mpjpe"] / f1 if f1 and errors["mpjpe"] is not None else None,
-            "NMVE": errors["pve"] / f1 if f1 and errors["pve"] is not None else None,
-            "agora_official_rounding": official_rounding(precision, recall, f1, errors["mpjpe"], errors["pve"]),
             "breakdown": breakdown(a, gt, np.asarray(col.matched[m], bool)),
         }
+        if official:
+            res["ignore_aware"] = _scores(c, c["fp"], errors)
         if m == "nearest":
             res["shared_predictions"] = c["shared_predictions"]
         out[m] = res
@@ -88,7 +120,9 @@ def _fmt(v: Any, nd: int = 1) -> str:
 TABLE1_COLS = (("F1", "f1", 2), ("Recall", "recall", 2), ("Precision", "precision", 2), ("MPJPE", "mpjpe", 1),
                ("PA-MPJPE", "pa_mpjpe", 1), ("PVE", "pve", 1), ("PA-PVE", "pa_pve", 1), ("GPE", "gpe", 0),
                ("GPVE", "gpve", 0), ("GPE f=1000*", "gpe_f1000", 0), ("GPVE f=1000*", "gpve_f1000", 0),
-               ("NMJE", "NMJE", 1), ("NMVE", "NMVE", 1))
+               ("NMJE", "NMJE", 1), ("NMVE", "NMVE", 1), ("Ignored", "ignored", 0))
+IGNORE_AWARE_COLS = (("FP", "fp", 0), ("F1", "f1", 2), ("Recall", "recall", 2), ("Precision", "precision", 2),
+                     ("NMJE", "NMJE", 1), ("NMVE", "NMVE", 1))
 
 
 def _cell(res: dict[str, Any], key: str, nd: int) -> str:
@@ -110,6 +144,7 @@ def markdown(doc: dict[str, Any]) -> str:
             lines.append(f"| {meth['label']} | {m} | " + " | ".join(_cell(res, k, nd) for _, k, nd in TABLE1_COLS)
                          + " |")
     lines += ["", "Matchers: " + "; ".join(f"**{m}**: {lab}" for m, lab in doc["matchers"].items()), ""]
+    lines += _ignore_lines(doc)
     for group, title in (("distance", "distance |p|"), ("altitude", "altitude -y")):
         bins = [b for b in _bin_names(doc, group)]
         lines += [f"## Table 2 (layout of the paper's Table 2): GPVE / GPE by {title}, true camera (f=1000* in "
@@ -134,6 +169,27 @@ def markdown(doc: dict[str, Any]) -> str:
                 lines.append(f"| {meth['label']} | {m} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _ignore_lines(doc: dict[str, Any]) -> list[str]:
+    """The ignore rule, and where the headline counts ignored detections as FP, the ignore-aware table."""
+    rule = doc.get("ignore_rule")
+    if rule is None:
+        return []
+    boxes = "; ".join(f"{m}: {b}" for m, b in rule["detection_box"].items())
+    lines = [f"Ignore rule: {rule['rule']}. Regions: {rule['regions']}. Detection box: {boxes}. "
+             f"{rule['headline_fp']}. Ignored: the detections it ignored.", ""]
+    rows = [(meth["label"], m, res) for meth in doc["methods"] for m, res in meth["matchers"].items()
+            if "ignore_aware" in res]
+    if not rows:
+        return lines
+    lines += ["## Ignore-aware figures (beside the official ones of Table 1: ignored detections are not FP)", "",
+              "| Method | Matcher | Ignored | " + " | ".join(c[0] for c in IGNORE_AWARE_COLS) + " |",
+              "|---|---|---:|" + "---:|" * len(IGNORE_AWARE_COLS)]
+    for label, m, res in rows:
+        lines.append(f"| {label} | {m} | {res['ignored']} | "
+                     + " | ".join(_fmt(res["ignore_aware"][k], nd) for _, k, nd in IGNORE_AWARE_COLS) + " |")
+    return lines + [""]
 
 
 def _bin_names(doc: dict[str, Any], group: str) -> list[str]:
