@@ -1,17 +1,22 @@
 """Ignore regions in evaluation: a detection no GT took that lies on an ignore region is neither TP nor FP
 (COCO's crowd rule), for both matchers; the agora protocol keeps its official figures and reports the
-ignore-aware ones beside them; the tables state the rule and the ignored count."""
+ignore-aware ones beside them; pmmd-eval states the rule and the ignored count."""
+
+import json
 
 import numpy as np
 import pytest
 
+from pmmd.cli.eval import main
 from pmmd.evaluate.bodies import Bodies
 from pmmd.evaluate.engine import MATCHERS, Evaluator, stack_params
 from pmmd.evaluate.ignore import coverage, ignore_regions, on_ignore_region, unlabelled_coverage, unlabelled_mask
 from pmmd.evaluate.protocols import get_protocol
 from pmmd.evaluate.report import markdown, summarise
 from pmmd.geometry import whole_body_box
-from pmmd.record import INSTANCE_UNLABELLED, empty_persons
+from pmmd.predictions import write_predictions
+from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, empty_persons
+from pmmd.shards import ShardDataset, ShardSpec, ShardWriter
 
 K = np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]])
 SIZE = (720, 1280)
@@ -197,3 +202,61 @@ def test_markdown_lists_the_ignore_aware_table_only_where_the_headline_counts_th
     assert "| M | agora | 1 | 0 | 1.00 | 1.00 | 1.00 | 1.0 | 1.0 |" in text
     del res["ignore_aware"]
     assert "Ignore-aware" not in markdown(doc) and "Ignore rule: r" in markdown(doc)
+
+
+# -- pmmd-eval end to end -----------------------------------------------------------------------------------------
+
+PERSON = ("global_orient", "body_pose", "betas", "transl", "pelvis")
+
+
+def shard_with_a_rejected_person(agora_sample, path):
+    """Image 0 of the AGORA sample with its most visible person taken out of the labels (as a converter rejects
+    one): its pixels 255, its box an ignore region. Returns the original record (all persons)."""
+    ds = ShardDataset(agora_sample)
+    spec = ShardSpec(**ds.shard_attrs(0)["spec"])
+    full = ds[0]
+    k = int(np.argmax(full["visible_pixels"]))
+    rec = {key: v for key, v in full.items() if key not in ("index", "joints2d_format", "joints3d_format",
+                                                            "unlabelled_pixels")}
+    for name in PERSON_FIELD_NAMES:
+        rec[name] = np.delete(full[name], k, axis=0)
+    inst = full["instance"].astype(np.int64)
+    inst = np.where(inst == k + 1, INSTANCE_UNLABELLED, np.where((inst > k + 1) & (inst != 255), inst - 1, inst))
+    rec["instance"] = inst.astype(np.uint8)
+    rec["ignore_boxes"] = full["bbox_body"][k:k + 1].copy()
+    with ShardWriter(path, spec) as w:
+        w.add(rec)
+    return full
+
+
+def test_pmmd_eval_reports_the_ignored_detections(agora_sample, tmp_path, capsys):
+    shard, pred = tmp_path / "shard-00000.h5", tmp_path / "pred"
+    full = shard_with_a_rejected_person(agora_sample, shard)
+    n = len(full["betas"])
+    persons = [{"bbox": full["bbox_body"][k], "score": 1.0, **{f: full[f][k] for f in PERSON}} for k in range(n)]
+    write_predictions(pred, full["source"], full["K"], full["image_size"], persons, dataset=full["dataset"])
+    for protocol in ("agora", "generic"):
+        out = tmp_path / protocol
+        assert main(["--data", str(shard), "--predictions", str(pred), "--out", str(out), "--protocol", protocol,
+                     "--no-progress", "--no-plots"]) == 0
+        doc = json.loads((out / "metrics.json").read_text())
+        rule = doc["ignore_rule"]
+        assert rule["threshold"] == 0.5 and "crowd" in rule["rule"] and protocol in rule["headline_fp"]
+        assert doc["methods"][0]["info"]["ignore_boxes"] == 1
+        tables = (out / "tables.md").read_text()
+        assert "Ignore rule:" in tables and "| Ignored |" in tables
+        for m in MATCHERS:
+            res = doc["methods"][0]["matchers"][m]
+            assert (res["tp"], res["fn"], res["ignored"]) == (n - 1, 0, 1), (protocol, m)
+            if protocol == "agora":  # official: the detection of the rejected person is a false positive
+                assert res["fp"] == 1 and res["ignore_aware"]["fp"] == 0 and res["ignore_aware"]["f1"] == 1.0
+            else:
+                assert res["fp"] == 0 and res["f1"] == 1.0 and "ignore_aware" not in res
+        assert ("Ignore-aware figures" in tables) == (protocol == "agora")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(["--data", str(shard), "--predictions", str(pred), "--out", str(tmp_path / "x"), "--ignore-thresh", "1.5"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "ignore threshold must lie in (0, 1]" in err[-1]
+    assert not (tmp_path / "x").exists()

@@ -38,18 +38,22 @@ def _canvas(text: str):
     return h, w
 
 
-def _iou(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 < v <= 1.0:
-        raise argparse.ArgumentTypeError(f"the IoU threshold must lie in (0, 1], got {v}")
-    return v
+def _fraction(what: str):
+    """An argparse type: a number in (0, 1], the error naming ``what``."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not 0.0 < v <= 1.0:
+            raise argparse.ArgumentTypeError(f"the {what} must lie in (0, 1], got {v}")
+        return v
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
     from pmmd.evaluate.baselines import BASELINES
+    from pmmd.evaluate.ignore import IGNORE_THRESH
     from pmmd.evaluate.protocols import PROTOCOLS
 
     ap = argparse.ArgumentParser(prog="pmmd-eval", description=__doc__,
@@ -67,11 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--canvas", type=_canvas, default=(512, 832),
                     help="canonical f=1000 camera: of the HxW network canvas the image is fitted into and centred "
                          "(default 512x832, as the model targets) or 'image' (the stored image)")
-    ap.add_argument("--iou-thresh", type=_iou, default=0.1, help="AGORA matcher IoU threshold (default 0.1)")
+    ap.add_argument("--iou-thresh", type=_fraction("IoU threshold"), default=0.1,
+                    help="AGORA matcher IoU threshold (default 0.1)")
+    ap.add_argument("--ignore-thresh", type=_fraction("ignore threshold"), default=IGNORE_THRESH,
+                    help="an unmatched detection is ignored (neither TP nor FP) where at least this share of its box "
+                         f"lies inside an ignore region (default {IGNORE_THRESH}; docs/evaluation.md)")
     ap.add_argument("--const-depth", type=float, help="depth (m) of the const-depth baseline (default: median GT depth)")
     ap.add_argument("--save-predictions", help="with --checkpoint: also write its predictions here")
     ap.add_argument("--device", default="cpu", help="with --checkpoint: torch device to predict on (cpu, cuda, cuda:1)")
-    ap.add_argument("--score-thresh", type=_iou, default=None,
+    ap.add_argument("--score-thresh", type=_fraction("score threshold"), default=None,
                     help="with --checkpoint: detection score threshold in (0, 1] (default: the model config's)")
     ap.add_argument("--batch", type=int, default=4, help="images per model.predict call (--checkpoint)")
     ap.add_argument("--no-plots", action="store_true")
@@ -141,7 +149,8 @@ def evaluate(args: argparse.Namespace) -> int:
     from pmmd.evaluate.engine import Evaluator, run
     from pmmd.evaluate.plots import error_vs_distance, top_view
     from pmmd.evaluate.protocols import get_protocol
-    from pmmd.evaluate.report import MATCHER_LABELS, PAPER_REFERENCE, summarise, write_pairs_csv, write_report
+    from pmmd.evaluate.report import (MATCHER_LABELS, PAPER_REFERENCE, ignore_rule, summarise, write_pairs_csv,
+                                      write_report)
     from pmmd.shards import ShardDataset
 
     if not (args.predictions or args.checkpoint or args.baseline):
@@ -150,7 +159,7 @@ def evaluate(args: argparse.Namespace) -> int:
         raise ValueError("--save-predictions saves what --checkpoint predicts: give --checkpoint too")
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ValueError(f"--out {args.out} is a file, not a folder")
-    ds = ShardDataset(args.data, decode_image=False, maps=False)
+    ds = ShardDataset(args.data, decode_image=False, maps="lazy")  # instance maps: only for the ignore rule
     if len(ds) == 0:
         raise ValueError(f"no images in {args.data}")
     records = [ds[i] for i in range(len(ds))]
@@ -193,7 +202,7 @@ def evaluate(args: argparse.Namespace) -> int:
             (r, B.baseline_persons(name, r, bodies, protocol, args.canvas, depth)) for r in records)))
     methods, runs = [], []
     for label, kind, items in sources:
-        ev = Evaluator(protocol, bodies, args.canvas, iou_thresh=args.iou_thresh)
+        ev = Evaluator(protocol, bodies, args.canvas, iou_thresh=args.iou_thresh, ignore_thresh=args.ignore_thresh)
         bar = tqdm(total=len(records), desc=label[:30], unit="img", disable=args.no_progress)
         col = run(items(), ev, bar.update)
         bar.close()
@@ -210,6 +219,7 @@ def evaluate(args: argparse.Namespace) -> int:
                       "to_canonical_focal with the stored image's K: principal point at the image centre, "
                       "depth x 1000 / f"),
         "matchers": {m: lab.format(iou=args.iou_thresh) for m, lab in MATCHER_LABELS.items()},
+        "ignore_rule": ignore_rule(protocol, args.ignore_thresh),
         "units": "errors in mm; P/R/F1 unrounded (agora_official_rounding: as the official code prints)",
         "body_model": {"standin": standin, "models": bodies.identity()},
         "paper_reference": PAPER_REFERENCE, "methods": methods,
