@@ -22,6 +22,7 @@ rpn:                           # tv = mmdet-1x (CRMH): 256 anchors, IoU 0.7 / 0.
   post_nms_top_n_test: 1000
   nms_thresh: 0.7
   score_thresh: 0.0
+  ignore_iof: 0.5              # mmdet ignore_iof_thr: an anchor with IoF > this in an ignore region is no negative
 box_head:                      # tv / CRMH: 7x7 RoI-Align sr 2, two FC 1024, 2 classes (person, background)
   pool_size: 7
   sampling_ratio: 2
@@ -34,6 +35,7 @@ box_head:                      # tv / CRMH: 7x7 RoI-Align sr 2, two FC 1024, 2 c
   nms_thresh: 0.5              # CRMH test_cfg.rcnn
   detections_per_img: 100      # CRMH test_cfg.rcnn
   clip_boxes: false            # pmmd: whole-body boxes of truncated people leave the canvas; keep them unclipped
+  ignore_iof: 0.5              # mmdet ignore_iof_thr: a proposal with IoF > this in an ignore region is no negative
 cp_roi:                        # Center-Padding RoI-Align for the SMPL and translation branches (paper 3.1)
   output_size: 14              # CRMH SMPL RoI 14x14
   sampling_ratio: 2            # CRMH / tv

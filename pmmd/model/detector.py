@@ -1,5 +1,6 @@
 """The two-stage person detector frame on torchvision parts: RPN and box head with a 2-class predictor, run on the
-canvas as the loaders give it (normalised inside, never resized)."""
+canvas as the loaders give it (normalised inside, never resized). Both stages honour the targets' ignore regions
+(``ignore_boxes``): an anchor or proposal mostly inside one is never a negative (docs/model.md, "Ignore regions")."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
 from torchvision.models.detection.roi_heads import RoIHeads, fastrcnn_loss
 from torchvision.models.detection.rpn import RegionProposalNetwork, RPNHead
-from torchvision.ops import MultiScaleRoIAlign, batched_nms, remove_small_boxes
+from torchvision.ops import MultiScaleRoIAlign, batched_nms, box_area, remove_small_boxes
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -32,28 +33,125 @@ class Normalize(nn.Module):
         return (images.to(self.mean.dtype) - self.mean) / self.std
 
 
-def build_rpn(cfg: dict[str, Any], channels: int) -> RegionProposalNetwork:
+IGNORE_IOF = 0.5  # default ignore_iof of the RPN and the box head (mmdetection's ignore_iof_thr convention)
+IGNORED = -1  # the label torchvision gives matches between its thresholds; BalancedPositiveNegativeSampler skips it
+
+
+def ignore_regions(target: dict[str, Any]) -> torch.Tensor:
+    """A target's ignore regions (G, 4) float32 xyxy canvas pixels: ``ignore_boxes`` without the padding rows of
+    :func:`pmmd.data.collate_padded` (``ignore_valid`` False), non-finite rows and rows without area."""
+    g = target.get("ignore_boxes")
+    if g is None:
+        return torch.zeros(0, 4)
+    g = g.to(torch.float32).reshape(-1, 4)
+    ok = torch.isfinite(g).all(1) & (g[:, 2] > g[:, 0]) & (g[:, 3] > g[:, 1])
+    if "ignore_valid" in target:
+        ok &= target["ignore_valid"].to(device=g.device, dtype=torch.bool).reshape(-1)
+    return g[ok]
+
+
+def box_iof(boxes: torch.Tensor, regions: torch.Tensor) -> torch.Tensor:
+    """Intersection over the foreground: (N, 4) boxes x (G, 4) regions (xyxy) -> (N, G) share of each box's own
+    area inside each region, in [0, 1] (0 for a box without area)."""
+    lt = torch.maximum(boxes[:, None, :2], regions[None, :, :2])
+    rb = torch.minimum(boxes[:, None, 2:], regions[None, :, 2:])
+    inter = (rb - lt).clamp(min=0).prod(-1)
+    area = box_area(boxes)[:, None]
+    return torch.where(area > 0, inter / area.clamp(min=torch.finfo(inter.dtype).tiny), torch.zeros_like(inter))
+
+
+def ignore_negatives(labels: torch.Tensor, boxes: torch.Tensor, regions: torch.Tensor, thresh: float
+                     ) -> torch.Tensor:
+    """``labels`` (N,) of ``boxes`` (N, 4) (1 / class: positive, 0: negative, -1: discarded) with every negative
+    whose IoF with some region of ``regions`` (G, 4) is above ``thresh`` set to :data:`IGNORED`, so the sampler
+    draws it neither as a positive nor as a negative. Positives stay positives (docs/model.md, "Ignore regions")."""
+    if not len(regions) or not len(boxes):
+        return labels
+    inside = box_iof(boxes.float(), regions.to(boxes.device, torch.float32)).amax(1) > thresh
+    return torch.where((labels == 0) & inside, torch.full_like(labels, IGNORED), labels)
+
+
+def _check_iof(value: Any) -> float:
+    v = float(value)
+    if not 0.0 <= v <= 1.0:
+        raise ValueError(f"ignore_iof must be in [0, 1] (1: ignore regions off), got {value!r}")
+    return v
+
+
+class PersonRPN(RegionProposalNetwork):
+    """torchvision's RPN whose anchors inside a target's ignore regions (IoF > ``ignore_iof``) are never negatives;
+    ``targets`` may carry ``ignore_boxes`` (and ``ignore_valid``, see :func:`ignore_regions`)."""
+
+    def __init__(self, *args, ignore_iof: float = IGNORE_IOF, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.ignore_iof = _check_iof(ignore_iof)
+
+    def assign_targets_to_anchors(self, anchors: list[torch.Tensor], targets: list[dict[str, torch.Tensor]]
+                                  ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        labels, matched = super().assign_targets_to_anchors(anchors, targets)
+        labels = [ignore_negatives(lab, a, ignore_regions(t), self.ignore_iof)
+                  for lab, a, t in zip(labels, anchors, targets)]
+        return labels, matched
+
+
+class PersonRoIHeads(RoIHeads):
+    """torchvision's box head whose proposals inside a target's ignore regions (IoF > ``ignore_iof``) are never
+    sampled as negatives (:meth:`select_training_samples` is torchvision's, with the ignore regions passed to
+    :meth:`assign_targets_to_proposals`)."""
+
+    def __init__(self, *args, ignore_iof: float = IGNORE_IOF, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.ignore_iof = _check_iof(ignore_iof)
+
+    def assign_targets_to_proposals(self, proposals, gt_boxes, gt_labels, ignore_boxes=None):
+        """torchvision's matching, then :func:`ignore_negatives` with ``ignore_boxes`` (per image (G, 4))."""
+        matched, labels = super().assign_targets_to_proposals(proposals, gt_boxes, gt_labels)
+        if ignore_boxes is not None:
+            labels = [ignore_negatives(lab, p, g, self.ignore_iof)
+                      for lab, p, g in zip(labels, proposals, ignore_boxes)]
+        return matched, labels
+
+    def select_training_samples(self, proposals, targets):
+        """-> (sampled proposals, their matched GT indices, labels, regression targets) per image, as torchvision's
+        (GT boxes appended to the proposals, balanced sampling), never drawing a negative inside an ignore region."""
+        self.check_targets(targets)
+        dtype = proposals[0].dtype
+        gt_boxes = [t["boxes"].to(dtype) for t in targets]
+        proposals = self.add_gt_proposals(proposals, gt_boxes)
+        matched, labels = self.assign_targets_to_proposals(proposals, gt_boxes, [t["labels"] for t in targets],
+                                                           [ignore_regions(t) for t in targets])
+        sampled = self.subsample(labels)
+        proposals = [p[s] for p, s in zip(proposals, sampled)]
+        labels = [lab[s] for lab, s in zip(labels, sampled)]
+        matched = [m[s] for m, s in zip(matched, sampled)]
+        matched_boxes = [(g if g.numel() else g.new_zeros(1, 4))[m] for g, m in zip(gt_boxes, matched)]
+        return proposals, matched, labels, self.box_coder.encode(matched_boxes, proposals)
+
+
+def build_rpn(cfg: dict[str, Any], channels: int) -> PersonRPN:
     sizes = tuple((int(s),) for s in cfg.get("anchor_sizes", (32, 64, 128, 256, 512)))
     ratios = (tuple(float(r) for r in cfg.get("aspect_ratios", (0.5, 1.0, 2.0))),) * len(sizes)
     gen = AnchorGenerator(sizes, ratios)
-    return RegionProposalNetwork(
+    return PersonRPN(
         gen, RPNHead(channels, gen.num_anchors_per_location()[0]), float(cfg.get("fg_iou", 0.7)),
         float(cfg.get("bg_iou", 0.3)), int(cfg.get("batch_size_per_image", 256)),
         float(cfg.get("positive_fraction", 0.5)),
         dict(training=int(cfg.get("pre_nms_top_n_train", 2000)), testing=int(cfg.get("pre_nms_top_n_test", 1000))),
         dict(training=int(cfg.get("post_nms_top_n_train", 2000)), testing=int(cfg.get("post_nms_top_n_test", 1000))),
-        float(cfg.get("nms_thresh", 0.7)), float(cfg.get("score_thresh", 0.0)))
+        float(cfg.get("nms_thresh", 0.7)), float(cfg.get("score_thresh", 0.0)),
+        ignore_iof=cfg.get("ignore_iof", IGNORE_IOF))
 
 
-def build_box_heads(cfg: dict[str, Any], channels: int) -> RoIHeads:
+def build_box_heads(cfg: dict[str, Any], channels: int) -> PersonRoIHeads:
     res = int(cfg.get("pool_size", 7))
     rep = int(cfg.get("representation", 1024))
-    return RoIHeads(
+    return PersonRoIHeads(
         MultiScaleRoIAlign(["0", "1", "2", "3"], res, int(cfg.get("sampling_ratio", 2))),
         TwoMLPHead(channels * res * res, rep), FastRCNNPredictor(rep, 2), float(cfg.get("fg_iou", 0.5)),
         float(cfg.get("bg_iou", 0.5)), int(cfg.get("batch_size_per_image", 512)),
         float(cfg.get("positive_fraction", 0.25)), None, float(cfg.get("score_thresh", 0.05)),
-        float(cfg.get("nms_thresh", 0.5)), int(cfg.get("detections_per_img", 100)))
+        float(cfg.get("nms_thresh", 0.5)), int(cfg.get("detections_per_img", 100)),
+        ignore_iof=cfg.get("ignore_iof", IGNORE_IOF))
 
 
 def box_losses(heads: RoIHeads, features: dict[str, torch.Tensor], proposals: list[torch.Tensor],

@@ -17,7 +17,7 @@ from .backbone import build_backbone
 from .bodies import ModelBodies
 from .config import load_model_config
 from .depth_head import DepthHead, depth_loss
-from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect
+from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect, ignore_regions
 from .discriminator import SMPLDiscriminator, adversarial_losses
 from .joints import NUM_MODEL_JOINTS, ROOT_GROUPS, common_targets, predicted_common
 from .poolers import CPRoIPooler, cp_roi_mask_targets, valid_boxes_from_masks
@@ -34,7 +34,8 @@ class PMMD(nn.Module):
     ``model(images)`` in eval mode -> per image a dict of detections in canvas pixels / the canonical camera.
 
     ``images``: (B, 3, H, W) uint8 RGB canvases as :func:`pmmd.data.collate` gives them (never resized here).
-    ``targets``: :func:`pmmd.data.to_target` dicts (``labels`` ignored: every box is a person).
+    ``targets``: :func:`pmmd.data.to_target` dicts (``labels`` ignored: every box is a person; ``ignore_boxes``
+    are neither positives nor background for the RPN and the box head).
     """
 
     def __init__(self, config: dict | str | os.PathLike | None = None,
@@ -134,7 +135,8 @@ class PMMD(nn.Module):
             bx = t["boxes"].to(dev, torch.float32).reshape(-1, 4)
             ok = torch.isfinite(bx).all(1) & (bx[:, 2] - bx[:, 0] >= 1) & (bx[:, 3] - bx[:, 1] >= 1)
             keep.append(torch.nonzero(ok).flatten())
-            det.append({"boxes": bx[ok], "labels": torch.ones(int(ok.sum()), dtype=torch.int64, device=dev)})
+            det.append({"boxes": bx[ok], "labels": torch.ones(int(ok.sum()), dtype=torch.int64, device=dev),
+                        "ignore_boxes": ignore_regions(t).to(dev)})
         proposals, rpn = self.rpn(il, feats, det)
         out: dict[str, torch.Tensor] = {}
         self._weighted(out, "objectness", rpn["loss_objectness"])
