@@ -1,6 +1,6 @@
 """Ignore regions and unlabelled pixels in training: the RPN and the box head never sample a negative inside an
 ignore region (IoF > ignore_iof) and keep a labelled person's positives; padding rows of collate_padded's
-ignore_boxes do not count."""
+ignore_boxes do not count; the mask and depth losses do not see the GT at unlabelled pixels (instance 255)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,13 @@ from torchvision.models.detection.image_list import ImageList
 from torchvision.models.detection.roi_heads import RoIHeads
 from torchvision.models.detection.rpn import RegionProposalNetwork
 
+from pmmd.model import losses as L
+from pmmd.model.depth_head import canonical_depth_factor, depth_loss
 from pmmd.model.detector import IGNORED, box_iof, ignore_negatives, ignore_regions
+from pmmd.model.poolers import cp_roi_labelled_mask_targets, cp_roi_mask_targets
+from pmmd.record import INSTANCE_UNLABELLED
 
-from model_helpers import one_thread, small_model, step2_batch  # noqa: F401  (fixtures)
+from model_helpers import one_thread, small_model, step1_batch, step2_batch  # noqa: F401  (fixtures)
 
 THRESH = 0.5
 
@@ -163,3 +167,117 @@ def test_training_step_with_ignore_regions(model, step2_batch):  # noqa: F811
     # an image whose only box is an ignore region: no positives, no negatives inside it
     empty = [dict(t, boxes=t["boxes"][:0]) for t in targets]
     assert all(torch.isfinite(v) for v in model(images, empty).values())
+
+
+# ---------------------------------------------------------------- pixel losses
+
+
+def test_depth_loss_leaves_unlabelled_pixels_out():
+    g = torch.Generator().manual_seed(0)
+    gt = torch.rand(2, 24, 32, generator=g) * 5 + 1
+    gt[:, :, :6] = 0  # background
+    un = torch.zeros(2, 24, 32, dtype=torch.bool)
+    un[0, 4:12, 8:20] = True
+    un[1, :, 26:] = True
+    K = torch.eye(3).expand(2, 3, 3) * torch.tensor([900.0, 900.0, 1.0])[:, None]
+    pred = torch.rand(2, 1, 6, 8, generator=g).requires_grad_(True)
+    base = depth_loss(pred, gt, K, unlabelled=un)
+    other = gt.clone()
+    other[un] = torch.rand(int(un.sum()), generator=g) * 30  # any depth there, also where there was none
+    other[0, 5, 9] = float("nan")
+    assert depth_loss(pred, other, K, unlabelled=un).item() == base.item()
+    assert depth_loss(pred, other, K).item() != base.item()  # without the mask those pixels count
+    labelled = gt.clone()
+    labelled[0, 20, 10] += 1.0
+    assert depth_loss(pred, labelled, K, unlabelled=un).item() != base.item()
+    # the mean |error| over the labelled body pixels; a NaN at an unlabelled pixel reaches no gradient
+    up = torch.nn.functional.interpolate(pred.detach(), size=(24, 32), mode="bilinear", align_corners=False)[:, 0]
+    body = (gt > 0) & ~un
+    want = (up - gt * canonical_depth_factor(K)[:, None, None]).abs()[body].mean()
+    assert base.item() == pytest.approx(want.item(), rel=1e-6)
+    depth_loss(pred, other, K, unlabelled=un).backward()
+    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
+    nothing = depth_loss(pred, gt, K, unlabelled=torch.ones_like(un))
+    assert nothing.item() == 0.0
+    with pytest.raises(ValueError, match="unlabelled"):
+        depth_loss(pred, gt, K, unlabelled=un[0])
+
+
+def test_labelled_mask_targets_ignore_the_masks_at_unlabelled_pixels():
+    H, W = 40, 60
+    g = torch.Generator().manual_seed(1)
+    masks = torch.rand(3, H, W, generator=g) > 0.5
+    boxes = torch.tensor([[5.0, 5.0, 30.0, 35.0], [10.0, 2.0, 50.0, 20.0], [0.0, 0.0, 60.0, 40.0]])
+    index = torch.tensor([2, 0, 1])
+    valid = torch.tensor([3.0, 1.0, 55.0, 38.0])
+    none = torch.zeros(H, W, dtype=torch.bool)
+    t, w = cp_roi_labelled_mask_targets(masks, none, boxes, 7, valid, 0.1, index=index)
+    torch.testing.assert_close(t, cp_roi_mask_targets(masks, boxes, 7, valid, 0.1, index=index), atol=0, rtol=0)
+    assert bool((w == 1).all())
+    un = torch.zeros(H, W, dtype=torch.bool)
+    un[10:30, 20:45] = True
+    t, w = cp_roi_labelled_mask_targets(masks, un, boxes, 7, valid, 0.1, index=index)
+    other = masks.clone()
+    other[:, un] = ~other[:, un]
+    t2, w2 = cp_roi_labelled_mask_targets(other, un, boxes, 7, valid, 0.1, index=index)
+    assert torch.equal(t, t2) and torch.equal(w, w2)
+    assert float(w.min()) == 0.0 and 0 < float(w.mean()) < 1 and 0 <= float(t.min()) and float(t.max()) <= 1
+    # a bin that reads labelled pixels only keeps the plain target
+    plain = cp_roi_mask_targets(masks & ~un, boxes, 7, valid, 0.1, index=index)
+    assert torch.equal(t[w == 1], plain[w == 1])
+    # a full-weight mask loss is the plain mean; a bin of weight 0 counts nothing
+    logits = torch.randn(3, 1, 7, 7, generator=g)
+    assert float(L.loss_mask(logits, t, torch.ones_like(w))) == pytest.approx(float(L.loss_mask(logits, t)))
+    far = logits.clone()
+    far[:, 0][w == 0] = 50.0
+    assert float(L.loss_mask(far, t, w)) == pytest.approx(float(L.loss_mask(logits, t, w)), abs=1e-6)
+    assert float(L.loss_mask(logits, t, torch.zeros_like(w))) == 0.0
+
+
+def with_unlabelled_patch(batch):
+    """Step-2 batch whose image 0 has a patch of unlabelled pixels (instance 255, with a body depth) over the
+    background and person 1 beside person 0, as a rejected body in front would leave; masks follow."""
+    images, targets = batch
+    out = []
+    for i, t in enumerate(targets):
+        t = dict(t)
+        if i == 0:
+            inst, depth = t["instance"].clone(), t["depth"].clone()
+            x0, y0, x1, y1 = (int(v) for v in t["boxes"][0].tolist())
+            patch = torch.zeros_like(inst, dtype=torch.bool)
+            patch[max(y0, 0):max(y1, 0), max(x0, 0):max((x0 + x1) // 2, 0)] = True
+            patch &= inst != 1
+            inst[patch] = INSTANCE_UNLABELLED
+            depth[patch & (depth == 0)] = 4.0
+            t["instance"], t["depth"] = inst, depth
+            t["masks"] = inst[None] == torch.arange(1, len(t["boxes"]) + 1, dtype=torch.uint8)[:, None, None]
+        out.append(t)
+    return images, out
+
+
+def pixel_losses(model, batch):
+    torch.manual_seed(0)
+    model.train()
+    with torch.no_grad():
+        got = model(*batch)
+    return {k: float(got[k]) for k in ("loss_mask", "loss_depth")}
+
+
+@pytest.mark.parametrize("which", ["step2", "step1"])
+def test_mask_and_depth_losses_do_not_see_unlabelled_pixels(model, which, step2_batch, step1_batch):  # noqa: F811
+    images, targets = with_unlabelled_patch(step2_batch) if which == "step2" else step1_batch
+    un = [t["instance"] == INSTANCE_UNLABELLED for t in targets]
+    assert int(un[0].sum()) > 1000 and bool((targets[0]["depth"][un[0]] > 0).any())
+    base = pixel_losses(model, (images, targets))
+    changed = []
+    for t, u in zip(targets, un):
+        t = dict(t, depth=t["depth"].clone(), masks=t["masks"].clone())
+        t["depth"][u] = t["depth"][u] * 1.5 + 2.0
+        t["masks"][:, u] = True
+        changed.append(t)
+    assert pixel_losses(model, (images, changed)) == base
+    # the labelled pixels do count
+    lab = [dict(t, depth=t["depth"] * 1.2) for t in targets]
+    assert pixel_losses(model, (images, lab))["loss_depth"] != base["loss_depth"]
+    lab = [dict(t, masks=torch.zeros_like(t["masks"])) for t in targets]
+    assert pixel_losses(model, (images, lab))["loss_mask"] != base["loss_mask"]

@@ -78,18 +78,21 @@ def canonical_depth_factor(K: Tensor | np.ndarray, f0: float = CANONICAL_FOCAL) 
     return torch.tensor(out, dtype=torch.float32, device=dev)
 
 
-def depth_loss(pred: Tensor, gt_depth_canvas: Tensor, K_canvas: Tensor | np.ndarray, f0: float = CANONICAL_FOCAL
-               ) -> Tensor:
+def depth_loss(pred: Tensor, gt_depth_canvas: Tensor, K_canvas: Tensor | np.ndarray, f0: float = CANONICAL_FOCAL,
+               unlabelled: Tensor | None = None) -> Tensor:
     """Masked L1 between the predicted canonical depth and the canonical body-surface depth.
 
     ``pred`` (N, 1, h, w) canonical metres (any resolution, normally 1/4 of the canvas); ``gt_depth_canvas``
-    (N, H, W) the loaders' ``depth`` (metres for the canvas K, 0 = background); ``K_canvas`` (N, 3, 3). The target
-    is depth * f0 / f. The loss is taken at canvas resolution: ``pred`` is bilinearly upsampled to (H, W)
-    (``align_corners=False``: pixel centres line up) and compared on the body pixels (gt > 0) only, as one mean
-    over all body pixels of the batch. The rendered GT silhouettes and depths are exact per canvas pixel; pooling
-    them to 1/4 would invent labels at every 4 x 4 block a silhouette or an occlusion edge crosses (a min-pool
-    shifts edges by up to 3 px and makes thin limbs either vanish or swallow their block), while the upsampled
-    prediction is supervised exactly where the labels are. A batch without body pixels gives 0 (with a graph).
+    (N, H, W) the loaders' ``depth`` (metres for the canvas K, 0 = background); ``K_canvas`` (N, 3, 3);
+    ``unlabelled`` (N, H, W) bool: pixels of bodies that are present but no target (instance
+    :data:`pmmd.record.INSTANCE_UNLABELLED`), never supervised whatever depth they hold. The target is
+    depth * f0 / f. The loss is taken at canvas resolution: ``pred`` is bilinearly upsampled to (H, W)
+    (``align_corners=False``: pixel centres line up) and compared on the labelled body pixels (gt > 0 and finite,
+    not unlabelled) only, as one mean over all those pixels of the batch. The rendered GT silhouettes and depths
+    are exact per canvas pixel; pooling them to 1/4 would invent labels at every 4 x 4 block a silhouette or an
+    occlusion edge crosses (a min-pool shifts edges by up to 3 px and makes thin limbs either vanish or swallow
+    their block), while the upsampled prediction is supervised exactly where the labels are. A batch without
+    labelled body pixels gives 0 (with a graph); the pixels left out get no gradient, whatever they hold.
     """
     if pred.dim() != 4 or pred.shape[1] != 1 or gt_depth_canvas.dim() != 3 or len(gt_depth_canvas) != len(pred):
         raise ValueError(f"depth_loss: need pred (N, 1, h, w) and gt (N, H, W), got {tuple(pred.shape)} and "
@@ -100,5 +103,10 @@ def depth_loss(pred: Tensor, gt_depth_canvas: Tensor, K_canvas: Tensor | np.ndar
     if tuple(up.shape[-2:]) != tuple(gt.shape[-2:]):
         up = F.interpolate(up, size=gt.shape[-2:], mode="bilinear", align_corners=False)
     body = (gt > 0) & torch.isfinite(gt)
+    if unlabelled is not None:
+        if unlabelled.shape != gt.shape:
+            raise ValueError(f"depth_loss: unlabelled must be {tuple(gt.shape)}, got {tuple(unlabelled.shape)}")
+        body &= ~unlabelled.to(device=gt.device, dtype=torch.bool)
+    target = torch.where(body, target, torch.zeros_like(target))  # no NaN / inf reaches the graph
     diff = torch.where(body, (up[:, 0] - target).abs(), up.new_zeros(()))
     return diff.sum() / body.sum().clamp(min=1)

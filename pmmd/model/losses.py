@@ -89,8 +89,11 @@ def loss_vert_global(pred: torch.Tensor, pred_t: torch.Tensor, gt: torch.Tensor,
     return masked_mean(point_sq(pred + pred_t[:, None], gt + gt_t[:, None]), flag)
 
 
-def loss_mask(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """BCE of the RoI mask logits (K, 1, S, S) against the CP-RoI-resampled visible masks (K, S, S) in [0, 1].
+def loss_mask(logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """BCE of the RoI mask logits (K, 1, S, S) against the CP-RoI-resampled visible masks (K, S, S) in [0, 1],
+    averaged over the bins with ``weight`` (K, S, S) in [0, 1] (default 1: the plain mean; the share of a bin on
+    labelled pixels, :func:`pmmd.model.poolers.cp_roi_labelled_mask_targets`: a bin on unlabelled pixels only
+    counts nothing).
 
     BCE is not 0 at a soft target; its minimum is the target's entropy, which is subtracted so that the
     loss is 0 exactly when the confidence equals the target (same gradient)."""
@@ -99,4 +102,7 @@ def loss_mask(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     t = target.to(logits.dtype)
     bce = F.binary_cross_entropy_with_logits(logits[:, 0], t, reduction="none")
     ent = -(torch.xlogy(t, t) + torch.xlogy(1 - t, 1 - t))
-    return (bce - ent).mean()
+    if weight is None:
+        return (bce - ent).mean()
+    w = weight.to(bce.dtype)
+    return ((bce - ent) * w).sum() / w.sum().clamp_min(1e-12)

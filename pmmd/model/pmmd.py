@@ -11,6 +11,7 @@ from torch import nn
 from torchvision.models.detection.image_list import ImageList
 
 from pmmd.geometry import matrix_to_axis_angle
+from pmmd.record import INSTANCE_UNLABELLED
 
 from . import losses as L
 from .backbone import build_backbone
@@ -20,7 +21,7 @@ from .depth_head import DepthHead, depth_loss
 from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect, ignore_regions
 from .discriminator import SMPLDiscriminator, adversarial_losses
 from .joints import NUM_MODEL_JOINTS, ROOT_GROUPS, common_targets, predicted_common
-from .poolers import CPRoIPooler, cp_roi_mask_targets, valid_boxes_from_masks
+from .poolers import CPRoIPooler, cp_roi_labelled_mask_targets, valid_boxes_from_masks
 from .smpl_head import SMPLHead
 from .translation import TranslationHead, decode_translation
 
@@ -35,7 +36,8 @@ class PMMD(nn.Module):
 
     ``images``: (B, 3, H, W) uint8 RGB canvases as :func:`pmmd.data.collate` gives them (never resized here).
     ``targets``: :func:`pmmd.data.to_target` dicts (``labels`` ignored: every box is a person; ``ignore_boxes``
-    are neither positives nor background for the RPN and the box head).
+    are neither positives nor background for the RPN and the box head; pixels of instance
+    :data:`pmmd.record.INSTANCE_UNLABELLED` are left out of the mask and depth losses).
     """
 
     def __init__(self, config: dict | str | os.PathLike | None = None,
@@ -164,7 +166,7 @@ class PMMD(nn.Module):
                                                      gt["joints2d"], gt["boxes"], gt["has_joints2d"],
                                                      NUM_MODEL_JOINTS))
         self._weighted(out, "mask", lambda: L.loss_mask(pred["mask_logits"][gt["has_mask"]],
-                                                       gt["mask"][gt["has_mask"]]))
+                                                       gt["mask"][gt["has_mask"]], gt["mask_weight"][gt["has_mask"]]))
         self._weighted(out, "trans", lambda: L.loss_trans(pred["pelvis"], gt["pelvis"], gt["has_transl"]))
         self._weighted(out, "vert_local", lambda: L.loss_vert_local(verts, gt["vertices"], gt["has_smpl"]))
         self._weighted(out, "vert_global", lambda: L.loss_vert_global(
@@ -210,7 +212,8 @@ class PMMD(nn.Module):
         dev = depth.device
         gt = torch.stack([targets[i]["depth"].to(dev, torch.float32) for i in have])
         K = torch.stack([targets[i]["K"].to(dev, torch.float32) for i in have])
-        return depth_loss(depth[have], gt, K)
+        unlabelled = torch.stack([unlabelled_pixels(targets[i], tuple(gt.shape[-2:]), dev) for i in have])
+        return depth_loss(depth[have], gt, K, unlabelled=unlabelled)
 
     def _gather(self, targets, person, pos, valid, dev) -> dict[str, torch.Tensor]:
         """GT of every sampled RoI's matched person (concatenated over images)."""
@@ -235,12 +238,17 @@ class PMMD(nn.Module):
             for k in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
                 add(k, f(k).bool())
             if "masks" in t:
-                add("mask", cp_roi_mask_targets(t["masks"].to(dev), boxes, self.smpl_pooler.output_size, valid[i],
-                                                self.margin, self.smpl_pooler.sampling_ratio, index=idx))
+                masks = t["masks"].to(dev)
+                mask, weight = cp_roi_labelled_mask_targets(
+                    masks, unlabelled_pixels(t, tuple(masks.shape[-2:]), dev), boxes, self.smpl_pooler.output_size,
+                    valid[i], self.margin, self.smpl_pooler.sampling_ratio, index=idx)
+                add("mask", mask)
+                add("mask_weight", weight)
                 add("has_mask", torch.ones(len(idx), dtype=torch.bool, device=dev))
             else:
                 s = self.smpl_pooler.output_size
                 add("mask", torch.zeros(len(idx), s, s, device=dev))
+                add("mask_weight", torch.ones(len(idx), s, s, device=dev))
                 add("has_mask", torch.zeros(len(idx), dtype=torch.bool, device=dev))
         return {k: torch.cat(v) for k, v in rows.items()}
 
@@ -283,6 +291,14 @@ class PMMD(nn.Module):
         from .predict import predict
 
         return predict(self, images, K, vertices=vertices, score_thresh=score_thresh)
+
+
+def unlabelled_pixels(target: dict[str, Any], size: tuple[int, int], device) -> torch.Tensor:
+    """(H, W) bool: the target's pixels of bodies that are present but no target (``instance`` ==
+    :data:`pmmd.record.INSTANCE_UNLABELLED`); none where the target has no instance map."""
+    if "instance" not in target:
+        return torch.zeros(size, dtype=torch.bool, device=device)
+    return target["instance"].to(device) == INSTANCE_UNLABELLED
 
 
 def build_model(config: dict | str | os.PathLike | None = "model_pmmd",

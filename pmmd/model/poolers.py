@@ -1,5 +1,6 @@
 """Multi-level Center-Padding RoI pooling over FPN levels, its plain torchvision counterpart, and the mask
-targets resampled into the same CP-RoI geometry (docs/model.md, "Center-Padding RoI-Align")."""
+targets (and their weights outside unlabelled pixels) resampled into the same CP-RoI geometry (docs/model.md,
+"Center-Padding RoI-Align")."""
 
 from __future__ import annotations
 
@@ -163,3 +164,22 @@ def cp_roi_mask_targets(masks: Tensor, boxes: Tensor, output_size, valid_box: Te
         raise ValueError(f"cp_roi_mask_targets: valid_box must be (4,) or ({r}, 4), got {tuple(valid_box.shape)}")
     rois = torch.cat([inv.to(torch.float32)[:, None], boxes.to(device=masks.device, dtype=torch.float32)], 1)
     return cp_roi_align(masks[used][:, None].float(), rois, s, 1.0, sampling_ratio, valid, margin)[:, 0]
+
+
+def cp_roi_labelled_mask_targets(masks: Tensor, unlabelled: Tensor, boxes: Tensor, output_size, valid_box: Tensor,
+                                 margin: float = 0.0, sampling_ratio: int = 2, index: Tensor | None = None
+                                 ) -> tuple[Tensor, Tensor]:
+    """:func:`cp_roi_mask_targets` over the labelled pixels only: visible masks (P, H, W) bool, ``unlabelled``
+    (H, W) bool (pixels of a body that is present but no target, instance
+    :data:`pmmd.record.INSTANCE_UNLABELLED`), RoI boxes (R, 4) -> (targets (R, S, S), weights (R, S, S)), both in
+    [0, 1]. A bin's weight is the share of its resampling that reads labelled pixels (1 - the resampled
+    ``unlabelled`` map; 1 where the canvas has none) and its target the mask's mean over those (the resampled
+    mask outside ``unlabelled`` divided by the weight; 0 where the weight is 0), so neither depends on the
+    masks' values at unlabelled pixels."""
+    t = cp_roi_mask_targets(masks & ~unlabelled, boxes, output_size, valid_box, margin, sampling_ratio, index)
+    if not bool(unlabelled.any()):
+        return t, torch.ones_like(t)
+    zero = torch.zeros(len(boxes), dtype=torch.int64, device=masks.device)
+    w = (1.0 - cp_roi_mask_targets(unlabelled[None], boxes, output_size, valid_box, margin, sampling_ratio, zero)
+         ).clamp(0.0, 1.0)
+    return torch.where(w > _EPS, t / w.clamp(min=_EPS), torch.zeros_like(t)).clamp(0.0, 1.0), w
