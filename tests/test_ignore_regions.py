@@ -1,5 +1,6 @@
 """Ignore regions (record field ``ignore_boxes``): shard round trip, schema-4 shards read with none, moved by the
-geometric ops exactly like ``bbox_body``, passed on by the loaders' collate functions."""
+geometric ops exactly like ``bbox_body``, passed on by the loaders' collate functions; persons the augmentation
+drops become ignore regions while on the canvas."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from pmmd.augment.core import begin, finish
+from pmmd.augment import Pipeline, body_models_for, sample_rng
+from pmmd.augment.core import begin, finish, on_canvas, transform_boxes
 from pmmd.augment.geometric import Padding3D, apply_flip, apply_rotate90
 from pmmd.shards import ShardDataset
 from pmmd.shards import schema as S
@@ -97,3 +99,78 @@ def test_collate_padded_pads_ignore_boxes():
     assert out["ignore_boxes"].shape == (3, 2, 4)
     assert out["ignore_valid"].tolist() == [[True, True], [False, False], [True, False]]
     assert out["ignore_boxes"][2, 0].tolist() == [1, 1, 1, 1] and out["K"].shape == (3, 3, 3)
+
+
+def test_dropped_persons_on_the_canvas_become_ignore_regions():
+    r = records(5)[3]  # 5 persons without a mesh
+    r["has_smpl"][:] = False
+    r["box_source"][:] = 2
+    for k in ("depth", "instance"):  # no maps: the stored visible boxes stay
+        del r[k]
+    r["bbox_body"][:] = np.array([[-30, -30, -5, -5], [1, 2, 20, 30], [10, 10, 30, 40], [-8, 5, 12, 60],
+                                  [0, 0, 0, 0]], np.float32)
+    r["bbox_body"][4] = np.nan  # no whole-body box (behind the camera): its visible box stands for it
+    r["bbox_visible"][4] = [40, 6, 50, 20]
+    r["ignore_boxes"] = np.array([[30, 1, 40, 9]], np.float32)
+    out = finish(begin(r), None, maps="warp", focus=2)
+    # the stored region, then persons 1, 3, 4 in order; person 0 left the canvas (no region)
+    assert out["ignore_boxes"].tolist() == [[30, 1, 40, 9], [1, 2, 20, 30], [-8, 5, 12, 60], [40, 6, 50, 20]]
+    assert out["ignore_boxes"].dtype == np.float32 and out["person_id"].tolist() == [r["person_id"][2]]
+    out = finish(begin(r), None, maps="warp")  # Step 2: only person 0 (outside) is dropped
+    assert out["ignore_boxes"].tolist() == [[30, 1, 40, 9]] and len(out["global_orient"]) == 4
+    assert on_canvas(np.array([[0, 0, 64, 48], [64, 0, 70, 5], [3, 3, 3, 9], [-9, -9, 0.5, 0.5]]), (48, 64)).tolist() \
+        == [True, False, False, True]
+
+
+@pytest.fixture(scope="module")
+def agora(agora_sample):
+    ds = ShardDataset(agora_sample)
+    yield ds, body_models_for(ds)
+    ds.close()
+
+
+def crop(maps="render", **kw):
+    return {"maps": maps, "ops": [{"type": "SquareCrop", "size": 128, "context": 1.2, **kw}]}
+
+
+def test_step1_crops_mark_every_other_person_as_an_ignore_region(agora):
+    """A Step-1 crop keeps its focus person; the others on the crop (their pixels 255) are ignore regions, with
+    every maps mode (a crop is an exact scale + shift: the regions are the moved stored boxes)."""
+    ds, bodies = agora
+    found = 0
+    for i in range(len(ds)):
+        rec = ds[i]
+        p = len(rec["global_orient"])
+        for k in sorted({0, p - 1}):
+            outs = [Pipeline(crop(maps), bodies)(rec, sample_rng(0, 0, i), focus=k)
+                    for maps in ("render", "warp", "deferred")]
+            A = outs[0]["augment"]["A"]
+            want = transform_boxes(A, rec["bbox_body"][np.arange(p) != k])
+            want = want[on_canvas(want, (128, 128))]
+            for out in outs:
+                np.testing.assert_allclose(out["ignore_boxes"], want, atol=1e-3)
+            found += len(want)
+            un = outs[0]["instance"] == 255
+            if un.any():  # the other persons' pixels lie in their regions
+                ys, xs = np.nonzero(un)
+                c = np.stack([xs + 0.5, ys + 0.5], 1)
+                g = outs[0]["ignore_boxes"]
+                hit = ((c[:, None, 0] >= g[:, 0]) & (c[:, None, 0] <= g[:, 2]) & (c[:, None, 1] >= g[:, 1])
+                       & (c[:, None, 1] <= g[:, 3])).any(1)
+                assert hit.mean() > 0.99
+    assert found > 10
+
+
+def test_persons_dropped_for_visibility_become_ignore_regions(agora):
+    ds, bodies = agora
+    cfg = {"maps": "render", "min_visible_pixels": 3000, "ops": [{"type": "Padding3D", "p": 0.0}]}
+    dropped = 0
+    for i in range(len(ds)):
+        rec = ds[i]
+        out = Pipeline(cfg, bodies)(rec, sample_rng(0, 0, i))
+        gone = np.isin(rec["person_id"], out["augment"].get("dropped_person_ids", []))
+        want = transform_boxes(out["augment"]["A"], rec["bbox_body"][gone])
+        np.testing.assert_allclose(out["ignore_boxes"], want[on_canvas(want, (512, 832))], atol=1e-3)
+        dropped += int(gone.sum())
+    assert dropped > 3
+

@@ -183,7 +183,9 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     SMPL parameters (exact); ``"warp"`` resamples the stored maps (ids nearest, depth bilinear in 1/z inside a
     body; see docs/augmentation.md for its measured error); ``"deferred"``: where ``render`` would render, ship
     what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). ``focus``: keep only
-    this person (Step-1 crops; every other body becomes "present, not a target", id 255). ``renderer``:
+    this person (Step-1 crops; every other body becomes "present, not a target", id 255). Every person dropped
+    (``focus``'s others, ``drop_outside``, ``min_visible_pixels``) whose box still overlaps the canvas is appended
+    to ``ignore_boxes`` (:func:`person_regions`), so that no detector takes it for background. ``renderer``:
     ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`). Persons
     without a mesh (:func:`meshed`) are never posed: their boxes move as boxes.
     """
@@ -267,25 +269,40 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         rec["truncation"][k] = box_outside_share(box[k], (h, w))
     rec["truncation"][inside] = 0.0
     rec["truncation"][outside] = 1.0
-    g = rec["ignore_boxes"]  # regions that left the canvas (or have no area) are dropped; the rest stay unclipped
-    rec["ignore_boxes"] = g[(g[:, 2] > np.maximum(g[:, 0], 0)) & (g[:, 3] > np.maximum(g[:, 1], 0))
-                            & (g[:, 0] < w) & (g[:, 1] < h)]
     if has_maps and not defer:
         rec["bbox_visible"], rec["visible_pixels"] = stats if stats is not None else \
             visible_stats(rec["instance"], p)
-    if focus is not None:
-        if defer:
-            deferred.select(rec, np.array([int(focus)]))
-        select_persons(rec, [int(focus)])
-        return rec
-    keep = np.ones(p, bool)
-    if drop_outside:
-        keep &= ~outside
-    if min_visible_pixels > 0:  # persons without a mesh have no pixels by construction
-        keep &= (rec["visible_pixels"] >= min_visible_pixels) | ~mesh
+    if focus is not None:  # Step-1: every other body is present, not a target
+        keep = np.arange(p) == int(focus)
+    else:
+        keep = np.ones(p, bool)
+        if drop_outside:
+            keep &= ~outside
+        if min_visible_pixels > 0:  # persons without a mesh have no pixels by construction
+            keep &= (rec["visible_pixels"] >= min_visible_pixels) | ~mesh
+    # a dropped person still on the canvas is an ignore region, never background; regions that left the canvas
+    # (or have no area) are dropped, the rest stay unclipped
+    regions = np.concatenate([rec["ignore_boxes"], person_regions(rec, ~keep)])
+    rec["ignore_boxes"] = regions[on_canvas(regions, (h, w))]
     if defer:
         deferred.select(rec, np.flatnonzero(keep))
-    if not keep.all():
+    if focus is None and not keep.all():
         rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
-        select_persons(rec, keep)
+    select_persons(rec, keep)
     return rec
+
+
+def person_regions(rec: dict[str, Any], which: np.ndarray) -> np.ndarray:
+    """(D, 4) float32 xyxy ignore regions of persons ``which`` ((P,) bool): each one's whole-body box, else (no
+    finite box: a body reaching behind the camera) its visible box, persons with neither left out."""
+    box = rec["bbox_body"][which].astype(np.float32)
+    vis = rec["bbox_visible"][which].astype(np.float32)
+    box = np.where(np.isfinite(box).all(1, keepdims=True), box, vis)
+    return box[np.isfinite(box).all(1)].reshape(-1, 4)
+
+
+def on_canvas(boxes: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(N,) bool: xyxy ``boxes`` that overlap the (H, W) canvas with a positive area."""
+    h, w = size
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    return (b[:, 2] > np.maximum(b[:, 0], 0)) & (b[:, 3] > np.maximum(b[:, 1], 0)) & (b[:, 0] < w) & (b[:, 1] < h)

@@ -264,7 +264,7 @@ class SquareCrop:
     """The paper's Step-1 single-person crop: a square of side ``context * max(box w, box h)`` centred on the
     focus person's whole-body box (aspect ratio kept, out-of-image area padded), resized to ``size``. Optional
     jitter: side x ``scale`` range, centre shifted by up to ``shift`` x side. Other bodies become
-    "present, not a target" (instance 255)."""
+    "present, not a target" (instance 255) and ignore regions (:func:`pmmd.augment.core.finish`)."""
 
     def __init__(self, size: int = 256, context: float = 1.2, scale=(1.0, 1.0), shift: float = 0.0) -> None:
         self.size, self.context, self.scale, self.shift = int(size), float(context), tuple(map(float, scale)), float(shift)
