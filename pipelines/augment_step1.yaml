@@ -20,7 +20,7 @@ ops:
     size: 256
     context: 1.2           # side = context x max(box width, box height)
     scale: [1.0, 1.0]      # random factor on the side (no jitter by default)
-    shift: 0.0             # random centre shift, share of the side
+    shift: 0.0             # random centre shift, share of the side (at most half the box: stays on the person)
   - type: ColorJitter
     p: 0.8
     brightness: 0.2

@@ -1,6 +1,6 @@
 """Ignore regions (record field ``ignore_boxes``): shard round trip, schema-4 shards read with none, moved by the
 geometric ops exactly like ``bbox_body``, passed on by the loaders' collate functions; persons the augmentation
-drops become ignore regions while on the canvas."""
+drops become ignore regions while on the canvas; a Step-1 crop is centred on its labelled person, never beside it."""
 
 from __future__ import annotations
 
@@ -174,3 +174,20 @@ def test_persons_dropped_for_visibility_become_ignore_regions(agora):
         dropped += int(gone.sum())
     assert dropped > 3
 
+
+def test_step1_crop_is_centred_on_its_labelled_person_never_beside_it(agora):
+    """With the centre jitter (``shift``), the crop centre stays in the focus person's box: never on the ignored
+    person standing beside it."""
+    ds, bodies = agora
+    pipe = Pipeline(crop("warp", shift=0.5), bodies)
+    for i in range(0, len(ds), 2):
+        rec = dict(ds[i])
+        k = 0
+        x0, y0, x1, y1 = rec["bbox_body"][k].astype(np.float64)
+        rec["ignore_boxes"] = np.array([[x1 + 1, y0, 2 * x1 - x0 + 1, y1]], np.float32)  # an ignored neighbour
+        for seed in range(12):
+            out = pipe(rec, sample_rng(seed, 0, i), focus=k)
+            cx, cy = out["augment"]["ops"][-1]["centre"]
+            assert x0 <= cx <= x1 and y0 <= cy <= y1
+            b = out["bbox_body"][0]
+            assert b[0] <= 64 <= b[2] and b[1] <= 64 <= b[3]

@@ -263,22 +263,33 @@ class Padding3D:
 class SquareCrop:
     """The paper's Step-1 single-person crop: a square of side ``context * max(box w, box h)`` centred on the
     focus person's whole-body box (aspect ratio kept, out-of-image area padded), resized to ``size``. Optional
-    jitter: side x ``scale`` range, centre shifted by up to ``shift`` x side. Other bodies become
-    "present, not a target" (instance 255) and ignore regions (:func:`pmmd.augment.core.finish`)."""
+    jitter: side x ``scale`` range, centre shifted by up to ``shift`` x side along each axis, but never beyond the
+    focus person's box (:func:`crop_centre`): a crop is centred on its labelled person, never on a neighbour
+    (an ignored person, or one that is not the target). Other bodies become "present, not a target"
+    (instance 255) and ignore regions (:func:`pmmd.augment.core.finish`)."""
 
     def __init__(self, size: int = 256, context: float = 1.2, scale=(1.0, 1.0), shift: float = 0.0) -> None:
         self.size, self.context, self.scale, self.shift = int(size), float(context), tuple(map(float, scale)), float(shift)
 
     def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
         k = int(rec["_focus"])
-        x0, y0, x1, y1 = rec["bbox_body"][k].astype(np.float64)
-        side = max(x1 - x0, y1 - y0) * self.context * float(rng.uniform(*self.scale))
-        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-        if self.shift > 0:
-            cx += float(rng.uniform(-self.shift, self.shift)) * side
-            cy += float(rng.uniform(-self.shift, self.shift)) * side
+        box = rec["bbox_body"][k].astype(np.float64)
+        side = max(box[2] - box[0], box[3] - box[1]) * self.context * float(rng.uniform(*self.scale))
+        cx, cy = crop_centre(box, self.shift * side, rng)
         s = self.size / side
         M = np.array([[s, 0, self.size / 2 - s * cx], [0, s, self.size / 2 - s * cy], [0, 0, 1.0]])
         rec["_focus_keep"] = k  # finish() keeps only this person, after rendering every body
         image_affine(rec, M, (self.size, self.size))
         rec["_ops"].append({"op": "square_crop", "person": k, "centre": (cx, cy), "side": side, "scale": s})
+
+
+def crop_centre(box: np.ndarray, shift: float, rng: np.random.Generator) -> tuple[float, float]:
+    """The centre of a crop around the xyxy ``box``: its centre, moved (``shift`` > 0 pixels) by a uniform offset
+    of at most ``shift`` along each axis and at most half the box's extent there, so it always lies in the box."""
+    x0, y0, x1, y1 = (float(v) for v in box)
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    if shift > 0:
+        rx, ry = min(shift, (x1 - x0) / 2), min(shift, (y1 - y0) / 2)
+        cx += float(rng.uniform(-rx, rx))
+        cy += float(rng.uniform(-ry, ry))
+    return cx, cy

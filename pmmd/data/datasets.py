@@ -198,7 +198,9 @@ class Step2Dataset(_Base):
 
 class Step1CropDataset(_Base):
     """One augmented square crop per stored person whose whole-body box is at least ``min_box_pixels`` (config)
-    on its long side and in front of the camera (pipelines/augment_step1.yaml by default)."""
+    on its long side and in front of the camera (pipelines/augment_step1.yaml by default). Only labelled persons
+    get a crop, each centred on its own whole-body box (:class:`pmmd.augment.SquareCrop`): an ignore region is
+    never a crop's centre; it and the image's other persons are the crop's ignore regions."""
 
     step = 1
 
