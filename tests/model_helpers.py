@@ -24,6 +24,18 @@ def one_thread():
     torch.set_num_threads(n)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def single_threaded(one_thread):
+    """Autouse in every module that imports it: its tests run with one torch thread."""
+    yield
+
+
+@pytest.fixture(scope="module")
+def model():
+    """The small model (:func:`small_model`), built once per module."""
+    return small_model()
+
+
 @pytest.fixture(scope="session")
 def step2_batch(agora_sample):
     from pmmd.data import Step2Dataset, collate

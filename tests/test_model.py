@@ -19,21 +19,12 @@ from pmmd.model.bodies import ModelBodies
 from pmmd.model.predict import letterbox, to_true_camera
 from pmmd.model.rotation import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 
-from model_helpers import one_thread, small_model, step1_batch, step2_batch  # noqa: F401  (fixtures)
+from model_helpers import (model, one_thread, single_threaded, small_model, step1_batch,  # noqa: F401  (fixtures)
+                           step2_batch)
 
 PERSON_TERMS = {"has_smpl": {"loss_betas", "loss_pose", "loss_vert_local", "loss_vert_global"},
                 "has_transl": {"loss_trans", "loss_vert_global"}, "has_joints2d": {"loss_j2d"},
                 "has_joints3d": {"loss_j3d"}}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _threads(one_thread):  # noqa: F811
-    yield
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
 
 
 def train_losses(model, batch, seed=0):
@@ -179,7 +170,7 @@ def test_true_camera_predictions_reproject_on_the_same_pixels():
         assert np.allclose(b[:, 0] * sx + left, box_can[:, 0])
 
 
-def test_predict_api(model, agora_sample):
+def test_predict_api(model, agora_sample):  # noqa: F811
     from pmmd.shards import ShardDataset
 
     rec = ShardDataset(agora_sample)[0]
@@ -262,7 +253,7 @@ def test_backbone_weights_from_a_local_file(tmp_path):
         build_model("model_small", backbone_weights=tmp_path / "bad.pth")
 
 
-def test_pmmd_predict_cli(model, agora_sample, tmp_path, capsys):
+def test_pmmd_predict_cli(model, agora_sample, tmp_path, capsys):  # noqa: F811
     from pmmd.cli.predict import main
     from pmmd.predictions import read_prediction_file
     from pmmd.shards import ShardDataset
@@ -372,7 +363,7 @@ def test_joint_losses_read_the_common_layout_whatever_the_format():
     assert float(g2[0].sum(0)[2]) == 18.0  # only the format's 18 joints carry confidence
 
 
-def test_pmmd_predict_on_shards_is_scored_by_pmmd_eval(model, agora_sample, tmp_path, capsys):
+def test_pmmd_predict_on_shards_is_scored_by_pmmd_eval(model, agora_sample, tmp_path, capsys):  # noqa: F811
     """--data SHARDS predicts with each image's stored K and source, so pmmd-eval matches every file."""
     from pmmd.cli.eval import main as eval_main
     from pmmd.cli.predict import main

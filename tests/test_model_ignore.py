@@ -16,19 +16,10 @@ from pmmd.model.detector import IGNORED, box_iof, ignore_negatives, ignore_regio
 from pmmd.model.poolers import cp_roi_labelled_mask_targets, cp_roi_mask_targets
 from pmmd.record import INSTANCE_UNLABELLED
 
-from model_helpers import one_thread, small_model, step1_batch, step2_batch  # noqa: F401  (fixtures)
+from model_helpers import (model, one_thread, single_threaded, small_model, step1_batch,  # noqa: F401  (fixtures)
+                           step2_batch)
 
 THRESH = 0.5
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _threads(one_thread):  # noqa: F811
-    yield
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
 
 
 def grown(box: torch.Tensor, share: float) -> torch.Tensor:
