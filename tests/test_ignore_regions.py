@@ -144,8 +144,8 @@ def test_step1_crops_mark_every_other_person_as_an_ignore_region(agora):
         for k in sorted({0, p - 1}):
             outs = [Pipeline(crop(maps), bodies)(rec, sample_rng(0, 0, i), focus=k)
                     for maps in ("render", "warp", "deferred")]
-            A = outs[0]["augment"]["A"]
-            want = transform_boxes(A, rec["bbox_body"][np.arange(p) != k])
+            A = outs[0]["augment"]["A"]  # the stored regions (converter-marked persons), then the other persons
+            want = transform_boxes(A, np.concatenate([rec["ignore_boxes"], rec["bbox_body"][np.arange(p) != k]]))
             want = want[on_canvas(want, (128, 128))]
             for out in outs:
                 np.testing.assert_allclose(out["ignore_boxes"], want, atol=1e-3)
@@ -169,7 +169,7 @@ def test_persons_dropped_for_visibility_become_ignore_regions(agora):
         rec = ds[i]
         out = Pipeline(cfg, bodies)(rec, sample_rng(0, 0, i))
         gone = np.isin(rec["person_id"], out["augment"].get("dropped_person_ids", []))
-        want = transform_boxes(out["augment"]["A"], rec["bbox_body"][gone])
+        want = transform_boxes(out["augment"]["A"], np.concatenate([rec["ignore_boxes"], rec["bbox_body"][gone]]))
         np.testing.assert_allclose(out["ignore_boxes"], want[on_canvas(want, (512, 832))], atol=1e-3)
         dropped += int(gone.sum())
     assert dropped > 3
