@@ -1,21 +1,11 @@
 import os
 import tempfile
-from pathlib import Path
 
 import pytest
 
 # Every test session generates the stand-in body model afresh in its own cache folder.
 os.environ.setdefault("PMMD_CACHE", tempfile.mkdtemp(prefix="pmmd-cache-"))
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
-
-def shared_data(name: str) -> Path:
-    """A file of the project's shared test data: ``shared/`` beside the checkout (as CI lays it) or inside it."""
-    here = Path(__file__).resolve().parents[1]
-    for root in (here.parent / "shared", here / "shared"):
-        if (root / "data" / name).is_file():
-            return root / "data" / name
-    return here.parent / "shared" / "data" / name  # absent: the test using it fails and names this path
 
 
 @pytest.fixture(scope="session")

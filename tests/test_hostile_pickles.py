@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import shared_data
 
 from pmmd.body import BodyModelError, load_body_model, standin_dir
 from pmmd.body.safe_pickle import dataframe_allow_list, load_file
@@ -24,7 +23,7 @@ from pmmd.converters.agora import command as agora
 from pmmd.converters.agora import reader as F
 from pmmd.converters.pw3d.reader import Pw3dFormatError, load_sequence
 
-SHARED_DF = shared_data("agora-like-dataframe-pandas-1.5.3.pkl")
+OLD_DF = Path(__file__).parent / "data" / "agora-like-dataframe-pandas-1.5.3.pkl"  # tests/data/README.md
 
 
 class _System:
@@ -78,11 +77,11 @@ def test_hostile_agora_dataframe_never_runs(tmp_path, capsys):
 
 
 def test_old_pandas_dataframe_still_reads_through_the_allow_list():
-    df = load_file(SHARED_DF, dataframe_allow_list())
-    ref = pd.read_pickle(SHARED_DF)
+    df = load_file(OLD_DF, dataframe_allow_list())
+    ref = pd.read_pickle(OLD_DF)
     assert pickle.dumps(df) == pickle.dumps(ref)
     np.testing.assert_array_equal(df.at[0, "gt_joints_2d"][1], ref.at[0, "gt_joints_2d"][1])
-    assert agora.read_dataframe(str(SHARED_DF)).shape == (2, 20)
+    assert agora.read_dataframe(str(OLD_DF)).shape == (2, 20)
 
 
 def test_hostile_fit_pickle_never_runs(tmp_path):
