@@ -1,7 +1,8 @@
 """Prediction files: what ``pmmd-predict`` writes and ``pmmd-eval --predictions`` reads (docs/predictions-format.md).
 
 One JSON file per image, named after the image's ``source`` (the record's path relative to the dataset root, with
-``/`` turned into ``__``), holding the image's camera and every predicted person in the true camera of that image:
+``/`` turned into ``__``; a video frame ``<video>#<frame>`` as if the video were a folder of frames: :func:`file_name`),
+holding the image's camera and every predicted person in the true camera of that image:
 
     {"format": "pmmd-predictions", "version": 1,
      "source": "validation/ag_validationset_..._00000.png",  # matches the shard record's ``source``
@@ -26,6 +27,8 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from pmmd.record import FRAME_DIGITS, split_frame_source
+
 FORMAT = "pmmd-predictions"
 VERSION = 1
 PERSON_KEYS = {"bbox": (4,), "score": (), "global_orient": (3,), "body_pose": (69,), "transl": (3,), "pelvis": (3,)}
@@ -36,9 +39,11 @@ class PredictionFormatError(ValueError):
 
 
 def file_name(source: str) -> str:
-    """``a/b/c.png`` -> ``a__b__c.json`` (unique per source inside one dataset)."""
-    stem = os.path.splitext(source.replace("\\", "/").strip("/"))[0]
-    return stem.replace("/", "__") + ".json"
+    """``a/b/c.png`` -> ``a__b__c.json``; a video frame ``a/v.mp4#000020`` (:func:`pmmd.record.frame_source`) ->
+    ``a__v__000020.json`` (unique per source inside one dataset)."""
+    path, frame = split_frame_source(source.replace("\\", "/").strip("/"))
+    stem = os.path.splitext(path)[0].replace("/", "__")
+    return stem + ("" if frame is None else f"__{frame:0{FRAME_DIGITS}d}") + ".json"
 
 
 def _person_to_json(p: dict[str, Any]) -> dict[str, Any]:

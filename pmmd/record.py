@@ -18,6 +18,7 @@ Conventions (docs/conventions.md):
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +33,22 @@ BOX_SOURCES = ("mesh", "joints2d", "annotation")
 # Provenance of a person's SMPL parameters (int8 index): "none" = the dataset's own ground truth or no SMPL at all
 # (see has_smpl); the others name the public pseudo-GT fit the parameters come from.
 PSEUDO_GT = ("none", "cliff", "eft", "neuralannot", "mosh", "spin")
+
+FRAME_DIGITS = 6  # a video frame's source: <video path>#<0-based frame index, zero-padded to 6 digits>
+_FRAME_SOURCE = re.compile(r"(?P<video>.+)#(?P<frame>\d{%d,})" % FRAME_DIGITS)
+
+
+def frame_source(video: str, frame: int) -> str:
+    """The ``source`` of 0-based frame ``frame`` of ``video`` (its path relative to the dataset root), e.g.
+    ``S1/Videos/Walking.54138969.mp4#000020``: zero-padded, so that a video's sources sort in frame order. Every
+    converter that reads frames from a video names them so (docs/shard-format.md)."""
+    return f"{video}#{int(frame):0{FRAME_DIGITS}d}"
+
+
+def split_frame_source(source: str) -> tuple[str, int | None]:
+    """(video, frame) of a :func:`frame_source`; (source, None) for any other source (an image file)."""
+    m = _FRAME_SOURCE.fullmatch(source)
+    return (m["video"], int(m["frame"])) if m else (source, None)
 
 
 @dataclass(frozen=True)
@@ -48,7 +65,7 @@ IMAGE_FIELDS: tuple[Field, ...] = (
     Field("image_size", (2,), "int32", "(H, W) of the stored image"),
     Field("dataset", (), "str", "dataset name, e.g. 'agora'"),
     Field("split", (), "str", "split name, e.g. 'train'"),
-    Field("source", (), "str", "source image path relative to the dataset root"),
+    Field("source", (), "str", "source image path relative to the dataset root; a video frame: frame_source()"),
     Field("depth", ("H", "W"), "float32", "body-surface z-depth in metres, 0 = background"),
     Field("instance", ("H", "W"), "uint8",
           "0 = background, k + 1 = person k of this image, 255 = a body present but not written (rejected)"),

@@ -1,9 +1,11 @@
-"""Helpers for tests/test_shards_*.py: deterministic synthetic units, importable by spawned workers and children."""
+"""Helpers for tests/test_shards_*.py (deterministic synthetic units, importable by spawned workers and children) and
+for tests reading what a conversion wrote."""
 
 from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
@@ -131,3 +133,15 @@ def wait_for(cond, timeout: float = 60.0) -> None:
         if time.monotonic() - t0 > timeout:
             raise TimeoutError
         time.sleep(0.01)
+
+
+def written_sources(out: str | os.PathLike) -> list[str]:
+    """The ``source`` of every image written into the shards of ``out``, in shard order."""
+    from pmmd.shards import schema as S
+    from pmmd.shards.reader import open_shard
+
+    names = []
+    for p in sorted(Path(out).glob("shard-*.h5")):
+        with open_shard(p) as f:
+            names += list(f[S.D_SOURCE].asstr()[()])
+    return names

@@ -22,6 +22,8 @@ from pmmd.converters import common as C
 from pmmd.converters.pw3d.sample import SEQUENCES, write_sample
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
 
+from shards_helpers import written_sources
+
 STANDIN = str(standin_dir())
 
 
@@ -53,19 +55,8 @@ def _cli(capsys, argv: list[str], main=None) -> tuple[int, str]:
     return rc, lines[-1]
 
 
-def _written(out: Path) -> list[str]:
-    from pmmd.shards import schema as S
-    from pmmd.shards.reader import open_shard
-
-    names = []
-    for p in sorted(out.glob("shard-*.h5")):
-        with open_shard(p) as f:
-            names += list(f[S.D_SOURCE].asstr()[()])
-    return names
-
-
 def _sources_clean(out: Path) -> None:
-    for s in [r["source"] for r in read_ledger(out / "rejects.jsonl")] + _written(out):
+    for s in [r["source"] for r in read_ledger(out / "rejects.jsonl")] + written_sources(out):
         assert C.clean_relative(s) == s, s
 
 
@@ -163,7 +154,7 @@ def test_agora_broken_inputs_are_ledger_reasons_and_the_run_goes_on(agora_sample
     t = read_manifest(out)["totals"]
     assert t["images_seen"] == 10 and t["images_written"] == 6
     assert t["persons_seen"] == t["persons_written"] + t["persons_rejected"] + t["persons_in_rejected_images"]
-    written = set(_written(out))
+    written = set(written_sources(out))
     assert f"images/train/more/{name0}" in written and f"images/train/{name(df0, 4)}" in written
     assert len(written) == 6
     _sources_clean(out)

@@ -230,13 +230,13 @@ def test_frame_count_mismatches_and_broken_files(sample, neural):
     why = {(r["source"], r["reason"]) for r in rows}
     written = {r["source"] for r in records(neural)}
     # video shorter than the poses (6 frames for 12): frames 0, 5 written, 10 rejected
-    assert {"S5/Videos/Greeting.54138969.mp4#0", "S5/Videos/Greeting.54138969.mp4#5"} <= written
-    assert ("S5/Videos/Greeting.54138969.mp4#10", "video_too_short") in why
+    assert {"S5/Videos/Greeting.54138969.mp4#000000", "S5/Videos/Greeting.54138969.mp4#000005"} <= written
+    assert ("S5/Videos/Greeting.54138969.mp4#000010", "video_too_short") in why
     # video longer than the poses (16 frames for 12): only the pose frames 0, 5, 10; frame 15 has no label
-    assert {s for s in written if "Phoning" in s} == {f"S5/Videos/Phoning.54138969.mp4#{f}" for f in (0, 5, 10)}
+    assert {s for s in written if "Phoning" in s} == {f"S5/Videos/Phoning.54138969.mp4#{f:06d}" for f in (0, 5, 10)}
     assert not any("Phoning" in s for s, _ in why)
     # corrupt video: each of its frames rejected; corrupt CDF: the file rejected; _ALL never read
-    assert {(f"S5/Videos/Eating.54138969.mp4#{f}", "unreadable_video") for f in (0, 5, 10)} <= why
+    assert {(f"S5/Videos/Eating.54138969.mp4#{f:06d}", "unreadable_video") for f in (0, 5, 10)} <= why
     assert ("S5/MyPoseFeatures/D3_Positions_mono/Posing.54138969.cdf", "unreadable_cdf") in why
     assert not any("_ALL" in s for s, _ in why) and len(rows) == 5
     assert all(r["message"] and "\n" not in r["message"] for r in rows)

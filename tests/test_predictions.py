@@ -29,6 +29,16 @@ def test_round_trip(tmp_path):
     assert [d["source"] for d in read_predictions(tmp_path)] == ["train/a/img_001.png"]
 
 
+def test_frames_of_one_video_get_one_file_each(tmp_path):
+    """A video frame's source (pmmd.record.frame_source) names a file per frame, as if the video were a folder."""
+    K = np.eye(3)
+    frames = [f"S1/Videos/Walking.54138969.mp4#{k:06d}" for k in (0, 5, 10)]
+    names = [write_predictions(tmp_path, s, K, (100, 100), []).name for s in frames]
+    assert names == ["S1__Videos__Walking.54138969__000000.json", "S1__Videos__Walking.54138969__000005.json",
+                     "S1__Videos__Walking.54138969__000010.json"]
+    assert [d["source"] for d in read_predictions(tmp_path)] == frames
+
+
 def test_malformed_files_are_named(tmp_path):
     rng = np.random.default_rng(1)
     bad = _person(rng)

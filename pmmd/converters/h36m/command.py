@@ -23,7 +23,7 @@ import numpy as np
 
 from pmmd.body import standin_dir
 from pmmd.geometry import rigid_transform_smpl, scale_K
-from pmmd.record import GENDERS, NUM_BETAS, PSEUDO_GT
+from pmmd.record import GENDERS, NUM_BETAS, PSEUDO_GT, frame_source
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
@@ -82,8 +82,9 @@ def read_regressor(path: str, num_vertices: int) -> np.ndarray:
 
 
 def source_name(seq: F.SequenceFile, frame: int) -> str:
-    """A frame's ``source``: the video path relative to the root and the 0-based frame index."""
-    return f"{seq.video}#{frame}"
+    """A frame's ``source``: the video path relative to the root and the 0-based frame index
+    (:func:`pmmd.record.frame_source`)."""
+    return frame_source(seq.video, frame)
 
 
 def split_cameras(protocol: int, cameras: str | None) -> tuple[str, ...]:
@@ -330,7 +331,7 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list, cameras: tup
             "box_margin": C.JOINTS_BOX_MARGIN if opts.fits == "none" else None,
             "frames": "every frame_step-th D3 pose frame, decoded from the MP4 in order; video frames beyond the "
                       "poses are not labelled and not written; pose frames beyond the video are rejected",
-            "source": "<subject>/Videos/<sequence>.<camera>.mp4#<0-based frame>",
+            "source": "<subject>/Videos/<sequence>.<camera>.mp4#<0-based frame, 6 digits>",
         },
     )
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from pmmd.body import standin_dir
 from pmmd.geometry import project, scale_K
-from pmmd.record import NUM_BETAS, PSEUDO_GT
+from pmmd.record import NUM_BETAS, PSEUDO_GT, frame_source
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
@@ -92,9 +92,9 @@ def list_units(opts: Options, frames_per_unit: int = DEFAULT_FRAMES_PER_UNIT) ->
     return units
 
 
-def frame_source(subject: int, seq: int, camera: int, frame: int) -> str:
-    """Source name of 0-based frame ``frame`` of a training video."""
-    return f"{F.video_path(subject, seq, camera)}#{frame:06d}"
+def source_name(subject: int, seq: int, camera: int, frame: int) -> str:
+    """Source of 0-based frame ``frame`` of a training video (:func:`pmmd.record.frame_source`)."""
+    return frame_source(F.video_path(subject, seq, camera), frame)
 
 
 def joints_inside(j2: np.ndarray, w: int, h: int) -> bool:
@@ -189,7 +189,7 @@ class ProcessUnit:
             frames = list(range(0, n, o.frame_step))
         wanted = []
         for k in frames:
-            src = frame_source(s, q, c, k)
+            src = source_name(s, q, c, k)
             if k >= n:
                 yield Reject(src, "no_annotation", f"the fits name frame {k}, annot.mat has {n} frames",
                              num_persons=1)
@@ -207,17 +207,17 @@ class ProcessUnit:
             reason = "missing_video" if not (Path(o.root) / video).is_file() else "unreadable_video"
             for k in wanted:
                 if k not in got:
-                    yield Reject(frame_source(s, q, c, k), reason, str(e), num_persons=1)
+                    yield Reject(source_name(s, q, c, k), reason, str(e), num_persons=1)
             return
         for k in wanted:
             if k not in got:
-                yield Reject(frame_source(s, q, c, k), "missing_frame",
+                yield Reject(source_name(s, q, c, k), "missing_frame",
                              f"{video} ends before frame {k} (annot.mat has {n} frames)", num_persons=1)
 
     def train_frame(self, s: int, q: int, c: int, k: int, rgb: np.ndarray, annot: F.TrainAnnot, cam: F.Camera,
                     fits: F.Fits | None) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
-        src = frame_source(s, q, c, k)
+        src = source_name(s, q, c, k)
         if rgb.shape[1::-1] != cam.size:
             yield Reject(src, "frame_size", f"frame is {rgb.shape[1]}x{rgb.shape[0]}, camera.calibration says "
                                             f"{cam.size[0]}x{cam.size[1]}", num_persons=1)
