@@ -128,6 +128,13 @@ def clean_relative(path: str | os.PathLike) -> str | None:
     return "/".join(parts) or None
 
 
+def input_folder(path: str | os.PathLike) -> str:
+    """An input folder option (``--root``, a fits folder) as every path below it is named: user expanded, absolute,
+    symlinks resolved, as :func:`pmmd.shards.describe_sources` records it, so that the runner writes the paths that
+    reject messages name below it relative to it (:func:`pmmd.shards.ledger.relative_message`)."""
+    return str(Path(path).expanduser().resolve())
+
+
 def relative_inside(path: str | os.PathLike, base: str | os.PathLike) -> str | None:
     """Clean relative path of ``path`` below ``base`` (lexically, both made absolute), or None if outside."""
     p, b = os.path.normpath(os.path.abspath(path)), os.path.normpath(os.path.abspath(base))

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,32 @@ class Reject:
         d["person_id"] = None if self.person_id is None else int(self.person_id)
         d["num_persons"] = int(self.num_persons)
         return d
+
+
+def input_folders(sources: dict[str, Any] | None) -> tuple[tuple[str, str], ...]:
+    """(folder, label) of every input folder ``sources`` (:func:`pmmd.shards.describe_sources`) names: the dataset
+    root ('--root') first, then each named folder list's ('the fits folder', ...)."""
+    if not sources:
+        return ()
+    out = [(str(sources["root"]), "--root")] if sources.get("root") else []
+    for name, folders in sorted((sources.get("folders") or {}).items()):
+        out += [(str(f), f"the {name} folder") for f in folders]
+    return tuple(out)
+
+
+def relative_message(message: str, folders: Sequence[tuple[str, str]]) -> str:
+    """``message`` with every path below one of ``folders`` ((folder, label) pairs, the root first: see
+    :func:`input_folders`) written relative to that folder, and a folder named by itself replaced by its label.
+    Readers name the files they were given (absolute: helpful in a one-line terminal error); a reject's message goes
+    into the shards and the ledger, which must read the same wherever the dataset lies."""
+    for folder, label in folders:
+        folder = folder.rstrip(os.sep)
+        if not folder:  # the file system's root: every absolute path would be rewritten
+            continue
+        # the folder where a path starts, then a separator (a path below it) or no further name character
+        path = re.compile(rf"(?<![\w.~/\\-]){re.escape(folder)}(?:(?P<below>{re.escape(os.sep)})|(?!\w|[.-][\w.-]))")
+        message = path.sub(lambda m: "" if m["below"] else label, message)
+    return message
 
 
 def ledger_line(row: dict[str, Any]) -> str:

@@ -24,6 +24,7 @@ import os
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -32,7 +33,7 @@ from tqdm import tqdm
 from pmmd.shards import schema as S
 from pmmd.shards import writer as W
 from pmmd.shards.files import is_disk_full
-from pmmd.shards.ledger import Reject
+from pmmd.shards.ledger import Reject, input_folders, relative_message
 from pmmd.shards.manifest import merge
 from pmmd.shards.outdir import (OutputFolderError, OutputLock, WriteFailed, check_shard_names, check_sources,
                                 pid_alive, record_sources, shard_name, verify_checksums)
@@ -135,13 +136,16 @@ def _check_finished(path: Path, spec: S.ShardSpec, index: int, n: int, fingerpri
 
 def convert_unit(
     index: int, unit: Any, process_unit: ProcessUnit, out_dir: str, spec: S.ShardSpec, num_units: int,
-    fingerprint: str,
+    fingerprint: str, folders: Sequence[tuple[str, str]] = (),
 ) -> dict[str, int]:
-    """Run one unit and publish its shard. Top-level so that pool workers can run it."""
+    """Run one unit and publish its shard, the rejects' messages naming input paths relative to ``folders``
+    (:func:`pmmd.shards.ledger.input_folders`). Top-level so that pool workers can run it."""
     w = ShardWriter(Path(out_dir) / shard_name(index), spec, unit_index=index, num_units=num_units,
                     units_sha256=fingerprint, unit_label=unit_label(unit))
     with w:
         for item in process_unit(unit):
+            if isinstance(item, Reject) and folders:
+                item = replace(item, message=relative_message(item.message, folders))
             w.add(item)
     return w.counts()
 
@@ -173,11 +177,13 @@ def run_conversion(
     ``index % N == i``. ``workers > 1`` uses a process pool with the ``mp_context`` start method; every worker (this
     process when ``workers=1``, restored after) runs ``threads`` threads; workers exit when this process dies.
     ``sources`` (:func:`pmmd.shards.outdir.describe_sources`: root, folders, annotation checksums) is recorded in
-    ``sources.json`` and must be the same for every run into ``out_dir``. When every unit's shard exists, ``merge``
-    writes the manifest and ledger and the manifest is returned (a complete folder, even a read-only one, is
-    left as it is); otherwise returns None. Folder problems (files pmmd did not write, other inputs, another running
-    converter, a full disk) raise :class:`pmmd.shards.outdir.OutputFolderError`; an exception in a unit stops the
-    run (finished shards are kept) and is re-raised as :class:`UnitFailed` naming the unit.
+    ``sources.json`` and must be the same for every run into ``out_dir``; the rejects' messages name paths below its
+    root and folders relative to them (the ledger reads the same wherever the dataset lies). When every unit's
+    shard exists, ``merge`` writes the manifest and ledger and the manifest is returned (a complete folder, even a
+    read-only one, is left as it is); otherwise returns None. Folder problems (files pmmd did not write, other
+    inputs, another running converter, a full disk) raise :class:`pmmd.shards.outdir.OutputFolderError`; an
+    exception in a unit stops the run (finished shards are kept) and is re-raised as :class:`UnitFailed` naming the
+    unit.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -218,7 +224,8 @@ def run_conversion(
             for stale in out.glob(f".shard-{i:05d}.*.h5.tmp"):
                 stale.unlink(missing_ok=True)
         bar = tqdm(total=len(mine), initial=len(done), desc=label, unit="unit", disable=not progress)
-        args = lambda i: (i, units[i], process_unit, str(out), spec, n, fp)  # noqa: E731
+        folders = input_folders(sources)
+        args = lambda i: (i, units[i], process_unit, str(out), spec, n, fp, folders)  # noqa: E731
         RUN_TIMES.clear()
         RUN_TIMES.update(pool_created=None, units=[])
         try:

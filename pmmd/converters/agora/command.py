@@ -109,7 +109,7 @@ def find_kid_template(root: Path, smpl_dir: str | None, explicit: str | None) ->
 
 def image_dirs(root: Path, split: str, image_res: str, explicit: str | None) -> tuple[str, ...]:
     if explicit:
-        return (str(explicit),)
+        return (C.input_folder(explicit),)
     res = image_res
     out = []
     for d in IMAGE_DIRS:
@@ -434,7 +434,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]:
     """Job, dataframe-derived notes (unknown columns), and the options recorded in the manifest."""
-    root = Path(args.root).expanduser().resolve()
+    root = Path(C.input_folder(args.root))
     if not root.is_dir():
         raise FileNotFoundError(f"--root {root} is not a folder")
     _DF_CACHE.clear()  # files may have changed since an earlier conversion in this process
@@ -451,7 +451,7 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
         frames.append((p.name, df[["imgPath"]]))
         names.update(F.image_file_name(str(v), args.image_res) for v in df["imgPath"])
     kid = find_kid_template(root, args.smpl_dir, args.kid_template)
-    fit_dirs = (str(Path(args.fits_dir)),) if args.fits_dir else tuple(str(root / d) for d in FIT_DIRS)
+    fit_dirs = (C.input_folder(args.fits_dir),) if args.fits_dir else tuple(str(root / d) for d in FIT_DIRS)
     dirs = image_dirs(root, args.split, args.image_res, args.image_dir)
     if not names & set(_image_index(dirs)):
         searched = dirs or tuple(str(root / d.format(split=args.split, res=args.image_res)) for d in IMAGE_DIRS)

@@ -176,7 +176,7 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     C.check_options(args, ("images_per_unit",))
     if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
         raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
-    opts = Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
+    opts = Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft),
                    cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),

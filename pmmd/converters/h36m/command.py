@@ -375,8 +375,9 @@ def _options(args: argparse.Namespace) -> Options:
         raise FileNotFoundError(f"--smpl-fits-dir {args.smpl_fits_dir} is not a folder")
     if args.joint_regressor and not Path(args.joint_regressor).is_file():
         raise FileNotFoundError(f"--joint-regressor {args.joint_regressor} not found")
-    return Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
-                   fits=args.smpl_fits, fits_dir=args.smpl_fits_dir, frame_step=args.frame_step,
+    return Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir, fits=args.smpl_fits,
+                   fits_dir=C.input_folder(args.smpl_fits_dir) if args.smpl_fits_dir else None,
+                   frame_step=args.frame_step,
                    max_joints3d_m=args.max_joints3d_error_mm / 1000, max_reproj_px=args.max_reproj_px,
                    joint_regressor=args.joint_regressor, max_long_side=args.max_long_side,
                    renderer=getattr(args, "renderer", "zbuffer"))

@@ -121,7 +121,7 @@ def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, An
     C.check_options(args, ("images_per_unit",))
     if not (args.max_reproj_box > 0):
         raise ValueError("--max-reproj-box must be > 0")
-    root = str(Path(args.root).expanduser())
+    root = C.input_folder(args.root)
     opts = Options(root=root, split=args.split, layout=layout, smpl_dir=args.smpl_dir,
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft), max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"))

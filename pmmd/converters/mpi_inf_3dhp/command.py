@@ -421,7 +421,7 @@ def options_from(args: argparse.Namespace) -> Options:
     if select == "fits" and not args.smpl_fits:
         raise ValueError("--select fits needs --smpl-fits")
     outside = ("skip" if split == "train" else "keep") if args.outside_joints == "auto" else args.outside_joints
-    return Options(root=str(Path(args.root).expanduser()), split=split, smpl_dir=args.smpl_dir,
+    return Options(root=C.input_folder(args.root), split=split, smpl_dir=args.smpl_dir,
                    cameras=tuple(args.cameras), frame_step=step, select=select, outside=outside,
                    fits=str(Path(args.smpl_fits).resolve()) if args.smpl_fits else None,
                    fits_names=str(Path(args.smpl_fits_names).resolve()) if args.smpl_fits_names else None,

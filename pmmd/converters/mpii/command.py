@@ -138,7 +138,7 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     C.check_options(args, ("images_per_unit",))
     if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
         raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
-    root = str(Path(args.root).expanduser())
+    root = C.input_folder(args.root)
     opts = Options(root=root, split=args.split, annot=str(Path(args.annot or F.annotation_file(root, args.split))),
                    smpl_dir=args.smpl_dir, eft=tuple(str(Path(e).expanduser()) for e in args.eft),
                    cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,

@@ -301,7 +301,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
     C.check_options(args, ("frames_per_unit",))
-    opts = Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
+    opts = Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
                    model=args.model, validity=args.validity, max_long_side=args.max_long_side,
                    renderer=getattr(args, "renderer", "zbuffer"))
     scanned = scan_sequences(opts.root, opts.split, args.frames_per_unit)
