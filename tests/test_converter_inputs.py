@@ -334,3 +334,109 @@ def test_a_conversion_that_wrote_no_image_is_not_exit_0(tmp_path, capsys):
     assert len(err) == 1 and "nothing written" in err[0] and "rejects.jsonl" in err[0]
     totals["images_written"] = 1
     assert C.print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 0
+
+
+# ------------------------------------------------------------------------------------ --smpl-dir with fits only
+@pytest.fixture(scope="module")
+def samples(tmp_path_factory) -> dict[str, tuple[list[str], list[str]]]:
+    """Per converter: (its sample's arguments without fits, the arguments that add fits), data written once."""
+    from pmmd.converters.coco.sample import write_sample as coco
+    from pmmd.converters.h36m.sample import write_sample as h36m
+    from pmmd.converters.lsp import reader as lsp_reader
+    from pmmd.converters.lsp.sample import write_sample as lsp
+    from pmmd.converters.mpi_inf_3dhp.sample import write_sample as mpi_inf_3dhp
+    from pmmd.converters.mpii.sample import write_sample as mpii
+
+    d = tmp_path_factory.mktemp("samples")
+    c, m = coco(d / "coco"), mpii(d / "mpii")
+    lt, le = lsp(d / "lsp"), lsp(d / "lspet", lsp_reader.LSPET)
+    h, t = h36m(d / "h36m"), mpi_inf_3dhp(d / "3dhp")
+    return {
+        "coco": (["coco", "--root", str(d / "coco"), "--split", "train2014"], ["--cliff", str(c["cliff"])]),
+        "mpii": (["mpii", "--root", str(m["root"]), "--split", "train", "--annot", str(m["annot"])],
+                 ["--eft", str(m["eft"])]),
+        "lsp": (["lsp", "--root", str(lt["root"]), "--split", "train"], []),  # LSP's sample has no EFT fits
+        "lspet": (["lspet", "--root", str(le["root"]), "--split", "train"], ["--eft", str(le["eft"])]),
+        "h36m": (["h36m", "--root", str(h), "--split", "train", "--smpl-fits", "none"],
+                 ["--smpl-fits", "neuralannot", "--smpl-fits-dir", str(h / "fits" / "neuralannot")]),
+        "mpi-inf-3dhp": (["mpi-inf-3dhp", "--root", str(t), "--split", "train"],
+                         ["--smpl-fits", str(t / "spin_fits" / "mpi_inf_3dhp_train.npz")]),
+    }
+
+
+@pytest.mark.parametrize("dataset", ["coco", "mpii", "lsp", "lspet", "h36m", "mpi-inf-3dhp"])
+def test_a_conversion_without_fits_needs_no_smpl_dir(dataset, samples, tmp_path, monkeypatch, capsys):
+    """No fits: no --smpl-dir, no $PMMD_SMPL_DIR, no body model recorded, and the shards load without SMPL files."""
+    from pmmd.augment import body_models_for
+    from pmmd.cli.prepare import main
+
+    monkeypatch.delenv("PMMD_SMPL_DIR", raising=False)
+    out = tmp_path / "out"
+    assert main([*samples[dataset][0], "--out", str(out), "--no-progress"]) == 0, capsys.readouterr().err
+    assert read_manifest(out)["body_model"] is None
+    ds = ShardDataset(out)
+    assert len(ds) and not any(ds[i]["has_smpl"].any() for i in range(len(ds)))
+    body_models_for(ds)  # no SMPL files to find or compare
+
+
+@pytest.mark.parametrize("dataset", ["coco", "mpii", "lspet", "h36m", "mpi-inf-3dhp"])
+def test_fits_without_smpl_dir_are_a_one_line_error_naming_the_option(dataset, samples, tmp_path, monkeypatch,
+                                                                      capsys):
+    monkeypatch.delenv("PMMD_SMPL_DIR", raising=False)
+    base, fits = samples[dataset]
+    if dataset == "h36m":
+        base = base[:-2]  # its fits replace --smpl-fits none
+    out = tmp_path / "out"
+    rc, err = _cli(capsys, [*base, *fits, "--out", str(out), "--no-progress"])
+    assert rc == 2 and f"{fits[0]} " in err and "needs --smpl-dir" in err, err
+    assert not out.exists()  # refused before anything was read or written
+
+
+def test_fits_find_the_smpl_folder_through_the_environment(samples, tmp_path, monkeypatch):
+    from pmmd.cli.prepare import main
+
+    monkeypatch.setenv("PMMD_SMPL_DIR", STANDIN)
+    out = tmp_path / "out"
+    assert main([*samples["lspet"][0], *samples["lspet"][1], "--out", str(out), "--no-progress"]) == 0
+    assert read_manifest(out)["body_model"]["standin"]
+    ds = ShardDataset(out)
+    assert sum(bool(ds[i]["has_smpl"].any()) for i in range(len(ds))) == 2  # the two EFT fits
+
+
+def test_joint_regressor_without_smpl_fits_is_refused(samples, tmp_path, capsys):
+    rc, err = _cli(capsys, [*samples["h36m"][0], "--joint-regressor", str(tmp_path / "r.npy"), "--out",
+                            str(tmp_path / "out")])
+    assert rc == 2 and "--joint-regressor" in err and "--smpl-fits none" in err
+
+
+def test_an_image_without_a_meshed_person_is_the_record_of_no_body(standin_model):
+    """wild.unmeshed_record (no body model needed) is what build_record gives for an image without bodies."""
+    from pmmd.converters import wild as W
+
+    image, K = _image(), np.array([[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]])
+    scene = W.Scene("coco", "train2014", "train2014/a.jpg", None, "zbuffer", 0.08, np.arange(17))
+    got = W.unmeshed_record(image, K, 17, scene)
+    bodies = W.fit_bodies([], {}, {}, K, 1.0, 1.0, np.zeros(2))
+    bodies.joints2d = np.zeros((0, 17, 3))
+    want, rejects = C.build_record(image, K, bodies, standin_model, dataset="coco", split="train2014",
+                                   source="train2014/a.jpg")
+    assert not rejects and sorted(got) == sorted(want)
+    for k, v in want.items():
+        if isinstance(v, np.ndarray):
+            assert got[k].dtype == v.dtype and got[k].shape == v.shape and np.array_equal(got[k], v), k
+        else:
+            assert got[k] == v, k
+
+
+def test_shards_without_a_body_model_are_evaluated_or_refused_in_one_line(samples, tmp_path, monkeypatch, capsys):
+    """pmmd-eval on shards that record no body model (body_model null): one line, no traceback."""
+    from pmmd.cli.eval import main as evaluate
+    from pmmd.cli.prepare import main
+
+    monkeypatch.delenv("PMMD_SMPL_DIR", raising=False)
+    out = tmp_path / "lsp"
+    assert main([*samples["lsp"][0], "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    rc, err = _cli(capsys, ["--data", str(out), "--baseline", "gt", "--out", str(tmp_path / "eval"), "--no-plots",
+                            "--no-progress"], evaluate)
+    assert rc == 2 and "SMPL" in err, err

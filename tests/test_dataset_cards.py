@@ -39,9 +39,11 @@ def test_card_is_a_recipe(name):
     block = re.search(r"```bash\n(.*?)\n```", recipe, re.S).group(1)
     commands = [line.split("#")[0].strip() for line in block.splitlines() if line.startswith("pmmd-prepare")]
     assert commands
-    for c in commands:  # every option the recipe uses exists
+    for c in commands:  # every option the recipe uses exists; --smpl-dir is given where fits are used, only there
         args = parse_args(shlex.split(c)[1:])
-        assert args.dataset in (name, f"{name}et") and args.smpl_dir == "SMPL"
+        fits = args.dataset in ("agora", "3dpw") or bool(getattr(args, "eft", None) or getattr(args, "cliff", None)) \
+            or getattr(args, "smpl_fits", None) not in (None, "none")
+        assert args.dataset in (name, f"{name}et") and args.smpl_dir == ("SMPL" if fits else None), c
 
 
 def test_old_pandas_dataframe_pickle_is_read(tmp_path):

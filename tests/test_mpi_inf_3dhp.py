@@ -185,7 +185,7 @@ def test_shuffled_directory_listing_changes_nothing(sample, joints_only, tmp_pat
 
 def test_joints_only_persons(sample, joints_only):
     m = read_manifest(joints_only)
-    assert m["body_model"]["name"].startswith("none") and m["options"]["select"] == "step"
+    assert m["body_model"] is None and m["options"]["select"] == "step"  # joints only: no body model
     recs = records(joints_only)
     for r in recs:
         assert not r["has_smpl"].any() and not r["has_transl"].any() and r["pseudo_gt"][0] == 0

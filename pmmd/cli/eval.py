@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _body_model_is_standin(ds) -> bool:
-    return bool(ds.shard_attrs(0).get("spec", {}).get("body_model", {}).get("standin", False))
+    return bool((ds.shard_attrs(0).get("spec", {}).get("body_model") or {}).get("standin", False))
 
 
 def _rejected_persons_note(ds, protocol: str) -> str | None:

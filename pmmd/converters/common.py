@@ -94,6 +94,17 @@ def require_root_and_split(args: Any) -> None:
         raise ValueError("--root and --split are required (or --sample)")
 
 
+def require_smpl_dir(args: Any, fits_option: str | None) -> None:
+    """ValueError (one line; pmmd-prepare exits 2) when ``fits_option`` (the option that gives SMPL fits, e.g.
+    '--eft'; None: no fits, so no body model is loaded) is given and neither ``--smpl-dir`` nor $PMMD_SMPL_DIR names
+    the SMPL folder."""
+    from pmmd.body.files import ENV_VAR
+
+    if fits_option and not getattr(args, "smpl_dir", None) and not os.environ.get(ENV_VAR):
+        raise ValueError(f"{fits_option} needs --smpl-dir: the SMPL folder with the neutral model the fits are posed "
+                         f"with (or set {ENV_VAR})")
+
+
 def add_output_arguments(p: argparse.ArgumentParser, sample_format: str, converts: str = "it") -> None:
     """The options every converter shares: stored long side, JPEG quality, ``--sample`` (pmmd's sample in
     ``sample_format``, then converting ``converts``), ``--no-progress`` and the runner's (workers, threads, part,

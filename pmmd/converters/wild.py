@@ -78,6 +78,12 @@ class Unit:
             yield from self.image(self.opts, prep, item)
 
 
+def fit_option(opts: Any) -> str | None:
+    """The option that gives pseudo-GT fits ('--cliff', '--eft') in ``opts`` (parsed arguments or a converter's
+    Options), or None: a conversion without fits writes 2D-only persons and uses no body model (no --smpl-dir)."""
+    return "--cliff" if getattr(opts, "cliff", None) else "--eft" if opts.eft else None
+
+
 def open_image(root: str | os.PathLike, src: str, max_long_side: int | None, num_persons: int
                ) -> tuple[np.ndarray, int, int] | Reject:
     """(stored image, file height, file width), or the image's Reject (outside the root, missing, unreadable)."""
@@ -177,6 +183,16 @@ def mark_unlabelled(instance: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return out
 
 
+def unmeshed_record(image: np.ndarray, K: np.ndarray, num_joints: int, scene: Scene) -> dict[str, Any]:
+    """The record of an image without a meshed person before its 2D-only persons are added: what
+    :func:`pmmd.converters.common.build_record` gives for no body (empty depth and instance maps, no person)."""
+    h, w = image.shape[:2]
+    return dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=scene.dataset,
+                split=scene.split, source=scene.source, depth=np.zeros((h, w), np.float32),
+                instance=np.zeros((h, w), np.uint8), ignore_boxes=np.zeros((0, 4), np.float32),
+                **empty_persons(num_joints, 0, 0))
+
+
 def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bodies: C.Bodies, scene: Scene
                 ) -> list[dict[str, Any] | Reject]:
     """The record of one image and the rejects of its persons (see the module doc); ``bodies`` are the ``fit``
@@ -188,13 +204,14 @@ def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bod
     flat = [p for p in persons if p.kind == "2d"]
     rejects = [Reject(scene.source, p.kind, p.message, person_id=p.pid) for p in persons
                if p.kind not in ("fit", "2d")]
-    if not len(bodies):
-        bodies.joints2d = np.zeros((0, num_joints, 3))
-    side = np.array([max(box[p.pid][2] - box[p.pid][0], box[p.pid][3] - box[p.pid][1]) for p in meshed]).reshape(-1)
-    model = C.cached_body_model(scene.smpl_dir, "neutral")
-    record, fit_rejects = C.build_record(image, K, bodies, model, dataset=scene.dataset, split=scene.split,
-                                         source=scene.source, renderer=scene.renderer,
-                                         check=_check(K, side, scene.max_reproj_box, scene.joint_map))
+    if len(bodies):
+        side = np.array([max(box[p.pid][2] - box[p.pid][0], box[p.pid][3] - box[p.pid][1]) for p in meshed])
+        model = C.cached_body_model(scene.smpl_dir, "neutral")
+        record, fit_rejects = C.build_record(image, K, bodies, model, dataset=scene.dataset, split=scene.split,
+                                             source=scene.source, renderer=scene.renderer,
+                                             check=_check(K, side, scene.max_reproj_box, scene.joint_map))
+    else:  # nothing to pose or render: no body model (a conversion without fits has none)
+        record, fit_rejects = unmeshed_record(image, K, num_joints, scene), []
     extra = two_d_only(flat, num_joints, (h, w))
     for k in PERSON_FIELD_NAMES:
         record[k] = np.concatenate([record[k], extra[k]])
@@ -207,12 +224,14 @@ def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bod
 
 def wild_spec(dataset: str, joints2d_format: str, num_joints: int, opts: Any, args: Any, selfcheck: dict,
               options: dict) -> ShardSpec:
-    """The ShardSpec of an in-the-wild conversion: 2D joints only (no dataset 3D joints), the neutral body model,
-    the self-check's threshold, and the options every such converter records plus ``options``."""
-    model = C.cached_body_model(opts.smpl_dir, "neutral")
+    """The ShardSpec of an in-the-wild conversion: 2D joints only (no dataset 3D joints), the neutral body model
+    (none without fits: :func:`fit_option`), the self-check's threshold, and the options every such converter records
+    plus ``options``."""
+    model = C.cached_body_model(opts.smpl_dir, "neutral") if fit_option(opts) else None
     return ShardSpec(
         dataset=dataset, split=opts.split, joints2d_format=joints2d_format, joints3d_format="none",
         num_joints2d=num_joints, num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
-        body_model=model.identity, selfcheck=dict(selfcheck, max_reproj_box=opts.max_reproj_box),
+        body_model=model.identity if model is not None else None,
+        selfcheck=dict(selfcheck, max_reproj_box=opts.max_reproj_box),
         options={"images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
                  "max_reproj_box": opts.max_reproj_box, **options})

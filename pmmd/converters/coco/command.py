@@ -174,6 +174,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
     C.check_options(args, ("images_per_unit",))
+    C.require_smpl_dir(args, W.fit_option(args))
     if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
         raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
     opts = Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,

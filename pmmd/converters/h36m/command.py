@@ -371,6 +371,10 @@ def _options(args: argparse.Namespace) -> Options:
                          f"multiple of {F.MOSH_STEP}, got {args.frame_step}")
     if args.smpl_fits != "none" and not args.smpl_fits_dir:
         raise ValueError(f"--smpl-fits {args.smpl_fits} needs --smpl-fits-dir (or --smpl-fits none: joints only)")
+    C.require_smpl_dir(args, None if args.smpl_fits == "none" else f"--smpl-fits {args.smpl_fits}")
+    if args.joint_regressor and args.smpl_fits == "none":
+        raise ValueError("--joint-regressor checks SMPL fits against the CDF joints: it has no use with --smpl-fits "
+                         "none")
     if args.smpl_fits_dir and not Path(args.smpl_fits_dir).is_dir():
         raise FileNotFoundError(f"--smpl-fits-dir {args.smpl_fits_dir} is not a folder")
     if args.joint_regressor and not Path(args.joint_regressor).is_file():

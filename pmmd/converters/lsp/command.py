@@ -119,6 +119,7 @@ def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None
 
 def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, Any] | None:
     C.check_options(args, ("images_per_unit",))
+    C.require_smpl_dir(args, W.fit_option(args))
     if not (args.max_reproj_box > 0):
         raise ValueError("--max-reproj-box must be > 0")
     root = C.input_folder(args.root)

@@ -320,9 +320,9 @@ SELFCHECK: dict[str, Any] = {
 }
 
 
-def body_model_identity(opts: Options) -> dict[str, Any]:
+def body_model_identity(opts: Options) -> dict[str, Any] | None:
     if not opts.fits:
-        return {"name": "none (joints only)", "sha256": "", "standin": False}
+        return None  # joints only: no body model (a loader needs no SMPL files for these shards)
     m = C.cached_body_model(opts.smpl_dir, "neutral").identity
     return {"name": m["name"], "standin": m["standin"], "sha256": m["sha256"],
             "files": {"neutral": {"file": m["file"], "sha256": m["sha256"]}}}
@@ -413,6 +413,7 @@ def options_from(args: argparse.Namespace) -> Options:
     step = DEFAULT_FRAME_STEP[split] if args.frame_step is None else args.frame_step
     if step < 1:
         raise ValueError(f"--frame-step must be >= 1, got {step}")
+    C.require_smpl_dir(args, "--smpl-fits" if args.smpl_fits else None)
     for name in ("smpl_fits", "smpl_fits_names"):
         v = getattr(args, name)
         if v and not Path(v).is_file():

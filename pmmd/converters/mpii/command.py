@@ -136,6 +136,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     C.check_options(args, ("images_per_unit",))
+    C.require_smpl_dir(args, W.fit_option(args))
     if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
         raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
     root = C.input_folder(args.root)
