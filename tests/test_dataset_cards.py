@@ -10,10 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared_data
 
 ROOT = Path(__file__).resolve().parents[1]
-OLD_PICKLE = shared_data("agora-like-dataframe-pandas-1.5.3.pkl")
+OLD_PICKLE = ROOT / "tests" / "data" / "agora-like-dataframe-pandas-1.5.3.pkl"  # tests/data/README.md
 CARDS = {
     "agora": ("train_SMPL.zip", "validation_SMPL.zip", "smpl_gt.zip", "train_images_1280x720_", "smpl_kid_template.npy"),
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),
@@ -40,9 +39,11 @@ def test_card_is_a_recipe(name):
     block = re.search(r"```bash\n(.*?)\n```", recipe, re.S).group(1)
     commands = [line.split("#")[0].strip() for line in block.splitlines() if line.startswith("pmmd-prepare")]
     assert commands
-    for c in commands:  # every option the recipe uses exists
+    for c in commands:  # every option the recipe uses exists; --smpl-dir is given where fits are used, only there
         args = parse_args(shlex.split(c)[1:])
-        assert args.dataset in (name, f"{name}et") and args.smpl_dir == "SMPL"
+        fits = args.dataset in ("agora", "3dpw") or bool(getattr(args, "eft", None) or getattr(args, "cliff", None)) \
+            or getattr(args, "smpl_fits", None) not in (None, "none")
+        assert args.dataset in (name, f"{name}et") and args.smpl_dir == ("SMPL" if fits else None), c
 
 
 def test_old_pandas_dataframe_pickle_is_read(tmp_path):

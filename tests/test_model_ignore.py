@@ -89,7 +89,7 @@ def test_rpn_never_samples_a_negative_inside_an_ignore_region(model, step2_batch
         assert torch.equal(lab == 1, p == 1)  # every positive of a labelled person is kept
         assert torch.equal(lab == 0, (p == 0) & ~ins)  # the negatives inside a region (and only they) are gone
         assert torch.equal(lab == -1, (p == -1) | ((p == 0) & ins))
-    a0, ins0 = anchors[0], inside(anchors[0], det[0])
+    ins0 = inside(anchors[0], det[0])
     assert int(((plain[0] == 0) & ins0).sum()) > 1000  # the regions hold many would-be negatives
     assert bool((plain[0] == 1)[ins0].any())  # and person 0's positives lie inside its region: kept
     # without the padding row: the same labels (it is not an ignore region)

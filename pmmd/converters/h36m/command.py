@@ -23,7 +23,7 @@ import numpy as np
 
 from pmmd.body import standin_dir
 from pmmd.geometry import rigid_transform_smpl, scale_K
-from pmmd.record import GENDERS, NUM_BETAS, PSEUDO_GT
+from pmmd.record import GENDERS, NUM_BETAS, PSEUDO_GT, frame_source
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
@@ -83,8 +83,9 @@ def read_regressor(path: str, num_vertices: int) -> np.ndarray:
 
 
 def source_name(seq: F.SequenceFile, frame: int) -> str:
-    """A frame's ``source``: the video path relative to the root and the 0-based frame index."""
-    return f"{seq.video}#{frame}"
+    """A frame's ``source``: the video path relative to the root and the 0-based frame index
+    (:func:`pmmd.record.frame_source`)."""
+    return frame_source(seq.video, frame)
 
 
 def split_cameras(protocol: int, cameras: str | None) -> tuple[str, ...]:
@@ -330,7 +331,7 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list, cameras: tup
             "box_margin": C.JOINTS_BOX_MARGIN if opts.fits == "none" else None,
             "frames": "every frame_step-th D3 pose frame, decoded from the MP4 in order; video frames beyond the "
                       "poses are not labelled and not written; pose frames beyond the video are rejected",
-            "source": "<subject>/Videos/<sequence>.<camera>.mp4#<0-based frame>",
+            "source": "<subject>/Videos/<sequence>.<camera>.mp4#<0-based frame, 6 digits>",
         },
     )
 
@@ -370,12 +371,17 @@ def _options(args: argparse.Namespace) -> Options:
                          f"multiple of {F.MOSH_STEP}, got {args.frame_step}")
     if args.smpl_fits != "none" and not args.smpl_fits_dir:
         raise ValueError(f"--smpl-fits {args.smpl_fits} needs --smpl-fits-dir (or --smpl-fits none: joints only)")
+    C.require_smpl_dir(args, None if args.smpl_fits == "none" else f"--smpl-fits {args.smpl_fits}")
+    if args.joint_regressor and args.smpl_fits == "none":
+        raise ValueError("--joint-regressor checks SMPL fits against the CDF joints: it has no use with --smpl-fits "
+                         "none")
     if args.smpl_fits_dir and not Path(args.smpl_fits_dir).is_dir():
         raise FileNotFoundError(f"--smpl-fits-dir {args.smpl_fits_dir} is not a folder")
     if args.joint_regressor and not Path(args.joint_regressor).is_file():
         raise FileNotFoundError(f"--joint-regressor {args.joint_regressor} not found")
-    return Options(root=str(Path(args.root).expanduser()), split=args.split, smpl_dir=args.smpl_dir,
-                   fits=args.smpl_fits, fits_dir=args.smpl_fits_dir, frame_step=args.frame_step,
+    return Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir, fits=args.smpl_fits,
+                   fits_dir=C.input_folder(args.smpl_fits_dir) if args.smpl_fits_dir else None,
+                   frame_step=args.frame_step,
                    max_joints3d_m=args.max_joints3d_error_mm / 1000, max_reproj_px=args.max_reproj_px,
                    joint_regressor=args.joint_regressor, max_long_side=args.max_long_side,
                    renderer=getattr(args, "renderer", "zbuffer"),

@@ -21,7 +21,7 @@ import numpy as np
 
 from pmmd.body import standin_dir
 from pmmd.geometry import project, scale_K
-from pmmd.record import NUM_BETAS, PSEUDO_GT
+from pmmd.record import NUM_BETAS, PSEUDO_GT, frame_source
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 from pmmd.converters import common as C
@@ -93,9 +93,9 @@ def list_units(opts: Options, frames_per_unit: int = DEFAULT_FRAMES_PER_UNIT) ->
     return units
 
 
-def frame_source(subject: int, seq: int, camera: int, frame: int) -> str:
-    """Source name of 0-based frame ``frame`` of a training video."""
-    return f"{F.video_path(subject, seq, camera)}#{frame:06d}"
+def source_name(subject: int, seq: int, camera: int, frame: int) -> str:
+    """Source of 0-based frame ``frame`` of a training video (:func:`pmmd.record.frame_source`)."""
+    return frame_source(F.video_path(subject, seq, camera), frame)
 
 
 def joints_inside(j2: np.ndarray, w: int, h: int) -> bool:
@@ -190,7 +190,7 @@ class ProcessUnit:
             frames = list(range(0, n, o.frame_step))
         wanted = []
         for k in frames:
-            src = frame_source(s, q, c, k)
+            src = source_name(s, q, c, k)
             if k >= n:
                 yield Reject(src, "no_annotation", f"the fits name frame {k}, annot.mat has {n} frames",
                              num_persons=1)
@@ -208,17 +208,17 @@ class ProcessUnit:
             reason = "missing_video" if not (Path(o.root) / video).is_file() else "unreadable_video"
             for k in wanted:
                 if k not in got:
-                    yield Reject(frame_source(s, q, c, k), reason, str(e), num_persons=1)
+                    yield Reject(source_name(s, q, c, k), reason, str(e), num_persons=1)
             return
         for k in wanted:
             if k not in got:
-                yield Reject(frame_source(s, q, c, k), "missing_frame",
+                yield Reject(source_name(s, q, c, k), "missing_frame",
                              f"{video} ends before frame {k} (annot.mat has {n} frames)", num_persons=1)
 
     def train_frame(self, s: int, q: int, c: int, k: int, rgb: np.ndarray, annot: F.TrainAnnot, cam: F.Camera,
                     fits: F.Fits | None) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
-        src = frame_source(s, q, c, k)
+        src = source_name(s, q, c, k)
         if rgb.shape[1::-1] != cam.size:
             yield Reject(src, "frame_size", f"frame is {rgb.shape[1]}x{rgb.shape[0]}, camera.calibration says "
                                             f"{cam.size[0]}x{cam.size[1]}", num_persons=1)
@@ -318,9 +318,9 @@ SELFCHECK: dict[str, Any] = {
 }
 
 
-def body_model_identity(opts: Options) -> dict[str, Any]:
+def body_model_identity(opts: Options) -> dict[str, Any] | None:
     if not opts.fits:
-        return {"name": "none (joints only)", "sha256": "", "standin": False}
+        return None  # joints only: no body model (a loader needs no SMPL files for these shards)
     m = C.cached_body_model(opts.smpl_dir, "neutral").identity
     return {"name": m["name"], "standin": m["standin"], "sha256": m["sha256"],
             "files": {"neutral": {"file": m["file"], "sha256": m["sha256"]}}}
@@ -412,6 +412,7 @@ def options_from(args: argparse.Namespace) -> Options:
     step = DEFAULT_FRAME_STEP[split] if args.frame_step is None else args.frame_step
     if step < 1:
         raise ValueError(f"--frame-step must be >= 1, got {step}")
+    C.require_smpl_dir(args, "--smpl-fits" if args.smpl_fits else None)
     for name in ("smpl_fits", "smpl_fits_names"):
         v = getattr(args, name)
         if v and not Path(v).is_file():
@@ -420,7 +421,7 @@ def options_from(args: argparse.Namespace) -> Options:
     if select == "fits" and not args.smpl_fits:
         raise ValueError("--select fits needs --smpl-fits")
     outside = ("skip" if split == "train" else "keep") if args.outside_joints == "auto" else args.outside_joints
-    return Options(root=str(Path(args.root).expanduser()), split=split, smpl_dir=args.smpl_dir,
+    return Options(root=C.input_folder(args.root), split=split, smpl_dir=args.smpl_dir,
                    cameras=tuple(args.cameras), frame_step=step, select=select, outside=outside,
                    fits=str(Path(args.smpl_fits).resolve()) if args.smpl_fits else None,
                    fits_names=str(Path(args.smpl_fits_names).resolve()) if args.smpl_fits_names else None,
