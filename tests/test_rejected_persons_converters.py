@@ -263,7 +263,7 @@ def mpi_box(mpi: dict, frame: int) -> np.ndarray:
 
 
 def test_mpi_inf_3dhp_nan_spin_fit_is_an_ignore_box_of_its_annot2_joints(mpi):
-    from pmmd.converters.mpi_inf_3dhp.command import frame_source
+    from pmmd.converters.mpi_inf_3dhp.command import source_name as frame_source
 
     out = mpi["fits"]
     rec = assert_ignore_region(out, frame_source(1, 1, MPI_CAMERA, MPI_FIT_FRAME), 0, "nan_params",
@@ -274,7 +274,7 @@ def test_mpi_inf_3dhp_nan_spin_fit_is_an_ignore_box_of_its_annot2_joints(mpi):
 
 
 def test_mpi_inf_3dhp_nan_annot3_joint_without_fits_is_an_ignore_box(mpi):
-    from pmmd.converters.mpi_inf_3dhp.command import frame_source
+    from pmmd.converters.mpi_inf_3dhp.command import source_name as frame_source
 
     out = mpi["joints"]
     rec = assert_ignore_region(out, frame_source(1, 1, MPI_CAMERA, MPI_NAN_FRAME), 0, "nan_joints",

@@ -154,7 +154,8 @@ def test_schema3_shard_still_reads_exactly(tmp_path):
     shutil.copy(SCHEMA3, copy)
     write_checksum(copy, sha256_file(copy))
     problems, _ = verify(copy, progress=False)
-    assert problems == []
+    # sound but for the one rule it predates: its rejected person stands in its image unmarked
+    assert len(problems) == 1 and "person 0 (reprojection) is rejected in a written image without a mark" in problems[0]
 
 
 def test_docs_have_the_measured_tables():
