@@ -158,16 +158,22 @@ def test_schema3_shard_still_reads_exactly(tmp_path):
 
 
 def test_docs_have_the_measured_tables():
-    doc = (ROOT / "docs" / "shard-format.md").read_text(encoding="utf-8")
-    section = doc[doc.index("### JPEG quality"):]
+    """The measured JPEG and map tables are on docs/performance.md; docs/shard-format.md states the choices and
+    links them."""
+    perf = (ROOT / "docs" / "performance.md").read_text(encoding="utf-8")
+    section = perf[perf.index("### `benchmarks/bench_jpeg_quality.py`"):]
+    section = section[:section.index("\n## ")]
     header = next(line for line in section.splitlines() if line.startswith("| image"))
     qualities = [int(q) for q in re.findall(r"q(\d+)", header)]
     assert {80, 85, 90, 92, 95, 98} <= set(qualities)
     rows = [line for line in section.splitlines() if re.match(r"\| (mean|astronaut|agora)", line)]
     assert len(rows) >= 3 and all(len(re.findall(r"\d+ kB, \d+\.\d dB", r)) == len(qualities) for r in rows)
-    assert f"default {S.DEFAULT_JPEG_QUALITY}" in section
-    maps = doc[doc.index("### Map codec"):]
-    assert "rle-planar" in maps and re.search(r"\| agora-like .*kB", maps)
+    maps = perf[perf.index("### `benchmarks/bench_maps.py`"):]
+    assert "rle-planar" in maps and re.search(r"`agora-like`.*\d kB", maps)
+    doc = (ROOT / "docs" / "shard-format.md").read_text(encoding="utf-8")
+    jpeg = doc[doc.index("### JPEG quality"):]
+    assert f"default is {S.DEFAULT_JPEG_QUALITY}" in jpeg and "performance.md" in jpeg
+    assert "performance.md" in doc[doc.index("### Map codec"):]
 
 
 def _numpy_depth_mm(d: np.ndarray) -> np.ndarray:
