@@ -1,13 +1,14 @@
-"""Speed of ``pmmd-prepare 3dpw`` against decoding the same JPEGs (issue 14, point 3), on a synthetic 3DPW-format
-set (stand-in bodies, NOT SMPL).
+"""Speed of ``pmmd-prepare 3dpw`` against decoding the same JPEGs, on a synthetic 3DPW-format set (stand-in bodies,
+NOT SMPL); recorded figures: docs/performance.md.
 
 Run: ``.venv/bin/python benchmarks/bench_3dpw.py [--frames 192] [--size 1920x1080] [--reps 3] [--keep DIR]``. Writes 2
 sequences x ``--frames`` frames (two actors each, 3DPW's portrait size by default, stored at long side 1280),
 ``--frames-per-unit`` 64 (6 units: each of 2 workers runs 3, and its steady state is its last 2 = 128 frames; a
-unit's fixed costs, closing its shard and reading its sequence file, ~15 ms, are spread over its frames as in a
-real conversion, whose default unit is 500 frames), and times, per rep, JPEG decode alone (``cv2.imread``, one thread: the bound), then
-``--workers 1`` (in-process, one thread, the default), ``--workers 1 --threads 2`` and ``--workers 2`` (forkserver
-pool, one thread per worker).
+unit's fixed costs, closing its shard and reading its sequence file, are spread over its frames as in a real
+conversion, whose default unit is 500 frames), and times, per rep, JPEG decode alone (``cv2.imread``, one thread:
+the bound), then ``--workers 1`` (in-process, one thread, the default), ``--workers 1 --threads 2`` and
+``--workers 2`` (forkserver pool, one thread per worker). Targets: ``--workers 1`` at most 3.0x the decode time,
+``--workers 2`` at least 1.8x ``--workers 1``.
 Steady state, pool start-up and worker warm-up as in bench_agora.py (benchmarks/timing.py); lines end with
 "min / median" over the reps. The machine is shared: the load average is printed with each rep.
 """

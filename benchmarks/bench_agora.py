@@ -1,4 +1,4 @@
-"""Speed of ``pmmd-prepare agora`` on 1280x720 input against decoding the same PNGs (issue 14, point 3).
+"""Speed of ``pmmd-prepare agora`` on 1280x720 input against decoding the same PNGs (docs/performance.md).
 
 Run: ``.venv/bin/python benchmarks/bench_agora.py [--images 96] [--reps 3] [--keep DIR] [--renderer zbuffer|raycast]``.
 The input is the built-in sample's writer with more images (stand-in bodies, 5-9 persons per image, every camera

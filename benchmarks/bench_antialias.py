@@ -1,4 +1,4 @@
-"""Quality and speed of the anti-aliased image warp (pmmd.augment.warp.warp_image) against the previous one.
+"""Quality and speed of the anti-aliased image warp (pmmd.augment.warp.warp_image) against a pre-shrink warp.
 
 Run: ``.venv/bin/python benchmarks/bench_antialias.py [--keep DIR] [--reps 3]`` (``--keep``: the scene folder of
 bench_loaders.py, written there when missing). Single-threaded (cv2.setNumThreads(1)).
@@ -9,8 +9,8 @@ decoded) and on a 1280 x 720 zone plate (local frequency 0 at the centre, 0.5 cy
 
 - ``new``: warp_image (Gaussian prefilter of sigma 0.35 / s - 0.1 source px below x0.75, whole-factor INTER_AREA
   first below x0.25, then one bilinear warp);
-- ``old``: the previous warp_image (cv2.INTER_AREA of the source window to whole pixels, then a bilinear warp
-  of the residual map), reproduced here for the comparison;
+- ``old``: a pre-shrink warp (cv2.INTER_AREA of the source window to whole pixels, then a bilinear warp of the
+  residual map: the alternative docs/augmentation.md compares with), reproduced here;
 - ``bilinear``: one bilinear warp, no anti-aliasing;
 
 references: ``area`` (each output pixel = the mean of the source over its footprint, exact box overlaps) and
@@ -42,7 +42,7 @@ SHIFT = (3.37, 2.81)
 
 
 def old_warp(image: np.ndarray, A: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """The previous warp_image for an axis-aligned shrinking map (pre-shrink below x0.75)."""
+    """The pre-shrink warp for an axis-aligned shrinking map (``INTER_AREA`` below x0.75, then bilinear)."""
     h, w = size
     if np.sqrt(abs(A[0, 0] * A[1, 1])) < 0.75:
         (x0, x1), (y0, y1) = source_window(A, image.shape[:2], size)

@@ -20,7 +20,7 @@ import torch
 from pmmd.body import standin_body_model
 from timing import run_times  # benchmarks/timing.py (scripts run from this folder)
 
-_FLUSH = np.ones(60_000_000, np.float32)  # 240 MB, more than this machine's share of the cache
+_FLUSH = np.ones(60_000_000, np.float32)  # 240 MB, more than a 2-core VM's share of the cache
 
 
 def _median_ms(fn, reps: int, cold: bool = False) -> float:

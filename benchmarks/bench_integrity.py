@@ -6,7 +6,8 @@
    driver on the same records (bound: the sec2 run).
 2. sha256 of a shard (done once at write time, and when resume / merge / verify check it) vs reading the same
    bytes (bound: a plain read), and the threaded check of several shards vs one after another.
-Files are in the page cache; absolute times move by about +-30 % between runs on this machine, the ratios less.
+Files are in the page cache; absolute times move by about +-30 % between runs on a shared 2-core VM, the ratios
+less.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ process's CPU time, which a loaded shared machine disturbs far less than wall ti
 - JPEG decode of the stored images alone (cv2.imdecode): the bound the loaders are measured against;
 - ``Step2Dataset`` (pipelines/augment_step2.yaml: flip, 3D padding onto 512 x 832, colour jitter, maps re-rendered
   exactly; and with ``maps: deferred``, the maps left to the step) and ``Step1CropDataset``
-  (pipelines/augment_step1.yaml: 256 x 256 crops), samples/s and their ratio to the JPEG decode rate (issue 14's
-  targets: Step-2 >= 0.15, deferred >= 0.35, Step-1 >= 0.3); the deferred step's draw (pose + torch z-buffer) of
+  (pipelines/augment_step1.yaml: 256 x 256 crops), samples/s and their ratio to the JPEG decode rate (targets:
+  Step-2 >= 0.15, deferred >= 0.35, Step-1 >= 0.3); the deferred step's draw (pose + torch z-buffer) of
   a batch as its own figure, per sample on this CPU (1 thread) and on CUDA where there is one;
 - a ROMP / mmhuman3d-style loader as users run one without prepared data: read the release PNG and decode it
   (mmhuman3d's LoadImageFromFile: file bytes + cv2.imdecode; BGR -> RGB), a random horizontal flip (image and SMPL

@@ -1,5 +1,5 @@
-"""Stored size and decode time of the depth + instance maps, new codec (rle-planar) against the old one (schemas 3-4:
-depth LZ4, instance Zstd) in the same run, and the shard's dead tail.
+"""Stored size and decode time of the depth + instance maps: ``new``, the rle-planar codec, against ``old``, the
+schema 3-4 codec (depth LZ4, instance Zstd), in the same run, and the shard's dead tail.
 
     .venv/bin/python benchmarks/bench_maps.py [--scenes 8] [--persons 10] [--reps 3]
 
@@ -14,9 +14,10 @@ converters render):
 
 Per scene set and codec: maps bytes per image (the compressed chunks as stored), decode ms per image (read + decode
 to float32 metres + uint8 instance, as ``ShardDataset`` does; min / median over ``--reps`` passes of the mean over
-the images, wall clock and this thread's CPU time), the ratio new / old, and the bytes each shard file holds beyond its payload (JPEGs + compressed map
-chunks + index and person arrays): the HDF5 metadata, plus any dead tail. Schemas 3-4 stored the JPEGs in 1 MiB chunks
-whose last one is allocated whole: that tail is printed as ``old JPEG tail``.
+the images, wall clock and this thread's CPU time), the ratio new / old, and the bytes each shard file holds
+beyond its payload (JPEGs + compressed map chunks + index and person arrays): the HDF5 metadata, plus any dead tail.
+Schemas 3-4 store the JPEGs in 1 MiB chunks whose last one is allocated whole: that tail is printed as
+``old JPEG tail``.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@
 
 Numbers are for synthetic photo-like images (smooth colour field + noise + ellipse "bodies") with the files in the
 page cache, one process. Every rate is also printed as a ratio to a bound measured in the same run on the same bytes
-(cv2.imdecode of the stored JPEGs alone), since absolute timings move by about +-30 % between runs on this machine.
+(cv2.imdecode of the stored JPEGs alone), since absolute timings move by about +-30 % between runs on a shared
+2-core VM.
 """
 
 from __future__ import annotations

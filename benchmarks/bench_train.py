@@ -1,10 +1,11 @@
 """Does the loader keep up with the model? Samples/s of the loader alone, of the model step alone, and of the
-whole training loop, plus the share of loop time spent waiting for data, for training recipes on this machine.
+whole training loop, plus the share of loop time spent waiting for data, for training recipes on the CPU (and a
+GPU where there is one).
 
 Run: ``.venv/bin/python benchmarks/bench_train.py [--recipe train_tiny --recipe train_step2] [--steps 3]
 [--workers 2] [--data NAME=SHARDS ...]`` (default: the built-in AGORA and 3DPW samples, converted into a
 temporary folder). Each recipe runs with its own model and canvas but ``micro_batch`` = ``batch_size`` =
-``--micro`` (default 2) so a step fits this machine; "loop / bound" is the whole loop against
+``--micro`` (default 2) so a step fits a small machine; "loop / bound" is the whole loop against
 min(loader alone, model alone), the best a loop with prefetching workers can do, measured in the same run.
 """
 

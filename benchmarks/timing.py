@@ -142,13 +142,13 @@ def compare_workers(convert: Callable[[int, int, str], object], items_of_unit: C
     print(f"  decode alone (cv2.imread, 1 thread)    ms/{what}  {min_median(bound)}")
     print(f"  1 worker, steady state                 ms/{what}  {min_median(ms(one))}")
     print(f"  1 worker / decode, same rep            ratio     {min_median(ratio(ms(one), bound))}   "
-          f"(issue 14: <= 3.0)")
+          f"(target: <= 3.0)")
     print(f"  1 worker, 2 threads, steady state      ms/{what}  {min_median(ms(thr))}; speed vs 1 thread "
           f"{min_median(ratio(thr['steady'], one['steady']))}; CPU per {what} vs 1 thread "
           f"{min_median(ratio(thr['cpu'], one['cpu']))}")
     print(f"  2 workers, steady state                {what}s/s  {min_median(two['steady'])}")
     print(f"  2 workers / 1 worker, steady, same rep ratio     {min_median(ratio(two['steady'], one['steady']))}   "
-          f"(issue 14: >= 1.8)")
+          f"(target: >= 1.8)")
     print(f"  2 workers / 1 worker, end to end       ratio     {min_median(ratio(one['wall'], two['wall']))}   "
           f"(start-up, warm-up and merge included)")
     later = min_median(startups[1:]) if startups[1:] else "-"

@@ -1,10 +1,9 @@
-# PMMD Step 3, the dataset-specific fine-tune of Table 1 (docs file §6.2): Step-2 canvases on ONE dataset,
+# PMMD Step 3, the dataset-specific fine-tune of the paper's Table 1: Step-2 canvases on ONE dataset,
 # started from the Step-2 checkpoint: `pmmd-train train_finetune --init STEP2_RUN --data 3dpw=...` (or agora=).
-# Every key is here with its source; docs/training.md explains each one. "docs file" = the team's
-# model-training-evaluation.md fact sheet.
+# Every key is here with its source; docs/training.md explains each one.
 step: 3
 seed: 0
-model: model_pmmd                  # pipelines/model_pmmd.yaml (issue 11)
+model: model_pmmd                  # pipelines/model_pmmd.yaml
 model_builder: pmmd.model:build_model
 losses: {}                         # every term of the model config on (global depth, translation, vertex terms included)
 init: null                         # give --init STEP2_RUN (a run folder or checkpoint file)
@@ -21,14 +20,14 @@ data:
   augment: augment_step2           # pipelines/augment_step2.yaml: 3D padding p = 0.5, scale 0.8-1.2 (paper), flip 0.5
   augment_overrides: {}
   mixing:                          # one dataset: the one --data names (ROMP's 3DPW fine-tune mixes crowdpose 0.2,
-    3dpw: 1.0                      # pw3d 0.8, docs file §5: add crowdpose=0.25 with a second --data to follow it)
+    3dpw: 1.0                      # pw3d 0.8, configs/v1_hrnet_3dpw_ft.yml: add crowdpose=0.25 with a second --data)
     agora: 1.0
   epoch_samples: null              # null: one epoch = as many samples as the sets given hold together
-  num_workers: 8                   # DataLoader workers per GPU (Step-2 render ~16 /s per core, docs/augmentation.md)
+  num_workers: 8                   # DataLoader workers per GPU (loader cores per GPU: docs/performance.md)
   prefetch_factor: 2
 optim:
   name: adam                       # paper: Adam (CRMH used RAdam: set name=radam to follow CRMH)
-  lr: 1.0e-5                       # not given; Step 2's LR (docs file §6.2); CRMH tune 1e-5
+  lr: 1.0e-5                       # not given by the paper: Step 2's LR; CRMH tune 1e-5
   weight_decay: 1.0e-4             # paper; CRMH 1e-4
   betas: [0.9, 0.999]              # torch defaults (not stated by the paper)
   eps: 1.0e-8                      # torch default

@@ -1,20 +1,19 @@
 # PMMD Step 1: single-person 256 x 256 crops (pmmd.data.Step1CropDataset), `pmmd-train train_step1 --data ...`.
-# Every key is here with its source; docs/training.md explains each one. "docs file" = the team's
-# model-training-evaluation.md fact sheet.
+# Every key is here with its source; docs/training.md explains each one.
 step: 1
 seed: 0
-model: model_pmmd                  # pipelines/model_pmmd.yaml (issue 11)
+model: model_pmmd                  # pipelines/model_pmmd.yaml
 model_builder: pmmd.model:build_model
 losses:                            # weights over the model config's; 0 turns a term off
   # Global terms OFF in Step 1. The paper says the global losses are "activated", but its reason (distance cues
-  # are destroyed in 256 x 256 crops) and CRMH's crop pre-training (no focal-dependent loss) both mean off
-  # (docs file §6.1): read "not activated".
+  # are destroyed in 256 x 256 crops) and CRMH's crop pre-training (JiangWenPL/multiperson
+  # mmdetection/configs/smpl/pretrain.py: no focal-dependent loss) both mean off: read "not activated".
   loss_depth: 0.0
   loss_trans: 0.0
   loss_vert_global: 0.0
 init: null                         # from scratch (backbone weights, if any, come from the model config)
 require_init: false
-epochs: 10                         # paper §4.2: "10 epochs Step-1" (docs file §6.3)
+epochs: 10                         # paper §4.2: "10 epochs Step-1"
 max_steps: null
 batch_size: 256                    # paper: batch 256 in Step 1 (global: all GPUs x accumulation)
 micro_batch: 32                    # per GPU per forward; accumulation = 256 / (GPUs x 32). Memory only, not maths
@@ -25,7 +24,7 @@ data:
   dataset: step1
   augment: augment_step1           # pipelines/augment_step1.yaml (flip 0.5, square crop x1.2, colour jitter 0.8)
   augment_overrides: {}
-  mixing:                          # BEV configs/v6_train.yml (docs file §5); renormalised over the --data sets
+  mixing:                          # BEV, Arthur151/ROMP configs/v6_train.yml; renormalised over the --data sets
     h36m: 0.14                     # given. PMMD's own ratios are "in the supplementary" (not available).
     muco: 0.14
     coco: 0.12
@@ -35,11 +34,11 @@ data:
     relative_human: 0.16
     posetrack: 0.10
   epoch_samples: null              # null: one epoch = as many samples as the sets given hold together
-  num_workers: 8                   # DataLoader workers per GPU (Step-1 crops ~30 /s per core, docs/augmentation.md)
+  num_workers: 8                   # DataLoader workers per GPU (loader cores per GPU: docs/performance.md)
   prefetch_factor: 2
 optim:
   name: adam                       # paper: Adam (CRMH used RAdam: set name=radam to follow CRMH)
-  lr: 1.0e-4                       # paper Step 1; CRMH pretrain 1e-4 too (docs file §1(d))
+  lr: 1.0e-4                       # paper Step 1; CRMH pretrain 1e-4 too (JiangWenPL/multiperson configs/smpl)
   weight_decay: 1.0e-4             # paper; CRMH 1e-4
   betas: [0.9, 0.999]              # torch defaults (not stated by the paper)
   eps: 1.0e-8                      # torch default

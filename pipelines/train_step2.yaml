@@ -1,15 +1,14 @@
 # PMMD Step 2: multi-person 512 x 832 canvases (pmmd.data.Step2Dataset), started from the Step-1 checkpoint:
 # `pmmd-train train_step2 --init STEP1_RUN --data ...`.
-# Every key is here with its source; docs/training.md explains each one. "docs file" = the team's
-# model-training-evaluation.md fact sheet.
+# Every key is here with its source; docs/training.md explains each one.
 step: 2
 seed: 0
-model: model_pmmd                  # pipelines/model_pmmd.yaml (issue 11)
+model: model_pmmd                  # pipelines/model_pmmd.yaml
 model_builder: pmmd.model:build_model
 losses: {}                         # every term of the model config on (global depth, translation, vertex terms included)
 init: null                         # give --init STEP1_RUN (a run folder or checkpoint file)
 require_init: true                 # the paper's Step 2 continues Step 1: refuse to start from scratch
-epochs: 19                         # issue 12 ("19 more epochs"); the paper's ablation uses 10 + 3 (docs file §6.3)
+epochs: 19                         # pmmd's choice ("19 more epochs"); the paper's §4.2 and ablation use 10 + 3
 max_steps: null
 batch_size: 64                     # paper: batch 64 in Step 2 (global: all GPUs x accumulation)
 micro_batch: 8                     # per GPU per forward; accumulation = 64 / (GPUs x 8). Memory only, not maths
@@ -20,7 +19,7 @@ data:
   dataset: step2
   augment: augment_step2           # pipelines/augment_step2.yaml: 3D padding p = 0.5, scale 0.8-1.2 (paper), flip 0.5
   augment_overrides: {}
-  mixing:                          # BEV configs/v6_train.yml (docs file §5); renormalised over the --data sets
+  mixing:                          # BEV, Arthur151/ROMP configs/v6_train.yml; renormalised over the --data sets
     h36m: 0.14                     # given. PMMD's own ratios are "in the supplementary" (not available).
     muco: 0.14
     coco: 0.12
@@ -30,11 +29,11 @@ data:
     relative_human: 0.16
     posetrack: 0.10
   epoch_samples: null              # null: one epoch = as many samples as the sets given hold together
-  num_workers: 8                   # DataLoader workers per GPU (Step-2 render ~16 /s per core, docs/augmentation.md)
+  num_workers: 8                   # DataLoader workers per GPU (loader cores per GPU: docs/performance.md)
   prefetch_factor: 2
 optim:
   name: adam                       # paper: Adam (CRMH used RAdam: set name=radam to follow CRMH)
-  lr: 1.0e-5                       # paper Step 2; CRMH baseline/tune 1e-5 too (docs file §1(d))
+  lr: 1.0e-5                       # paper Step 2; CRMH baseline/tune 1e-5 too (JiangWenPL/multiperson configs/smpl)
   weight_decay: 1.0e-4             # paper; CRMH 1e-4
   betas: [0.9, 0.999]              # torch defaults (not stated by the paper)
   eps: 1.0e-8                      # torch default

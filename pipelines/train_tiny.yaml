@@ -1,10 +1,10 @@
-# CPU smoke run: the small model on the built-in samples, a few minutes on 2 cores.
+# CPU smoke run: the small model on the built-in samples (its run time: docs/performance.md).
 #   pmmd-prepare agora --sample --out SAMPLE_OUT; pmmd-prepare 3dpw --sample --out SAMPLE3_OUT
 #   pmmd-train train_tiny --data agora=SAMPLE_OUT --data 3dpw=SAMPLE3_OUT --out RUN
 # Not a recipe of the paper: only sizes are shrunk; the loss must fall. Sources of the full values: train_step2.yaml.
 step: 2
 seed: 0
-model: model_small                 # pipelines/model_small.yaml (issue 11): the full model's structure, shrunk
+model: model_small                 # pipelines/model_small.yaml: the full model's structure, shrunk
 model_builder: pmmd.model:build_model
 losses: {}                         # every term on
 init: null
@@ -20,7 +20,7 @@ data:
   dataset: step2
   augment: augment_step2
   augment_overrides:
-    maps: warp                     # resampled maps: about 2x faster than re-rendering (docs/augmentation.md)
+    maps: warp                     # resampled maps: faster than re-rendering (docs/performance.md)
   mixing:                          # the two built-in samples, equally
     agora: 0.5
     3dpw: 0.5
