@@ -3,7 +3,7 @@
 import os
 
 # torch's and open3d's OpenMP runtimes busy-wait after each parallel region and then slow each other down
-# (measured: SMPL forward of 7 bodies 147 ms right after a render instead of 13 ms). Passive waiting fixes it; it
+# (an SMPL forward right after a render takes several times as long; docs/performance.md). Passive waiting fixes it; it
 # only takes effect if set before torch / open3d are first imported, hence here.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 

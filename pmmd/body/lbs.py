@@ -56,8 +56,8 @@ class PoseTables:
 def _packed(posedirs: torch.Tensor) -> torch.Tensor | None:
     """``posedirs`` packed for MKL's product of BLOCK_ROWS rows (``torch.ops.mkl``, in torch's x86 builds), or None.
     A packed operand is read as it lies instead of being repacked on every call: the product of a block, which
-    streams the 17 MB matrix from memory, costs ~30 % less (3.5 -> 2.45 ms with a cold cache, measured once on this
-    machine; benchmarks/bench_body.py times the whole forward, warm and cold). The
+    streams the 17 MB matrix from memory, costs less (docs/performance.md, "bench_body.py"; the script times the
+    whole forward, warm and cold). The
     same block shape always takes the same packed path, so a row's result still does not depend on the others."""
     mkl = getattr(torch.ops, "mkl", None)
     if not torch.backends.mkl.is_available() or mkl is None or not hasattr(mkl, "_mkl_reorder_linear_weight"):

@@ -396,8 +396,8 @@ class PosePrefetch:
     """Bodies posed ahead in big batches and handed out by model and exact parameters.
 
     :meth:`pmmd.body.BodyModel.pose` gives a body the same arrays bit for bit whatever batch it is posed in
-    (pmmd.body.lbs, ``BLOCK_ROWS``), and a batch of 1 costs about what 16 bodies cost (~1.9 ms vs ~0.3 ms a body
-    on this machine, benchmarks/bench_body.py), so a converter that knows the parameters of its next frames (3DPW:
+    (pmmd.body.lbs, ``BLOCK_ROWS``), and a batch of 1 costs about what 16 bodies cost (benchmarks/bench_body.py;
+    docs/performance.md), so a converter that knows the parameters of its next frames (3DPW:
     a unit's camera-frame fits) poses them together with :meth:`add`, then passes this to :func:`build_record`,
     whose :meth:`pose` takes the prefetched rows and poses only the rest. Rows are keyed by the float32
     parameters the forward sees, so a miss costs time, never a different result; :meth:`clear` drops what is left.
@@ -573,7 +573,7 @@ def finish_image(record: dict[str, Any], rejects: list[Reject], policy: str = DE
                  ) -> list[dict[str, Any] | Reject]:
     """What a converter yields for one image: ``[record, *rejects]``, or, where a rejected person of it is in the
     image but 'unlocated', or is marked and ``policy`` is 'drop-image', the image's Reject ('unlocated_person' /
-    'rejected_person', counting the record's persons) and the person rejects (their ignore marks now
+    'rejected_person', counting the record's persons) and the person rejects (their ignore marks turned into
     'image_rejected')."""
     inside = [r for r in rejects if r.mark in ("ignore_box", "unlocated")]
     lost = [r for r in inside if r.mark == "unlocated"]

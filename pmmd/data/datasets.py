@@ -141,7 +141,7 @@ def worker_init(_worker_id: int) -> None:
     """DataLoader ``worker_init_fn``: one torch thread per worker (workers are the parallelism).
 
     Not ``cv2.setNumThreads``: called in a forked child of a process that used OpenCV's thread pool, it hangs
-    (measured with opencv-python-headless here); set it in the parent before the DataLoader starts instead.
+    (observed with opencv-python-headless); set it in the parent before the DataLoader starts instead.
     """
     torch.set_num_threads(1)
 

@@ -1,7 +1,7 @@
 """Reference baselines without a model: GT meshes placed by a depth rule, as prediction persons.
 
 * ``gt``: the GT itself (a sanity check: 0 errors, F1 = 1);
-* ``crmh-depth``: GT mesh and orientation, translation from CRMH's weak-perspective camera (docs file §1(b),
+* ``crmh-depth``: GT mesh and orientation, translation from CRMH's weak-perspective camera (JiangWenPL/multiperson
   ``SMPLLoss.forward`` / ``simple_test_smpl``): the per-person camera (s, t) is the one a perfect head would
   output, the least-squares weak-perspective fit u ~ (s b / 2) J_xy + c + b t of the GT body's 24 joints
   (model frame, transl = 0) to their true projections in the f = 1000 canvas camera, with b the long side and c

@@ -1,4 +1,5 @@
-"""Rigid frame changes of SMPL parameters, pelvis-aware (shared/docs/dataset-formats.md section 0).
+"""Rigid frame changes of SMPL parameters, pelvis-aware (smplx rotates the root about the pelvis: vchoutas/smplx
+``smplx/body_models.py``; the same rule in open-mmlab/mmhuman3d ``transform_to_camera_frame``).
 
 SMPL rotates the body about its rest pelvis J0(betas) and then adds ``transl``, so for X' = R X + t:
 global_orient' = R R(global_orient), transl' = R (J0 + transl) + t - J0, and the pelvis moves as a

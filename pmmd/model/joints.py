@@ -36,7 +36,7 @@ _PRED = common_predictor()
 TRAINED_SLOTS = torch.from_numpy(np.flatnonzero(_PRED >= 0))  # common slots the joint losses compare
 PREDICTING_JOINTS = torch.from_numpy(_PRED[_PRED >= 0])  # the model joint of each of those slots
 # The 3D joint loss's root, first that a person's GT has (positions in TRAINED_SLOTS): SMPL's pelvis, a dataset's
-# own pelvis, else the mid-point of its hips. For AGORA / 3DPW it is SMPL's pelvis, as before.
+# own pelvis, else the mid-point of its hips. For AGORA / 3DPW it is SMPL's pelvis.
 _ROOT_NAMES = (("pelvis",), ("h36m_pelvis",), ("mpi3dhp_pelvis",), ("lsp_pelvis",),
                ("lsp_left_hip", "lsp_right_hip"), ("openpose_left_hip", "openpose_right_hip"))
 ROOT_GROUPS = tuple(tuple(TRAINED_SLOTS.tolist().index(COMMON_JOINTS.index(n)) for n in grp) for grp in _ROOT_NAMES)

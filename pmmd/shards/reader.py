@@ -161,7 +161,7 @@ class _Shard:
     blobs: dict[str, h5py.Dataset] | None = None
 
     def datasets(self) -> dict[str, h5py.Dataset]:
-        """The blob datasets of the open file (looked up once per open: name lookups cost ~20 us each)."""
+        """The blob datasets of the open file (looked up once per open: an HDF5 name lookup is not free)."""
         if self.blobs is None:
             maps = (S.D_PACKED,) if self.map_lengths is not None else (S.D_DEPTH, S.D_INSTANCE)
             self.blobs = {k: self.file[k] for k in (S.D_JPEG,) + maps}

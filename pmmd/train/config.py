@@ -15,7 +15,7 @@ import yaml
 
 from pmmd.configs import read_config
 
-# BEV's mixture (configs/v6_train.yml, docs file §5) under pmmd's dataset names; renormalised over the sets given.
+# BEV's mixture (Arthur151/ROMP configs/v6_train.yml) under pmmd's dataset names; renormalised over the sets given.
 BEV_MIXING = {"h36m": 0.14, "muco": 0.14, "coco": 0.12, "lsp": 0.06, "agora": 0.14, "3dpw": 0.14,
               "relative_human": 0.16, "posetrack": 0.10}
 

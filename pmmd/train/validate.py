@@ -20,9 +20,9 @@ SELECTION_KEYS = ("gpve", "loss")
 
 def evaluation_metrics(model: torch.nn.Module, dataset: torch.utils.data.Dataset,
                        device: torch.device) -> dict[str, float] | None:
-    """``pmmd.evaluate``'s metrics of ``model`` on the validation samples (``gpve`` in mm, ...), or None while
-    ``pmmd.evaluate`` does not provide ``validation_metrics(model, dataset, device)`` (issue 13). This is the one
-    place where pmmd-eval's metrics plug into training."""
+    """``pmmd.evaluate``'s metrics of ``model`` on the validation samples (``gpve`` in mm, ...), or None where
+    ``pmmd.evaluate`` does not provide ``validation_metrics(model, dataset, device)``. This is the one place where
+    pmmd-eval's metrics plug into training."""
     try:
         from pmmd.evaluate import validation_metrics
     except ImportError:

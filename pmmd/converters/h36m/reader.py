@@ -1,5 +1,5 @@
 """Human3.6M release files: ``metadata.xml`` cameras and sequence names, pose CDFs, NeuralAnnot / MoSh fits
-(datasets/h36m.md; shared/docs/dataset-formats.md section 4).
+(datasets/h36m.md, which names the public readers each fact was checked against).
 
 Layout: ``S<k>/Videos/<sequence>.<camera>.mp4``, ``S<k>/MyPoseFeatures/D3_Positions_mono/<sequence>.<camera>.cdf``
 (32 joints x 3, millimetres, camera frame), ``S<k>/MyPoseFeatures/D2_Positions/<sequence>.<camera>.cdf`` (32 x 2,
@@ -32,7 +32,8 @@ SKIPPED_SEQUENCE = "_ALL"
 # (UNVERIFIED, at most half a pixel; datasets/h36m.md).
 PIXEL_OFFSET = 0.0
 
-# The 17 of the 32 CDF joints used by SPIN / mmhuman3d, in their order (the first is the root) (formats doc 4.1).
+# The 17 of the 32 CDF joints used by SPIN / mmhuman3d, in their order (the first is the root) (nkolot/SPIN
+# datasets/preprocess/h36m_train.py).
 H36M17_FROM_32 = (11, 6, 7, 8, 1, 2, 3, 12, 24, 14, 15, 17, 18, 19, 25, 26, 27)
 H36M17_NAMES = MOCAP17_NAMES  # pmmd.body.keypoints (family h36m17)
 # Joint-set mapping of the 3D / 2D self-checks without a joint regressor: each H36M-17 joint's nearest smplx SMPL

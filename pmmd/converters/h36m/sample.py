@@ -34,9 +34,9 @@ from pmmd.converters.h36m.reader import (CAMERAS, MOSH_FILE, MOSH_STEP, NEURALAN
 FPS = 50
 SCALE = 0.16  # the sample's frames are 0.16 x the release's 1000 x 1000 / 1000 x 1002 (benchmarks use 1)
 RELEASE_SIZES = {"54138969": (1002, 1000), "55011271": (1000, 1000), "58860488": (1000, 1000),
-                 "60457274": (1002, 1000)}  # (H, W), formats doc 4.1
-# Release intrinsics (formats doc 4.2) scaled to the sample's size; distortion smaller than the release's so the
-# pinhole-rendered frames stay within a pixel of the distorted D2 projection.
+                 "60457274": (1002, 1000)}  # (H, W): mmhuman3d's h36m converter, ROMP's camera_parameters.py
+# Release intrinsics (Arthur151/ROMP romp/lib/dataset/camera_parameters.py) scaled to the sample's size; distortion
+# smaller than the release's so the pinhole-rendered frames stay within a pixel of the distorted D2 projection.
 INTRINSICS = {"54138969": (1145.05, 1143.78, 512.54, 515.45), "55011271": (1149.68, 1147.59, 508.85, 508.06),
               "58860488": (1149.14, 1148.80, 519.82, 501.40), "60457274": (1145.51, 1144.77, 514.97, 501.88)}
 DISTORTION = (-0.05, 0.02, -0.001, -0.0005, 0.0008)  # k1 k2 k3 p(release order)

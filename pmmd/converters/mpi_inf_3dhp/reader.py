@@ -1,7 +1,8 @@
 """MPI-INF-3DHP release files: ``annot.mat`` (MAT v5), ``camera.calibration`` (Skeletool text), the test set's
 ``annot_data.mat`` (MAT v7.3 = HDF5), SPIN's multi-view SMPL fits (NPZ), and the joint subsets (datasets/mpi-inf-3dhp.md).
 
-Everything is indexed by frame number, never by a directory listing's order (the §6.3 pitfall of the formats doc):
+Everything is indexed by frame number, never by a directory listing's order (SPIN's converter pairs an unsorted
+``glob`` with annotation rows):
 train frame k of camera c is annotation row k of cell c and the k-th decoded frame of ``video_c.avi``; test frame k
 is row k of ``annot_data.mat`` and ``img_{k+1:06d}.jpg``.
 """

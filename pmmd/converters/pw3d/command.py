@@ -120,7 +120,7 @@ def reproj_median(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray) -> np
     d = np.linalg.norm(project(coco, K) - joints2d[..., :2], axis=-1)
     d = np.where(joints2d[..., 2] > F.COCO18_CONF_MIN, d, np.nan)
     out = np.full(len(d), np.nan)
-    for p, row in enumerate(d):  # np.median of the finite entries: nanmedian's value, without its ~0.2 ms overhead
+    for p, row in enumerate(d):  # np.median of the finite entries: nanmedian's value, without its overhead
         row = row[np.isfinite(row)]
         if row.size:
             out[p] = np.median(row)
