@@ -179,7 +179,57 @@ class _Base(torch.utils.data.Dataset):
 
 
 class Step2Dataset(_Base):
-    """One augmented full image per stored image (pipelines/augment_step2.yaml by default)."""
+    """One augmented full image per stored image (pipelines/augment_step2.yaml by default: flip, 3D padding onto the
+    512 x 832 canvas, colour jitter, maps re-rendered), built from :class:`pmmd.shards.ShardDataset` shards.
+
+    ``dataset[i]`` returns ``(image, target)`` for the canvas of H x W pixels, P labelled persons, G ignore regions,
+    J / J3 the shard's joint counts (docs/augmentation.md, "Datasets"); every position is in canvas pixels
+    (pixel-corner convention) and every 3D quantity in metres in the camera frame of the augmented image:
+
+    - ``image`` (``UInt8Tensor[3, H, W]``): RGB, not normalised;
+    - ``boxes`` (``FloatTensor[P, 4]``): whole-body boxes xyxy of the projected meshes, not clipped;
+      ``boxes_visible`` (``FloatTensor[P, 4]``): the box of each person's pixels in ``instance`` (NaN if none);
+      ``labels`` (``Int64Tensor[P]``): :data:`PERSON_LABEL` (1, torchvision's convention);
+    - ``ignore_boxes`` (``FloatTensor[G, 4]``): neither positive nor background (crowds, unlabelled persons, persons
+      the augmentation dropped on the canvas), xyxy, not clipped;
+    - ``global_orient`` (``FloatTensor[P, 3]``), ``body_pose`` (``FloatTensor[P, 69]``): axis-angle; ``betas``
+      (``FloatTensor[P, 11]``); ``transl``, ``pelvis`` (``FloatTensor[P, 3]``); ``transl_canonical``,
+      ``pelvis_canonical`` (``FloatTensor[P, 3]``): the same in the canonical camera ``K_canonical``
+      (0 for persons without a translation); ``gender`` (``Int64Tensor[P]``, index into
+      :data:`pmmd.record.GENDERS`); ``person_id`` (``IntTensor[P]``);
+    - ``joints2d`` (``FloatTensor[P, J, 3]``: x, y, confidence) and ``joints3d`` (``FloatTensor[P, J3, 3]``) in
+      the formats named by ``joints2d_format`` / ``joints3d_format`` (``str``), and the same in the common layout
+      ``joints_common_format`` (``str``, docs/joints.md): ``joints2d_common`` / ``joints3d_common``
+      (``FloatTensor[P, 108, 3]``, 0 where invalid) with ``joints2d_common_valid`` / ``joints3d_common_valid``
+      (``BoolTensor[P, 108]``);
+    - ``truncation``, ``occlusion`` (``FloatTensor[P]``, shares in [0, 1]); ``visible_pixels`` (``IntTensor[P]``);
+      ``is_kid``, ``is_valid``, ``has_smpl``, ``has_transl``, ``has_joints2d``, ``has_joints3d``
+      (``BoolTensor[P]``);
+    - ``depth`` (``FloatTensor[H, W]``: body-surface z, 0 = background), ``instance`` (``UInt8Tensor[H, W]``:
+      0 background, k + 1 person k, 255 a body that is not a target) and ``masks`` (``BoolTensor[P, H, W]``,
+      ``instance == k + 1``);
+    - ``valid`` (``BoolTensor[H, W]``: the pixel shows the stored image, False = padding) and ``valid_box``
+      (``FloatTensor[4]``: the pixel-corner box of those pixels);
+    - ``K``, ``K_canonical`` (``DoubleTensor[3, 3]``): the canvas intrinsics and the canonical camera (f0 = 1000 px,
+      principal point at the canvas centre); ``image_size`` (``Int64Tensor[2]``: H, W);
+    - ``index`` (``int``, the stored image), ``dataset`` (``str``) and ``augment`` (``dict``: everything that was
+      applied, ``epoch`` included).
+
+    With ``maps: deferred`` the target holds, instead of ``depth``, ``instance`` and ``masks``, what
+    :class:`pmmd.train.targets.DeferredMaps` draws them from: ``deferred_order`` (``Int64Tensor[N]``: every body
+    of the image in draw order), ``deferred_draw`` (``BoolTensor[N]``), ``deferred_truncation`` (``IntTensor[P]``),
+    the other bodies' ``other_global_orient``, ``other_body_pose``, ``other_betas``, ``other_transl``,
+    ``other_gender``, and where the image has them ``stored_unlabelled_mask`` (``BoolTensor[H, W]``) and
+    ``stored_unlabelled_depth`` (``FloatTensor[H, W]``); ``visible_pixels`` is -1 and ``boxes_visible`` NaN until
+    then.
+
+    Args:
+        shards: shard folders or files (:class:`pmmd.shards.ShardDataset`).
+        config: an augmentation config dict, YAML path or name in ``pipelines/`` (default ``augment_step2``).
+        seed: the seed of every sample's generator (default: the config's ``seed``).
+        smpl_dir: the SMPL folder for shards made with real SMPL (default ``PMMD_SMPL_DIR``).
+        allow_other_model: warn instead of refusing SMPL files other than the ones the shards were made with.
+    """
 
     step = 2
 
@@ -200,7 +250,13 @@ class Step1CropDataset(_Base):
     """One augmented square crop per stored person whose whole-body box is at least ``min_box_pixels`` (config)
     on its long side and in front of the camera (pipelines/augment_step1.yaml by default). Only labelled persons
     get a crop, each centred on its own whole-body box (:class:`pmmd.augment.SquareCrop`): an ignore region is
-    never a crop's centre; it and the image's other persons are the crop's ignore regions."""
+    never a crop's centre; it and the image's other persons are the crop's ignore regions.
+
+    ``dataset[i]`` returns ``(image, target)`` with the keys, dtypes and units of :class:`Step2Dataset`'s, on the
+    256 x 256 crop: P = 1 (the crop's person; the other bodies are instance 255 and, where their boxes overlap the
+    crop, ``ignore_boxes``), ``index`` the stored image and ``augment["source_person"]`` the person's index in it.
+    Arguments as :class:`Step2Dataset`'s (default config ``augment_step1``).
+    """
 
     step = 1
 

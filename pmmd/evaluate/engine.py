@@ -97,7 +97,52 @@ def _gt_joints2d(rec: dict[str, Any], joints: np.ndarray, K: np.ndarray) -> np.n
 
 
 class Evaluator:
-    """Feeds images through both matchers and the metric functions, collecting rows."""
+    """Feeds images through the matchers and the metric functions, collecting rows (nothing is averaged here:
+    :mod:`pmmd.evaluate.report` turns the rows into metrics, tables and plots; docs/evaluation.md).
+
+    ``add(rec, persons)`` (or ``add_batch([(rec, persons), ...])``, one body-model forward for all of them) takes the
+    GT record of one image and its predicted persons. From the record (a :class:`pmmd.shards.ShardDataset` item or
+    any dict with these keys; P GT persons, G ignore regions) it reads:
+
+    - ``K`` (``float64[3, 3]``) and ``image_size`` (``int[2]``: H, W) of the stored image; ``source`` (``str``,
+      optional): the image's name in the report;
+    - ``global_orient`` (``float[P, 3]``), ``body_pose`` (``float[P, 69]``), ``betas`` (``float[P, 11]``),
+      ``transl`` (``float[P, 3]``, metres, camera frame) and ``gender`` (``int[P]``, index into
+      :data:`pmmd.record.GENDERS`): the GT bodies, posed with ``bodies`` (kids with the kid template);
+    - ``is_valid``, ``has_smpl``, ``has_transl`` (``bool[P]``): which GT persons count (``Protocol.counted``), and
+      ``occlusion_source`` (``float[P]``, a share, NaN if unknown) for the AGORA protocol's matching rule;
+    - ``truncation``, ``occlusion`` (``float[P]``) and ``is_kid`` (``bool[P]``): breakdown attributes;
+    - ``joints2d`` (``float[P, 45, 3]``), ``joints2d_format`` and ``has_joints2d``: AGORA's own 2D joints for the
+      AGORA matcher where the format is ``agora_smpl45``, else the GT bodies' joints are projected with ``K``;
+    - ``ignore_boxes`` (``float32[G, 4]``), ``bbox_body`` (``float[P, 4]``), ``unlabelled_pixels`` (``int``) and
+      ``instance`` (``uint8[H, W]``, or a lazy record's ``_maps``): the regions on which an unmatched detection is
+      ignored (:mod:`pmmd.evaluate.ignore`), read only for an image with unmatched detections.
+
+    ``persons`` is the image's list of predicted persons (:mod:`pmmd.predictions`), or None where the image has no
+    prediction file (its counted GT persons are misses). Each is a dict of ``global_orient`` (3), ``body_pose`` (69),
+    ``betas`` (10, or 11 with a kid weight) and ``transl`` (3): axis-angle, metres, in the camera of the record's
+    ``K``; ``pelvis`` (3, metres), checked against J0(betas) + ``transl`` (``info`` ``max_pelvis_field_mismatch_mm``);
+    optional ``gender`` (``str``, default ``"neutral"``).
+
+    The rows accumulate in ``self.out`` (:class:`Collected`): per counted GT person its image, index and
+    attributes (``distance`` = |pelvis|, ``depth`` = z, ``altitude`` = -y, metres; ``truncation``, ``occlusion``,
+    ``is_kid``) and, per matcher, whether it was matched; per matcher and matched pair the errors in millimetres
+    (:data:`PAIR_ERRORS`: ``mpjpe``, ``pa_mpjpe``, ``pve``, ``pa_pve``, ``gpe``, ``gpve``, ``gpe_f1000``,
+    ``gpve_f1000``), the GT and predicted pelvis (metres: ``gt_pelvis``, ``pred_pelvis`` in the true camera,
+    ``*_f1000`` in the canonical one) and the pair's attributes; per matcher the counts ``tp``, ``fp`` (unmatched
+    detections on no ignore region), ``ignored``, ``fn``, ``kid_tp``, ``kid_fn`` (``shared_predictions`` for
+    ``nearest``); ``info``: image, person and prediction counters.
+
+    Args:
+        protocol: joints, root, which GT persons count and are valid, the matching resolution
+            (:mod:`pmmd.evaluate.protocols`).
+        bodies: the body models of GT and predictions (:class:`pmmd.evaluate.bodies.Bodies`).
+        canvas: (H, W) of the network canvas whose canonical camera the f = 1000* figures use; None: the stored
+            image's canonical camera.
+        matchers: ``"agora"`` (AGORA's greedy 2D matcher) and / or ``"nearest"`` (CRMH-style nearest hip centre).
+        iou_thresh: the AGORA matcher's joint-box IoU threshold.
+        ignore_thresh: the share of an unmatched detection's box an ignore region must cover to ignore it.
+    """
 
     def __init__(self, protocol: Protocol, bodies: Bodies, canvas: tuple[int, int] | None = CANVAS_SIZE,
                  matchers: Sequence[str] = MATCHERS, iou_thresh: float = AGORA_IOU_THRESH,

@@ -31,13 +31,62 @@ LOSS_NAMES = ("loss_objectness", "loss_rpn_box", "loss_classifier", "loss_box_re
 
 
 class PMMD(nn.Module):
-    """``model(images, targets)`` in train mode -> dict of weighted scalar losses (total = their sum);
-    ``model(images)`` in eval mode -> per image a dict of detections in canvas pixels / the canonical camera.
+    """PMMD (paper section 3): torchvision's two-stage person detector with Center-Padding RoI-Align, the
+    dense-attention SMPL head, the global depth head and the global + local translation heads (docs/model.md).
 
-    ``images``: (B, 3, H, W) uint8 RGB canvases as :func:`pmmd.data.collate` gives them (never resized here).
-    ``targets``: :func:`pmmd.data.to_target` dicts (``labels`` ignored: every box is a person; ``ignore_boxes``
-    are neither positives nor background for the RPN and the box head; pixels of instance
-    :data:`pmmd.record.INSTANCE_UNLABELLED` are left out of the mask and depth losses).
+    The input is ``images``, a ``UInt8Tensor[B, 3, H, W]`` of RGB canvases as :func:`pmmd.data.collate` gives them
+    (512 x 832 Step-2 canvases or 256 x 256 Step-1 crops). They are normalised inside and never resized, so boxes,
+    joints and ``K`` stay in canvas pixels (pixel-corner convention, docs/conventions.md).
+
+    During training, ``model(images, targets)`` reads from each of the B target dicts (:func:`pmmd.data.to_target`;
+    P persons, G ignore regions; tensors on any device):
+
+    - ``boxes`` (``FloatTensor[P, 4]``): whole-body boxes xyxy, canvas pixels, not clipped; a person whose box is
+      not finite or thinner than 1 px is no target and gets no loss. ``labels`` is not read (every box is a person);
+    - ``ignore_boxes`` (``FloatTensor[G, 4]``, optional) and ``ignore_valid`` (``BoolTensor[G]``, optional, from
+      :func:`pmmd.data.collate_padded`): regions that are neither positives nor background for the RPN and the box
+      head;
+    - ``valid_box`` (``FloatTensor[4]``), else ``valid`` (``BoolTensor[H, W]``), else the whole canvas: the image
+      content Center-Padding RoI-Align may read;
+    - ``global_orient`` (``FloatTensor[P, 3]``), ``body_pose`` (``FloatTensor[P, 69]``): camera-frame axis-angle;
+      ``betas`` (``FloatTensor[P, 11]``, the 11th the kid-template weight); ``gender`` (``Int64Tensor[P]``, index
+      into :data:`pmmd.record.GENDERS`): the GT body, posed with the record's body model; ``has_smpl``
+      (``BoolTensor[P]``);
+    - ``pelvis_canonical`` (``FloatTensor[P, 3]``, metres, the canonical camera: f0 = 1000 px, principal point at the
+      canvas centre) with ``has_transl`` (``BoolTensor[P]``);
+    - ``K`` (``Float64Tensor[3, 3]``): the canvas intrinsics (2D joint and depth losses);
+    - ``joints2d_common`` (``FloatTensor[P, 108, 3]``: x, y in canvas pixels, confidence) with
+      ``joints2d_common_valid`` (``BoolTensor[P, 108]``) and ``has_joints2d``; ``joints3d_common``
+      (``FloatTensor[P, 108, 3]``, metres, camera frame) with ``joints3d_common_valid`` and ``has_joints3d``
+      (the common layout, docs/joints.md);
+    - ``masks`` (``BoolTensor[P, H, W]``), ``instance`` (``UInt8Tensor[H, W]``; pixels of
+      :data:`pmmd.record.INSTANCE_UNLABELLED` are left out of the mask and depth losses) and ``depth``
+      (``FloatTensor[H, W]``, metres for ``K``, 0 = background): where a target lacks them the mask / depth loss
+      leaves it out (``maps: deferred`` targets get them from :class:`pmmd.train.targets.DeferredMaps` first);
+    - ``_gt_body`` (:data:`pmmd.model.bodies.GT_KEY`, optional): GT bodies already posed in this step.
+
+    It returns a ``Dict[str, Tensor]`` of weighted scalar losses (the total is their sum; a term of weight 0 is
+    absent): ``loss_objectness``, ``loss_rpn_box``, ``loss_classifier``, ``loss_box_reg``, ``loss_betas``,
+    ``loss_pose``, ``loss_j3d``, ``loss_j2d``, ``loss_mask``, ``loss_depth`` (canonical metres), ``loss_trans``,
+    ``loss_vert_local``, ``loss_vert_global`` (metres squared), and ``loss_adv`` / ``loss_disc`` with the
+    discriminator (:data:`LOSS_NAMES`; docs/model.md, "Losses").
+
+    During inference, ``model(images)`` or ``model(images, targets)`` (targets give only ``valid_box``; or pass
+    ``valid_boxes``, ``FloatTensor[B, 4]``) returns a list of B dicts of K detections each, float32:
+
+    - ``boxes`` (``FloatTensor[K, 4]``): xyxy, canvas pixels, not clipped; ``scores`` (``FloatTensor[K]``);
+    - ``rotmat`` (``FloatTensor[K, 24, 3, 3]``), ``global_orient`` (``FloatTensor[K, 3]``), ``body_pose``
+      (``FloatTensor[K, 69]``, axis-angle), ``betas`` (``FloatTensor[K, 10]``): the neutral adult body;
+    - ``pelvis`` (``FloatTensor[K, 3]``, metres) in the canonical camera ``K_canonical`` (``FloatTensor[3, 3]``),
+      ``rest_pelvis`` (``FloatTensor[K, 3]``, J0(betas)) and ``transl`` = ``pelvis`` - ``rest_pelvis``;
+    - ``mask`` (``FloatTensor[K, S, S]``, S = 14 by default): mask confidences in [0, 1];
+    - ``depth`` (``FloatTensor[H / 4, W / 4]``): the canonical body-surface depth map in metres.
+
+    :meth:`predict` runs it on images of any size and returns persons in each image's true camera.
+
+    Args:
+        config: a model config dict, a YAML path or a name in ``pipelines/`` (``model_pmmd``, ``model_small``).
+        backbone_weights: a local torchvision-layout ResNet state dict to start from (never a download).
     """
 
     def __init__(self, config: dict | str | os.PathLike | None = None,

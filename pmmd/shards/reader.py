@@ -252,12 +252,36 @@ def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
 class ShardDataset:
     """Samples of all shards under ``paths``, indexed globally in shard order.
 
-    ``dataset[i]`` is a record dict (pmmd.record fields: ``image`` RGB uint8, ``K``, ``image_size``, ``dataset``,
-    ``split``, ``source``, ``depth`` float32 metres, ``instance`` uint8, ``ignore_boxes`` (N, 4) float32, person arrays with a leading P axis), plus
-    ``index``, ``joints2d_format`` and ``joints3d_format``. With ``decode_image=False`` it holds ``image_jpeg``
-    (bytes) instead of ``image``; with ``maps=False`` it skips ``depth`` and ``instance``, with ``maps="lazy"`` it
-    holds ``_maps``, a function that reads them (the augmentation calls it only where it needs the stored maps).
-    ``unlabelled_pixels``: the image's instance pixels of id 255 (-1 for shards older than schema 6).
+    ``dataset[i]`` is the record of one image (the fields of :mod:`pmmd.record`, docs/shard-format.md): a dict of
+    numpy arrays and Python values, P persons (P may be 0), G ignore regions, in the stored resolution H x W:
+
+    - ``image`` (``uint8[H, W, 3]``, RGB), or with ``decode_image=False`` ``image_jpeg`` (``bytes``, the stored JPEG);
+    - ``K`` (``float64[3, 3]``: intrinsics of the stored image, pixel-corner convention), ``image_size``
+      (``int32[2]``: H, W);
+    - ``depth`` (``float32[H, W]``: body-surface z in metres, 0 = background) and ``instance`` (``uint8[H, W]``:
+      0 background, k + 1 person k, 255 a body present but not written). ``maps=False`` leaves both out;
+      ``maps="lazy"`` holds ``_maps`` instead, a function returning ``(depth, instance)`` (the augmentation calls it
+      only where it needs the stored maps);
+    - ``unlabelled_pixels`` (``int``): the image's instance pixels of id 255 (-1 for shards older than schema 6);
+    - ``ignore_boxes`` (``float32[G, 4]``): regions that are neither a person nor background, xyxy stored pixels,
+      not clipped;
+    - ``dataset``, ``split``, ``source`` (the image's path relative to the dataset root, or ``<video>#<frame>``),
+      ``joints2d_format``, ``joints3d_format`` (``str``) and ``index`` (``int``, the global index);
+    - per person, a leading P axis, camera frame (OpenCV: x right, y down, z forward), metres:
+      ``global_orient`` (``float32[P, 3]``) and ``body_pose`` (``float32[P, 69]``), axis-angle; ``betas``
+      (``float32[P, 11]``, the 11th the kid-template weight, 0 for adults); ``transl`` and ``pelvis``
+      (``float32[P, 3]``, pelvis = J0(betas) + transl); ``is_kid`` (``bool[P]``); ``gender`` (``int8[P]``, index into
+      :data:`pmmd.record.GENDERS`); ``person_id`` (``int32[P]``, index in the source annotation);
+      ``joints2d`` (``float32[P, J, 3]``: x, y in stored pixels, confidence) and ``joints3d``
+      (``float32[P, J3, 3]``), the dataset's own joints in the shard's formats;
+      ``bbox_body``, ``bbox_body_flipped`` and ``bbox_visible`` (``float32[P, 4]``, xyxy stored pixels; NaN where
+      unknown); ``box_source`` and ``pseudo_gt`` (``int8[P]``, indices into :data:`pmmd.record.BOX_SOURCES` /
+      :data:`pmmd.record.PSEUDO_GT`); ``truncation``, ``occlusion``, ``occlusion_source`` (``float32[P]``, shares
+      in [0, 1]); ``visible_pixels`` (``int32[P]``); ``is_valid``, ``has_smpl``, ``has_transl``, ``has_joints2d``,
+      ``has_joints3d`` (``bool[P]``); ``reproj_error`` (``float32[P]``, pixels), ``reproj_error_box``
+      (``float32[P]``, in units of the annotated box's long side) and ``joints3d_error`` (``float32[P]``, metres):
+      the converter's self-checks, NaN where not checked.
+
     ``max_open`` bounds the open HDF5 handles per process (index data stays cached).
 
     Cheap checks at construction (see :func:`shard_files`): a folder must be a merged output whose listed shards
