@@ -117,7 +117,7 @@ def main() -> None:
                 for kind in ("area", "lanczos")}
         for name, fn in methods.items():
             cells = []
-            for (k, kind), rr in refs.items():
+            for (k, _kind), rr in refs.items():
                 cells.append(np.mean([psnr(fn(im, A, size), r, m) for im, (r, m) in zip(images[k], rr)]))
             print(f"{s:5.2f} | {name:8} | " + " | ".join(f"{c:{len(h)}.1f}" for c, h in zip(cells, head.split(" | "))))
     img = images["photo"][0]

@@ -105,7 +105,7 @@ def test_cliff_and_eft_meshes_land_on_cocos_keypoints(sample, converted):
     anns = {a["id"]: a for a in doc["annotations"]}
     model = standin_body_model("neutral")
     seen = set()
-    for src, r in recs.items():
+    for _src, r in recs.items():
         h, w = r["image_size"].tolist()
         K = np.array([[np.hypot(w, h), 0, w // 2], [0, np.hypot(w, h), h // 2], [0, 0, 1]])  # CLIFF's renderer
         assert np.allclose(r["K"], K)
@@ -235,7 +235,7 @@ def test_loaders_and_targets_carry_ignore_regions(converted):
 
     ds = Step2Dataset(str(converted), seed=0)
     batch = [ds[i] for i in range(len(ds))]
-    for img, t in batch:
+    for _img, t in batch:
         assert t["ignore_boxes"].shape[1] == 4 and len(t["ignore_boxes"]) >= 1
         for k, v in t.items():
             if torch.is_tensor(v) and v.is_floating_point() and k not in ("boxes_visible", "occlusion"):

@@ -330,7 +330,7 @@ def test_user_errors_are_one_line(sample, tmp_path, capsys):
 def test_test_split(sample, test_split):
     recs = records(test_split)
     valid = {}
-    for name, n, size, invalid in TEST:
+    for name, _n, size, _invalid in TEST:
         with h5py.File(sample / f"mpi_inf_3dhp_test_set/{name}/annot_data.mat", "r") as f:
             valid[name] = (np.asarray(f["valid_frame"]).ravel() != 0, np.asarray(f["univ_annot3"])[:, 0],
                            np.asarray(f["annot2"])[:, 0], size)

@@ -23,7 +23,7 @@ def turned(pad: float = 1.0, flip: float = 0.5, direction: str = "random", maps:
 
 def test_turned_boxes_joints_and_maps_reproject(ds, bodies):  # noqa: F811
     n = {True: 0, False: 0}
-    for k, (rec, out) in enumerate(augmented(ds, bodies, turned(flip=0.0), seeds=range(4))):
+    for k, (_rec, out) in enumerate(augmented(ds, bodies, turned(flip=0.0), seeds=range(4))):
         rot = next(o for o in out["augment"]["ops"] if o["op"] == "rotate90")
         n[rot["clockwise"]] += 1
         K = out["K"]

@@ -71,7 +71,7 @@ def test_malformed_streams_are_value_errors():
     wrong_run[21] = 127  # the first run's length byte: now longer than the row
     bad["run overruns"] = wrong_run
     assert seg_len > 2
-    for name, b in bad.items():
+    for _name, b in bad.items():
         with pytest.raises(ValueError, match="malformed"):
             decode_maps(b, 8, 9)
     with pytest.raises(ValueError, match="malformed"):
