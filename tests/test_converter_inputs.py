@@ -1,5 +1,5 @@
-"""Converters on broken, hostile or mistaken input (issue 9: defect 3, weak spots "Paths", "Input errors",
-"CLI values"). Every user mistake is a reject reason in the ledger or a one-line error naming the file, never a
+"""Converters on broken, hostile or mistaken input (paths, input errors,
+CLI values). Every user mistake is a reject reason in the ledger or a one-line error naming the file, never a
 traceback, never a labelled broken image, never an exit 0 that wrote nothing."""
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def test_truncated_jpeg_and_png_are_truncated_image_not_grey(tmp_path):
 
 
 def test_loaded_image_is_the_bgr_decode_resized_then_swapped(tmp_path):
-    """load_image decodes straight into RGB (issue 14): the same pixels as OpenCV's BGR decode, INTER_AREA resize
+    """load_image decodes straight into RGB: the same pixels as OpenCV's BGR decode, INTER_AREA resize
     and channel swap, for stored and downscaled JPEG and PNG."""
     rng = np.random.default_rng(3)
     img = cv2.GaussianBlur(rng.integers(0, 256, (810, 1440, 3), dtype=np.uint8), (5, 5), 1.5)

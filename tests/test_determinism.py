@@ -1,4 +1,4 @@
-"""Conversion output is a function of the inputs and options only (issue 9, defect 4): the same bytes for any
+"""Conversion output is a function of the inputs and options only: the same bytes for any
 ``--workers`` and any torch thread count of the converting process."""
 
 from __future__ import annotations

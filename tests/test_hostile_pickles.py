@@ -1,4 +1,4 @@
-"""Every pickle kind pmmd reads refuses a payload that would run code (issue 9, defect 1).
+"""Every pickle kind pmmd reads refuses a payload that would run code.
 
 Each payload, if unpickled by plain ``pickle`` / ``pandas.read_pickle``, creates a marker file (``os.system`` or
 ``builtins.open``); the marker must never appear and the error is one line naming the file.
@@ -177,7 +177,7 @@ def test_no_reader_bypasses_the_restricted_unpickler():
     assert hits == []
 
 
-# ---------------------------------------------------------------- AGORA fit tensors read without torch (issue 14)
+# ---------------------------------------------------------------- AGORA fit tensors read without torch
 def _tensors_equal(got: dict, ref: dict) -> None:
     for k, t in ref.items():
         want = t.detach().numpy()

@@ -1,4 +1,4 @@
-"""Bodies posed ahead in batches (issue 14, conversion fixed costs): ``PosePrefetch`` hands out exactly what posing
+"""Bodies posed ahead in batches (conversion fixed costs): ``PosePrefetch`` hands out exactly what posing
 each body alone gives, and ``pmmd-prepare 3dpw`` poses only in such batches yet writes the same shards."""
 
 from __future__ import annotations

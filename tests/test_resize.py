@@ -1,4 +1,4 @@
-"""The converters' area downscale (issue 14, conversion fixed costs): the 3:2 kernel returns exactly what
+"""The converters' area downscale (conversion fixed costs): the 3:2 kernel returns exactly what
 cv2.INTER_AREA returns, other ratios go to OpenCV, and the stored image of a 3:2 source is OpenCV's."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Integrity of shard folders (issue 9): recorded checksums are the reference, readers check what they can cheaply,
+"""Integrity of shard folders: recorded checksums are the reference, readers check what they can cheaply,
 output folders are never overwritten or shared by two converters, faults (full disk, killed parent) are clean."""
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def _bump_transl(path: Path) -> None:
         f["persons/transl"][0, 0] += np.float32(0.25)
 
 
-# ------------------------------------------------------------------------------------------------ defect 2
+# ------------------------------------------------------------------------------------------------ corrupted shards
 def test_resume_and_merge_refuse_a_corrupted_shard_instead_of_blessing_it(folder, capsys):
     bad = _shard_with_persons(folder)
     before = (folder / "manifest.json").read_text()

@@ -1,4 +1,4 @@
-"""Schema 5 storage (issue 14, compact maps): the rle-planar map codec is exact, malformed streams are errors, the
+"""Schema 5 storage (compact maps): the rle-planar map codec is exact, malformed streams are errors, the
 shard has no dead tail, schema-3 shards (written by the old writer) still read, and the JPEG quality table is in
 docs/."""
 
