@@ -169,12 +169,12 @@ _KILL = {
                "    real(path, rows[: len(rows) // 2])\n"
                "    os.kill(os.getpid(), signal.SIGKILL)\n"
                "M.write_ledger = write_ledger\n"),
-    "manifest": ("import pmmd.shards.files as F\nreal = F.atomic_publish\n"
+    "manifest": ("import pmmd.io as IO\nreal = IO.atomic_publish\n"
                  "def atomic_publish(tmp, final):\n"
                  "    if final.name == 'manifest.json':\n"
                  "        os.kill(os.getpid(), signal.SIGKILL)\n"
                  "    real(tmp, final)\n"
-                 "F.atomic_publish = atomic_publish\n"),
+                 "IO.atomic_publish = atomic_publish\n"),
 }
 
 

@@ -1,5 +1,5 @@
-"""File plumbing of a shard folder: atomic publishing, checksum sidecars, and an HDF5 file object that survives a
-full disk.
+"""File plumbing of a shard folder: shard temporary names, checksum sidecars, and an HDF5 file object that survives
+a full disk. Atomic publishing, fsync and sha256 are :mod:`pmmd.io`'s (re-exported here).
 
 Every finished shard has a sidecar ``shard-NNNNN.h5.sha256`` (``sha256sum`` format) written by the writer before
 the shard is published; it is the reference that resume, merge, the reader and ``pmmd-inspect --verify`` compare
@@ -8,13 +8,22 @@ the shard against (docs/shard-format.md, "Checksums").
 
 from __future__ import annotations
 
-import errno
-import hashlib
 import os
 import socket
 from pathlib import Path
 
+from pmmd.io import (  # noqa: F401  (the generic file plumbing, imported from here by shard code and tests)
+    atomic_publish,
+    fsync_path,
+    is_disk_full,
+    link_new,
+    publish_new,
+    sha256_file,
+    write_text,
+)
 from pmmd.shards import schema as S
+
+write_text_atomic = write_text
 
 
 def temp_path_for(path: Path) -> Path:
@@ -22,84 +31,9 @@ def temp_path_for(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{socket.gethostname()}-{os.getpid()}.h5.tmp")
 
 
-def fsync_path(path: Path) -> None:
-    """fsync a file or folder by path. A folder whose file system refuses fsync (EINVAL / ENOTSUP, e.g. some
-    network or FUSE mounts, where renames and links are synchronous with the server anyway) is left as it is."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    except OSError as e:
-        if not (e.errno in (errno.EINVAL, errno.ENOTSUP, errno.EBADF) and path.is_dir()):
-            raise
-    finally:
-        os.close(fd)
-
-
-def atomic_publish(tmp: Path, final: Path) -> None:
-    """fsync ``tmp``, rename it to ``final`` and fsync the folder, so ``final`` is either absent or complete.
-    ``tmp`` must be in ``final``'s folder: a rename within one folder is atomic on local and NFS file systems alike
-    (pmmd never relies on a rename across folders)."""
-    if tmp.parent != final.parent:
-        raise ValueError(f"{tmp} is not beside {final}: pmmd publishes by a rename within one folder")
-    fsync_path(tmp)
-    os.replace(tmp, final)
-    fsync_path(final.parent)
-
-
-def link_new(tmp: Path, final: Path) -> bool:
-    """Hard-link ``tmp`` to ``final`` if no ``final`` exists: True if linked, False if ``final`` is another file.
-
-    OSError (other than EEXIST) where the file system has no hard links. On NFS a LINK whose reply was lost is
-    retried by the client and then fails with EEXIST although it succeeded (open(2), "O_EXCL"), so an EEXIST is
-    checked: ``final`` is ours iff it is ``tmp``'s inode (``tmp`` then has two links).
-    """
-    try:
-        os.link(tmp, final)
-    except FileExistsError:
-        try:
-            return os.stat(tmp).st_nlink == 2 and os.path.samefile(tmp, final)
-        except FileNotFoundError:
-            return False
-    return True
-
-
-def publish_new(tmp: Path, final: Path) -> None:
-    """:func:`atomic_publish` that never replaces an existing ``final`` (FileExistsError instead).
-
-    A hard link fails atomically if ``final`` exists (:func:`link_new`); on file systems without hard links it
-    falls back to an existence check and a rename.
-    """
-    fsync_path(tmp)
-    try:
-        linked = link_new(tmp, final)
-    except OSError:
-        if final.exists():
-            raise FileExistsError(errno.EEXIST, "a file of that name appeared while the shard was written", str(final))
-        os.replace(tmp, final)
-    else:
-        if not linked:
-            raise FileExistsError(errno.EEXIST, "a file of that name appeared while the shard was written", str(final))
-        tmp.unlink()
-    fsync_path(final.parent)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically; the temporary file is removed if anything fails (e.g. a full disk)."""
-    tmp = path.with_name(f".{path.name}.{socket.gethostname()}-{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        atomic_publish(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def sha256_file(path: str | os.PathLike, bufsize: int = 1 << 22) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(bufsize):
-            h.update(chunk)
-    return h.hexdigest()
+def shard_temps(folder: Path, index: int | None = None) -> list[Path]:
+    """Temporary files of shard writers (:func:`temp_path_for`) in ``folder``: all, or those of unit ``index``."""
+    return sorted(folder.glob(".shard-*.h5.tmp" if index is None else f".shard-{index:05d}.*.h5.tmp"))
 
 
 def checksum_path(shard: Path) -> Path:
@@ -109,7 +43,7 @@ def checksum_path(shard: Path) -> Path:
 
 def write_checksum(shard: Path, digest: str) -> None:
     """Publish the sidecar of ``shard`` (``sha256sum -c`` reads it)."""
-    write_text_atomic(checksum_path(shard), f"{digest}  {shard.name}\n")
+    write_text(checksum_path(shard), f"{digest}  {shard.name}\n")
 
 
 def read_checksum(shard: Path) -> str | None:
@@ -123,10 +57,6 @@ def read_checksum(shard: Path) -> str | None:
     if len(parts) != 2 or parts[1] != shard.name or len(parts[0]) != 64:
         raise ValueError(f"{p}: not a checksum file of {shard.name}")
     return parts[0].lower()
-
-
-def is_disk_full(e: BaseException) -> bool:
-    return isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)
 
 
 class GuardedFile:

@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELDS, max_instance_id, person_shape
 from pmmd.shards import schema as S
-from pmmd.shards.files import read_checksum, sha256_file
+from pmmd.shards.files import read_checksum, sha256_file, shard_temps
 from pmmd.shards.ledger import REJECTED_PERSONS, read_ledger, unmarked_persons
 from pmmd.shards.outdir import shard_index
 from pmmd.shards.reader import (  # noqa: F401  (find_shard_sets: API)
@@ -251,7 +251,7 @@ def verify(paths, *, progress: bool = True) -> tuple[list[str], list[str]]:
                 pass
     bar = tqdm(total=total, desc="verify", unit="img", disable=not progress)
     for folder, files, whole in sets:
-        tmp = sorted(folder.glob(".shard-*.h5.tmp"))
+        tmp = shard_temps(folder)
         if tmp:
             notes.append(f"{folder}: {len(tmp)} temporary file(s) of unfinished or killed writers (ignored by readers)")
         mpath = folder / S.MANIFEST

@@ -5,8 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
-import socket
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -15,8 +13,8 @@ import numpy as np
 from tqdm import tqdm
 
 import pmmd
+from pmmd.io import TEMP_SUFFIX, atomic_path, sha256_file, temp_pid, write_text
 from pmmd.shards import schema as S
-from pmmd.shards.files import atomic_publish, sha256_file, write_text_atomic  # noqa: F401  (sha256_file: API)
 from pmmd.shards.ledger import ledger_line, write_ledger
 from pmmd.shards.outdir import check_shard_names, pid_alive, shard_index, verify_checksums
 from pmmd.shards.reader import open_shard, shard_attrs
@@ -89,12 +87,10 @@ def selfcheck_summary(spec: dict[str, Any], figures: dict[str, np.ndarray]) -> d
 def remove_stale_merge_temps(out: Path) -> list[Path]:
     """Remove the temporary ledger / manifest files that killed merges of *this host* left (their pid is gone);
     another host's are left alone: its pids cannot be checked from here (they are hidden files no reader opens)."""
-    host = re.escape(socket.gethostname())
-    pat = re.compile(rf"\.(?:{re.escape(S.LEDGER)}|{re.escape(S.MANIFEST)})\.{host}-(\d+)\.tmp")
     removed = []
-    for p in out.glob(".*.tmp"):
-        m = pat.fullmatch(p.name)
-        if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))):
+    for p in sorted(out.glob(f".*{TEMP_SUFFIX}")):
+        pid = temp_pid(p.name, S.LEDGER) or temp_pid(p.name, S.MANIFEST)
+        if pid is not None and pid != os.getpid() and not pid_alive(pid):
             p.unlink(missing_ok=True)
             removed.append(p)
     return removed
@@ -206,12 +202,7 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
     if text == old_text and lp.exists() and sha256_file(lp) == manifest["ledger_sha256"]:
         return manifest  # already merged: nothing to write
     remove_stale_merge_temps(out)
-    tmp = out / f".{S.LEDGER}.{socket.gethostname()}-{os.getpid()}.tmp"
-    try:
+    with atomic_path(lp) as tmp:
         write_ledger(tmp, ledger)
-        atomic_publish(tmp, lp)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    write_text_atomic(out / S.MANIFEST, text)
+    write_text(out / S.MANIFEST, text)
     return manifest

@@ -13,8 +13,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from pmmd.io import fsync_path, link_new, sha256_cached, sha256_file, temp_path, write_json
 from pmmd.shards import schema as S
-from pmmd.shards.files import fsync_path, link_new, publish_new, read_checksum, sha256_file
+from pmmd.shards.files import read_checksum
 from pmmd.threads import available_cores
 
 
@@ -106,15 +107,10 @@ def record_sources(out: Path, sources: dict[str, Any] | None) -> None:
             return  # already recorded (the usual resume or later part): no write, no fsync
     except (OSError, ValueError):
         pass
-    tmp = p.with_name(f".{p.name}.{socket.gethostname()}-{os.getpid()}.tmp")
     try:
-        tmp.write_text(json.dumps(sources, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-        try:
-            publish_new(tmp, p)
-        except FileExistsError:
-            check_sources(out, sources)
-    finally:
-        tmp.unlink(missing_ok=True)
+        write_json(p, sources, replace=False, indent=2, sort_keys=True)
+    except FileExistsError:
+        check_sources(out, sources)
 
 
 # --------------------------------------------------------------------------------------------------- lock
@@ -245,7 +241,7 @@ class OutputLock:
 
     def _create(self) -> bool:
         """Create the lock file with our info: True, or False if it exists."""
-        tmp = self.out / f".{self.path.name}.{self.host}-{os.getpid()}.tmp"
+        tmp = temp_path(self.path)
         try:
             with open(tmp, "w", encoding="utf-8") as f:
                 json.dump(self.info, f)
@@ -295,18 +291,6 @@ class OutputLock:
 
 
 # -------------------------------------------------------------------------------------------- checksums
-_VERIFIED: dict[tuple, str] = {}  # (path, dev, ino, size, mtime_ns, ctime_ns) -> sha256, per process
-
-
-def file_sha256(path: Path) -> str:
-    """sha256 of ``path``, computed once per process for an unchanged file."""
-    st = path.stat()
-    key = (str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-    if key not in _VERIFIED:
-        _VERIFIED[key] = sha256_file(path)
-    return _VERIFIED[key]
-
-
 def verify_checksums(paths: Sequence[Path], recorded: Mapping[str, str] | None = None) -> dict[Path, str]:
     """Check every shard against its recorded sha256 (its sidecar, else ``recorded[name]``, e.g. the manifest's);
     hashes in parallel threads. Returns path -> sha256; raises :class:`OutputFolderError` naming the bad files."""
@@ -320,7 +304,7 @@ def verify_checksums(paths: Sequence[Path], recorded: Mapping[str, str] | None =
         want = want or recorded.get(p.name)
         if want is None:
             return p, "", f"{p.name} has no checksum file {p.name}{S.CHECKSUM_SUFFIX} (not written by this pmmd)"
-        got = file_sha256(p)
+        got = sha256_cached(p)
         if got != want:
             return p, got, f"{p.name}: sha256 differs from the checksum recorded when it was written (corrupted or " \
                            f"modified)"

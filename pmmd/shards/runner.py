@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from pmmd.shards import schema as S
 from pmmd.shards import writer as W
-from pmmd.shards.files import is_disk_full
+from pmmd.shards.files import is_disk_full, shard_temps
 from pmmd.shards.ledger import Reject, input_folders, relative_message
 from pmmd.shards.manifest import merge
 from pmmd.shards.outdir import (OutputFolderError, OutputLock, WriteFailed, check_shard_names, check_sources,
@@ -221,7 +221,7 @@ def run_conversion(
             _check_finished(out / shard_name(other), spec, other, n, fp)
         todo = [i for i in mine if i not in finished]
         for i in todo:  # leftovers of killed runs: no live converter holds these units (we hold their lock)
-            for stale in out.glob(f".shard-{i:05d}.*.h5.tmp"):
+            for stale in shard_temps(out, i):
                 stale.unlink(missing_ok=True)
         bar = tqdm(total=len(mine), initial=len(done), desc=label, unit="unit", disable=not progress)
         folders = input_folders(sources)
