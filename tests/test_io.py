@@ -138,6 +138,8 @@ def test_publish_link_replaces_by_a_link_or_a_copy_never_leaving_a_gap(tmp_path,
     monkeypatch.setattr(os, "replace", lambda s, d: (seen.append(final.read_text()), real(s, d)))
     io.publish_link(b, final)
     assert seen == ["A"] and os.path.samefile(b, final) and a.read_text() == "A"
+    io.publish_link(b, final)  # already that file (a resumed run ending again): no temporary file stays
+    assert os.path.samefile(b, final) and _names(tmp_path) == ["a", "b", "final"]
     monkeypatch.setattr(os, "link", lambda *a, **k: (_ for _ in ()).throw(OSError(errno.EPERM, "no links")))
     io.publish_link(a, final)
     assert final.read_text() == "A" and not os.path.samefile(a, final)

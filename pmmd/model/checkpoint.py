@@ -8,25 +8,19 @@ from typing import Any
 
 import torch
 
+from pmmd.io import torch_save
+
 
 class CheckpointError(ValueError):
     """A file that is not a readable pmmd model checkpoint (the message names it)."""
 
 
 def save_checkpoint(path: str | os.PathLike, model, **extra: Any) -> Path:
-    """Write ``{"model", "config", **extra}`` atomically (temporary file in the same folder, then rename)."""
+    """Write ``{"model", "config", **extra}`` atomically (:func:`pmmd.io.torch_save`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     state = {"model": model.state_dict(), "config": model.config, "format": "pmmd-model", **extra}
-    try:
-        torch.save(state, tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return torch_save(state, path)
 
 
 def read_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:

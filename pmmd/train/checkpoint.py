@@ -1,4 +1,4 @@
-"""Training checkpoints: atomic files (temp + fsync + rename), every N steps and at each epoch end, the last K
+"""Training checkpoints: atomic files (:func:`pmmd.io.torch_save`), every N steps and at each epoch end, the last K
 kept plus ``best.pt``; ``final.pt`` at the end of a run.
 
 A file holds what ``pmmd.model.load_checkpoint`` needs ("model" state_dict, "config" model config) and the
@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from pmmd.io import torch_save
 
 STEP_RE = re.compile(r"^step-(\d{8})\.pt$")
 
@@ -39,27 +41,6 @@ def set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def atomic_save(obj: Any, path: str | os.PathLike) -> Path:
-    """``torch.save`` to a temporary file in the same folder, fsync, then rename over ``path``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-    return path
-
-
 def step_checkpoints(folder: str | os.PathLike) -> list[Path]:
     """``step-XXXXXXXX.pt`` files of ``folder``, oldest first."""
     folder = Path(folder)
@@ -77,14 +58,14 @@ class CheckpointManager:
 
     def save(self, state: dict[str, Any], step: int) -> Path:
         self.folder.mkdir(parents=True, exist_ok=True)
-        path = atomic_save(state, self.folder / f"step-{step:08d}.pt")
+        path = torch_save(state, self.folder / f"step-{step:08d}.pt")
         for old in step_checkpoints(self.folder)[:-self.keep_last]:
             old.unlink()
         return path
 
     def save_named(self, state: dict[str, Any], name: str) -> Path:
         self.folder.mkdir(parents=True, exist_ok=True)
-        return atomic_save(state, self.folder / f"{name}.pt")
+        return torch_save(state, self.folder / f"{name}.pt")
 
     def latest(self) -> Path | None:
         found = step_checkpoints(self.folder)

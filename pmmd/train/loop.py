@@ -12,6 +12,8 @@ from typing import Any, Mapping
 
 import torch
 
+from pmmd.io import publish_link
+
 from . import distributed as D
 from .checkpoint import CheckpointManager, rng_state, set_rng_state
 from .data import EpochData, to_device
@@ -224,9 +226,7 @@ class Trainer:
         if self.dist.is_main:
             latest = self.ckpt.latest()
             if latest is not None:
-                if final.exists():
-                    final.unlink()
-                os.link(latest, final)
+                publish_link(latest, final)
             log.event("finished", step=self.global_step, path=str(final))
         log.close()
         D.barrier()
@@ -259,10 +259,5 @@ class Trainer:
             improved = False
         path = self.save()
         if improved and self.dist.is_main:
-            best = self.ckpt.folder / "best.pt"
-            tmp = best.with_name(".best.pt.tmp")
-            if tmp.exists():
-                tmp.unlink()
-            os.link(path, tmp)
-            os.replace(tmp, best)
+            publish_link(path, self.ckpt.folder / "best.pt")
             self.log.event("best", step=self.global_step, metric=key, value=value)
