@@ -27,6 +27,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from pmmd.io import write_json
 from pmmd.record import FRAME_DIGITS, split_frame_source
 
 FORMAT = "pmmd-predictions"
@@ -62,11 +63,7 @@ def write_predictions(out_dir: str | os.PathLike, source: str, K: np.ndarray, im
     doc = {"format": FORMAT, "version": VERSION, "source": source, "dataset": dataset,
            "image_size": [int(v) for v in image_size], "K": np.asarray(K, np.float64).tolist(),
            "persons": [_person_to_json(p) for p in persons], "model": model or {}}
-    path = out / file_name(source)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc))
-    os.replace(tmp, path)
-    return path
+    return write_json(out / file_name(source), doc, end="")
 
 
 def _check(doc: Any, path: Path) -> dict[str, Any]:

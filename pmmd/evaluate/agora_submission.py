@@ -21,6 +21,7 @@ import numpy as np
 
 from pmmd.converters.agora.reader import SUFFIX_720
 from pmmd.geometry import project
+from pmmd.io import atomic_open, atomic_path
 from pmmd.predictions import read_predictions
 
 from .bodies import Bodies
@@ -72,17 +73,13 @@ def write_submission(pred_dir: str | os.PathLike, out: str | os.PathLike, bodies
         stem = image_stem(doc["source"])
         for k, entry in enumerate(submission_entries(doc, bodies)):
             path = folder / f"{stem}_personId_{k}.pkl"
-            tmp = path.with_name(path.name + ".tmp")
-            with open(tmp, "wb") as f:
+            with atomic_open(path, "wb") as f:
                 pickle.dump(entry, f, protocol=4)
-            os.replace(tmp, path)
             names.append(path)
     if not names:
         raise ValueError(f"{pred_dir}: no predicted person in any file, nothing to submit")
     zpath = Path(out) / "predictions.zip"
-    tmp = zpath.with_name(zpath.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_path(zpath) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for p in names:
             z.write(p, f"predictions/{p.name}")
-    os.replace(tmp, zpath)
     return len(names), zpath

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from pmmd.io import atomic_open, write_text
+
 from .breakdown import breakdown
 from .engine import DETECTION_BOX, PAIR_ERRORS, Collected
 from .matching import prf1
@@ -209,11 +211,7 @@ def write_report(doc: dict[str, Any], out: str | os.PathLike) -> tuple[Path, Pat
     paths = []
     for name, text in (("metrics.json", json.dumps(doc, indent=1, allow_nan=False, default=_json)),
                        ("tables.md", markdown(doc))):
-        p = out / name
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(text + "\n")
-        os.replace(tmp, p)
-        paths.append(p)
+        paths.append(write_text(out / name, text + "\n"))
     return paths[0], paths[1]
 
 
@@ -228,9 +226,8 @@ def _json(v: Any) -> Any:
 def write_pairs_csv(runs, out: str | os.PathLike) -> Path:
     """per_pair.csv: every matched pair of every method and matcher with its errors (mm) and GT attributes."""
     path = Path(out) / "per_pair.csv"
-    tmp = path.with_name(path.name + ".tmp")
     cols = ("distance", "depth", "altitude", "truncation", "occlusion", "is_kid") + PAIR_ERRORS
-    with open(tmp, "w", newline="") as f:
+    with atomic_open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(("method", "matcher", "source", "gt_index", "pred_index") + cols)
         for label, col in runs:
@@ -239,5 +236,4 @@ def write_pairs_csv(runs, out: str | os.PathLike) -> Path:
                 for k in range(len(a["gpe"])):
                     w.writerow([label, m, col.sources[int(a["image"][k])], int(a["gt"][k]), int(a["pred"][k])]
                                + [f"{float(a[c][k]):.6g}" for c in cols])
-    os.replace(tmp, path)
     return path
