@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
+from pmmd.io import atomic_open, sha256_file
+
 from .safe_pickle import KID_TEMPLATE, load_model_pickle, restricted_load
 
 ENV_VAR = "PMMD_SMPL_DIR"
@@ -153,7 +155,7 @@ def model_identity(path: str | os.PathLike, arrays: dict[str, Any], data: bytes 
     meta = arrays.get("pmmd_standin") or (arrays.get("pmmd_meta") or {}).get("pmmd_standin")
     return {
         "file": Path(path).name,
-        "sha256": hashlib.sha256(Path(path).read_bytes() if data is None else data).hexdigest(),
+        "sha256": sha256_file(path) if data is None else hashlib.sha256(data).hexdigest(),
         "standin": bool(meta),
         "name": meta["name"] if meta else "SMPL",
     }
@@ -177,7 +179,6 @@ def convert_to_npz(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
     meta["converted_from"] = Path(src).name
     out["pmmd_meta"] = np.asarray(json.dumps(meta))
     dst = Path(dst)
-    tmp = dst.with_name(dst.name + ".tmp.npz")
-    np.savez(tmp, **out)
-    os.replace(tmp, dst)
+    with atomic_open(dst, "wb") as f:
+        np.savez(f, **out)
     return dst

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 import sys
 
@@ -10,6 +9,7 @@ from rich.console import Console
 from rich.table import Table
 
 from pmmd.cli import interruptible
+from pmmd.io import write_json
 from pmmd.shards import inspect as I
 
 
@@ -103,8 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     render(stats, console)
     try:
         if args.json:
-            with open(args.json, "w") as f:
-                json.dump({k: v for k, v in stats.items() if k != "arrays"}, f, indent=2)
+            write_json(args.json, {k: v for k, v in stats.items() if k != "arrays"}, end="", indent=2)
         if args.plot:
             I.plot(stats, args.plot)
             console.print(f"wrote {args.plot}")

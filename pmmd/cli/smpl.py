@@ -9,6 +9,7 @@ from pathlib import Path
 from pmmd.body.files import (GENDERS, BodyModelError, convert_to_npz, find_kid_template, find_model_file,
                              read_kid_template, resolve_smpl_dir)
 from pmmd.cli import HelpFormatter, OneLineParser, fail, interruptible, plain
+from pmmd.io import write_bytes
 
 
 def _convert(args: argparse.Namespace) -> int:
@@ -30,7 +31,7 @@ def _convert(args: argparse.Namespace) -> int:
     kid = find_kid_template(args.smpl_dir)
     if kid is not None:
         read_kid_template(kid)  # refuse a broken or hostile template instead of copying it
-        (out / kid.name).write_bytes(kid.read_bytes())
+        write_bytes(out / kid.name, kid.read_bytes())
         print(f"{kid} -> {out / kid.name}")
     return 0
 

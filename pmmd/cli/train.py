@@ -13,6 +13,7 @@ import os
 import sys
 from pathlib import Path
 
+from pmmd.io import write_json
 from pmmd.train.config import ConfigError, load_recipe, save_recipe
 
 
@@ -108,9 +109,8 @@ def run(args: argparse.Namespace) -> int:
         if info.is_main:
             out.mkdir(parents=True, exist_ok=True)
             save_recipe(cfg, out / "config.yaml")
-            (out / "run.json").write_text(json.dumps({"data": {k: str(v.resolve()) for k, v in sets.items()},
-                                                      "val": {k: str(v.resolve()) for k, v in val.items()}},
-                                                     indent=1) + "\n")
+            write_json(out / "run.json", {"data": {k: str(v.resolve()) for k, v in sets.items()},
+                                          "val": {k: str(v.resolve()) for k, v in val.items()}}, indent=1)
         model, mcfg = build(cfg)
         datasets = build_datasets(cfg, sets, smpl_dir=args.smpl_dir)
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=args.smpl_dir) if val else None

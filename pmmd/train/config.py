@@ -14,6 +14,7 @@ from typing import Any, Iterable
 import yaml
 
 from pmmd.configs import read_config
+from pmmd.io import write_text
 
 # BEV's mixture (configs/v6_train.yml, docs file §5) under pmmd's dataset names; renormalised over the sets given.
 BEV_MIXING = {"h36m": 0.14, "muco": 0.14, "coco": 0.12, "lsp": 0.06, "agora": 0.14, "3dpw": 0.14,
@@ -160,6 +161,5 @@ def load_recipe(recipe: str | os.PathLike | dict | None, overrides: Iterable[str
 
 
 def save_recipe(cfg: dict, path: str | os.PathLike) -> None:
-    """Write the effective config (loadable again by :func:`load_recipe`)."""
-    with open(path, "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    """Write the effective config atomically (loadable again by :func:`load_recipe`)."""
+    write_text(path, yaml.safe_dump(cfg, sort_keys=False))

@@ -468,14 +468,14 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
               duplicates=find_duplicates(frames, args.image_res),
               renderer=getattr(args, "renderer", "zbuffer"),
               rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
-    import hashlib
+    from pmmd.io import sha256_file
 
     options = dict(
         image_res=job.image_res, images_per_unit=args.images_per_unit, reproj_threshold_px_at_1280=job.reproj_threshold,
         require_valid=job.require_valid, occlusion_range_percent=[job.min_occlusion, job.max_occlusion],
         min_joints_in_image=job.min_joints_in_image, count_joints=job.count_joints, renderer=job.renderer,
         dataframes=[n for n, _ in job.dataframes], extra_columns=extra,
-        kid_template=dict(file=kid.name, sha256=hashlib.sha256(kid.read_bytes()).hexdigest()),
+        kid_template=dict(file=kid.name, sha256=sha256_file(kid)),
         body_model_use="neutral SMPL for every person; kids: kid template, 11 betas; adults: betas[:10]",
         camera="by image file name: hdri, cam00-cam03, ag2, else dataframe camX/camY/camZ/camYaw + ground plane "
                "(0, -1.7, 0) m; sensor 36 x 20.25 mm; principal point W/2, H/2 (pixel-corner convention, no shift)",

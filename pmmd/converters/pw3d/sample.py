@@ -20,6 +20,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
+from pmmd.io import atomic_open
 from pmmd.render import render_bodies
 
 from pmmd.converters.pw3d.reader import PIXEL_OFFSET, coco18_regressor, image_path
@@ -123,10 +124,8 @@ def _image(rng: np.random.Generator, size: tuple[int, int], verts: list[np.ndarr
 
 def _write_pickle(path: Path, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with atomic_open(path, "wb") as f:
         pickle.dump(data, f, protocol=2)  # readable by Python 2, as the release's files
-    os.replace(tmp, path)
 
 
 def write_sequence(root: Path, spec: SampleSequence, seed: int) -> None:
