@@ -1,4 +1,4 @@
-"""pmmd.io: files appear whole or not at all, and temporary files never stay."""
+"""pmmd.io: files appear whole or not at all, temporary files never stay, and no writer rolls its own."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -194,3 +195,16 @@ def test_importing_pmmd_io_imports_no_heavy_module():
     code = "import sys, pmmd.io; print(sorted(m for m in ('torch', 'numpy', 'h5py') if m in sys.modules))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.stdout.strip() == "[]", r.stderr
+
+
+# Publishing by hand (a rename, a link, a temporary name) belongs in pmmd/io.py; shard names in pmmd/shards/files.py.
+HAND_ROLLED = re.compile(r"os\.(replace|rename|link)\(|\.rename\(|\.tmp\b|\btempfile\b|mkstemp")
+ALLOWED = {"io.py", "shards/files.py"}
+
+
+def test_no_writer_outside_pmmd_io_publishes_by_hand():
+    root = Path(__file__).resolve().parents[1] / "pmmd"
+    found = [f"{p.relative_to(root)}:{k}: {line.strip()}"
+             for p in sorted(root.rglob("*.py")) if p.relative_to(root).as_posix() not in ALLOWED
+             for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if HAND_ROLLED.search(line)]
+    assert not found, "write files with pmmd.io instead:\n" + "\n".join(found)
