@@ -52,3 +52,11 @@ def read_config(config: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(cfg, dict):
         raise ValueError(f"{where} is not a YAML mapping")
     return cfg
+
+
+def load_config(config: dict | str | os.PathLike | None, default: str) -> dict[str, Any]:
+    """A config mapping from a dict (a shallow copy), a config file path, a shipped config's name (see
+    :func:`config_text`), or the shipped config ``default`` for None (the augmentation's and the model's rule)."""
+    if isinstance(config, dict):
+        return dict(config)
+    return read_config(default if config is None else config)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.configs import read_config
+from pmmd import configs
 from pmmd.geometry import CANONICAL_FOCAL
 from pmmd.render import check_renderer
 
@@ -30,9 +30,7 @@ def sample_rng(seed: int, epoch: int, index: int, sub: int = 0) -> np.random.Gen
 def load_config(config: str | os.PathLike | dict | None, step: int = 2) -> dict[str, Any]:
     """A config dict from a dict, a YAML path, a shipped config's name (``augment_step2``, see
     :mod:`pmmd.configs`) or the default of ``step``."""
-    if isinstance(config, dict):
-        return dict(config)
-    return read_config(f"augment_step{step}" if config is None else config)
+    return configs.load_config(config, f"augment_step{step}")
 
 
 class Pipeline:

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from pmmd.augment.pipeline import load_config
+from pmmd.configs import load_config
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -20,10 +20,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 def load_model_config(config: dict | str | os.PathLike | None = None) -> dict[str, Any]:
     """A complete model config from a dict, a YAML path or a name in ``pipelines/`` ("model_pmmd", "model_small").
 
-    The named-file lookup is :func:`pmmd.augment.pipeline.load_config`'s (one place to change it). A config with
+    The named-file lookup is :func:`pmmd.configs.load_config`'s (one place to change it). A config with
     ``base: NAME`` is that base with the config's keys merged over it (nested dicts key by key).
     """
-    cfg = load_config("model_pmmd" if config is None else config)
+    cfg = load_config(config, "model_pmmd")
     if not isinstance(cfg, dict):
         raise ValueError(f"model config {config!r} is not a mapping")
     base = cfg.pop("base", None)
