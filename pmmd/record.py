@@ -34,6 +34,7 @@ BOX_SOURCES = ("mesh", "joints2d", "annotation")
 # (see has_smpl); the others name the public pseudo-GT fit the parameters come from.
 PSEUDO_GT = ("none", "cliff", "eft", "neuralannot", "mosh", "spin")
 
+AGORA_SUFFIX_720 = "_1280x720.png"  # an AGORA 1280 x 720 image's name (and source): the 3840 x 2160 stem + this
 FRAME_DIGITS = 6  # a video frame's source: <video path>#<0-based frame index, zero-padded to 6 digits>
 _FRAME_SOURCE = re.compile(r"(?P<video>.+)#(?P<frame>\d{%d,})" % FRAME_DIGITS)
 

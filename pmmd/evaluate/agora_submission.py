@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.converters.agora.reader import SUFFIX_720
 from pmmd.geometry import project
 from pmmd.predictions import read_predictions
+from pmmd.record import AGORA_SUFFIX_720
 
 from .bodies import Bodies
 from .engine import gender_indices, stack_params
@@ -32,8 +32,8 @@ AGORA_SIZE = (2160, 3840)
 def image_stem(source: str) -> str:
     """File stem of the 3840 x 2160 image a pmmd ``source`` comes from."""
     name = os.path.basename(source.replace("\\", "/"))
-    if name.endswith(SUFFIX_720):
-        return name[: -len(SUFFIX_720)]
+    if name.endswith(AGORA_SUFFIX_720):
+        return name[: -len(AGORA_SUFFIX_720)]
     return os.path.splitext(name)[0]
 
 

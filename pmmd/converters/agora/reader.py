@@ -23,12 +23,12 @@ import numpy as np
 
 from pmmd.body.safe_pickle import fit_allow_list, restricted_load
 from pmmd.geometry.rotation import rot_x, rot_y
+from pmmd.record import AGORA_SUFFIX_720 as SUFFIX_720
 
 SENSOR_MM = (36.0, 20.25)  # width, height
 SIZE_4K = (2160, 3840)  # (H, W) of the release's full-resolution images and of gt_joints_2d
 SIZE_720 = (720, 1280)
 IMAGE_RES = {"1280x720": SIZE_720, "3840x2160": SIZE_4K}
-SUFFIX_720 = "_1280x720.png"
 NUM_JOINTS = 45  # SMPL dataframe: 24 SMPL joints + smplx's 21 vertex landmarks
 
 # (substring of the image file name, focal mm, camera position Unreal cm, camYaw deg, camPitch deg, ground plane m),
