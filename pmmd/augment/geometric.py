@@ -8,11 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from pmmd.body.mirror import mirror_bodies
 from pmmd.geometry import CANONICAL_FOCAL, fit_to_canvas, flip_K, project, rigid_transform_smpl
 from pmmd.geometry.rotation import rot_z
 
 from .core import image_affine, meshed, size_of
-from .tables import keypoint_permutation, mirror_smpl_pose
+from .tables import keypoint_permutation
 
 
 def _exact_boxes(rec: dict[str, Any]) -> bool:
@@ -69,16 +70,6 @@ def apply_flip(rec: dict[str, Any]) -> None:
     else:
         exact = _exact_boxes(rec)
     rec["_ops"].append({"op": "flip", "width": w, "exact_boxes": exact, "mirrored_box": b})
-
-
-def mirror_bodies(global_orient: np.ndarray, body_pose: np.ndarray, transl: np.ndarray, pelvis: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """HorizontalFlip's bodies (float32, as stored): pose mirrored, pelvis mirrored (X' = -X) and
-    transl' = pelvis' - J0(betas), J0 = pelvis - transl (the converters pose these for ``bbox_body_flipped``)."""
-    go, bp = mirror_smpl_pose(global_orient, body_pose)
-    j0 = np.asarray(pelvis).astype(np.float64) - transl
-    pel = pelvis * np.array([-1, 1, 1], np.float32)
-    return go, bp, (pel - j0).astype(np.float32), pel
 
 
 class InPlaneRotation:

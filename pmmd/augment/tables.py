@@ -1,13 +1,13 @@
 """Left/right tables for the horizontal flip: SMPL joints and the 2D / 3D keypoint formats pmmd stores (their
-joint names live in :mod:`pmmd.body.keypoints`)."""
+joint names live in :mod:`pmmd.body.keypoints`; the SMPL pose's mirror in :mod:`pmmd.body.mirror`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from pmmd.body.keypoints import FAMILIES, FORMAT_FAMILY, family_permutation, format_table_entry
+from pmmd.body.mirror import SMPL24_PERM, mirror_axis_angle, mirror_smpl_pose
 
-SMPL24_PERM = family_permutation("smpl24")
 SMPL45_PERM = family_permutation("smpl45")
 COCO18_PERM = family_permutation("coco18")
 # Keypoint format name -> swap permutation (pairs found by joint name, pmmd.body.keypoints).
@@ -21,16 +21,3 @@ def keypoint_permutation(fmt: str, num_joints: int) -> np.ndarray:
     since flipping keypoints without swapping left and right silently corrupts them."""
     return format_table_entry(KEYPOINT_PERMS, fmt, num_joints, "left/right table",
                               "pmmd.body.keypoints.FORMAT_FAMILY")
-
-
-def mirror_axis_angle(aa: np.ndarray) -> np.ndarray:
-    """Axis-angle of M R M with M = diag(-1, 1, 1): (x, y, z) -> (x, -y, -z)."""
-    return np.asarray(aa) * np.array([1.0, -1.0, -1.0], dtype=np.asarray(aa).dtype)
-
-
-def mirror_smpl_pose(global_orient: np.ndarray, body_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SMPL pose of the body mirrored through the camera's x = 0 plane: joints swapped, axis-angles mirrored."""
-    p = global_orient.shape[0]
-    full = np.concatenate([global_orient.reshape(p, 1, 3), body_pose.reshape(p, 23, 3)], 1)[:, SMPL24_PERM]
-    full = mirror_axis_angle(full)
-    return full[:, 0].astype(global_orient.dtype), full[:, 1:].reshape(p, 69).astype(body_pose.dtype)

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import cv2
 import numpy as np
 
+from pmmd.body.mirror import mirror_bodies
 from pmmd.converters.resize import area_resize
 from pmmd.geometry import project
 from pmmd.geometry.projection import MIN_DEPTH, front_part_box, whole_body_box
@@ -708,9 +709,7 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
 
 
 def mirrored_bodies(persons: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`pmmd.augment.geometric.mirror_bodies` of stored persons (global_orient, body_pose, transl, pelvis)."""
-    from pmmd.augment.geometric import mirror_bodies
-
+    """:func:`pmmd.body.mirror.mirror_bodies` of stored persons (global_orient, body_pose, transl, pelvis)."""
     return mirror_bodies(persons["global_orient"], persons["body_pose"], persons["transl"], persons["pelvis"])
 
 
