@@ -1,5 +1,5 @@
 """The loaders pose and render only the bodies whose whole-body box touches the canvas or crop: every map and
-target is identical to posing and rendering all of them (pmmd.augment.core.touches)."""
+target is identical to posing and rendering all of them (pmmd.augment.persons.touches)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import pmmd.augment.core as core
+import pmmd.augment.persons as persons
 from pmmd.augment import Pipeline, begin, finish, image_affine, load_config, sample_rng
 from pmmd.shards import ShardDataset
 from test_augment import bodies, ds, shards  # noqa: F401  (session fixtures)
@@ -62,7 +63,7 @@ def test_selected_bodies_give_the_maps_and_targets_of_all(ds, bodies, monkeypatc
             fewer += any(n < p for n in posed.sizes)
             posed.sizes.clear()
             with monkeypatch.context() as m:
-                m.setattr(core, "touches", _all)
+                m.setattr(persons, "touches", _all)
                 ref = pipe(rec, sample_rng(3, s, i), focus=focus)
             assert_same(got, ref)
             # the visible figures the render gave are those of the final instance map
@@ -87,7 +88,7 @@ def test_a_body_touching_only_the_crop_edge_is_rendered(ds, bodies, monkeypatch)
         image_affine(r, np.array([[1.0, 0, tx], [0, 1, 0], [0, 0, 1]]), (h, 400))
         with monkeypatch.context() as m:
             if touch is not None:
-                m.setattr(core, "touches", touch)
+                m.setattr(persons, "touches", touch)
             return finish(r, PerBody(bodies), focus=focus)
 
     got, ref = run(), run(_all)

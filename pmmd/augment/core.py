@@ -15,11 +15,11 @@ import cv2
 import numpy as np
 
 from pmmd.geometry.projection import box_outside_share
-from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes
+from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes
 from pmmd.render import check_renderer, get_renderer
 from pmmd.render.common import visible_boxes
 
-from . import deferred
+from . import deferred, persons
 from .warp import is_identity, warp_depth_instance, warp_image, warp_nearest
 
 IMAGE_KEYS = ("image", "depth", "instance")
@@ -42,12 +42,6 @@ def begin(record: dict[str, Any]) -> dict[str, Any]:
     rec["_ops"] = []
     rec.setdefault("augment", {})
     return rec
-
-
-def meshed(rec: dict[str, Any]) -> np.ndarray:
-    """(P,) bool: persons with a body mesh (SMPL parameters and a box from the mesh). The others (2D-only persons
-    of in-the-wild datasets) are never posed: their boxes move as boxes and they have no pixels in the maps."""
-    return np.asarray(rec["has_smpl"], bool) & (np.asarray(rec["box_source"]) == BOX_SOURCES.index("mesh"))
 
 
 def size_of(rec: dict[str, Any]) -> tuple[int, int]:
@@ -118,28 +112,18 @@ def visible_stats(instance: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]
     return boxes, counts
 
 
-def touches(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Per body (P,): the whole-body box overlaps the (H, W) canvas, or is not finite (a body reaching behind
-    the camera has no box; it is clipped at the near plane and may draw anywhere). A body whose box does not
-    touch the canvas covers no pixel centre (a centre is at least 0.5 px inside the canvas), so it can be left
-    unposed and unrendered without changing any map or target."""
-    h, w = size
-    b = np.asarray(box, np.float64)
-    return ~np.isfinite(b).all(1) | ((b[:, 2] > 0) & (b[:, 3] > 0) & (b[:, 0] < w) & (b[:, 1] < h))
-
-
 def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, faces: np.ndarray,
                  warped: tuple | None, renderer: str) -> tuple[np.ndarray, np.ndarray] | None:
     """Depth and instance of the labelled bodies rendered for the new view (exact by construction); pixels of
     unlabelled bodies (255, no parameters) come from the warped maps where they are in front. ``verts`` are the
-    meshes of bodies ``which``; rendered: the meshed ones whose box touches the canvas (:func:`deferred.drawn`,
-    :func:`touches`; bodies reaching behind the camera are clipped at the near plane by the z-buffer, see
-    docs/rendering.md), with :func:`pmmd.render.render_bodies`'s renderer (back-face culled: exact for closed
-    meshes such as SMPL's). Returns the visible boxes and pixel counts of all P bodies when the render alone
-    decides them (no warped pixels merged in), else None."""
+    meshes of bodies ``which``; rendered: the meshed ones whose box touches the canvas (:func:`.persons.drawn`;
+    bodies reaching behind the camera are clipped at the near plane by the z-buffer, see docs/rendering.md), with
+    :func:`pmmd.render.render_bodies`'s renderer (back-face culled: exact for closed meshes such as SMPL's). Returns
+    the visible boxes and pixel counts of all P bodies when the render alone decides them (no warped pixels merged
+    in), else None."""
     h, w = size_of(rec)
     p = len(rec["global_orient"])
-    on = np.flatnonzero(deferred.drawn(rec)[which])  # the bodies maps: deferred draws too
+    on = np.flatnonzero(persons.drawn(rec)[which])  # the bodies maps: deferred draws too
     depth, inst = np.zeros((h, w), np.float32), np.zeros((h, w), np.uint8)
     boxes, counts = np.full((p, 4), np.nan, np.float32), np.zeros(p, np.int32)
     if len(on):
@@ -187,7 +171,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     (``focus``'s others, ``drop_outside``, ``min_visible_pixels``) whose box still overlaps the canvas is appended
     to ``ignore_boxes`` (:func:`person_regions`), so that no detector takes it for background. ``renderer``:
     ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`). Persons
-    without a mesh (:func:`meshed`) are never posed: their boxes move as boxes.
+    without a mesh (:func:`.persons.meshed`) are never posed: their boxes move as boxes.
     """
     if maps not in MAPS:
         raise ValueError(f"maps must be one of {', '.join(MAPS)}")
@@ -195,7 +179,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     h, w = size_of(rec)
     A, src = rec.pop("_A"), rec.pop("_src_size")
     p = len(rec["global_orient"])
-    mesh = meshed(rec)
+    mesh = persons.meshed(rec)
     moved = not is_identity(A, src, (h, w))
     skipped = _load_maps(rec, maps, moved and bool(mesh.any()))
     if moved:
@@ -239,7 +223,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         if render and (stale or cached is not None):  # boxes from the meshes (or the meshes at hand): all
             which = np.flatnonzero(mesh)
         elif render:  # exact boxes: pose only the bodies the canvas can show (and those needing truncation)
-            which = np.flatnonzero((touches(box, (h, w)) & mesh) | partial)
+            which = np.flatnonzero((persons.touches(box, (h, w)) & mesh) | partial)
         else:
             which = np.flatnonzero(need | partial)
         if cached is not None:

@@ -2,7 +2,7 @@
 its device in the step (:mod:`pmmd.train.targets`) exactly as ``maps: render`` would have on the CPU.
 
 Where ``render`` would re-render (the map moved, the image has persons), :func:`defer` records, instead of drawing:
-which bodies the CPU render would draw (:func:`drawn`, the rule :func:`pmmd.augment.core._render_maps` uses too),
+which bodies the CPU render would draw (:func:`pmmd.augment.persons.drawn`, the rule of ``maps: render`` too),
 every body of the image at that point in its order (kept persons and the bodies that become "present, not a
 target", id 255: Step-1's other persons, dropped persons), the latter's parameters, and the warped stored pixels
 of unlabelled bodies (id 255, no parameters) with their depth. The
@@ -22,19 +22,13 @@ import numpy as np
 
 from pmmd.record import INSTANCE_UNLABELLED
 
+from .persons import drawn
+
 #: body parameters shipped for the bodies that are drawn but not targets
 OTHER_FIELDS = ("global_orient", "body_pose", "betas", "transl", "gender")
 #: target keys of a deferred sample (besides the person fields); the stored-unlabelled pair only where it has pixels
 KEYS = ("deferred_order", "deferred_draw", "deferred_truncation", "stored_unlabelled_mask",
         "stored_unlabelled_depth") + tuple(f"other_{k}" for k in OTHER_FIELDS)
-
-
-def drawn(rec: dict[str, Any]) -> np.ndarray:
-    """(P,) bool: the bodies the re-render draws: those with a mesh (:func:`pmmd.augment.core.meshed`) whose box
-    touches the canvas, or that have no finite box (behind the camera; :func:`pmmd.augment.core.touches`)."""
-    from .core import meshed, touches  # core imports this module
-
-    return touches(rec["bbox_body"], (int(rec["image_size"][0]), int(rec["image_size"][1]))) & meshed(rec)
 
 
 def defer(rec: dict[str, Any], warped: tuple | None, pending: np.ndarray, samples: int) -> None:

@@ -12,7 +12,8 @@ from pmmd.body.mirror import mirror_bodies
 from pmmd.geometry import CANONICAL_FOCAL, fit_to_canvas, flip_K, project, rigid_transform_smpl
 from pmmd.geometry.rotation import rot_z
 
-from .core import image_affine, meshed, size_of
+from .core import image_affine, size_of
+from .persons import meshed
 from .tables import keypoint_permutation
 
 

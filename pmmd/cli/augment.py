@@ -51,7 +51,7 @@ def annotated(rec: dict, bodies, faces, overlay: str = "mesh") -> np.ndarray:
     img = rec["image"]
     cols = person_colours(rec["person_id"])
     p = len(rec["global_orient"])
-    from pmmd.augment.core import meshed
+    from pmmd.augment.persons import meshed
 
     mesh = np.flatnonzero(meshed(rec))  # persons without a mesh (2D-only) show their box and joints only
     if len(mesh) and overlay == "mesh":
