@@ -119,8 +119,8 @@ def test_unlabelled_mask_decodes_lazy_maps_only_where_the_image_has_such_pixels(
         inst[1, 2] = INSTANCE_UNLABELLED
         return np.zeros((4, 4), np.float32), inst
 
-    assert unlabelled_mask({"unlabelled_pixels": 0, "_maps": maps}) is None and not calls
-    assert unlabelled_mask({"unlabelled_pixels": 1, "_maps": maps}).sum() == 1 and len(calls) == 1
+    assert unlabelled_mask({"unlabelled_pixels": 0, "read_maps": maps}) is None and not calls
+    assert unlabelled_mask({"unlabelled_pixels": 1, "read_maps": maps}).sum() == 1 and len(calls) == 1
     assert unlabelled_mask({"instance": np.zeros((4, 4), np.uint8)}) is None
     assert unlabelled_mask({}) is None
 

@@ -148,7 +148,7 @@ def _load_maps(rec: dict[str, Any], maps: str, redrawn: bool) -> bool:
     sample does not use them, and say so (True: not read, not needed). Maps re-rendered or deferred for a moved
     view with bodies (``redrawn``) use the stored ones only for the pixels of unlabelled bodies (id 255), which the
     shard counts (schema 6; an older shard's count is unknown, so its maps are read)."""
-    load = rec.pop("_maps", None)
+    load = rec.pop("read_maps", None)
     if load is None:
         return False
     if maps != "warp" and redrawn and int(rec.get("unlabelled_pixels", -1)) == 0:

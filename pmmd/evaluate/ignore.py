@@ -82,8 +82,8 @@ def unlabelled_mask(rec: dict[str, Any]) -> np.ndarray | None:
         return None
     if "instance" in rec:
         instance = rec["instance"]
-    elif "_maps" in rec:
-        instance = rec["_maps"]()[1]
+    elif "read_maps" in rec:
+        instance = rec["read_maps"]()[1]
     else:
         return None
     mask = np.asarray(instance) == INSTANCE_UNLABELLED

@@ -256,7 +256,7 @@ class ShardDataset:
     ``split``, ``source``, ``depth`` float32 metres, ``instance`` uint8, ``ignore_boxes`` (N, 4) float32, person arrays with a leading P axis), plus
     ``index``, ``joints2d_format`` and ``joints3d_format``. With ``decode_image=False`` it holds ``image_jpeg``
     (bytes) instead of ``image``; with ``maps=False`` it skips ``depth`` and ``instance``, with ``maps="lazy"`` it
-    holds ``_maps``, a function that reads them (the augmentation calls it only where it needs the stored maps).
+    holds ``read_maps``, a function that reads them (the augmentation calls it only where it needs the stored maps).
     ``unlabelled_pixels``: the image's instance pixels of id 255 (-1 for shards older than schema 6).
     ``max_open`` bounds the open HDF5 handles per process (index data stays cached).
 
@@ -382,8 +382,8 @@ class ShardDataset:
         else:
             out["image_jpeg"] = blob.tobytes()
         out["unlabelled_pixels"] = int(s.unlabelled[j])
-        if self.maps == "lazy":  # decoded only if the augmentation needs them (pmmd.augment.core.load_maps)
-            out["_maps"] = functools.partial(self._maps, k, j)
+        if self.maps == "lazy":  # decoded only if the augmentation needs them (pmmd.augment.core.finish)
+            out["read_maps"] = functools.partial(self._maps, k, j)
         elif self.maps:
             out["depth"], out["instance"] = s.maps(j)
         g0, g1 = int(s.ignore_offsets[j]), int(s.ignore_offsets[j + 1])
