@@ -126,7 +126,7 @@ def parts(blob: np.ndarray, reps: int, clock) -> None:
 
     def jit():
         for _ in range(20):
-            jitter({"image": canvas.copy(), "valid": valid, "_ops": []}, g)
+            jitter({"image": canvas.copy(), "valid": valid, "augment": {"ops": []}}, g)
 
     rows = {"JPEG decode (1280x720)": lambda: [cv2.imdecode(blob, cv2.IMREAD_COLOR) for _ in range(20)],
             "ColorJitter p=1 on the 512x832 canvas (with its copy)": jit,

@@ -121,17 +121,13 @@ def test_warped_depth_error_is_measured(ds, bodies):
 def test_flip_twice_is_identity(ds, bodies):
     for i in range(len(ds)):
         rec = ds[i]
-        a = begin(rec)
-        a["_bodies"] = bodies
-        apply_flip(a)
-        a.pop("_bodies")
-        a = finish(a, bodies, maps="warp")
+        a, st = begin(rec, bodies)
+        apply_flip(a, st)
+        a = finish(a, st, maps="warp")
         a["image_size"] = np.asarray(a["image_size"])
-        b = begin(a)
-        b["_bodies"] = bodies
-        apply_flip(b)
-        b.pop("_bodies")
-        b = finish(b, bodies, maps="warp")
+        b, st = begin(a, bodies)
+        apply_flip(b, st)
+        b = finish(b, st, maps="warp")
         for k in ("global_orient", "body_pose", "betas", "pelvis", "is_kid", "person_id", "visible_pixels"):
             assert np.array_equal(b[k], rec[k]), k
         assert np.abs(b["transl"] - rec["transl"]).max() < 1e-6
@@ -223,11 +219,9 @@ def test_step1_crops_keep_aspect_and_layout(shards, bodies):
 
 def test_rotation_moves_scene_exactly(ds, bodies):
     rec = ds[1]
-    a = begin(rec)
-    a["_bodies"] = bodies
-    apply_rotation(a, 17.0)
-    a.pop("_bodies")
-    a = finish(a, bodies)
+    a, st = begin(rec, bodies)
+    apply_rotation(a, st, 17.0)
+    a = finish(a, st)
     fw = bodies.forward(a)
     np.testing.assert_allclose(project(fw["joints"], a["K"]), a["joints2d"][..., :2], atol=0.01)
     v0 = bodies.forward(rec)["vertices"]
@@ -298,7 +292,7 @@ def test_color_jitter_matches_a_float_reference(region):
         valid[:] = True
     gray_w = np.array([0.299, 0.587, 0.114])
     for s in range(20):
-        rec = {"image": img.copy(), "valid": valid, "_ops": []}
+        rec = {"image": img.copy(), "valid": valid, "augment": {"ops": []}}
         ColorJitter(p=1.0, hue=0.0)(rec, np.random.default_rng(s))
         g = np.random.default_rng(s)
         g.random()
@@ -336,9 +330,9 @@ def test_color_jitter_hue_is_torchvision_hue_within_the_uint8_hsv_rounding():
     valid[10:150, 7:190] = True
     err = []
     for s in range(12):
-        rec = {"image": img.copy(), "valid": valid, "_ops": []}
+        rec = {"image": img.copy(), "valid": valid, "augment": {"ops": []}}
         ColorJitter(p=1.0, brightness=0, contrast=0, saturation=0, hue=0.05)(rec, np.random.default_rng(s))
-        h = rec["_ops"][0]["h"]
+        h = rec["augment"]["ops"][0]["h"]
         ref = TF.adjust_hue(torch.from_numpy(img.astype(np.float32) / 255).permute(2, 0, 1), h)
         err.append(np.abs(rec["image"] - 255 * ref.permute(1, 2, 0).numpy())[valid])
         assert np.array_equal(rec["image"][~valid], img[~valid])

@@ -63,28 +63,28 @@ def _rec():
 @pytest.mark.parametrize("op", ["flip", "rotate90", "padding"])
 def test_geometric_ops_move_ignore_boxes_like_bbox_body(op):
     r = _rec()
-    rec = begin(r)
+    rec, st = begin(r)
     before = np.concatenate([rec["bbox_body"], rec["ignore_boxes"]])
     h, w = (int(v) for v in rec["image_size"])
     if op == "flip":
-        apply_flip(rec)
+        apply_flip(rec, st)
         want = np.stack([w - before[:, 2], before[:, 1], w - before[:, 0], before[:, 3]], 1)
     elif op == "rotate90":
-        apply_rotate90(rec, True)
+        apply_rotate90(rec, st, True)
         want = np.stack([h - before[:, 3], before[:, 0], h - before[:, 1], before[:, 2]], 1)
     else:
-        Padding3D(size=(96, 160), p=0.0)(rec, np.random.default_rng(0))
-        s, (tx, ty) = rec["_ops"][-1]["scale"], rec["_ops"][-1]["offset"]
+        Padding3D(size=(96, 160), p=0.0)(rec, st, np.random.default_rng(0))
+        s, (tx, ty) = st.ops[-1]["scale"], st.ops[-1]["offset"]
         want = before * s + np.array([tx, ty, tx, ty])
     assert np.allclose(np.concatenate([rec["bbox_body"], rec["ignore_boxes"]]), want, atol=1e-4)
-    out = finish(rec, None, maps="warp")
+    out = finish(rec, st, maps="warp")
     assert len(out["ignore_boxes"]) == len(r["ignore_boxes"])  # all still on the canvas
 
 
 def test_finish_drops_ignore_boxes_that_leave_the_canvas():
-    rec = begin(_rec())
+    rec, st = begin(_rec())
     rec["ignore_boxes"] = np.array([[-20, 1, -5, 10], [2, 3, 6, 7]], np.float32)
-    out = finish(rec, None, maps="warp")
+    out = finish(rec, st, maps="warp")
     assert out["ignore_boxes"].tolist() == [[2, 3, 6, 7]]
 
 
@@ -112,11 +112,13 @@ def test_dropped_persons_on_the_canvas_become_ignore_regions():
     r["bbox_body"][4] = np.nan  # no whole-body box (behind the camera): its visible box stands for it
     r["bbox_visible"][4] = [40, 6, 50, 20]
     r["ignore_boxes"] = np.array([[30, 1, 40, 9]], np.float32)
-    out = finish(begin(r), None, maps="warp", focus=2)
+    rec, st = begin(r)
+    st.keep_only = 2  # a Step-1 sample of person 2 (SquareCrop sets it)
+    out = finish(rec, st, maps="warp")
     # the stored region, then persons 1, 3, 4 in order; person 0 left the canvas (no region)
     assert out["ignore_boxes"].tolist() == [[30, 1, 40, 9], [1, 2, 20, 30], [-8, 5, 12, 60], [40, 6, 50, 20]]
     assert out["ignore_boxes"].dtype == np.float32 and out["person_id"].tolist() == [r["person_id"][2]]
-    out = finish(begin(r), None, maps="warp")  # Step 2: only person 0 (outside) is dropped
+    out = finish(*begin(r), maps="warp")  # Step 2: only person 0 (outside) is dropped
     assert out["ignore_boxes"].tolist() == [[30, 1, 40, 9]] and len(out["global_orient"]) == 4
     assert on_canvas(np.array([[0, 0, 64, 48], [64, 0, 70, 5], [3, 3, 3, 9], [-9, -9, 0.5, 0.5]]), (48, 64)).tolist() \
         == [True, False, False, True]

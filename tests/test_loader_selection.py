@@ -84,12 +84,13 @@ def test_a_body_touching_only_the_crop_edge_is_rendered(ds, bodies, monkeypatch)
     tx = 3.0 - box[edge, 2]  # that body's box ends 3 px inside the crop's left edge
 
     def run(touch=None):
-        r = begin(rec)
-        image_affine(r, np.array([[1.0, 0, tx], [0, 1, 0], [0, 0, 1]]), (h, 400))
+        r, st = begin(rec, PerBody(bodies))
+        st.keep_only = focus  # a Step-1 sample of the focus person (SquareCrop sets it)
+        image_affine(r, st, np.array([[1.0, 0, tx], [0, 1, 0], [0, 0, 1]]), (h, 400))
         with monkeypatch.context() as m:
             if touch is not None:
                 m.setattr(persons, "touches", touch)
-            return finish(r, PerBody(bodies), focus=focus)
+            return finish(r, st)
 
     got, ref = run(), run(_all)
     assert_same(got, ref)

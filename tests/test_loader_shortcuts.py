@@ -27,10 +27,9 @@ def bodies(agora_sample):
 
 
 def _flip(record, bodies):
-    rec = begin(record)
-    rec["_bodies"] = bodies
-    apply_flip(rec)
-    return rec
+    rec, st = begin(record, bodies)
+    apply_flip(rec, st)
+    return rec, st
 
 
 def test_stored_flipped_boxes_are_the_boxes_of_the_posed_mirrored_bodies(agora_sample, bodies):
@@ -38,10 +37,10 @@ def test_stored_flipped_boxes_are_the_boxes_of_the_posed_mirrored_bodies(agora_s
     for i in range(len(ds)):
         r = ds[i]
         assert np.isfinite(r["bbox_body_flipped"]).all()
-        stored = _flip(r, bodies)
-        assert stored["_verts"] is None and stored["_ops"][-1]["exact_boxes"]  # nothing posed
-        posed = _flip(dict(r, bbox_body_flipped=np.full_like(r["bbox_body_flipped"], np.nan)), bodies)
-        assert posed["_verts"] is not None
+        stored, st = _flip(r, bodies)
+        assert st.verts is None and st.ops[-1]["exact_boxes"]  # nothing posed
+        posed, st = _flip(dict(r, bbox_body_flipped=np.full_like(r["bbox_body_flipped"], np.nan)), bodies)
+        assert st.verts is not None
         # the same mirrored parameters, forward (batch-independent) and box function: the same boxes
         assert np.array_equal(stored["bbox_body"], posed["bbox_body"])
         assert not np.allclose(stored["bbox_body"], r["bbox_body"])  # flipped, not the stored view's boxes
@@ -50,12 +49,11 @@ def test_stored_flipped_boxes_are_the_boxes_of_the_posed_mirrored_bodies(agora_s
 def test_a_flip_after_another_op_poses(agora_sample, bodies):
     from pmmd.augment import image_affine
 
-    rec = begin(ShardDataset(agora_sample)[0])
-    rec["_bodies"] = bodies
-    image_affine(rec, np.diag([0.5, 0.5, 1.0]), (360, 640))  # the stored flipped boxes are of the stored view
-    rec["_ops"].append({"op": "test"})
-    apply_flip(rec)
-    assert rec["_verts"] is not None
+    rec, st = begin(ShardDataset(agora_sample)[0], bodies)
+    image_affine(rec, st, np.diag([0.5, 0.5, 1.0]), (360, 640))  # the stored flipped boxes are of the stored view
+    st.ops.append({"op": "test"})
+    apply_flip(rec, st)
+    assert st.verts is not None
 
 
 @pytest.mark.parametrize("maps", ["render", "warp", "deferred"])

@@ -50,9 +50,9 @@ def test_turn_alone_is_an_exact_pixel_permutation(ds, bodies, clockwise):  # noq
     # without Padding3D's fit the canvas is fitted: use the bare op instead
     from pmmd.augment import apply_rotate90
 
-    a = begin(rec)
-    apply_rotate90(a, clockwise)
-    a = finish(a, bodies, maps="warp")
+    a, st = begin(rec, bodies)
+    apply_rotate90(a, st, clockwise)
+    a = finish(a, st, maps="warp")
     k = -1 if clockwise else 1
     for key in ("image", "depth", "instance"):
         assert np.array_equal(a[key], np.rot90(rec[key], k)), key

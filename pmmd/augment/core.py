@@ -1,7 +1,8 @@
-"""The augmentation state carried on a record, the exact point/K updates, and the final resampling.
+"""The start of a sample's augmentation, the exact point/K updates, and the final resampling.
 
 Geometric ops change the record's K, 2D points and SMPL parameters at once (exactly) and only *compose*
-their image-space map into ``rec["_A"]`` (3x3, pixel-corner convention, stored image -> current canvas).
+their image-space map into the state's ``A`` (:class:`pmmd.augment.state.AugState`: 3x3, pixel-corner convention,
+stored image -> current canvas).
 :func:`finish` then resamples image, depth and instance once with the composed map and recomputes what
 depends on the pixels: visible boxes and pixel counts, truncation against the new canvas, and whole-body
 boxes where an op invalidated them (flip, rotation) from the body model.
@@ -20,28 +21,30 @@ from pmmd.render import check_renderer, get_renderer
 from pmmd.render.common import visible_boxes
 
 from . import deferred, persons
+from .state import AugState, Posing
 from .warp import is_identity, warp_depth_instance, warp_image, warp_nearest
 
 IMAGE_KEYS = ("image", "depth", "instance")
 MAPS = ("render", "warp", "deferred")
 
 
-def begin(record: dict[str, Any]) -> dict[str, Any]:
-    """A working copy of a reader record with the identity map pending. Arrays are copied, except the image
-    and maps: :func:`finish` resamples them into new arrays, and copies those it returns unresampled."""
-    rec = {k: (v.copy() if isinstance(v, np.ndarray) and k not in IMAGE_KEYS else v) for k, v in record.items()}
-    rec["_inputs"] = {k: record[k] for k in IMAGE_KEYS if k in record}
+def begin(record: dict[str, Any], bodies: Posing | None = None, focus: int | None = None
+          ) -> tuple[dict[str, Any], AugState]:
+    """A working copy of a reader record and its augmentation state, the identity map pending. Arrays are copied,
+    except the image and maps: :func:`finish` resamples them into new arrays, and copies those it returns
+    unresampled. A lazily read record's ``read_maps`` moves to the state. ``bodies`` and ``focus``: see
+    :class:`AugState`."""
+    rec = {k: (v.copy() if isinstance(v, np.ndarray) and k not in IMAGE_KEYS else v) for k, v in record.items()
+           if k != "read_maps"}
     rec["K"] = np.asarray(rec["K"], np.float64)
     rec["ignore_boxes"] = ignore_boxes(rec).copy()
     if "bbox_body_flipped" not in rec:  # optional in memory (schema < 6 shards read NaN): a flip then poses
         rec["bbox_body_flipped"] = np.full((len(rec["global_orient"]), 4), np.nan, np.float32)
     h, w = (int(v) for v in rec["image_size"])
-    rec["_A"] = np.eye(3)
-    rec["_src_size"] = (h, w)
-    rec["_stale_boxes"] = False
-    rec["_ops"] = []
     rec.setdefault("augment", {})
-    return rec
+    st = AugState(A=np.eye(3), src_size=(h, w), inputs={k: record[k] for k in IMAGE_KEYS if k in record},
+                  read_maps=record.get("read_maps"), bodies=bodies, focus=None if focus is None else int(focus))
+    return rec, st
 
 
 def size_of(rec: dict[str, Any]) -> tuple[int, int]:
@@ -62,8 +65,8 @@ def transform_boxes(M: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return np.concatenate([c.min(1), c.max(1)], -1)
 
 
-def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], *, K: np.ndarray | None = None,
-                 stale_boxes: bool = False) -> None:
+def image_affine(rec: dict[str, Any], st: AugState, M: np.ndarray, new_size: tuple[int, int], *,
+                 K: np.ndarray | None = None, stale_boxes: bool = False) -> None:
     """Record an image-space map ``M`` (current canvas -> a new canvas of ``new_size``).
 
     By default the 3D scene stays put and ``K' = M K`` (valid for scale + translation, the exact image-space
@@ -72,7 +75,7 @@ def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], 
     flip, and are marked for recomputation from the mesh otherwise (``stale_boxes``).
     """
     M = np.asarray(M, float)
-    rec["_A"] = M @ rec["_A"]
+    st.A = M @ st.A
     rec["K"] = M @ rec["K"] if K is None else np.asarray(K, float)
     rec["image_size"] = np.array(new_size, np.int32)
     j = rec["joints2d"]
@@ -84,7 +87,7 @@ def image_affine(rec: dict[str, Any], M: np.ndarray, new_size: tuple[int, int], 
         rec["ignore_boxes"] = transform_boxes(M, rec["ignore_boxes"]).astype(np.float32)
     if "bbox_body_flipped" in rec:  # the flipped boxes of the stored view only (HorizontalFlip reads them first)
         rec["bbox_body_flipped"] = np.full_like(rec["bbox_body_flipped"], np.nan)
-    rec["_stale_boxes"] = rec["_stale_boxes"] or stale_boxes
+    st.stale_boxes = st.stale_boxes or stale_boxes
 
 
 def select_persons(rec: dict[str, Any], keep: np.ndarray) -> None:
@@ -143,12 +146,12 @@ def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, face
     return stats
 
 
-def _load_maps(rec: dict[str, Any], maps: str, redrawn: bool) -> bool:
+def _load_maps(rec: dict[str, Any], st: AugState, maps: str, redrawn: bool) -> bool:
     """Read a lazily read record's stored maps (:class:`pmmd.shards.ShardDataset` ``maps="lazy"``) unless the
     sample does not use them, and say so (True: not read, not needed). Maps re-rendered or deferred for a moved
     view with bodies (``redrawn``) use the stored ones only for the pixels of unlabelled bodies (id 255), which the
     shard counts (schema 6; an older shard's count is unknown, so its maps are read)."""
-    load = rec.pop("read_maps", None)
+    load, st.read_maps = st.read_maps, None
     if load is None:
         return False
     if maps != "warp" and redrawn and int(rec.get("unlabelled_pixels", -1)) == 0:
@@ -157,18 +160,17 @@ def _load_maps(rec: dict[str, Any], maps: str, redrawn: bool) -> bool:
     return False
 
 
-def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render", truncation_samples: int = 64,
-           drop_outside: bool = True, min_visible_pixels: int = 0, focus: int | None = None,
-           renderer: str | None = None) -> dict[str, Any]:
+def finish(rec: dict[str, Any], st: AugState, *, pad_value=0, maps: str = "render", truncation_samples: int = 64,
+           drop_outside: bool = True, min_visible_pixels: int = 0, renderer: str | None = None) -> dict[str, Any]:
     """Resample the image (and maps) with the composed map, refresh the pixel-derived person fields, drop
     persons that left the canvas, and return the record (``augment`` holds what was applied).
 
     ``maps``: ``"render"`` re-renders depth and instance of the labelled bodies for the new view from their
     SMPL parameters (exact); ``"warp"`` resamples the stored maps (ids nearest, depth bilinear in 1/z inside a
     body; see docs/augmentation.md for its measured error); ``"deferred"``: where ``render`` would render, ship
-    what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). ``focus``: keep only
-    this person (Step-1 crops; every other body becomes "present, not a target", id 255). Every person dropped
-    (``focus``'s others, ``drop_outside``, ``min_visible_pixels``) whose box still overlaps the canvas is appended
+    what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). The state's
+    ``keep_only`` keeps only that person (Step-1 crops; every other body becomes "present, not a target", id 255),
+    else ``drop_outside`` and ``min_visible_pixels`` decide. Every person dropped whose box still overlaps the canvas is appended
     to ``ignore_boxes`` (:func:`person_regions`), so that no detector takes it for background. ``renderer``:
     ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`). Persons
     without a mesh (:func:`.persons.meshed`) are never posed: their boxes move as boxes.
@@ -177,11 +179,11 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         raise ValueError(f"maps must be one of {', '.join(MAPS)}")
     renderer = check_renderer(renderer)
     h, w = size_of(rec)
-    A, src = rec.pop("_A"), rec.pop("_src_size")
+    A, src, bodies, focus = st.A, st.src_size, st.bodies, st.keep_only
     p = len(rec["global_orient"])
     mesh = persons.meshed(rec)
     moved = not is_identity(A, src, (h, w))
-    skipped = _load_maps(rec, maps, moved and bool(mesh.any()))
+    skipped = _load_maps(rec, st, maps, moved and bool(mesh.any()))
     if moved:
         rec["image"] = warp_image(rec["image"], A, (h, w), pad_value)
         rec["valid"] = warp_nearest(np.ones(src, np.uint8), A, (h, w)).astype(bool)
@@ -199,8 +201,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     rec["augment"]["A"] = A
     rec["augment"]["maps"] = "render" if render else "deferred" if defer else (
         "warp" if moved and has_maps else "stored")
-    rec["augment"]["ops"] = rec["_ops"]  # photometric ops append after this
-    stale = rec.pop("_stale_boxes")
+    rec["augment"]["ops"] = st.ops  # photometric ops append after this
+    stale = st.stale_boxes
     need = mesh.copy() if stale else np.zeros(p, bool)
     box = rec["bbox_body"].astype(np.float64)
 
@@ -218,8 +220,8 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
         partial = np.zeros(p, bool)
     if p and (need.any() or partial.any() or render):
         if bodies is None:
-            raise ValueError("this augmentation needs the body model (pass bodies=BodyModels(...))")
-        cached = rec.pop("_verts", None)
+            raise ValueError("this augmentation needs the body model (pass begin(record, bodies=BodyModels(...)))")
+        cached = st.verts
         if render and (stale or cached is not None):  # boxes from the meshes (or the meshes at hand): all
             which = np.flatnonzero(mesh)
         elif render:  # exact boxes: pose only the bodies the canvas can show (and those needing truncation)
@@ -244,9 +246,9 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
             stats = _render_maps(rec, which, verts, bodies.faces(), warped, renderer)
     if defer:
         pending = ~inside & ~outside & np.isfinite(box).all(1) & mesh & only
-        deferred.defer(rec, warped, pending, truncation_samples)
-    rec.pop("_verts", None)
-    for k, v in rec.pop("_inputs", {}).items():  # never hand the caller's arrays back (photometric ops write)
+        deferred.defer(rec, st, warped, pending, truncation_samples)
+    st.verts = None
+    for k, v in st.inputs.items():  # never hand the caller's arrays back (photometric ops write)
         if rec.get(k) is v:
             rec[k] = v.copy()
     for k in np.flatnonzero(~mesh & np.isfinite(box).all(1)):  # no mesh: the box's share outside the canvas
@@ -269,7 +271,7 @@ def finish(rec: dict[str, Any], bodies=None, *, pad_value=0, maps: str = "render
     regions = np.concatenate([rec["ignore_boxes"], person_regions(rec, ~keep)])
     rec["ignore_boxes"] = regions[on_canvas(regions, (h, w))]
     if defer:
-        deferred.select(rec, np.flatnonzero(keep))
+        deferred.select(rec, st, np.flatnonzero(keep))
     if focus is None and not keep.all():
         rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
     select_persons(rec, keep)

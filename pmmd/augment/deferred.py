@@ -23,6 +23,7 @@ import numpy as np
 from pmmd.record import INSTANCE_UNLABELLED
 
 from .persons import drawn
+from .state import AugState
 
 #: body parameters shipped for the bodies that are drawn but not targets
 OTHER_FIELDS = ("global_orient", "body_pose", "betas", "transl", "gender")
@@ -31,13 +32,13 @@ KEYS = ("deferred_order", "deferred_draw", "deferred_truncation", "stored_unlabe
         "stored_unlabelled_depth") + tuple(f"other_{k}" for k in OTHER_FIELDS)
 
 
-def defer(rec: dict[str, Any], warped: tuple | None, pending: np.ndarray, samples: int) -> None:
+def defer(rec: dict[str, Any], st: AugState, warped: tuple | None, pending: np.ndarray, samples: int) -> None:
     """Instead of :func:`pmmd.augment.core._render_maps`: drop the maps, keep what the trainer needs to draw them.
     ``pending`` (P,): persons whose box the canvas cuts; the trainer estimates their truncation on ``samples`` x
     ``samples`` grids from the bodies it poses (:func:`pmmd.augment.truncation.boxes_and_truncation`, as ``render``
-    does on the CPU); NaN until then."""
-    rec["_draw"] = drawn(rec)
-    rec["_truncation_pending"] = np.where(pending, int(samples), 0).astype(np.int32)
+    does on the CPU); NaN until then. The state keeps the drawn bodies and the grid sizes for :func:`select`."""
+    st.draw = drawn(rec)
+    st.truncation_pending = np.where(pending, int(samples), 0).astype(np.int32)
     rec["truncation"][pending] = np.nan
     if warped is not None:
         wd, wi = warped
@@ -51,7 +52,7 @@ def defer(rec: dict[str, Any], warped: tuple | None, pending: np.ndarray, sample
     rec["bbox_visible"] = np.full((p, 4), np.nan, np.float32)
 
 
-def select(rec: dict[str, Any], kept: np.ndarray) -> None:
+def select(rec: dict[str, Any], st: AugState, kept: np.ndarray) -> None:
     """Before :func:`pmmd.augment.core.select_persons` keeps persons ``kept`` (sorted indices): the draw order of every
     body (j >= 0: kept person j; -(u + 1): other body u, id 255) and the other bodies' parameters."""
     p = len(rec["global_orient"])
@@ -62,7 +63,7 @@ def select(rec: dict[str, Any], kept: np.ndarray) -> None:
     other = np.flatnonzero(~is_kept)
     order[other] = -(np.arange(len(other)) + 1)
     rec["deferred_order"] = order
-    rec["deferred_draw"] = rec.pop("_draw")
-    rec["deferred_truncation"] = rec.pop("_truncation_pending")[kept]
+    rec["deferred_draw"], st.draw = st.draw, None
+    rec["deferred_truncation"], st.truncation_pending = st.truncation_pending[kept], None
     for k in OTHER_FIELDS:
         rec[f"other_{k}"] = np.ascontiguousarray(rec[k][other])

@@ -14,14 +14,15 @@ from pmmd.geometry.rotation import rot_z
 
 from .core import image_affine, size_of
 from .persons import meshed
+from .state import AugState
 from .tables import keypoint_permutation
 
 
-def _exact_boxes(rec: dict[str, Any]) -> bool:
+def _exact_boxes(rec: dict[str, Any], st: AugState) -> bool:
     """Recompute whole-body boxes from the mesh now if a body model is at hand; else leave them stale."""
-    bodies = rec.get("_bodies")
+    bodies = st.bodies
     if bodies is None or not len(rec["global_orient"]):
-        rec["_stale_boxes"] = True
+        st.stale_boxes = True
         return False
     from pmmd.geometry import whole_body_box
 
@@ -30,7 +31,7 @@ def _exact_boxes(rec: dict[str, Any]) -> bool:
     if len(mesh):
         verts[mesh] = bodies.forward(rec, mesh)["vertices"]
         rec["bbox_body"][mesh] = whole_body_box(verts[mesh], rec["K"]).astype(np.float32)
-    rec["_verts"] = verts  # the mesh of the current parameters, reused by finish()
+    st.verts = verts  # the mesh of the current parameters, reused by finish()
     return True
 
 
@@ -43,18 +44,18 @@ class HorizontalFlip:
     def __init__(self, p: float = 0.5) -> None:
         self.p = float(p)
 
-    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+    def __call__(self, rec: dict[str, Any], st: AugState, rng: np.random.Generator) -> None:
         if rng.random() >= self.p:
             return
-        apply_flip(rec)
+        apply_flip(rec, st)
 
 
-def apply_flip(rec: dict[str, Any]) -> None:
+def apply_flip(rec: dict[str, Any], st: AugState) -> None:
     h, w = size_of(rec)
     stored = rec["bbox_body_flipped"]  # of the stored view; NaN once any op moved it (core.image_affine)
-    rec["_verts"] = None
+    st.verts = None
     M = np.array([[-1.0, 0, w], [0, 1.0, 0], [0, 0, 1.0]])
-    image_affine(rec, M, (h, w), K=flip_K(rec["K"], w))
+    image_affine(rec, st, M, (h, w), K=flip_K(rec["K"], w))
     p2 = keypoint_permutation(rec.get("joints2d_format", ""), rec["joints2d"].shape[1])
     rec["joints2d"] = rec["joints2d"][:, p2]
     j3 = rec["joints3d"]
@@ -69,8 +70,8 @@ def apply_flip(rec: dict[str, Any]) -> None:
         rec["bbox_body"][mesh] = stored[mesh]
         exact = True
     else:
-        exact = _exact_boxes(rec)
-    rec["_ops"].append({"op": "flip", "width": w, "exact_boxes": exact, "mirrored_box": b})
+        exact = _exact_boxes(rec, st)
+    st.ops.append({"op": "flip", "width": w, "exact_boxes": exact, "mirrored_box": b})
 
 
 class InPlaneRotation:
@@ -80,30 +81,30 @@ class InPlaneRotation:
     def __init__(self, p: float = 0.0, max_deg: float = 15.0) -> None:
         self.p, self.max_deg = float(p), float(max_deg)
 
-    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+    def __call__(self, rec: dict[str, Any], st: AugState, rng: np.random.Generator) -> None:
         if rng.random() >= self.p:
             return
-        apply_rotation(rec, float(rng.uniform(-self.max_deg, self.max_deg)))
+        apply_rotation(rec, st, float(rng.uniform(-self.max_deg, self.max_deg)))
 
 
-def apply_rotation(rec: dict[str, Any], deg: float) -> None:
+def apply_rotation(rec: dict[str, Any], st: AugState, deg: float) -> None:
     K = rec["K"]
     if abs(K[0, 0] - K[1, 1]) > 1e-9 * K[0, 0] or K[0, 1] != 0:
         raise ValueError("in-plane rotation is a camera roll only for fx = fy and zero skew")
     R = rot_z(deg)
-    rec["_verts"] = None
+    st.verts = None
     c = K[:2, 2]
     M = np.eye(3)
     M[:2, :2] = R[:2, :2]
     M[:2, 2] = c - R[:2, :2] @ c
-    image_affine(rec, M, size_of(rec), K=K)
+    image_affine(rec, st, M, size_of(rec), K=K)
     go, tr, pel = rigid_transform_smpl(rec["global_orient"], rec["transl"], rec["pelvis"].astype(np.float64)
                                        - rec["transl"], R, np.zeros(3))
     rec["global_orient"], rec["transl"], rec["pelvis"] = (go.astype(np.float32), tr.astype(np.float32),
                                                           pel.astype(np.float32))
     rec["joints3d"] = (rec["joints3d"] @ R.T).astype(np.float32)
-    _exact_boxes(rec)
-    rec["_ops"].append({"op": "rotate", "deg": deg, "exact_boxes": not rec["_stale_boxes"]})
+    _exact_boxes(rec, st)
+    st.ops.append({"op": "rotate", "deg": deg, "exact_boxes": not st.stale_boxes})
 
 
 class RotatePortrait:
@@ -120,17 +121,17 @@ class RotatePortrait:
             raise ValueError("direction must be 'cw', 'ccw' or 'random'")
         self.p, self.direction, self.only_portrait = float(p), direction, bool(only_portrait)
 
-    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+    def __call__(self, rec: dict[str, Any], st: AugState, rng: np.random.Generator) -> None:
         h, w = size_of(rec)
         if self.only_portrait and h <= w:
             return  # landscape images draw nothing: their augmentation streams are unchanged
         if rng.random() >= self.p:
             return
         cw = bool(rng.random() < 0.5) if self.direction == "random" else self.direction == "cw"
-        apply_rotate90(rec, cw)
+        apply_rotate90(rec, st, cw)
 
 
-def apply_rotate90(rec: dict[str, Any], clockwise: bool = True) -> None:
+def apply_rotate90(rec: dict[str, Any], st: AugState, clockwise: bool = True) -> None:
     """Turn the record's image by 90 degrees (see :class:`RotatePortrait`); exact, integer maps."""
     h, w = size_of(rec)
     K = rec["K"]
@@ -142,15 +143,15 @@ def apply_rotate90(rec: dict[str, Any], clockwise: bool = True) -> None:
     else:
         M = np.array([[0.0, 1, 0], [-1, 0, w], [0, 0, 1]])
         R = np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])
-    image_affine(rec, M, (w, h), K=M @ K @ R.T)  # boxes turn exactly: the box of turned corners
+    image_affine(rec, st, M, (w, h), K=M @ K @ R.T)  # boxes turn exactly: the box of turned corners
     go, tr, pel = rigid_transform_smpl(rec["global_orient"], rec["transl"], rec["pelvis"].astype(np.float64)
                                        - rec["transl"], R, np.zeros(3))
     rec["global_orient"], rec["transl"], rec["pelvis"] = (go.astype(np.float32), tr.astype(np.float32),
                                                           pel.astype(np.float32))
     rec["joints3d"] = (rec["joints3d"] @ R.T).astype(np.float32)
-    if rec.get("_verts") is not None:
-        rec["_verts"] = rec["_verts"] @ R.T
-    rec["_ops"].append({"op": "rotate90", "clockwise": clockwise, "from_size": (h, w)})
+    if st.verts is not None:
+        st.verts = st.verts @ R.T
+    st.ops.append({"op": "rotate90", "clockwise": clockwise, "from_size": (h, w)})
 
 
 class Padding3D:
@@ -195,7 +196,7 @@ class Padding3D:
         uv = project(rec["pelvis"][kept], rec["K"])
         return uv, uv
 
-    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
+    def __call__(self, rec: dict[str, Any], st: AugState, rng: np.random.Generator) -> None:
         h, w = size_of(rec)
         hc, wc = self.size
         s_fit, tx, ty = fit_to_canvas((h, w), (hc, wc))
@@ -209,9 +210,9 @@ class Padding3D:
             else:
                 s, tx, ty = placed
         M = np.array([[s, 0, tx], [0, s, ty], [0, 0, 1.0]])
-        image_affine(rec, M, (hc, wc))
+        image_affine(rec, st, M, (hc, wc))
         info.update(scale=s, rel_scale=s / s_fit, offset=(tx, ty))
-        rec["_ops"].append(info)
+        st.ops.append(info)
 
     def sample(self, rec: dict[str, Any], rng: np.random.Generator, s_fit: float):
         h, w = size_of(rec)
@@ -263,16 +264,18 @@ class SquareCrop:
     def __init__(self, size: int = 256, context: float = 1.2, scale=(1.0, 1.0), shift: float = 0.0) -> None:
         self.size, self.context, self.scale, self.shift = int(size), float(context), tuple(map(float, scale)), float(shift)
 
-    def __call__(self, rec: dict[str, Any], rng: np.random.Generator) -> None:
-        k = int(rec["_focus"])
+    def __call__(self, rec: dict[str, Any], st: AugState, rng: np.random.Generator) -> None:
+        if st.focus is None:
+            raise ValueError("SquareCrop crops around one person: make the sample with Pipeline(..., focus=k)")
+        k = st.focus
         box = rec["bbox_body"][k].astype(np.float64)
         side = max(box[2] - box[0], box[3] - box[1]) * self.context * float(rng.uniform(*self.scale))
         cx, cy = crop_centre(box, self.shift * side, rng)
         s = self.size / side
         M = np.array([[s, 0, self.size / 2 - s * cx], [0, s, self.size / 2 - s * cy], [0, 0, 1.0]])
-        rec["_focus_keep"] = k  # finish() keeps only this person, after rendering every body
-        image_affine(rec, M, (self.size, self.size))
-        rec["_ops"].append({"op": "square_crop", "person": k, "centre": (cx, cy), "side": side, "scale": s})
+        st.keep_only = k  # finish() keeps only this person, after rendering every body
+        image_affine(rec, st, M, (self.size, self.size))
+        st.ops.append({"op": "square_crop", "person": k, "centre": (cx, cy), "side": side, "scale": s})
 
 
 def crop_centre(box: np.ndarray, shift: float, rng: np.random.Generator) -> tuple[float, float]:

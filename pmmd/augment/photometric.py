@@ -1,4 +1,5 @@
-"""Photometric ops on the resampled image only (targets unchanged): colour jitter and synthetic occluders."""
+"""Photometric ops on the resampled image only (targets unchanged): colour jitter and synthetic occluders. They run
+on the record :func:`pmmd.augment.core.finish` returned and append their parameters to ``rec["augment"]["ops"]``."""
 
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ class ColorJitter:
             else:
                 src[...] = out
         rec["image"] = img
-        rec["_ops"].append({"op": "color_jitter", **{k: float(v) for k, v in fac.items()}})
+        rec["augment"]["ops"].append({"op": "color_jitter", **{k: float(v) for k, v in fac.items()}})
 
 
 def valid_region(valid: np.ndarray) -> tuple[slice, slice, np.ndarray | None]:
@@ -135,4 +136,4 @@ class SyntheticOcclusion:
             patch = rng.uniform(0, 255, 3) + rng.normal(0, 12, (y1 - y0, x1 - x0, 3))
             img[y0:y1, x0:x1] = np.clip(patch, 0, 255).astype(np.uint8)
             placed.append((x0, y0, x1, y1))
-        rec["_ops"].append({"op": "occlusion", "boxes": placed})
+        rec["augment"]["ops"].append({"op": "occlusion", "boxes": placed})

@@ -80,17 +80,11 @@ class Pipeline:
             raise ValueError("maps: deferred draws with the z-buffer's torch twin: it needs renderer: zbuffer")
 
     def __call__(self, record: dict[str, Any], rng: np.random.Generator, focus: int | None = None) -> dict[str, Any]:
-        rec = begin(record)
-        rec["_bodies"] = self.bodies
-        if focus is not None:
-            rec["_focus"] = int(focus)
+        rec, st = begin(record, self.bodies, focus)
         for op in self.geometric:
-            op(rec, rng)
-        rec.pop("_bodies")
-        rec.pop("_focus", None)
-        finish(rec, self.bodies, pad_value=self.pad_value, focus=rec.pop("_focus_keep", None), **self.finish_kw)
+            op(rec, st, rng)
+        finish(rec, st, pad_value=self.pad_value, **self.finish_kw)
         for op in self.photometric:
             op(rec, rng)
-        rec.pop("_ops")
         add_canonical(rec, self.f0)
         return rec
