@@ -1,15 +1,20 @@
-"""The start of a sample's augmentation, the exact point/K updates, and the final resampling.
+"""The start of a sample's augmentation (:func:`begin`), the exact point/K updates (:func:`image_affine`), and the
+final resampling (:func:`finish`).
 
 Geometric ops change the record's K, 2D points and SMPL parameters at once (exactly) and only *compose*
 their image-space map into the state's ``A`` (:class:`pmmd.augment.state.AugState`: 3x3, pixel-corner convention,
-stored image -> current canvas).
-:func:`finish` then resamples image, depth and instance once with the composed map and recomputes what
-depends on the pixels: visible boxes and pixel counts, truncation against the new canvas, and whole-body
-boxes where an op invalidated them (flip, rotation) from the body model.
+stored image -> current canvas). :func:`finish` then resamples image, depth and instance once with the composed
+map and recomputes what depends on the pixels: visible boxes and pixel counts, truncation against the new canvas,
+and whole-body boxes where an op invalidated them (flip, rotation) from the body model. Its steps, in order:
+:func:`_plan` (what happens to the maps; the stored ones read where used), :func:`_resample_image`,
+:func:`_warp_maps`, :func:`_log` (``augment``), :func:`_pose` (boxes, truncation, the re-render),
+:func:`pmmd.augment.deferred.defer` (``maps: deferred``), :func:`_release_inputs`, :func:`_truncate`, the visible
+figures, :func:`_kept` and :func:`_drop`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -146,6 +151,25 @@ def _render_maps(rec: dict[str, Any], which: np.ndarray, verts: np.ndarray, face
     return stats
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What :func:`finish` does with one record's maps, decided before anything is resampled."""
+
+    mesh: np.ndarray  # (P,) bool: persons with a body mesh (persons.meshed)
+    moved: bool  # the composed map is not the identity: image and maps are resampled
+    unread: bool  # the stored maps were left unread: the sample does not use them (_load_maps)
+    has_maps: bool  # the record has maps (read, or left unread)
+    render: bool  # maps: render re-renders them for the new view
+    defer: bool  # maps: deferred ships what the trainer needs to draw them
+
+    @property
+    def label(self) -> str:
+        """``augment["maps"]``: how the returned maps were made."""
+        if self.render or self.defer:
+            return "render" if self.render else "deferred"
+        return "warp" if self.moved and self.has_maps else "stored"
+
+
 def _load_maps(rec: dict[str, Any], st: AugState, maps: str, redrawn: bool) -> bool:
     """Read a lazily read record's stored maps (:class:`pmmd.shards.ShardDataset` ``maps="lazy"``) unless the
     sample does not use them, and say so (True: not read, not needed). Maps re-rendered or deferred for a moved
@@ -160,6 +184,158 @@ def _load_maps(rec: dict[str, Any], st: AugState, maps: str, redrawn: bool) -> b
     return False
 
 
+def _plan(rec: dict[str, Any], st: AugState, maps: str) -> _Plan:
+    """Decide the maps' fate (reading the stored ones where the sample uses them): a moved view of bodies is
+    rendered (or deferred) unless ``maps`` is ``warp``; any other moved view's maps are warped."""
+    mesh = persons.meshed(rec)
+    moved = not is_identity(st.A, st.src_size, size_of(rec))
+    redrawn = moved and bool(mesh.any())
+    unread = _load_maps(rec, st, maps, redrawn)
+    has_maps = "depth" in rec or unread
+    drawn = has_maps and maps != "warp" and redrawn
+    return _Plan(mesh, moved, unread, has_maps, render=drawn and maps != "deferred", defer=drawn and maps == "deferred")
+
+
+def _resample_image(rec: dict[str, Any], st: AugState, plan: _Plan, pad_value) -> None:
+    """The image through the composed map, and ``valid``: the canvas pixels that hold image content."""
+    size = size_of(rec)
+    if plan.moved:
+        rec["image"] = warp_image(rec["image"], st.A, size, pad_value)
+        rec["valid"] = warp_nearest(np.ones(st.src_size, np.uint8), st.A, size).astype(bool)
+    else:
+        rec["valid"] = np.ones(size, bool)
+
+
+def _warp_maps(rec: dict[str, Any], st: AugState, plan: _Plan) -> tuple[np.ndarray, np.ndarray] | None:
+    """The stored maps of a moved view warped to the canvas, where they are returned (``warp``) or their unlabelled
+    bodies' pixels are merged into the render (or shipped with the deferred draw); None where nothing is warped."""
+    if not (plan.has_maps and plan.moved and not plan.unread):
+        return None
+    if (plan.render or plan.defer) and not (rec["instance"] == INSTANCE_UNLABELLED).any():
+        return None
+    warped = warp_depth_instance(rec["depth"], rec["instance"], st.A, size_of(rec))
+    rec["depth"], rec["instance"] = warped
+    return warped
+
+
+def _log(rec: dict[str, Any], st: AugState, plan: _Plan) -> None:
+    """``augment``: the composed map, how the maps were made, and the ops (the photometric ones append later)."""
+    rec["augment"]["A"] = st.A
+    rec["augment"]["maps"] = plan.label
+    rec["augment"]["ops"] = st.ops
+
+
+def _where(box: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) bool each: xyxy boxes wholly inside the (H, W) canvas, and wholly outside it."""
+    h, w = size
+    inside = (box[:, 0] >= 0) & (box[:, 1] >= 0) & (box[:, 2] <= w) & (box[:, 3] <= h)
+    outside = (box[:, 2] <= 0) | (box[:, 3] <= 0) | (box[:, 0] >= w) | (box[:, 1] >= h)
+    return inside, outside
+
+
+def _cut(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(P,) bool: finite boxes the canvas edge cuts (their truncation depends on the body, not the box)."""
+    inside, outside = _where(box, size)
+    return ~inside & ~outside & np.isfinite(box).all(1)
+
+
+def _targets(st: AugState, p: int) -> np.ndarray:
+    """(P,) bool: the persons whose figures matter (Step-1: only the ``keep_only`` person)."""
+    return np.ones(p, bool) if st.keep_only is None else np.arange(p) == int(st.keep_only)
+
+
+def _posed(box: np.ndarray, st: AugState, plan: _Plan, need: np.ndarray, partial: np.ndarray,
+           size: tuple[int, int]) -> np.ndarray:
+    """Indices of the bodies to pose: for the render every meshed body the canvas can show (all of them where the
+    boxes come from the meshes, or the meshes are at hand), else those needing a box or a truncation."""
+    if plan.render and (st.stale_boxes or st.verts is not None):
+        return np.flatnonzero(plan.mesh)
+    if plan.render:
+        return np.flatnonzero((persons.touches(box, size) & plan.mesh) | partial)
+    return np.flatnonzero(need | partial)
+
+
+def _pose(rec: dict[str, Any], st: AugState, plan: _Plan, warped: tuple | None, samples: int, renderer: str
+          ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """Pose what the new view needs: the whole-body boxes the ops left stale and the truncation of bodies the canvas
+    cuts (of the targets; ``deferred`` leaves the truncation to the trainer), and for ``render`` the maps of every
+    body the canvas can show (:func:`_render_maps`). Returns the whole-body boxes (P, 4) float64 and the render's
+    visible figures (None: not decided by the render)."""
+    size = size_of(rec)
+    p = len(rec["global_orient"])
+    box = rec["bbox_body"].astype(np.float64)
+    only = _targets(st, p)
+    need = (plan.mesh if st.stale_boxes else np.zeros(p, bool)) & only
+    partial = np.zeros(p, bool) if plan.defer else _cut(box, size) & plan.mesh & only
+    if not p or not (need.any() or partial.any() or plan.render):
+        return box, None
+    if st.bodies is None:
+        raise ValueError("this augmentation needs the body model (pass begin(record, bodies=BodyModels(...)))")
+    from .truncation import boxes_and_truncation
+
+    which = _posed(box, st, plan, need, partial, size)
+    if st.verts is not None:
+        verts = st.verts[which]
+    else:
+        verts = st.bodies.forward(rec, which)["vertices"] if len(which) else np.zeros((0, 0, 3))
+    sel = need[which] | partial[which]
+    b, t = boxes_and_truncation(verts[sel], st.bodies.faces(), rec["K"], size, samples, renderer=renderer,
+                                truncation=not plan.defer)
+    ws = which[sel]
+    box[ws] = np.where(need[ws, None], b, box[ws])
+    rec["bbox_body"] = box.astype(np.float32)
+    rec["truncation"][ws] = t
+    stats = _render_maps(rec, which, verts, st.bodies.faces(), warped, renderer) if plan.render else None
+    return box, stats
+
+
+def _release_inputs(rec: dict[str, Any], st: AugState) -> None:
+    """Copy the caller's arrays the record would hand back unresampled (the photometric ops write), drop the
+    meshes."""
+    st.verts = None
+    for k, v in st.inputs.items():
+        if rec.get(k) is v:
+            rec[k] = v.copy()
+
+
+def _truncate(rec: dict[str, Any], box: np.ndarray, mesh: np.ndarray) -> None:
+    """``truncation`` against the canvas: 0 inside, 1 outside; a person without a mesh: its box's share outside."""
+    size = size_of(rec)
+    inside, outside = _where(box, size)
+    for k in np.flatnonzero(~mesh & np.isfinite(box).all(1)):
+        rec["truncation"][k] = box_outside_share(box[k], size)
+    rec["truncation"][inside] = 0.0
+    rec["truncation"][outside] = 1.0
+
+
+def _kept(rec: dict[str, Any], st: AugState, box: np.ndarray, mesh: np.ndarray, drop_outside: bool,
+          min_visible_pixels: int) -> np.ndarray:
+    """(P,) bool: the persons that stay targets. Step-1: the ``keep_only`` person (every other body is present,
+    not a target); else all but those outside the canvas (``drop_outside``) and those with fewer visible pixels
+    than ``min_visible_pixels`` (persons without a mesh have no pixels by construction)."""
+    p = len(rec["global_orient"])
+    if st.keep_only is not None:
+        return np.arange(p) == int(st.keep_only)
+    keep = np.ones(p, bool)
+    if drop_outside:
+        keep &= ~_where(box, size_of(rec))[1]
+    if min_visible_pixels > 0:
+        keep &= (rec["visible_pixels"] >= min_visible_pixels) | ~mesh
+    return keep
+
+
+def _drop(rec: dict[str, Any], st: AugState, plan: _Plan, keep: np.ndarray) -> None:
+    """Keep persons ``keep``. A dropped person still on the canvas is an ignore region, never background; regions
+    that left the canvas (or have no area) are dropped, the rest stay unclipped."""
+    regions = np.concatenate([rec["ignore_boxes"], person_regions(rec, ~keep)])
+    rec["ignore_boxes"] = regions[on_canvas(regions, size_of(rec))]
+    if plan.defer:
+        deferred.select(rec, st, np.flatnonzero(keep))
+    if st.keep_only is None and not keep.all():
+        rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
+    select_persons(rec, keep)
+
+
 def finish(rec: dict[str, Any], st: AugState, *, pad_value=0, maps: str = "render", truncation_samples: int = 64,
            drop_outside: bool = True, min_visible_pixels: int = 0, renderer: str | None = None) -> dict[str, Any]:
     """Resample the image (and maps) with the composed map, refresh the pixel-derived person fields, drop
@@ -170,111 +346,29 @@ def finish(rec: dict[str, Any], st: AugState, *, pad_value=0, maps: str = "rende
     body; see docs/augmentation.md for its measured error); ``"deferred"``: where ``render`` would render, ship
     what the trainer needs to draw the same maps on its device instead (:mod:`.deferred`). The state's
     ``keep_only`` keeps only that person (Step-1 crops; every other body becomes "present, not a target", id 255),
-    else ``drop_outside`` and ``min_visible_pixels`` decide. Every person dropped whose box still overlaps the canvas is appended
-    to ``ignore_boxes`` (:func:`person_regions`), so that no detector takes it for background. ``renderer``:
-    ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation (:mod:`pmmd.render`). Persons
-    without a mesh (:func:`.persons.meshed`) are never posed: their boxes move as boxes.
+    else ``drop_outside`` and ``min_visible_pixels`` decide (:func:`_kept`). Every person dropped whose box still
+    overlaps the canvas is appended to ``ignore_boxes`` (:func:`person_regions`), so that no detector takes it for
+    background. ``renderer``: ``zbuffer`` (default) or ``raycast`` for the re-render and the truncation
+    (:mod:`pmmd.render`). Persons without a mesh (:func:`.persons.meshed`) are never posed: their boxes move as
+    boxes.
     """
     if maps not in MAPS:
         raise ValueError(f"maps must be one of {', '.join(MAPS)}")
     renderer = check_renderer(renderer)
-    h, w = size_of(rec)
-    A, src, bodies, focus = st.A, st.src_size, st.bodies, st.keep_only
-    p = len(rec["global_orient"])
-    mesh = persons.meshed(rec)
-    moved = not is_identity(A, src, (h, w))
-    skipped = _load_maps(rec, st, maps, moved and bool(mesh.any()))
-    if moved:
-        rec["image"] = warp_image(rec["image"], A, (h, w), pad_value)
-        rec["valid"] = warp_nearest(np.ones(src, np.uint8), A, (h, w)).astype(bool)
-    else:
-        rec["valid"] = np.ones((h, w), bool)
-    has_maps = "depth" in rec or skipped
-    render = has_maps and maps != "warp" and moved and bool(mesh.any())
-    defer = render and maps == "deferred"
-    render &= not defer
-    warped = None
-    if has_maps and moved and not skipped and (
-            not (render or defer) or (rec["instance"] == INSTANCE_UNLABELLED).any()):
-        warped = warp_depth_instance(rec["depth"], rec["instance"], A, (h, w))
-        rec["depth"], rec["instance"] = warped
-    rec["augment"]["A"] = A
-    rec["augment"]["maps"] = "render" if render else "deferred" if defer else (
-        "warp" if moved and has_maps else "stored")
-    rec["augment"]["ops"] = st.ops  # photometric ops append after this
-    stale = st.stale_boxes
-    need = mesh.copy() if stale else np.zeros(p, bool)
-    box = rec["bbox_body"].astype(np.float64)
-
-    def where(b):
-        inside = (b[:, 0] >= 0) & (b[:, 1] >= 0) & (b[:, 2] <= w) & (b[:, 3] <= h)
-        outside = (b[:, 2] <= 0) | (b[:, 3] <= 0) | (b[:, 0] >= w) | (b[:, 1] >= h)
-        return inside, outside
-
-    stats = None
-    inside, outside = where(box)
-    partial = ~inside & ~outside & np.isfinite(box).all(1) & mesh
-    only = np.ones(p, bool) if focus is None else np.arange(p) == int(focus)
-    need, partial = need & only, partial & only  # Step-1: only the focus person's figures matter
-    if defer:  # the step draws the truncation grids of bodies the canvas cuts (pmmd.train.targets): not posed here
-        partial = np.zeros(p, bool)
-    if p and (need.any() or partial.any() or render):
-        if bodies is None:
-            raise ValueError("this augmentation needs the body model (pass begin(record, bodies=BodyModels(...)))")
-        cached = st.verts
-        if render and (stale or cached is not None):  # boxes from the meshes (or the meshes at hand): all
-            which = np.flatnonzero(mesh)
-        elif render:  # exact boxes: pose only the bodies the canvas can show (and those needing truncation)
-            which = np.flatnonzero((persons.touches(box, (h, w)) & mesh) | partial)
-        else:
-            which = np.flatnonzero(need | partial)
-        if cached is not None:
-            verts = cached[which]
-        else:
-            verts = bodies.forward(rec, which)["vertices"] if len(which) else np.zeros((0, 0, 3))
-        from .truncation import boxes_and_truncation
-
-        sel = need[which] | partial[which]
-        b, t = boxes_and_truncation(verts[sel], bodies.faces(), rec["K"], (h, w), truncation_samples,
-                                    renderer=renderer, truncation=not defer)
-        ws = which[sel]
-        box[ws] = np.where(need[ws, None], b, box[ws])
-        rec["bbox_body"] = box.astype(np.float32)
-        rec["truncation"][ws] = t
-        inside, outside = where(box)
-        if render:
-            stats = _render_maps(rec, which, verts, bodies.faces(), warped, renderer)
-    if defer:
-        pending = ~inside & ~outside & np.isfinite(box).all(1) & mesh & only
+    plan = _plan(rec, st, maps)
+    _resample_image(rec, st, plan, pad_value)
+    warped = _warp_maps(rec, st, plan)
+    _log(rec, st, plan)
+    box, stats = _pose(rec, st, plan, warped, truncation_samples, renderer)
+    if plan.defer:  # the bodies the canvas cuts: the trainer estimates their truncation from its draw
+        pending = _cut(box, size_of(rec)) & plan.mesh & _targets(st, len(box))
         deferred.defer(rec, st, warped, pending, truncation_samples)
-    st.verts = None
-    for k, v in st.inputs.items():  # never hand the caller's arrays back (photometric ops write)
-        if rec.get(k) is v:
-            rec[k] = v.copy()
-    for k in np.flatnonzero(~mesh & np.isfinite(box).all(1)):  # no mesh: the box's share outside the canvas
-        rec["truncation"][k] = box_outside_share(box[k], (h, w))
-    rec["truncation"][inside] = 0.0
-    rec["truncation"][outside] = 1.0
-    if has_maps and not defer:
+    _release_inputs(rec, st)
+    _truncate(rec, box, plan.mesh)
+    if plan.has_maps and not plan.defer:
         rec["bbox_visible"], rec["visible_pixels"] = stats if stats is not None else \
-            visible_stats(rec["instance"], p)
-    if focus is not None:  # Step-1: every other body is present, not a target
-        keep = np.arange(p) == int(focus)
-    else:
-        keep = np.ones(p, bool)
-        if drop_outside:
-            keep &= ~outside
-        if min_visible_pixels > 0:  # persons without a mesh have no pixels by construction
-            keep &= (rec["visible_pixels"] >= min_visible_pixels) | ~mesh
-    # a dropped person still on the canvas is an ignore region, never background; regions that left the canvas
-    # (or have no area) are dropped, the rest stay unclipped
-    regions = np.concatenate([rec["ignore_boxes"], person_regions(rec, ~keep)])
-    rec["ignore_boxes"] = regions[on_canvas(regions, (h, w))]
-    if defer:
-        deferred.select(rec, st, np.flatnonzero(keep))
-    if focus is None and not keep.all():
-        rec["augment"]["dropped_person_ids"] = rec["person_id"][~keep].tolist()
-    select_persons(rec, keep)
+            visible_stats(rec["instance"], len(box))
+    _drop(rec, st, plan, _kept(rec, st, box, plan.mesh, drop_outside, min_visible_pixels))
     return rec
 
 
