@@ -110,7 +110,8 @@ def publish_new(tmp: Path, final: Path) -> None:
         linked = link_new(tmp, final)
     except OSError:
         if os.path.lexists(final):
-            raise FileExistsError(errno.EEXIST, "a file of that name appeared while it was written", str(final))
+            raise FileExistsError(errno.EEXIST, "a file of that name appeared while it was written",
+                                  str(final)) from None
         os.replace(tmp, final)
     else:
         if not linked:
@@ -195,7 +196,7 @@ def publish_link(src: str | os.PathLike, final: str | os.PathLike) -> Path:
 
 
 def _fsync_tree(folder: Path) -> None:
-    for root, dirs, files in os.walk(folder, topdown=False):
+    for root, _dirs, files in os.walk(folder, topdown=False):
         for name in files:
             fsync_path(os.path.join(root, name))
         fsync_path(root)

@@ -2,7 +2,7 @@
 its device in the step (:mod:`pmmd.train.targets`) exactly as ``maps: render`` would have on the CPU.
 
 Where ``render`` would re-render (the map moved, the image has persons), :func:`defer` records, instead of drawing:
-which bodies the CPU render would draw (:func:`drawn`, the rule :func:`pmmd.augment.core._render_maps` uses too),
+which bodies the CPU render would draw (:func:`pmmd.augment.persons.drawn`, the rule of ``maps: render`` too),
 every body of the image at that point in its order (kept persons and the bodies that become "present, not a
 target", id 255: Step-1's other persons, dropped persons), the latter's parameters, and the warped stored pixels
 of unlabelled bodies (id 255, no parameters) with their depth. The
@@ -22,6 +22,9 @@ import numpy as np
 
 from pmmd.record import INSTANCE_UNLABELLED
 
+from .persons import drawn
+from .state import AugState
+
 #: body parameters shipped for the bodies that are drawn but not targets
 OTHER_FIELDS = ("global_orient", "body_pose", "betas", "transl", "gender")
 #: target keys of a deferred sample (besides the person fields); the stored-unlabelled pair only where it has pixels
@@ -29,21 +32,13 @@ KEYS = ("deferred_order", "deferred_draw", "deferred_truncation", "stored_unlabe
         "stored_unlabelled_depth") + tuple(f"other_{k}" for k in OTHER_FIELDS)
 
 
-def drawn(rec: dict[str, Any]) -> np.ndarray:
-    """(P,) bool: the bodies the re-render draws: those with a mesh (:func:`pmmd.augment.core.meshed`) whose box
-    touches the canvas, or that have no finite box (behind the camera; :func:`pmmd.augment.core.touches`)."""
-    from .core import meshed, touches  # core imports this module
-
-    return touches(rec["bbox_body"], (int(rec["image_size"][0]), int(rec["image_size"][1]))) & meshed(rec)
-
-
-def defer(rec: dict[str, Any], warped: tuple | None, pending: np.ndarray, samples: int) -> None:
+def defer(rec: dict[str, Any], st: AugState, warped: tuple | None, pending: np.ndarray, samples: int) -> None:
     """Instead of :func:`pmmd.augment.core._render_maps`: drop the maps, keep what the trainer needs to draw them.
     ``pending`` (P,): persons whose box the canvas cuts; the trainer estimates their truncation on ``samples`` x
     ``samples`` grids from the bodies it poses (:func:`pmmd.augment.truncation.boxes_and_truncation`, as ``render``
-    does on the CPU); NaN until then."""
-    rec["_draw"] = drawn(rec)
-    rec["_truncation_pending"] = np.where(pending, int(samples), 0).astype(np.int32)
+    does on the CPU); NaN until then. The state keeps the drawn bodies and the grid sizes for :func:`select`."""
+    st.draw = drawn(rec)
+    st.truncation_pending = np.where(pending, int(samples), 0).astype(np.int32)
     rec["truncation"][pending] = np.nan
     if warped is not None:
         wd, wi = warped
@@ -57,7 +52,7 @@ def defer(rec: dict[str, Any], warped: tuple | None, pending: np.ndarray, sample
     rec["bbox_visible"] = np.full((p, 4), np.nan, np.float32)
 
 
-def select(rec: dict[str, Any], kept: np.ndarray) -> None:
+def select(rec: dict[str, Any], st: AugState, kept: np.ndarray) -> None:
     """Before :func:`pmmd.augment.core.select_persons` keeps persons ``kept`` (sorted indices): the draw order of every
     body (j >= 0: kept person j; -(u + 1): other body u, id 255) and the other bodies' parameters."""
     p = len(rec["global_orient"])
@@ -68,7 +63,7 @@ def select(rec: dict[str, Any], kept: np.ndarray) -> None:
     other = np.flatnonzero(~is_kept)
     order[other] = -(np.arange(len(other)) + 1)
     rec["deferred_order"] = order
-    rec["deferred_draw"] = rec.pop("_draw")
-    rec["deferred_truncation"] = rec.pop("_truncation_pending")[kept]
+    rec["deferred_draw"], st.draw = st.draw, None
+    rec["deferred_truncation"], st.truncation_pending = st.truncation_pending[kept], None
     for k in OTHER_FIELDS:
         rec[f"other_{k}"] = np.ascontiguousarray(rec[k][other])

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.configs import read_config
+from pmmd import configs
 from pmmd.geometry import CANONICAL_FOCAL
 from pmmd.render import check_renderer
 
@@ -30,9 +30,7 @@ def sample_rng(seed: int, epoch: int, index: int, sub: int = 0) -> np.random.Gen
 def load_config(config: str | os.PathLike | dict | None, step: int = 2) -> dict[str, Any]:
     """A config dict from a dict, a YAML path, a shipped config's name (``augment_step2``, see
     :mod:`pmmd.configs`) or the default of ``step``."""
-    if isinstance(config, dict):
-        return dict(config)
-    return read_config(f"augment_step{step}" if config is None else config)
+    return configs.load_config(config, f"augment_step{step}")
 
 
 class Pipeline:
@@ -82,17 +80,11 @@ class Pipeline:
             raise ValueError("maps: deferred draws with the z-buffer's torch twin: it needs renderer: zbuffer")
 
     def __call__(self, record: dict[str, Any], rng: np.random.Generator, focus: int | None = None) -> dict[str, Any]:
-        rec = begin(record)
-        rec["_bodies"] = self.bodies
-        if focus is not None:
-            rec["_focus"] = int(focus)
+        rec, st = begin(record, self.bodies, focus)
         for op in self.geometric:
-            op(rec, rng)
-        rec.pop("_bodies")
-        rec.pop("_focus", None)
-        finish(rec, self.bodies, pad_value=self.pad_value, focus=rec.pop("_focus_keep", None), **self.finish_kw)
+            op(rec, st, rng)
+        finish(rec, st, pad_value=self.pad_value, **self.finish_kw)
         for op in self.photometric:
             op(rec, rng)
-        rec.pop("_ops")
         add_canonical(rec, self.f0)
         return rec

@@ -115,7 +115,7 @@ class Evaluator:
     - ``joints2d`` (``float[P, 45, 3]``), ``joints2d_format`` and ``has_joints2d``: AGORA's own 2D joints for the
       AGORA matcher where the format is ``agora_smpl45``, else the GT bodies' joints are projected with ``K``;
     - ``ignore_boxes`` (``float32[G, 4]``), ``bbox_body`` (``float[P, 4]``), ``unlabelled_pixels`` (``int``) and
-      ``instance`` (``uint8[H, W]``, or a lazy record's ``_maps``): the regions on which an unmatched detection is
+      ``instance`` (``uint8[H, W]``, or a lazy record's ``read_maps``): the regions on which an unmatched detection is
       ignored (:mod:`pmmd.evaluate.ignore`), read only for an image with unmatched detections.
 
     ``persons`` is the image's list of predicted persons (:mod:`pmmd.predictions`), or None where the image has no

@@ -260,7 +260,7 @@ class ShardDataset:
       (``int32[2]``: H, W);
     - ``depth`` (``float32[H, W]``: body-surface z in metres, 0 = background) and ``instance`` (``uint8[H, W]``:
       0 background, k + 1 person k, 255 a body present but not written). ``maps=False`` leaves both out;
-      ``maps="lazy"`` holds ``_maps`` instead, a function returning ``(depth, instance)`` (the augmentation calls it
+      ``maps="lazy"`` holds ``read_maps`` instead, a function returning ``(depth, instance)`` (the augmentation calls it
       only where it needs the stored maps);
     - ``unlabelled_pixels`` (``int``): the image's instance pixels of id 255 (-1 for shards older than schema 6);
     - ``ignore_boxes`` (``float32[G, 4]``): regions that are neither a person nor background, xyxy stored pixels,
@@ -406,8 +406,8 @@ class ShardDataset:
         else:
             out["image_jpeg"] = blob.tobytes()
         out["unlabelled_pixels"] = int(s.unlabelled[j])
-        if self.maps == "lazy":  # decoded only if the augmentation needs them (pmmd.augment.core.load_maps)
-            out["_maps"] = functools.partial(self._maps, k, j)
+        if self.maps == "lazy":  # decoded only if the augmentation needs them (pmmd.augment.core.finish)
+            out["read_maps"] = functools.partial(self._maps, k, j)
         elif self.maps:
             out["depth"], out["instance"] = s.maps(j)
         g0, g1 = int(s.ignore_offsets[j]), int(s.ignore_offsets[j + 1])
