@@ -441,16 +441,20 @@ def lspet(tmp_path_factory) -> dict:
     return {"out": out, "joints": j}
 
 
-def test_hr_lspet_person_with_all_joints_missing_rejects_its_image(lspet):
-    out = lspet["out"]
-    src = LSP.image_path(LSP.LSPET, 2)
+def assert_unlocated_image(out, src: str, person_id: int) -> None:
+    """Image ``src`` is rejected as 'unlocated_person' (no other person in it) and its one person row is
+    ``person_id``'s 'no_keypoints' reject marked 'unlocated'; the output is sound."""
     rows = [r for r in read_ledger(out / "rejects.jsonl") if r["source"] == src]
     image = [r for r in rows if r["person_id"] is None]
     assert [r["reason"] for r in image] == ["unlocated_person"] and image[0]["num_persons"] == 0
     assert [(r["person_id"], r["reason"], r["mark"]) for r in rows if r["person_id"] is not None] == [
-        (2, "no_keypoints", "unlocated")]
+        (person_id, "no_keypoints", "unlocated")]
     assert src not in written(out)
     assert_sound(out)
+
+
+def test_hr_lspet_person_with_all_joints_missing_rejects_its_image(lspet):
+    assert_unlocated_image(lspet["out"], LSP.image_path(LSP.LSPET, 2), 2)
 
 
 def test_hr_lspet_refuted_eft_fit_is_an_ignore_box_over_its_joints(lspet):
@@ -486,12 +490,5 @@ def lsp(tmp_path_factory) -> dict:
 
 
 def test_lsp_person_without_finite_joints_rejects_its_image(lsp):
-    out = lsp["out"]
-    src = LSP.image_path(LSP.LSP, 1)
-    rows = [r for r in read_ledger(out / "rejects.jsonl") if r["source"] == src]
-    image = [r for r in rows if r["person_id"] is None]
-    assert [r["reason"] for r in image] == ["unlocated_person"] and image[0]["num_persons"] == 0
-    assert [(r["person_id"], r["reason"], r["mark"]) for r in rows if r["person_id"] is not None] == [
-        (1, "no_keypoints", "unlocated")]
-    assert src not in written(out) and len(written(out)) == 2
-    assert_sound(out)
+    assert_unlocated_image(lsp["out"], LSP.image_path(LSP.LSP, 1), 1)
+    assert len(written(lsp["out"])) == 2
