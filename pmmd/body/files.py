@@ -42,9 +42,17 @@ def candidate_names(gender: str) -> list[str]:
     return [stem + ".npz", stem + ".pkl"] + [n + ext for n in _OFFICIAL[gender] for ext in (".npz", ".pkl")]
 
 
+def smpl_dir_or_env(smpl_dir: str | os.PathLike | None) -> str | os.PathLike | None:
+    """``smpl_dir`` where given, else the ``PMMD_SMPL_DIR`` environment variable, else None: the SMPL folder a
+    command line resolves once (``--smpl-dir``, documented default ``PMMD_SMPL_DIR``) and passes on."""
+    return smpl_dir if smpl_dir else (os.environ.get(ENV_VAR) or None)
+
+
 def resolve_smpl_dir(smpl_dir: str | os.PathLike | None) -> Path:
+    """The SMPL folder ``smpl_dir`` (None: ``PMMD_SMPL_DIR``), which must exist; BodyModelError (one line naming
+    ``--smpl-dir``, the variable and how to get SMPL) otherwise."""
     if smpl_dir is None:
-        smpl_dir = os.environ.get(ENV_VAR)
+        smpl_dir = smpl_dir_or_env(None)
     if not smpl_dir:
         raise BodyModelError(f"no SMPL model folder given (--smpl-dir or {ENV_VAR}). {HOW_TO_GET}")
     root = Path(smpl_dir).expanduser()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 import os
 import warnings
@@ -52,6 +53,7 @@ class BodyModel(torch.nn.Module):
                              if kid_template_path else None)
         self.has_kid = kid_template_path is not None
         self._tables = None  # pmmd.body.lbs.PoseTables, built on the first CPU pose
+        self._devices: dict[torch.device, BodyModel] = {}  # copies for the torch forward on other devices (on())
         self.faces = np.asarray(self.smpl.faces, dtype=np.int64)
         # J0(betas) = a + B @ betas, exactly the pelvis smplx regresses from the shaped rest body
         jreg0 = self.smpl.J_regressor[0]
@@ -61,7 +63,25 @@ class BodyModel(torch.nn.Module):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()  # copies and pickles rebuild the CPU tables (an MKL-packed matrix is opaque)
         state["_tables"] = None
+        state["_devices"] = {}
         return state
+
+    def on(self, device: torch.device | str) -> BodyModel:
+        """This model for the torch forward on ``device``: the model itself on the CPU (where it stays, for
+        :meth:`pose`), else a copy of it on that device, made on the first call and kept on this object."""
+        device = torch.device(device)
+        if device.type == "cuda" and device.index is None:
+            device = torch.device("cuda", torch.cuda.current_device())
+        if device == self._j0_template.device:
+            return self
+        m = self._devices.get(device)
+        if m is None:
+            m = self._devices[device] = copy.deepcopy(self).to(device)
+        return m
+
+    def forget_devices(self) -> None:
+        """Drop the copies :meth:`on` made (a forked child cannot use its parent's CUDA tensors)."""
+        self._devices.clear()
 
     @property
     def num_betas(self) -> int:
@@ -116,28 +136,44 @@ class BodyModel(torch.nn.Module):
         return out
 
 
+def kid_template_path(smpl_dir: str | os.PathLike | None, kid_template: str | os.PathLike | bool | None,
+                      model_path: Path) -> Path | None:
+    """The kid template file ``kid_template`` names: a path (it must exist), ``True`` (``smpl_kid_template.npy``
+    beside the model files in ``smpl_dir``, error if absent), or ``None``/``False`` (none: adult-only).
+    ``model_path``: the model file, named in the error where ``True`` finds no template."""
+    if kid_template is True:
+        kid_path = find_kid_template(smpl_dir)
+        if kid_path is None:
+            raise BodyModelError(f"kid bodies need smpl_kid_template.npy beside the SMPL files in {model_path.parent}")
+        return kid_path
+    if kid_template:
+        kid_path = Path(kid_template)
+        if not kid_path.is_file():
+            raise BodyModelError(f"kid template {kid_path} not found")
+        return kid_path
+    return None
+
+
+def read_model_bytes(path: Path) -> bytes:
+    """The bytes of the model file ``path`` (BodyModelError, naming it, where it cannot be read)."""
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise BodyModelError(f"cannot read SMPL model file {path}: {type(e).__name__}: {e}") from e
+
+
 def load_body_model(smpl_dir: str | os.PathLike | None = None, gender: str = "neutral",
                     kid_template: str | os.PathLike | bool | None = None) -> BodyModel:
-    """Load SMPL of ``gender`` from ``smpl_dir`` (or ``PMMD_SMPL_DIR``).
+    """Load SMPL of ``gender`` from ``smpl_dir`` (or ``PMMD_SMPL_DIR``), a new object on every call (the models a
+    process shares: :func:`pmmd.body.registry.body_model`).
 
     ``kid_template``: a path, ``True`` (find ``smpl_kid_template.npy`` beside the model, error if absent),
     or ``None``/``False`` (adult-only, 10 betas).
     """
     path = find_model_file(smpl_dir, gender)
-    try:
-        data = path.read_bytes()  # read once: decoded and hashed (model_identity) from memory
-    except OSError as e:
-        raise BodyModelError(f"cannot read SMPL model file {path}: {type(e).__name__}: {e}") from e
+    data = read_model_bytes(path)  # read once: decoded and hashed (model_identity) from memory
     arrays = read_model_file(path, data)
-    kid_path = None
-    if kid_template is True:
-        kid_path = find_kid_template(smpl_dir)
-        if kid_path is None:
-            raise BodyModelError(f"kid bodies need smpl_kid_template.npy beside the SMPL files in {path.parent}")
-    elif kid_template:
-        kid_path = Path(kid_template)
-        if not kid_path.is_file():
-            raise BodyModelError(f"kid template {kid_path} not found")
+    kid_path = kid_template_path(smpl_dir, kid_template, path)
     return BodyModel(arrays, gender, model_identity(path, arrays, data), kid_path)
 
 

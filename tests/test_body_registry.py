@@ -1,0 +1,83 @@
+"""The process's body models (pmmd.body.registry): one object per folder, gender and kid template across every
+part of pmmd that poses bodies, not served stale when a file changes, and the SMPL folder passed explicitly."""
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pmmd.body import registry, standin_dir
+from pmmd.body.files import read_model_file
+
+
+def smpl_folder(path: Path) -> Path:
+    """A folder in the real SMPL release's format (``.npz`` without pmmd's stand-in mark, official names) holding
+    the stand-in's arrays, and the kid template beside them."""
+    path.mkdir(parents=True, exist_ok=True)
+    names = {"neutral": "basicmodel_neutral_lbs_10_207_0_v1.1.0.npz", "male": "basicmodel_m_lbs_10_207_0_v1.1.0.npz",
+             "female": "basicmodel_f_lbs_10_207_0_v1.1.0.npz"}
+    for gender, name in names.items():
+        arrays = read_model_file(standin_dir() / f"SMPL_{gender.upper()}.pkl")
+        np.savez(path / name, **{k: np.asarray(v.toarray() if hasattr(v, "toarray") else v)
+                                 for k, v in arrays.items() if k != "pmmd_standin"})
+    shutil.copy2(standin_dir() / "smpl_kid_template.npy", path / "smpl_kid_template.npy")
+    return path
+
+
+@pytest.fixture(scope="module")
+def smpl_dir(tmp_path_factory) -> Path:
+    return smpl_folder(tmp_path_factory.mktemp("smpl"))
+
+
+def test_a_changed_file_is_not_served_stale(smpl_dir, tmp_path):
+    folder = tmp_path / "smpl"
+    shutil.copytree(smpl_dir, folder)
+    path = folder / "basicmodel_neutral_lbs_10_207_0_v1.1.0.npz"
+    first = registry.gendered_model(folder, "neutral")
+    assert registry.gendered_model(folder, "neutral") is first
+    time.sleep(0.05)  # past the file system's timestamp granularity
+    path.write_bytes(path.read_bytes())  # the same bytes written again: the same model
+    assert registry.gendered_model(folder, "neutral") is first
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["v_template"] = arrays["v_template"] + 1e-3  # another model file under the same name
+    time.sleep(0.05)  # past the file system's timestamp granularity
+    np.savez(path, **arrays)
+    second = registry.gendered_model(folder, "neutral")
+    assert second is not first and second.identity["sha256"] != first.identity["sha256"]
+    assert torch.allclose(second.smpl.v_template, first.smpl.v_template + 1e-3)
+    kid = folder / "smpl_kid_template.npy"
+    np.save(kid, np.load(kid) + 1e-3)  # a changed kid template: another model too
+    assert registry.gendered_model(folder, "neutral") is not second
+
+
+@pytest.mark.parametrize("kind", ["standin", "smpl"])
+def test_cpu_pose_and_torch_forward_of_one_object_agree(kind, smpl_dir):
+    m = registry.gendered_model(smpl_dir, "female", standin=kind == "standin")
+    rng = np.random.default_rng(0)
+    n = 5
+    betas = rng.normal(size=(n, 11)).astype(np.float32)
+    betas[:2, 10] = 0  # adults and kids
+    go = rng.normal(scale=0.5, size=(n, 3)).astype(np.float32)
+    bp = rng.normal(scale=0.3, size=(n, 69)).astype(np.float32)
+    tr = rng.normal(size=(n, 3)).astype(np.float32) + [0, 0, 5]
+    cpu = m.pose(betas, go, bp, tr)
+    with torch.no_grad():
+        ref = m.on("cpu")(betas, go, bp, tr)
+    assert m.on("cpu") is m
+    for k in ("vertices", "joints", "pelvis"):
+        np.testing.assert_allclose(cpu[k], ref[k].numpy(), rtol=0, atol=2e-6, err_msg=k)
+
+
+def test_the_torch_forward_on_another_device_is_a_copy_kept_on_the_object():
+    m = registry.gendered_model(None, "neutral", standin=True)
+    other = m.on("meta")  # any device but the CPU: no GPU needed
+    assert other is m.on(torch.device("meta")) and other is not m
+    assert other._j0_template.device.type == "meta" and m._j0_template.device.type == "cpu"
+    out = m.pose(np.zeros((1, 11)), np.zeros((1, 3)), np.zeros((1, 69)))  # the CPU object still poses
+    assert out["vertices"].shape == (1, 6890, 3)
+    m.forget_devices()
+    assert m.on("meta") is not other
