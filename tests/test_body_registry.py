@@ -9,8 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from pmmd.augment import BodyModels
 from pmmd.body import registry, standin_dir
 from pmmd.body.files import read_model_file
+from pmmd.converters.common import cached_body_model
+from pmmd.evaluate.bodies import Bodies
+from pmmd.model.bodies import ModelBodies
 
 
 def smpl_folder(path: Path) -> Path:
@@ -32,6 +36,32 @@ def smpl_dir(tmp_path_factory) -> Path:
     return smpl_folder(tmp_path_factory.mktemp("smpl"))
 
 
+@pytest.mark.parametrize("kind", ["standin", "smpl"])
+def test_one_object_per_key_across_every_entry_point(kind, smpl_dir):
+    standin = kind == "standin"
+    folder = standin_dir() if standin else smpl_dir
+    spec = {"standin": True} if standin else {"smpl_dir": str(smpl_dir)}
+    for gender in ("neutral", "male", "female"):
+        m = cached_body_model(folder, gender, kid_template=True)  # the converters'
+        assert m.num_betas == 11 and m.identity["standin"] == standin and m.identity["gender"] == gender
+        assert BodyModels({"standin": standin}, None if standin else smpl_dir).get(gender) is m  # the loaders'
+        assert Bodies(None if standin else str(smpl_dir), standin=standin).model(gender) is m  # the evaluator's
+        assert ModelBodies(spec).gendered(gender) is m  # the model's GT
+        assert cached_body_model(folder / ".." / folder.name, gender, folder / "smpl_kid_template.npy") is m
+    adult = ModelBodies(spec).neutral(torch.device("cpu"))  # the model's predictions: neutral, adults only
+    assert adult.num_betas == 10 and adult is cached_body_model(folder, "neutral") is registry.body_model(
+        folder, "neutral", False)
+    assert adult is not cached_body_model(folder, "neutral", kid_template=True)
+
+
+def test_a_model_folder_without_a_kid_template_gives_adults(smpl_dir, tmp_path):
+    adults = tmp_path / "adults"
+    shutil.copytree(smpl_dir, adults)
+    (adults / "smpl_kid_template.npy").unlink()
+    m = BodyModels({"standin": False}, adults).get("male")
+    assert m.num_betas == 10 and m is cached_body_model(adults, "male")
+
+
 def test_a_changed_file_is_not_served_stale(smpl_dir, tmp_path):
     folder = tmp_path / "smpl"
     shutil.copytree(smpl_dir, folder)
@@ -49,6 +79,7 @@ def test_a_changed_file_is_not_served_stale(smpl_dir, tmp_path):
     second = registry.gendered_model(folder, "neutral")
     assert second is not first and second.identity["sha256"] != first.identity["sha256"]
     assert torch.allclose(second.smpl.v_template, first.smpl.v_template + 1e-3)
+    assert BodyModels({"standin": False}, folder).get("neutral") is second
     kid = folder / "smpl_kid_template.npy"
     np.save(kid, np.load(kid) + 1e-3)  # a changed kid template: another model too
     assert registry.gendered_model(folder, "neutral") is not second

@@ -7,22 +7,19 @@ from typing import Any
 
 import numpy as np
 
-from pmmd.record import GENDERS
-
 
 class BodyModels:
-    """One :class:`pmmd.body.BodyModel` per gender, loaded on first use in this process (never pickled).
+    """The shards' body models of each gender, from the process's registry (:func:`pmmd.body.registry.gendered_model`:
+    loaded on first use in each process, never pickled).
 
     ``body_model``: the shard spec's ``body_model`` dict (``standin`` True selects pmmd's stand-in);
-    ``smpl_dir``: where the licensed SMPL files are for real shards (else ``PMMD_SMPL_DIR``).
+    ``smpl_dir``: where the licensed SMPL files are for real shards (None: ``PMMD_SMPL_DIR``).
     """
 
     def __init__(self, body_model: dict | None = None, smpl_dir: str | os.PathLike | None = None) -> None:
         self.body_model = dict(body_model or {"standin": True})
         self.smpl_dir = smpl_dir
         self.kid_sha256: str | None = None  # the kid template's sha256 where the converter recorded it
-        self._models: dict[str, Any] = {}
-        self._pid = os.getpid()
 
     def __getstate__(self) -> dict:
         return {"body_model": self.body_model, "smpl_dir": self.smpl_dir}
@@ -35,22 +32,11 @@ class BodyModels:
         return bool(self.body_model.get("standin", False))
 
     def get(self, gender: str):
-        if os.getpid() != self._pid:
-            self._models, self._pid = {}, os.getpid()
-        m = self._models.get(gender)
-        if m is None:
-            from pmmd.body import load_body_model, standin_body_model
+        """The :class:`pmmd.body.BodyModel` of ``gender``: with the kid template where one is beside the SMPL files
+        (the stand-in has one), adults only otherwise."""
+        from pmmd.body.registry import gendered_model
 
-            if self.standin:
-                m = standin_body_model(gender, kid=True)
-            else:
-                from pmmd.body import find_kid_template
-
-                # adults only when there is no kid template; a template that is there but broken is an error
-                kid = find_kid_template(self.smpl_dir) is not None
-                m = load_body_model(self.smpl_dir, gender, kid_template=True if kid else None)
-            self._models[gender] = m.eval()
-        return m
+        return gendered_model(self.smpl_dir, gender, standin=self.standin)
 
     def expected_sha256(self) -> dict[str, str]:
         """{gender: sha256} of the model files the shards record (a 3DPW-style ``files`` table, or one file)."""
@@ -65,7 +51,7 @@ class BodyModels:
         ``allow_other_model`` a warning. Stand-in shards need nothing."""
         if self.standin:
             return
-        from pmmd.body.files import ENV_VAR, HOW_TO_GET, BodyModelError, find_model_file
+        from pmmd.body.files import ENV_VAR, HOW_TO_GET, BodyModelError, find_model_file, smpl_dir_or_env
         from pmmd.shards.files import sha256_file
 
         def other_file(msg: str) -> None:
@@ -75,7 +61,7 @@ class BodyModels:
 
             warnings.warn(msg + "; used anyway (allow_other_model=True)", stacklevel=4)
 
-        if self.smpl_dir is None and not os.environ.get(ENV_VAR):
+        if self.smpl_dir is None and not smpl_dir_or_env(None):
             raise BodyModelError(
                 f"these shards were made with {self.body_model.get('name', 'SMPL')}: pass smpl_dir= (the folder "
                 f"holding the SMPL files) or set {ENV_VAR}. {HOW_TO_GET}")
@@ -93,7 +79,7 @@ class BodyModels:
             if kid is None:
                 raise BodyModelError(f"these shards were made with a kid template (sha256 {want[:16]}...), and no "
                                      f"smpl_kid_template.npy is beside the SMPL files in "
-                                     f"{self.smpl_dir or os.environ.get(ENV_VAR)}: put it there")
+                                     f"{smpl_dir_or_env(self.smpl_dir)}: put it there")
             if sha256_file(kid) != want:
                 other_file(f"{kid} is not the kid template these shards were made with (sha256 {want[:16]}...)")
 
@@ -104,15 +90,15 @@ class BodyModels:
         """Vertices (P', 6890, 3) and joints (P', 45, 3), float64, of the record's persons ``which`` (default all),
         posed on the CPU by :meth:`pmmd.body.BodyModel.pose` (its products under the fixed forward thread count,
         so that a sample is the same in the main process and in a DataLoader worker)."""
+        from pmmd.body.registry import by_gender
+
         idx = np.arange(len(rec["global_orient"])) if which is None else np.asarray(which, int)
         verts = np.empty((len(idx), 6890, 3))  # every row is filled (one forward per gender)
         joints = np.empty((len(idx), 45, 3))
-        g = np.asarray(rec["gender"])[idx]
-        for gi in np.unique(g):
-            sel = np.flatnonzero(g == gi)
+        for gender, sel in by_gender(np.asarray(rec["gender"])[idx]):
             k = idx[sel]
-            out = self.get(GENDERS[int(gi)]).pose(rec["betas"][k], rec["global_orient"][k], rec["body_pose"][k],
-                                                   rec["transl"][k], pelvis=False)
+            out = self.get(gender).pose(rec["betas"][k], rec["global_orient"][k], rec["body_pose"][k],
+                                        rec["transl"][k], pelvis=False)
             verts[sel] = out["vertices"]
             joints[sel] = out["joints"]
         return {"vertices": verts, "joints": joints}

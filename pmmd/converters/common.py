@@ -20,8 +20,8 @@ A converter reads its dataset, brings every body of an image into the OpenCV cam
 A converter yields what :func:`finish_image` makes of that record and its rejects (the image, or its reject where a
 rejected person cannot be located or ``--rejected-persons drop-image`` is set). Bodies rejected before posing
 (``Bodies.reject``: missing or broken parameter files) and bodies behind the camera or too far are not rendered.
-Body models are cached per process (:func:`cached_body_model`), so converters create them lazily inside workers
-and never pickle them into units.
+Body models come from the process's registry (:func:`cached_body_model`), so converters create them lazily inside
+workers and never pickle them into units.
 """
 
 from __future__ import annotations
@@ -252,19 +252,12 @@ def downscale_to_stored(image: np.ndarray, max_long_side: int | None) -> np.ndar
 
 
 # ------------------------------------------------------------------------------------------------ body model
-_MODELS: dict[tuple, BodyModel] = {}
-
-
 def cached_body_model(smpl_dir: str | os.PathLike | None, gender: str = "neutral",
                       kid_template: str | os.PathLike | bool | None = None) -> BodyModel:
-    """:func:`pmmd.body.load_body_model`, loaded once per process."""
-    from pmmd.body import load_body_model
+    """The process's body model (:func:`pmmd.body.registry.body_model`)."""
+    from pmmd.body.registry import body_model
 
-    key = (str(smpl_dir), gender, str(kid_template))
-    m = _MODELS.get(key)
-    if m is None:
-        m = _MODELS[key] = load_body_model(smpl_dir, gender, kid_template=kid_template)
-    return m
+    return body_model(smpl_dir, gender, kid_template)
 
 
 def pose_bodies(model: BodyModel, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,

@@ -8,28 +8,25 @@ from typing import Any
 import numpy as np
 import torch
 
-from pmmd.body import BodyModel, find_kid_template, load_body_model, standin_body_model
-from pmmd.record import GENDERS
+from pmmd.body.model import BodyModel
+from pmmd.body.registry import by_gender, gendered_model
 
 
 class Bodies:
-    """Body models by gender, loaded once: pmmd's stand-in (``standin=True``) or SMPL from ``smpl_dir``."""
+    """The evaluator's body models (:func:`pmmd.body.registry.gendered_model`): pmmd's stand-in (``standin=True``)
+    or SMPL from ``smpl_dir``, posed with the torch forward on the CPU."""
 
     def __init__(self, smpl_dir: str | os.PathLike | None = None, standin: bool = False) -> None:
         self.smpl_dir, self.standin = smpl_dir, standin
-        self._models: dict[str, BodyModel] = {}
+        self._genders: dict[str, None] = {}  # the genders used, in the order of first use (identity())
 
     def model(self, gender: str) -> BodyModel:
-        if gender not in self._models:
-            if self.standin:
-                self._models[gender] = standin_body_model(gender, kid=True)
-            else:
-                kid = find_kid_template(self.smpl_dir) is not None
-                self._models[gender] = load_body_model(self.smpl_dir, gender, kid_template=kid or None)
-        return self._models[gender]
+        self._genders.setdefault(gender)
+        return gendered_model(self.smpl_dir, gender, standin=self.standin)
 
     def identity(self) -> dict[str, Any]:
-        return {g: m.identity for g, m in self._models.items()}
+        """{gender: :attr:`pmmd.body.BodyModel.identity`} of the models used so far."""
+        return {g: self.model(g).identity for g in self._genders}
 
     @torch.no_grad()
     def forward(self, params: dict[str, np.ndarray], genders: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -38,9 +35,8 @@ class Bodies:
         n = len(params["betas"])
         g = np.zeros(n, np.int64) if genders is None else np.asarray(genders, np.int64)
         out = {"vertices": np.zeros((n, 6890, 3)), "joints": np.zeros((n, 45, 3)), "pelvis": np.zeros((n, 3))}
-        for gi in np.unique(g):
-            sel = np.flatnonzero(g == gi)
-            res = self.model(GENDERS[int(gi)])(
+        for gender, sel in by_gender(g):
+            res = self.model(gender)(
                 betas=np.asarray(params["betas"], np.float32)[sel],
                 global_orient=np.asarray(params["global_orient"], np.float32)[sel],
                 body_pose=np.asarray(params["body_pose"], np.float32)[sel],

@@ -1,5 +1,6 @@
 """Body models the model needs, kept out of its state dict: the neutral adult for predictions (10 betas) and the
-record's gendered models (kid template, 11 betas) for GT vertices and joints on the fly."""
+record's gendered models (kid template, 11 betas) for GT vertices and joints on the fly, all from the process's
+registry (:mod:`pmmd.body.registry`)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 
 import torch
 
-from pmmd.augment.bodies import BodyModels
+from pmmd.body.registry import body_model, gendered_model
 from pmmd.record import GENDERS
 
 from .rotation import axis_angle_to_matrix
@@ -16,34 +17,24 @@ from .rotation import axis_angle_to_matrix
 GT_KEY = "_gt_body"  # target key of GT bodies posed earlier in the step (ModelBodies.ground_truth reuses them)
 
 
-def _on(model, device: torch.device):
-    if model._j0_template.device != device:
-        model.to(device)
-    return model
-
-
 class ModelBodies:
     """``spec``: the config's ``body_model`` (``{standin: true}`` or ``{smpl_dir: DIR}``; ``PMMD_SMPL_DIR`` when
-    DIR is not given or not an existing folder). GT bodies come from the gendered models of
-    :class:`pmmd.augment.BodyModels`."""
+    DIR is not given or not an existing folder). GT bodies come from the same gendered models as
+    :class:`pmmd.augment.BodyModels`'."""
 
     def __init__(self, spec: dict[str, Any] | None = None) -> None:
         spec = dict(spec or {})
         self.standin = bool(spec.get("standin", False))
         d = spec.get("smpl_dir")  # a training machine's folder may not exist where the checkpoint is used
         self.smpl_dir = d if d and os.path.isdir(d) else os.environ.get("PMMD_SMPL_DIR", d)
-        self.gt = BodyModels({"standin": self.standin}, self.smpl_dir)
-        self._neutral = None
 
     def neutral(self, device: torch.device):
-        if self._neutral is None:
-            from pmmd.body import load_body_model, standin_body_model
+        """The neutral adult model (10 betas) for the torch forward on ``device``."""
+        return body_model(self.smpl_dir, "neutral", standin=self.standin).on(device)
 
-            self._neutral = (standin_body_model("neutral", kid=False) if self.standin
-                             else load_body_model(self.smpl_dir, "neutral")).eval()
-            for p in self._neutral.parameters():
-                p.requires_grad_(False)
-        return _on(self._neutral, device)
+    def gendered(self, gender: str):
+        """The records' model of ``gender`` (kid template where there is one, 11 betas), on the CPU."""
+        return gendered_model(self.smpl_dir, gender, standin=self.standin)
 
     def faces(self):
         return self.neutral(torch.device("cpu")).faces
@@ -87,12 +78,12 @@ class ModelBodies:
         gender, rows = gender.long().cpu(), rows.bool().cpu()
         for g in torch.unique(gender[rows]).tolist():
             sel = torch.nonzero(rows & (gender == g)).flatten().to(device)
-            m = self.gt.get(GENDERS[int(g)])
+            m = self.gendered(GENDERS[int(g)])
             if device.type == "cpu":  # the loaders' CPU forward (pmmd.body.lbs): maps: deferred then draws the
                 out = m.pose(betas.float().cpu()[sel], go[sel], bp[sel], pelvis=False)  # loader's vertices exactly
                 verts[sel], joints[sel] = torch.from_numpy(out["vertices"]), torch.from_numpy(out["joints"])
                 continue
-            out = _on(m, device)(betas.float().to(device)[sel], go[sel], bp[sel])
+            out = m.on(device)(betas.float().to(device)[sel], go[sel], bp[sel])
             verts[sel], joints[sel] = out["vertices"], out["joints"]
         return verts, joints
 

@@ -71,7 +71,8 @@ class DeferredMaps:
     def faces(self, device: torch.device) -> torch.Tensor:
         f = self._faces.get(device)
         if f is None:
-            f = self._faces[device] = torch.as_tensor(self.bodies.gt.faces(), dtype=torch.long, device=device)
+            faces = self.bodies.gendered("neutral").faces
+            f = self._faces[device] = torch.as_tensor(faces, dtype=torch.long, device=device)
         return f
 
     def __call__(self, images: torch.Tensor, targets: Sequence[dict[str, Any]], device: torch.device | str):
@@ -127,7 +128,8 @@ class DeferredMaps:
         for size in torch.unique(n[n > 0]).tolist():  # one call per grid size (the loader gives all persons one)
             rows = torch.nonzero(n == size).flatten()
             v = verts[rows.to(verts.device)].detach().to("cpu", torch.float64).numpy()
-            _, tr = boxes_and_truncation(v, self.bodies.gt.faces(), K, (h, w), int(size), renderer="zbuffer")
+            _, tr = boxes_and_truncation(v, self.bodies.gendered("neutral").faces, K, (h, w), int(size),
+                                         renderer="zbuffer")
             trunc[rows] = torch.from_numpy(tr)
         t["truncation"] = trunc.to(t["truncation"].device)
 
