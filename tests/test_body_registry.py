@@ -1,6 +1,8 @@
 """The process's body models (pmmd.body.registry): one object per folder, gender and kid template across every
 part of pmmd that poses bodies, not served stale when a file changes, and the SMPL folder passed explicitly."""
 
+import ast
+import os
 import shutil
 import time
 from pathlib import Path
@@ -15,6 +17,9 @@ from pmmd.body.files import read_model_file
 from pmmd.converters.common import cached_body_model
 from pmmd.evaluate.bodies import Bodies
 from pmmd.model.bodies import ModelBodies
+from pmmd.train.build import build
+
+PMMD = Path(__file__).resolve().parents[1] / "pmmd"
 
 
 def smpl_folder(path: Path) -> Path:
@@ -112,3 +117,84 @@ def test_the_torch_forward_on_another_device_is_a_copy_kept_on_the_object():
     assert out["vertices"].shape == (1, 6890, 3)
     m.forget_devices()
     assert m.on("meta") is not other
+
+
+def test_the_model_takes_the_folder_it_is_given(smpl_dir, tmp_path, monkeypatch):
+    from pmmd.train.config import load_recipe
+
+    assert ModelBodies({"smpl_dir": str(tmp_path / "gone")}, smpl_dir).smpl_dir == smpl_dir
+    assert ModelBodies({"smpl_dir": str(smpl_dir)}, tmp_path).smpl_dir == str(smpl_dir)  # the config's, where here
+    monkeypatch.delenv("PMMD_SMPL_DIR", raising=False)
+    model, _ = build(load_recipe("train_tiny", []), smpl_dir)  # as pmmd-train builds it
+    assert isinstance(model.bodies, ModelBodies) and model.bodies.smpl_dir == smpl_dir
+    assert "PMMD_SMPL_DIR" not in os.environ
+
+
+# ------------------------------------------------------------------------- nothing in pmmd writes the environment
+#: the environment variables pmmd sets for libraries that read nothing else, each where it is set (setdefault or
+#: only where unset: a user's value wins). No variable of pmmd's own (PMMD_*) may be written.
+LIBRARY_SETTINGS = {
+    ("__init__.py", "OMP_WAIT_POLICY"),  # OpenMP runtime, read once when torch / open3d load it
+    ("body/lbs_kernel.py", "NUMBA_CACHE_DIR"),  # numba's on-disk kernel cache, read when numba is imported
+    ("render/zbuffer_kernel.py", "NUMBA_CACHE_DIR"),
+    ("shards/mapcodec_kernel.py", "NUMBA_CACHE_DIR"),
+    ("converters/resize_kernel.py", "NUMBA_CACHE_DIR"),
+    ("render/overlay.py", "PYOPENGL_PLATFORM"),  # PyOpenGL's platform, read when it is imported
+    ("cli/predict.py", "PYOPENGL_PLATFORM"),
+    ("cli/prepare.py", "PYOPENGL_PLATFORM"),
+    ("cli/augment.py", "PYOPENGL_PLATFORM"),
+    ("train/loop.py", "CUBLAS_WORKSPACE_CONFIG"),  # cuBLAS's deterministic workspace
+    ("converters/video.py", "OPENCV_FFMPEG_LOGLEVEL"),  # OpenCV's FFmpeg backend, read on its first open
+}
+
+
+def _is_environ(node: ast.AST) -> bool:
+    return isinstance(node, ast.Attribute) and node.attr == "environ" and isinstance(node.value, ast.Name) \
+        and node.value.id == "os"
+
+
+def _name(node: ast.AST | None) -> str:
+    return node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else "?"
+
+
+def environment_writes(root: Path = PMMD) -> list[tuple[str, int, str]]:
+    """(file relative to ``root``, line, variable or '?') of every write to the process environment under ``root``:
+    ``os.environ[...] =`` / ``del`` / ``+=``, ``os.environ.setdefault / update / pop / popitem / clear``,
+    ``os.putenv``, ``os.unsetenv``."""
+    out = []
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            targets = []
+            if isinstance(node, (ast.Assign, ast.Delete)):
+                targets = node.targets
+            elif isinstance(node, (ast.AugAssign, ast.AnnAssign)):
+                targets = [node.target]
+            for t in targets:
+                if isinstance(t, ast.Subscript) and _is_environ(t.value):
+                    out.append((rel, node.lineno, _name(t.slice)))
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+                f = node.func
+                if _is_environ(f.value) and f.attr in ("setdefault", "update", "pop", "popitem", "clear"):
+                    out.append((rel, node.lineno, _name(node.args[0] if node.args else None)))
+                elif isinstance(f.value, ast.Name) and f.value.id == "os" and f.attr in ("putenv", "unsetenv"):
+                    out.append((rel, node.lineno, _name(node.args[0] if node.args else None)))
+    return sorted(out)
+
+
+def test_nothing_in_pmmd_writes_the_environment_but_library_settings():
+    writes = environment_writes()
+    assert writes, "the scan finds nothing: is it looking at pmmd/?"
+    own = [w for w in writes if w[2].startswith("PMMD") or w[2] == "?"]
+    assert not own, f"pmmd passes its own settings as arguments, it does not write them to os.environ: {own}"
+    other = [w for w in writes if (w[0], w[2]) not in LIBRARY_SETTINGS]
+    assert not other, f"new environment writes (pass the value as an argument instead): {other}"
+    text = "\n".join(p.read_text() for p in PMMD.rglob("*.py"))
+    assert "putenv" not in text and "environ.update" not in text
+
+
+def test_the_scan_sees_every_kind_of_write(tmp_path):
+    (tmp_path / "a.py").write_text("import os\nos.environ['PMMD_SMPL_DIR'] = 'x'\nos.environ.setdefault('B', '1')\n"
+                                   "os.putenv('C', '2')\ndel os.environ['D']\nos.environ.get('E')\n")
+    assert environment_writes(tmp_path) == [("a.py", 2, "PMMD_SMPL_DIR"), ("a.py", 3, "B"), ("a.py", 4, "C"),
+                                            ("a.py", 5, "D")]

@@ -131,7 +131,7 @@ def test_checkpoint_contract_with_a_stand_in_model(agora_sample, tmp_path, monke
             return out
 
     mod = types.ModuleType("pmmd.model")
-    mod.load_checkpoint = lambda path, map_location="cpu": Model()
+    mod.load_checkpoint = lambda path, map_location="cpu", smpl_dir=None: Model()
     monkeypatch.setitem(sys.modules, "pmmd.model", mod)
     ckpt = tmp_path / "model.pt"
     ckpt.write_bytes(b"x")

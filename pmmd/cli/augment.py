@@ -238,12 +238,13 @@ def _preview_maps(cfg: dict) -> str:
 def preview(args: argparse.Namespace) -> Path:
     from pmmd.augment import Pipeline, body_models_for, load_config, sample_rng
     from pmmd.augment.targets import add_canonical
+    from pmmd.body.files import smpl_dir_or_env
     from pmmd.shards import ShardDataset
 
     ds = ShardDataset(args.shards)
     if len(ds) == 0:
         raise ValueError(f"the shards in {' '.join(args.shards)} hold no images (every image was rejected?)")
-    bodies = body_models_for(ds, args.smpl_dir)
+    bodies = body_models_for(ds, smpl_dir_or_env(args.smpl_dir))
     faces = bodies.faces()
     rng = np.random.default_rng(args.seed)
     picks = rng.choice(len(ds), size=min(args.n, len(ds)), replace=False)
@@ -306,7 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default=None, help="pipeline YAML (default pipelines/augment_step2.yaml or _step1)")
     p.add_argument("--as-configured", action="store_true",
                    help="use the config's Padding3D probability (default: force it, to show it every time)")
-    p.add_argument("--smpl-dir", default=None, help="SMPL files for shards made with the real body model")
+    p.add_argument("--smpl-dir", default=None,
+                   help="SMPL files for shards made with the real body model (default $PMMD_SMPL_DIR)")
     p.add_argument("--maps", choices=("all", "none"), default="all",
                    help="depth and instance map of every augmented view under it, or none")
     p.add_argument("--overlay", choices=("mesh", "outline", "off"), default="mesh",

@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pmmd.body import BodyModelError
+from pmmd.body.files import smpl_dir_or_env
 from pmmd.cli import EXIT_FAILED, fail, interruptible
 from pmmd.predictions import PredictionFormatError
 
@@ -173,7 +174,8 @@ def evaluate(args: argparse.Namespace) -> int:
     protocol = get_protocol(args.protocol or DEFAULT_PROTOCOL.get(dataset, "generic"), args.h36m_regressor,
                             args.agora_body_verts)
     standin = _body_model_is_standin(ds)
-    bodies = Bodies(args.smpl_dir, standin=standin)
+    smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the evaluator's and the checkpoint's SMPL folder
+    bodies = Bodies(smpl_dir, standin=standin)
     sources: list[tuple[str, str, Any]] = []  # (label, kind, items factory)
     for d in args.predictions:
         docs = _prediction_sources(d)
@@ -189,7 +191,8 @@ def evaluate(args: argparse.Namespace) -> int:
     if args.checkpoint:
         from pmmd.evaluate.checkpoint import load_predictor
 
-        predictor = load_predictor(args.checkpoint, device=args.device, score_thresh=args.score_thresh)
+        predictor = load_predictor(args.checkpoint, device=args.device, score_thresh=args.score_thresh,
+                                   smpl_dir=smpl_dir)
         full = ShardDataset(args.data, maps=False)
         sources.append((Path(args.checkpoint).stem, f"checkpoint {args.checkpoint}",
                         lambda: _checkpoint_items(records, predictor, max(1, args.batch), args.save_predictions, full)))
@@ -256,7 +259,8 @@ def submission_main(argv: list[str]) -> int:
     ap.add_argument("--smpl-dir", help="SMPL folder for the 2D joints (default $PMMD_SMPL_DIR)")
     ap.add_argument("--standin", action="store_true", help="use pmmd's stand-in body model (tests, the sample)")
     args = ap.parse_args(argv)
-    n, zpath = write_submission(args.pred_dir, args.out, Bodies(args.smpl_dir, standin=args.standin))
+    bodies = Bodies(smpl_dir_or_env(args.smpl_dir), standin=args.standin)
+    n, zpath = write_submission(args.pred_dir, args.out, bodies)
     print(f"wrote {n} person pickle(s) to {Path(args.out) / 'predictions'} and {zpath}")
     return 0
 

@@ -154,15 +154,18 @@ def main(argv: list[str] | None = None) -> int:
         items = shard_items(args.data) if args.data else file_items(find_images(Path(args.input)), args)
         import torch
 
-        model = load_checkpoint(args.checkpoint, map_location="cpu").to(torch.device(args.device))
-        if args.smpl_dir:
+        from pmmd.body.files import smpl_dir_or_env
+
+        model = load_checkpoint(args.checkpoint, map_location="cpu", smpl_dir=smpl_dir_or_env(args.smpl_dir))
+        model = model.to(torch.device(args.device))
+        if args.smpl_dir:  # the folder given, before the checkpoint's
             from pmmd.model.bodies import ModelBodies
 
             spec = dict(model.config.get("body_model") or {})
             if spec.get("standin"):
                 raise ValueError("--smpl-dir: this checkpoint was trained with pmmd's stand-in body model (not "
                                  "SMPL); its parameters are for that model, so it predicts without SMPL files")
-            model.bodies = ModelBodies({**spec, "smpl_dir": args.smpl_dir})
+            model.bodies = ModelBodies({**spec, "smpl_dir": args.smpl_dir}, args.smpl_dir)
         faces = model.bodies.faces()
     except (FileNotFoundError, ValueError, CheckpointError, BodyModelError, RuntimeError) as e:
         print(f"pmmd-predict: {e}", file=sys.stderr)

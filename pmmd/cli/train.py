@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -26,7 +25,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--out", required=True, help="run folder (config, logs, checkpoints)")
     p.add_argument("--init", help="start from this checkpoint or run folder's weights (sets init=)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
-    p.add_argument("--smpl-dir", help="folder of the SMPL model files (real-SMPL shards)")
+    p.add_argument("--smpl-dir", help="folder of the SMPL model files (real-SMPL shards; default $PMMD_SMPL_DIR)")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_intermixed_args(argv)
 
@@ -51,8 +50,9 @@ def check_body_model(cfg: dict, smpl_dir: str | None) -> None:
         find_model_file(body.get("smpl_dir") or smpl_dir, "neutral")
 
 
-def prepare(args: argparse.Namespace) -> tuple[dict, dict, dict]:
-    """Effective config and the training / validation shard sets; every check that needs no model or data."""
+def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict]:
+    """Effective config and the training / validation shard sets; every check that needs no model or data
+    (``smpl_dir``: the SMPL folder the command line resolved)."""
     from pmmd.train.data import parse_data_spec
 
     overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
@@ -83,7 +83,7 @@ def prepare(args: argparse.Namespace) -> tuple[dict, dict, dict]:
         if name in into:
             raise ConfigError(f"data set '{name}' given twice")
         into[name] = path
-    check_body_model(cfg, args.smpl_dir)
+    check_body_model(cfg, smpl_dir)
     missing = [n for n in sets if n not in cfg["data"]["mixing"]]
     if missing:
         raise ConfigError(f"no mixing probability for data set '{missing[0]}'; add data.mixing.{missing[0]}=P "
@@ -97,11 +97,12 @@ def run(args: argparse.Namespace) -> int:
     from pmmd.train.data import build_datasets
     from pmmd.train.loop import Trainer
 
-    if args.smpl_dir:  # the model's body models look there too
-        os.environ.setdefault("PMMD_SMPL_DIR", str(args.smpl_dir))
+    from pmmd.body.files import smpl_dir_or_env
+
+    smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the model's, the data sets' and validation's SMPL folder
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out {args.out} is a file, not a run folder")
-    cfg, sets, val = prepare(args)
+    cfg, sets, val = prepare(args, smpl_dir)
     info = D.init_distributed()
     try:
         out = Path(args.out)
@@ -111,9 +112,9 @@ def run(args: argparse.Namespace) -> int:
             (out / "run.json").write_text(json.dumps({"data": {k: str(v.resolve()) for k, v in sets.items()},
                                                       "val": {k: str(v.resolve()) for k, v in val.items()}},
                                                      indent=1) + "\n")
-        model, mcfg = build(cfg)
-        datasets = build_datasets(cfg, sets, smpl_dir=args.smpl_dir)
-        val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=args.smpl_dir) if val else None
+        model, mcfg = build(cfg, smpl_dir)
+        datasets = build_datasets(cfg, sets, smpl_dir=smpl_dir)
+        val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,
                           progress=cfg["log"]["progress"] and not args.no_progress)
         final = trainer.fit(resume=args.resume)

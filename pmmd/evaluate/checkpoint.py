@@ -14,10 +14,11 @@ class EvalError(ValueError):
     """A user-facing evaluation error (one line)."""
 
 
-def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: float | None = None
+def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: float | None = None,
+                   smpl_dir: str | os.PathLike | None = None
                    ) -> Callable[[Sequence[dict[str, Any]]], list[list[dict[str, Any]]]]:
-    """``records -> per-record person dicts`` from ``pmmd.model.load_checkpoint(path).predict`` on ``device``
-    (``score_thresh``: the detection threshold; None keeps the model config's)."""
+    """``records -> per-record person dicts`` from ``pmmd.model.load_checkpoint(path, smpl_dir=smpl_dir).predict``
+    on ``device`` (``score_thresh``: the detection threshold; None keeps the model config's)."""
     try:
         from pmmd.model import load_checkpoint
     except ImportError as e:
@@ -25,7 +26,7 @@ def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: f
     if not os.path.isfile(path):
         raise EvalError(f"checkpoint {path} not found")
     try:
-        model = load_checkpoint(path, map_location="cpu")
+        model = load_checkpoint(path, map_location="cpu", smpl_dir=smpl_dir)
     except (OSError, RuntimeError, ValueError, KeyError) as e:  # unreadable or foreign file: one line
         raise EvalError(f"cannot load checkpoint {path}: {e}") from None
 

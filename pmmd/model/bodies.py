@@ -18,15 +18,17 @@ GT_KEY = "_gt_body"  # target key of GT bodies posed earlier in the step (ModelB
 
 
 class ModelBodies:
-    """``spec``: the config's ``body_model`` (``{standin: true}`` or ``{smpl_dir: DIR}``; ``PMMD_SMPL_DIR`` when
-    DIR is not given or not an existing folder). GT bodies come from the same gendered models as
-    :class:`pmmd.augment.BodyModels`'."""
+    """``spec``: the config's ``body_model`` (``{standin: true}`` or ``{smpl_dir: DIR}``); ``smpl_dir``: the SMPL
+    folder given where the model is used (the commands pass ``--smpl-dir``, else ``PMMD_SMPL_DIR``), taken when
+    DIR is not given or not an existing folder here (a training machine's folder may not exist where the
+    checkpoint is used); None there leaves the folder to :func:`pmmd.body.files.resolve_smpl_dir`. GT bodies come
+    from the same gendered models as :class:`pmmd.augment.BodyModels`'."""
 
-    def __init__(self, spec: dict[str, Any] | None = None) -> None:
-        spec = dict(spec or {})
-        self.standin = bool(spec.get("standin", False))
-        d = spec.get("smpl_dir")  # a training machine's folder may not exist where the checkpoint is used
-        self.smpl_dir = d if d and os.path.isdir(d) else os.environ.get("PMMD_SMPL_DIR", d)
+    def __init__(self, spec: dict[str, Any] | None = None, smpl_dir: str | os.PathLike | None = None) -> None:
+        self.spec = dict(spec or {})
+        self.standin = bool(self.spec.get("standin", False))
+        d = self.spec.get("smpl_dir")
+        self.smpl_dir = d if d and os.path.isdir(d) else smpl_dir
 
     def neutral(self, device: torch.device):
         """The neutral adult model (10 betas) for the torch forward on ``device``."""

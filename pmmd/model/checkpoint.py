@@ -42,12 +42,13 @@ def read_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
     return ckpt
 
 
-def load_checkpoint(path: str | os.PathLike, map_location="cpu"):
-    """The :class:`pmmd.model.PMMD` of a checkpoint, in eval mode (a GPU-made checkpoint loads on CPU)."""
+def load_checkpoint(path: str | os.PathLike, map_location="cpu", smpl_dir: str | os.PathLike | None = None):
+    """The :class:`pmmd.model.PMMD` of a checkpoint, in eval mode (a GPU-made checkpoint loads on CPU);
+    ``smpl_dir``: the SMPL folder where the checkpoint's config names none that exists here."""
     from .pmmd import build_model
 
     ckpt = read_checkpoint(path, map_location)
-    model = build_model(ckpt["config"])
+    model = build_model(ckpt["config"], smpl_dir=smpl_dir)
     sd = ckpt["model"]
     if sd and all(k.startswith("module.") for k in sd):  # saved from a DistributedDataParallel wrapper
         sd = {k[len("module."):]: v for k, v in sd.items()}

@@ -38,10 +38,12 @@ class PMMD(nn.Module):
     ``targets``: :func:`pmmd.data.to_target` dicts (``labels`` ignored: every box is a person; ``ignore_boxes``
     are neither positives nor background for the RPN and the box head; pixels of instance
     :data:`pmmd.record.INSTANCE_UNLABELLED` are left out of the mask and depth losses).
+    ``smpl_dir``: the SMPL folder where the config's ``body_model`` names none that exists here
+    (:class:`pmmd.model.bodies.ModelBodies`).
     """
 
     def __init__(self, config: dict | str | os.PathLike | None = None,
-                 backbone_weights: str | os.PathLike | None = None) -> None:
+                 backbone_weights: str | os.PathLike | None = None, smpl_dir: str | os.PathLike | None = None) -> None:
         super().__init__()
         cfg = load_model_config(config)
         self.config = cfg
@@ -75,7 +77,7 @@ class PMMD(nn.Module):
         disc = cfg.get("discriminator", {})
         self.discriminator = SMPLDiscriminator(**disc.get("args", {})) if disc.get("enabled", False) else None
         self.clip_boxes = bool(cfg.get("box_head", {}).get("clip_boxes", False))
-        self.bodies = ModelBodies(cfg.get("body_model"))  # plain attribute: not in the state dict
+        self.bodies = ModelBodies(cfg.get("body_model"), smpl_dir)  # plain attribute: not in the state dict
 
     # ------------------------------------------------------------------ shared parts
     def _valid_boxes(self, targets, b: int, h: int, w: int, device) -> torch.Tensor:
@@ -302,9 +304,10 @@ def unlabelled_pixels(target: dict[str, Any], size: tuple[int, int], device) -> 
 
 
 def build_model(config: dict | str | os.PathLike | None = "model_pmmd",
-                backbone_weights: str | os.PathLike | None = None) -> PMMD:
-    """The PMMD model of a config (dict, YAML path, or a name in pipelines/: "model_pmmd", "model_small")."""
-    return PMMD(config, backbone_weights)
+                backbone_weights: str | os.PathLike | None = None, smpl_dir: str | os.PathLike | None = None) -> PMMD:
+    """The PMMD model of a config (dict, YAML path, or a name in pipelines/: "model_pmmd", "model_small");
+    ``smpl_dir``: see :class:`PMMD`."""
+    return PMMD(config, backbone_weights, smpl_dir)
 
 
 def count_parameters(module: nn.Module) -> int:

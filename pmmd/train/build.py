@@ -10,6 +10,7 @@ from typing import Any, Callable, Mapping
 
 import torch
 
+from pmmd.model.bodies import ModelBodies
 from pmmd.model.checkpoint import CheckpointError, read_checkpoint
 from pmmd.model.config import load_model_config
 
@@ -50,11 +51,16 @@ def model_builder(cfg: Mapping[str, Any]) -> Callable[[dict], torch.nn.Module]:
         raise ConfigError(f"model_builder {name!r} cannot be imported ({e})") from None
 
 
-def build(cfg: Mapping[str, Any]) -> tuple[torch.nn.Module, dict[str, Any]]:
-    """(model, model config) of a recipe; weights from ``init`` when it names a checkpoint or run folder."""
+def build(cfg: Mapping[str, Any], smpl_dir: str | os.PathLike | None = None
+          ) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """(model, model config) of a recipe; weights from ``init`` when it names a checkpoint or run folder. A model
+    with body models (:class:`pmmd.model.bodies.ModelBodies`) gets ``smpl_dir``, the SMPL folder where its config
+    names none that exists here."""
     mcfg = model_config(cfg)
     torch.manual_seed(int(cfg["seed"]))  # the same initial weights on every rank and every run
     model = model_builder(cfg)(copy.deepcopy(mcfg))
+    if smpl_dir is not None and isinstance(getattr(model, "bodies", None), ModelBodies):
+        model.bodies = ModelBodies(model.bodies.spec, smpl_dir)
     if cfg["init"]:
         init_weights(model, cfg["init"])
     return model, mcfg

@@ -156,6 +156,5 @@ def maps_for(model: torch.nn.Module, datasets) -> DeferredMaps:
     bodies = getattr(model, "bodies", None)
     if not isinstance(bodies, ModelBodies):
         spec = next((d.bodies for d in datasets.values() if hasattr(d, "bodies")), None)
-        bodies = ModelBodies({"standin": spec.standin if spec else True,
-                              "smpl_dir": str(spec.smpl_dir) if spec and spec.smpl_dir else None})
+        bodies = ModelBodies({"standin": spec.standin if spec else True}, spec.smpl_dir if spec else None)
     return DeferredMaps(bodies)
