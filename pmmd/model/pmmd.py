@@ -63,7 +63,7 @@ class PMMD(nn.Module):
       :data:`pmmd.record.INSTANCE_UNLABELLED` are left out of the mask and depth losses) and ``depth``
       (``FloatTensor[H, W]``, metres for ``K``, 0 = background): where a target lacks them the mask / depth loss
       leaves it out (``maps: deferred`` targets get them from :class:`pmmd.train.targets.DeferredMaps` first);
-    - ``_gt_body`` (:data:`pmmd.model.bodies.GT_KEY`, optional): GT bodies already posed in this step.
+    - ``gt_body`` (:data:`pmmd.model.bodies.GT_KEY`, optional): GT bodies already posed in this step.
 
     It returns a ``Dict[str, Tensor]`` of weighted scalar losses (the total is their sum; a term of weight 0 is
     absent): ``loss_objectness``, ``loss_rpn_box``, ``loss_classifier``, ``loss_box_reg``, ``loss_betas``,
@@ -87,10 +87,12 @@ class PMMD(nn.Module):
     Args:
         config: a model config dict, a YAML path or a name in ``pipelines/`` (``model_pmmd``, ``model_small``).
         backbone_weights: a local torchvision-layout ResNet state dict to start from (never a download).
+        smpl_dir: the SMPL folder where the config's ``body_model`` names none that exists here
+            (:class:`pmmd.model.bodies.ModelBodies`).
     """
 
     def __init__(self, config: dict | str | os.PathLike | None = None,
-                 backbone_weights: str | os.PathLike | None = None) -> None:
+                 backbone_weights: str | os.PathLike | None = None, smpl_dir: str | os.PathLike | None = None) -> None:
         super().__init__()
         cfg = load_model_config(config)
         self.config = cfg
@@ -124,7 +126,7 @@ class PMMD(nn.Module):
         disc = cfg.get("discriminator", {})
         self.discriminator = SMPLDiscriminator(**disc.get("args", {})) if disc.get("enabled", False) else None
         self.clip_boxes = bool(cfg.get("box_head", {}).get("clip_boxes", False))
-        self.bodies = ModelBodies(cfg.get("body_model"))  # plain attribute: not in the state dict
+        self.bodies = ModelBodies(cfg.get("body_model"), smpl_dir)  # plain attribute: not in the state dict
 
     # ------------------------------------------------------------------ shared parts
     def _valid_boxes(self, targets, b: int, h: int, w: int, device) -> torch.Tensor:
@@ -351,9 +353,10 @@ def unlabelled_pixels(target: dict[str, Any], size: tuple[int, int], device) -> 
 
 
 def build_model(config: dict | str | os.PathLike | None = "model_pmmd",
-                backbone_weights: str | os.PathLike | None = None) -> PMMD:
-    """The PMMD model of a config (dict, YAML path, or a name in pipelines/: "model_pmmd", "model_small")."""
-    return PMMD(config, backbone_weights)
+                backbone_weights: str | os.PathLike | None = None, smpl_dir: str | os.PathLike | None = None) -> PMMD:
+    """The PMMD model of a config (dict, YAML path, or a name in pipelines/: "model_pmmd", "model_small");
+    ``smpl_dir``: see :class:`PMMD`."""
+    return PMMD(config, backbone_weights, smpl_dir)
 
 
 def count_parameters(module: nn.Module) -> int:
