@@ -25,7 +25,7 @@ DEPTH_TOL = 1e-6
 
 
 def _same_targets(cpu: dict, dev: dict) -> None:
-    assert set(cpu) == set(dev) - {"_gt_body"}
+    assert set(cpu) == set(dev) - {"gt_body"}
     for k, v in cpu.items():
         if k == "augment":
             assert v["maps"] == "render" and dev[k]["maps"] == "deferred"

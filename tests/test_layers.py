@@ -36,11 +36,7 @@ APART = {("model", "augment"), ("evaluate", "converters")}  # (importer, importe
 
 # (importing module, imported module) still allowed against the rules, each with what replaces it. Remove an
 # entry once its import is gone.
-ALLOWED = {
-    # ModelBodies takes the record's gendered body models from pmmd.augment.BodyModels (body-model caching): the
-    # body-model registry in pmmd.body replaces it.
-    ("pmmd.model.bodies", "pmmd.augment.bodies"),
-}
+ALLOWED: set[tuple[str, str]] = set()
 
 
 def module_name(path: Path) -> str:

@@ -17,11 +17,7 @@ from pathlib import Path
 PMMD = Path(__file__).resolve().parents[1] / "pmmd"
 
 # (module, key) still allowed, each with what replaces it. Remove an entry once its key is gone.
-ALLOWED = {
-    # ModelBodies' cache of the GT bodies posed earlier in the step (pmmd.model.bodies.GT_KEY, written by
-    # pmmd.train.targets): goes away with the body-model registry in pmmd.body that replaces the body caches.
-    ("pmmd/model/bodies.py", "_gt_body"),
-}
+ALLOWED: set[tuple[str, str]] = set()
 
 
 def _private(node: ast.AST) -> str | None:

@@ -14,7 +14,7 @@ from pmmd.record import GENDERS
 
 from .rotation import axis_angle_to_matrix
 
-GT_KEY = "_gt_body"  # target key of GT bodies posed earlier in the step (ModelBodies.ground_truth reuses them)
+GT_KEY = "gt_body"  # target key of GT bodies posed earlier in the step (ModelBodies.ground_truth reuses them)
 
 
 class ModelBodies:
