@@ -1,7 +1,7 @@
 # pmmd-prepare 3dpw: the documented defaults of the prepare step (datasets/3dpw.md).
 # Use:  pmmd-prepare 3dpw --config pipelines/prepare_3dpw.yaml --root 3DPW --split test --smpl-dir SMPL --out OUT
 # --split has no default on purpose (train, validation or test: say which). Options given on the command line
-# override these. tests/test_3dpw.py checks that they equal the CLI defaults.
+# override these. tests/converters/test_3dpw.py checks that they equal the CLI defaults.
 converter: 3dpw
 options:
   model: gendered              # ground-truth body model: each actor's gendered SMPL (official evaluation), or neutral

@@ -1,6 +1,6 @@
 # pmmd-prepare agora: the documented defaults of the prepare step (datasets/agora.md).
 # Use:  pmmd-prepare agora --config pipelines/prepare_agora.yaml --root AGORA --smpl-dir SMPL --out OUT
-# Options given on the command line override these. tests/test_agora.py checks that they equal the CLI defaults.
+# Options given on the command line override these. tests/converters/test_agora.py checks that they equal the CLI defaults.
 converter: agora
 options:
   split: train

@@ -1,7 +1,7 @@
 # pmmd-prepare mpi-inf-3dhp: the documented defaults of the prepare step (datasets/mpi-inf-3dhp.md).
 # Use:  pmmd-prepare mpi-inf-3dhp --config pipelines/prepare_mpi_inf_3dhp.yaml --root 3DHP --split train --out OUT
 # --split has no default on purpose (train or test). Options given on the command line override these.
-# tests/test_mpi_inf_3dhp.py checks that they equal the CLI defaults.
+# tests/converters/test_mpi_inf_3dhp.py checks that they equal the CLI defaults.
 converter: mpi-inf-3dhp
 options:
   select: auto                 # train frames: every frame_step-th, or exactly the frames SPIN's fits name (auto)

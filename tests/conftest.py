@@ -1,3 +1,6 @@
+"""Fixtures every test folder shares: the stand-in body model, the converted built-in samples, a 3DPW-format release,
+the augmentation's sample dataset and body models, one torch thread."""
+
 import os
 import tempfile
 
@@ -36,3 +39,53 @@ def pw3d_sample(tmp_path_factory):
     out = tmp_path_factory.mktemp("pw3d_sample")
     assert main(["3dpw", "--sample", "--out", str(out), "--no-progress"]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def pw3d_release(tmp_path_factory):
+    """A 3DPW-format release folder (``pmmd.converters.pw3d.sample.write_sample``), written once per session."""
+    from pmmd.converters.pw3d.sample import write_sample
+
+    return write_sample(tmp_path_factory.mktemp("pw3d") / "data")
+
+
+@pytest.fixture(scope="session")
+def pw3d_official(pw3d_release, tmp_path_factory):
+    """:func:`pw3d_release`'s train split converted with the official validity (the converter's defaults)."""
+    from tests.helpers.pw3d import convert
+
+    out = tmp_path_factory.mktemp("pw3d_official")
+    convert(pw3d_release, out, "--split", "train")
+    return out
+
+
+@pytest.fixture(scope="session")
+def shards(agora_sample):
+    """The augmentation tests' shard folder: the converted built-in AGORA sample."""
+    return agora_sample
+
+
+@pytest.fixture(scope="session")
+def ds(shards):
+    from pmmd.shards import ShardDataset
+
+    return ShardDataset(shards)
+
+
+@pytest.fixture(scope="session")
+def bodies(ds):
+    """The body models of :func:`ds`'s records (``pmmd.augment.body_models_for``)."""
+    from pmmd.augment import body_models_for
+
+    return body_models_for(ds)
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One torch thread for a module's tests: on a shared 2-core machine two threads per process were 3-8x slower."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OLD_PICKLE = ROOT / "tests" / "data" / "agora-like-dataframe-pandas-1.5.3.pkl"  # tests/data/README.md
+OLD_PICKLE = ROOT / "tests" / "fixtures" / "agora-like-dataframe-pandas-1.5.3.pkl"  # tests/fixtures/README.md
 CARDS = {
     "agora": ("train_SMPL.zip", "validation_SMPL.zip", "smpl_gt.zip", "train_images_1280x720_", "smpl_kid_template.npy"),
     "3dpw": ("sequenceFiles.zip", "imageFiles.zip"),

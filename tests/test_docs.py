@@ -10,7 +10,7 @@ has only this repository (docs/contributing.md, "Docs and docstrings"):
 - no timings "on this machine": figures live in docs/performance.md, dated, with their benchmark script and
   machine kind; and every script of benchmarks/ has its section there.
 
-Docs: README.md, docs/ (Markdown and the Slurm scripts), datasets/, tests/data/README.md and the comments of
+Docs: README.md, docs/ (Markdown and the Slurm scripts), datasets/, tests/fixtures/README.md and the comments of
 pipelines/*.yaml. Python: module, class and function docstrings and ``#`` comments (other strings are code).
 """
 
@@ -36,7 +36,7 @@ EXAMPLE_OUT = re.compile(r"--out[ =]$")  # what may precede an allowed /tmp/
 
 
 def doc_files() -> list[Path]:
-    docs = [ROOT / "README.md", ROOT / "tests" / "data" / "README.md"]
+    docs = [ROOT / "README.md", ROOT / "tests" / "README.md", ROOT / "tests" / "fixtures" / "README.md"]
     docs += sorted(p for p in (ROOT / "docs").rglob("*") if p.is_file())
     docs += sorted((ROOT / "datasets").glob("*.md"))
     return docs

@@ -55,6 +55,7 @@ def test_wheel_ships_the_pipelines(wheel):
     assert not any(n.startswith("pipelines/") for n in names)  # only inside the package
 
 
+@pytest.mark.slow
 @pytest.mark.install
 def test_non_editable_install_runs_outside_the_repo(wheel, tmp_path):
     venv = tmp_path / "venv"

@@ -60,7 +60,7 @@ def test_readme_posing_example_runs_and_smplx_agrees(agora_sample, tmp_path, mon
 
 
 def test_tests_and_code_read_no_files_outside_the_repository():
-    """Test data lives in tests/data (tests/data/README.md): a user's clone has no shared folder beside it. Flags
+    """Test data lives in tests/fixtures (its README.md): a user's clone has no shared folder beside it. Flags
     '../shared', 'shared/data' and a folder 'shared' joined to anything but a test's tmp folder."""
     refs = re.compile(r"\.\./shared\b|\bshared/data\b|(?P<base>[\w.()\[\]]+)\s*/\s*[\"']shared[\"']")
     found = [f"{p.relative_to(ROOT)}:{n}: {line.strip()}"
@@ -70,5 +70,5 @@ def test_tests_and_code_read_no_files_outside_the_repository():
              if any(not (m["base"] or "").startswith("tmp") for m in refs.finditer(line))]
     assert not found, found
     missing = [name for name in ("agora-like-dataframe-pandas-1.5.3.pkl", "schema3-shard-00000.h5")
-               if name not in (ROOT / "tests" / "data" / "README.md").read_text()]
-    assert not missing, f"tests/data/README.md does not describe {missing}"
+               if name not in (ROOT / "tests" / "fixtures" / "README.md").read_text()]
+    assert not missing, f"tests/fixtures/README.md does not describe {missing}"

@@ -15,7 +15,7 @@ that a body posed here with its translation equals one posed at zero translation
 bit, and a body's vertices do not depend on which other bodies share its forward (:data:`BLOCK_ROWS`): the
 loaders pose subsets of an image's bodies (those a crop or canvas shows) and :mod:`pmmd.train.targets` poses them
 all, and the maps must agree bit for bit. Against smplx the difference is float32 rounding only (measured in
-tests/test_body_lbs.py).
+tests/body/test_lbs.py).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Command-line entry points; shared help formatting (plain text, defaults shown).
 
 Entry-point modules import torch / open3d / the converters only once a command runs, so ``--help`` is fast
-(tests/test_cli.py checks that it imports neither).
+(tests/cli/test_cli.py checks that it imports neither).
 
 Exit status, the same for every pmmd command (docs/reliability.md):
     0    done;

@@ -3,9 +3,10 @@
 OpenCV's INTER_AREA runs a general table-driven loop for non-integer ratios; at 3:2 (1920 x 1080 -> 1280 x 720,
 3DPW's portrait frames and any 1080p video stored at long side 1280) it costs about as much as decoding the JPEG.
 The 3:2 kernel (:mod:`.resize_kernel`, numba) computes the same pixel-area average in one pass, 3-4x faster,
-and rounds exactly as OpenCV does (bit-identical output; the kernel's docstring says why, tests/test_resize.py
-compares them). Every other ratio goes to OpenCV. Both are pixel-area aligned: destination pixel (r, c) covers
-source [c s_x, (c + 1) s_x) x [r s_y, (r + 1) s_y), so K and 2D points scale by exactly (W'/W, H'/H).
+and rounds exactly as OpenCV does (bit-identical output; the kernel's docstring says why,
+tests/converters/test_resize.py compares them). Every other ratio goes to OpenCV. Both are pixel-area aligned:
+destination pixel (r, c) covers source [c s_x, (c + 1) s_x) x [r s_y, (r + 1) s_y), so K and 2D points scale by
+exactly (W'/W, H'/H).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ the pelvis, moved rigidly with it, then projects to
 
 instead of u: a relative error of dZ (1 - f/f0) / (Z + dZ f/f0) in its offset from the principal
 point. Example: f = 1778 px (AGORA 50 mm at 1280 px), Z = 10 m, dZ = 0.15 m gives -1.1 %, i.e. 2.3 px
-for a vertex 200 px from the centre. tests/test_geometry.py checks this formula to 1e-8 px.
+for a vertex 200 px from the centre. tests/geometry/test_geometry.py checks this formula to 1e-8 px.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ Same rules bit for bit (docs/rendering.md, "Z-buffer"): samples at pixel centres
 canonically ordered edge functions, depth as the screen-affine 1/z, near-plane clipping at ``NEAR``, back faces
 culled by the sign of the projected area (winding from each body's volume), and at exactly equal 1/z the lower
 body index keeps the pixel. In float64 (the default) it equals the numba kernel: identical instance maps and
-depth to float32 rounding (tests/test_zbuffer.py). Work per image: one fragment per (triangle, pixel of its
+depth to float32 rounding (tests/render/test_zbuffer.py). Work per image: one fragment per (triangle, pixel of its
 bounding box), processed in chunks of at most ``chunk`` fragments.
 """
 

@@ -1,0 +1,133 @@
+"""Command-line polish: plain help texts with defaults, --help without torch / open3d, clear SMPL-folder errors."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+
+HELPS = {  # entry point, argv
+    "prepare": ("pmmd.cli.prepare", ["--help"]),
+    "prepare 3dpw": ("pmmd.cli.prepare", ["3dpw", "--help"]),
+    "prepare agora": ("pmmd.cli.prepare", ["agora", "--help"]),
+    "augment preview": ("pmmd.cli.augment", ["preview", "--help"]),
+    "inspect": ("pmmd.cli.inspect", ["--help"]),
+    "smpl": ("pmmd.cli.smpl", ["--help"]),
+    "smpl check": ("pmmd.cli.smpl", ["check", "--help"]),
+}
+PROBE = """
+import contextlib, io, sys
+from {module} import main
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        main({argv!r})
+    except SystemExit:
+        pass
+print(out.getvalue())
+print("HEAVY", sorted(m for m in ("torch", "open3d", "smplx", "pyrender") if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("name", sorted(HELPS))
+def test_help_is_plain_shows_defaults_and_imports_no_heavy_module(name):
+    module, argv = HELPS[name]
+    r = subprocess.run([sys.executable, "-c", PROBE.format(module=module, argv=argv)], capture_output=True,
+                       text=True, timeout=60)
+    text, heavy = r.stdout.rsplit("HEAVY", 1)
+    assert heavy.strip() == "[]", f"{name} --help imports {heavy.strip()}"
+    assert "usage:" in text
+    for markup in ("``", ":class:", ":func:", ":mod:"):
+        assert markup not in text, (name, markup)
+    if name in ("prepare 3dpw", "prepare agora", "augment preview"):
+        assert "(default" in text  # every default is shown, by the formatter or the help text
+
+
+def test_agora_help_has_defaults_and_no_markup(capsys):
+    from pmmd.cli.prepare import main
+
+    with pytest.raises(SystemExit):
+        main(["agora", "--help"])
+    text = capsys.readouterr().out
+    assert "(default 64)" in text and "(default: train)" in text and "(default: 92)" in text and "``" not in text
+
+
+def test_missing_smpl_folder_is_named(pw3d_release, tmp_path, capsys):
+    from pmmd.cli.prepare import main as prepare
+    from pmmd.cli.smpl import main as smpl
+
+    assert smpl(["check", "--smpl-dir", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert f"the SMPL model folder {tmp_path / 'nope'} does not exist" in err and len(err.splitlines()) == 1
+    rc = prepare(["3dpw", "--root", str(pw3d_release), "--split", "train", "--smpl-dir", str(tmp_path / "nope"),
+                  "--out", str(tmp_path / "out")])
+    assert rc != 0
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "Traceback" not in err
+
+
+def test_3dpw_gendered_with_only_neutral_suggests_model_neutral(pw3d_release, tmp_path, capsys):
+    from pmmd.body import standin_dir
+    from pmmd.cli.prepare import main
+
+    only = tmp_path / "smpl"
+    only.mkdir()
+    shutil.copy2(standin_dir() / "SMPL_NEUTRAL.pkl", only / "SMPL_NEUTRAL.pkl")
+    rc = main(["3dpw", "--root", str(pw3d_release), "--split", "train", "--smpl-dir", str(only), "--out",
+               str(tmp_path / "out"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc != 0 and "--model neutral" in err and "Traceback" not in err
+
+
+def test_preview_and_prepare_output_mistakes_are_one_line(tmp_path, capsys):
+    """Output paths that cannot be written and broken YAML: one line, exit status not 0, no traceback."""
+    from pmmd.cli.augment import main as augment
+    from pmmd.cli.prepare import main as prepare
+
+    for argv in (["preview", str(tmp_path), "--out", str(tmp_path / "nodir" / "p.png")],
+                 ["preview", str(tmp_path), "--out", str(tmp_path / "p.xyz")],
+                 ["preview", str(tmp_path), "--n", "0"]):
+        with pytest.raises(SystemExit) as e:
+            augment(argv)
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert prepare(["agora", "--sample", "--out", str(afile / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("ops: [unclosed\n")
+    with pytest.raises(SystemExit) as e:  # SystemExit(message): Python prints it as one line, exit status 1
+        prepare(["agora", "--sample", "--config", str(bad), "--out", str(tmp_path / "o")])
+    assert "not valid YAML" in str(e.value.code) and str(e.value.code).count("\n") == 0
+
+
+def test_smpl_standin_out_naming_a_file_is_one_line(tmp_path, capsys):
+    from pmmd.cli.smpl import main as smpl
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert smpl(["standin", "--out", str(afile)]) == 2
+    err = capsys.readouterr().err
+    assert "is a file" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("module", ["prepare", "eval", "predict", "inspect", "smpl", "augment"])
+def test_ctrl_c_is_one_line_and_exit_130(module, monkeypatch, capsys):
+    import importlib
+    import argparse as ap
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ap.ArgumentParser, "parse_args", interrupted)
+    mod = importlib.import_module(f"pmmd.cli.{module}")
+    argv = {"prepare": ["agora"], "augment": ["preview", "x"]}.get(module, ["x"])
+    assert mod.main(argv) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
