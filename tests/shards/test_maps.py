@@ -22,7 +22,7 @@ from pmmd.shards.reader import load_shard_index, open_shard
 from pmmd.shards.synthetic import synthetic_record
 
 ROOT = Path(__file__).resolve().parents[2]
-SCHEMA3 = ROOT / "tests" / "data" / "schema3-shard-00000.h5"  # written by the schema-3 writer (commit 4ccf11f)
+SCHEMA3 = ROOT / "tests" / "fixtures" / "schema3-shard-00000.h5"  # by the schema-3 writer (tests/fixtures/README.md)
 SCHEMA3_UNIT = "unit-00:4"  # its unit: tests.helpers.shards.unit_items, H.SPEC with the old default codecs
 
 
