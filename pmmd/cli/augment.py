@@ -18,9 +18,10 @@ import cv2
 import numpy as np
 
 from pmmd.cli import interruptible
+from pmmd.render import plots
+from pmmd.render.plots import GREY, depth_colour, depth_colour_bar, instance_colour, person_colours
 
 TILE_H = 240  # rows of 3 to 5 tiles stay under ~2000 px wide for --k 3
-GREY = np.array([128, 128, 128], np.uint8)
 
 
 def _fit(img: np.ndarray, h: int = TILE_H) -> np.ndarray:
@@ -33,13 +34,6 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     cv2.rectangle(img, (0, 0), (min(img.shape[1], 8 * len(text) + 8), 18), (0, 0, 0), -1)
     cv2.putText(img, text, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
     return img
-
-
-def person_colours(person_id: np.ndarray) -> np.ndarray:
-    """(P, 3) uint8 RGB, one per source person (by ``person_id``), the same in every panel and every view."""
-    from pmmd.render.overlay import PALETTE
-
-    return (255 * PALETTE[np.asarray(person_id, int) % len(PALETTE)]).astype(np.uint8)
 
 
 def annotated(rec: dict, bodies, faces, overlay: str = "mesh") -> np.ndarray:
@@ -98,35 +92,6 @@ def depth_range(depths: list[np.ndarray]) -> tuple[float, float]:
     return (float(d.min()), float(d.max())) if d.size else (0.0, 1.0)
 
 
-def depth_colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    x = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
-    c = cv2.applyColorMap((255 * (1 - x)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
-    c[depth <= 0] = 0
-    return np.ascontiguousarray(c)
-
-
-def depth_colour_bar(lo: float, hi: float, width: int, h: int = TILE_H) -> np.ndarray:
-    """A labelled vertical colour bar (near at the top) for :func:`depth_colour`."""
-    tile = np.full((h, width, 3), 255, np.uint8)
-    top, bot, x0 = 26, h - 12, 12
-    ramp = np.linspace(lo, hi, bot - top)[:, None].repeat(22, 1)
-    tile[top:bot, x0:x0 + 22] = depth_colour(ramp, lo, hi)
-    for v in np.linspace(lo, hi, 5):
-        y = int(round(top + (v - lo) / max(hi - lo, 1e-6) * (bot - top - 1)))
-        cv2.line(tile, (x0 + 22, y), (x0 + 28, y), (0, 0, 0), 1)
-        cv2.putText(tile, f"{v:.1f} m", (x0 + 31, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(tile, "depth (z, metres)", (x0, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    return tile
-
-
-def instance_colour(inst: np.ndarray, person_id: np.ndarray) -> np.ndarray:
-    """Instance map in the persons' colours (k + 1 -> colour of person k), 255 (present, not a target) grey."""
-    lut = np.zeros((256, 3), np.uint8)
-    lut[1:len(person_id) + 1] = person_colours(person_id)
-    lut[255] = GREY
-    return lut[inst]
-
-
 def legend(person_ids: np.ndarray, width: int, h: int = TILE_H) -> np.ndarray:
     """Which colour is which source person (``person_id``), and what grey means."""
     tile = np.full((h, width, 3), 255, np.uint8)
@@ -158,33 +123,17 @@ def top_view(before: dict, afters: list[dict], h: int = TILE_H) -> np.ndarray:
     before, afters = placed(before), [placed(a) for a in afters]
     if not len(before["pelvis_canonical"]) and not any(len(a["pelvis_canonical"]) for a in afters):
         return message_tile("no labelled persons (P = 0)", h, h)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(h / 80, h / 80), dpi=80)
-    cols = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plots.tile(h)
+    cols = plots.pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
     pb = {int(i): p for i, p in zip(before["person_id"], before["pelvis_canonical"])}
-    ax.scatter([p[0] for p in pb.values()], [p[2] for p in pb.values()], s=30, facecolors="none", edgecolors="k",
-               label="stored")
+    plots.mark_gt(ax, np.array(list(pb.values())).reshape(-1, 3), label="stored")
     for a, rec in enumerate(afters):
         c = cols[a % len(cols)]
-        for i, p in zip(rec["person_id"], rec["pelvis_canonical"]):
-            q = pb.get(int(i))
-            if q is not None:
-                ax.plot([q[0], p[0]], [q[2], p[2]], color=c, lw=0.6, alpha=0.6)
-        ax.scatter(rec["pelvis_canonical"][:, 0], rec["pelvis_canonical"][:, 2], marker="x", s=25, color=c,
-                   label=f"aug {a + 1}")
-    ax.set_xlabel("X (m)", fontsize=7)
-    ax.set_ylabel("Z canonical (m)", fontsize=7)
-    ax.tick_params(labelsize=6)
-    ax.legend(fontsize=5, loc="upper right")
-    ax.set_title("top view, f0 = 1000", fontsize=7)
-    fig.tight_layout(pad=0.3)
-    fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
+        pairs = [(pb[int(i)], p) for i, p in zip(rec["person_id"], rec["pelvis_canonical"]) if int(i) in pb]
+        plots.link(ax, [q for q, _ in pairs], [p for _, p in pairs], c, 0.6, 0.6)
+        plots.mark_predicted(ax, rec["pelvis_canonical"], c, label=f"aug {a + 1}")
+    plots.top_view_axes(ax, "top view, f0 = 1000", "Z canonical (m)", legend=True)
+    img = plots.pixels(fig)
     return _fit(img, h)
 
 
@@ -221,7 +170,7 @@ def _sample_rows(i: int, rec: dict, base: dict, augs: list[dict], bodies, faces,
         lo, hi = depth_range([ar["depth"] for ar in augs])
         w0 = stored.shape[1]
         ids = np.unique(np.concatenate([rec["person_id"]] + [ar["person_id"] for ar in augs]))
-        rows.append(_pad_row([depth_colour_bar(lo, hi, w0)] + [_label(_fit(depth_colour(ar["depth"], lo, hi)),
+        rows.append(_pad_row([depth_colour_bar(lo, hi, w0, TILE_H)] + [_label(_fit(depth_colour(ar["depth"], lo, hi)),
                                                                       f"depth, aug {a + 1}")
                                                                for a, ar in enumerate(augs)]))
         rows.append(_pad_row([legend(ids, w0)] + [_label(_fit(instance_colour(ar["instance"], ar["person_id"])),

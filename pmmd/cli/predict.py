@@ -79,28 +79,15 @@ def camera(size: tuple[int, int], focal: float | None, fov: float | None) -> np.
 
 
 def top_view(persons: list[dict], h: int) -> np.ndarray:
-    """Vertices seen from above: X (right) vs Z (forward) in metres, camera at the origin."""
-    import matplotlib
+    """Vertices seen from above (:mod:`pmmd.render.plots`): X (right) vs Z (forward) in metres, camera at the
+    origin, each person in its palette colour; (h, W, 3) uint8 RGB."""
+    from pmmd.render import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from pmmd.render.overlay import PALETTE
-
-    fig, ax = plt.subplots(figsize=(h / 80, h / 80), dpi=80)
-    for k, p in enumerate(persons):
-        v = p["vertices"][::20]
-        ax.scatter(v[:, 0], v[:, 2], s=1, color=PALETTE[k % len(PALETTE)])
-    ax.scatter([0], [0], marker="^", color="k", s=30)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("X (m)", fontsize=7)
-    ax.set_ylabel("Z (m)", fontsize=7)
-    ax.tick_params(labelsize=6)
-    ax.set_title("top view (camera frame)", fontsize=7)
-    fig.tight_layout(pad=0.3)
-    fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
+    fig, ax = plots.tile(h)
+    plots.mark_meshes(ax, [p["vertices"] for p in persons])
+    plots.mark_camera(ax)
+    plots.top_view_axes(ax, "top view (camera frame)", equal=True)
+    img = plots.pixels(fig)
     return cv2.resize(img, (round(img.shape[1] * h / img.shape[0]), h), interpolation=cv2.INTER_AREA)
 
 

@@ -9,17 +9,14 @@ from typing import Sequence
 
 import numpy as np
 
+from pmmd.render import plots
 from pmmd.shards.inspect import DISTANCE_EDGES
 
 from .engine import Collected
 
 
 def _axes(n: int, ncols: int, size=(4.2, 3.6)):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = plots.pyplot()
     rows = max(1, (n + ncols - 1) // ncols)
     fig, ax = plt.subplots(rows, ncols, figsize=(size[0] * ncols, size[1] * rows), squeeze=False)
     return plt, fig, ax.ravel()
@@ -59,18 +56,18 @@ def error_vs_distance(runs: Sequence[tuple[str, Collected]], out: str | os.PathL
 
 
 def top_view(runs: Sequence[tuple[str, Collected]], out: str | os.PathLike, matcher: str = "agora") -> Path:
-    """Per method: camera-frame X-Z of GT pelvises (circles) and matched predictions (crosses), joined by lines."""
+    """Per method: camera-frame X-Z (:mod:`pmmd.render.plots`) of GT pelvises (circles) and matched predictions
+    (crosses), joined by lines."""
     plt, fig, ax = _axes(len(runs), min(3, max(1, len(runs))))
     for k, (label, col) in enumerate(runs):
         a = col.arrays(matcher)
         axk = ax[k]
         if len(a["gpe"]):
             g, p = a["gt_pelvis"], a["pred_pelvis"]
-            for gi, pi in zip(g, p):
-                axk.plot([gi[0], pi[0]], [gi[2], pi[2]], color="0.6", lw=0.7)
-            axk.scatter(g[:, 0], g[:, 2], s=18, facecolors="none", edgecolors="C0", label="GT pelvis")
-            axk.scatter(p[:, 0], p[:, 2], s=18, marker="x", color="C3", label="predicted pelvis")
-        axk.scatter([0], [0], marker="^", color="k", s=30, label="camera")
+            plots.link(axk, g, p, "0.6", 0.7)
+            plots.mark_gt(axk, g, "C0", 18, "GT pelvis")
+            plots.mark_predicted(axk, p, "C3", 18, "predicted pelvis")
+        plots.mark_camera(axk, "camera")
         axk.set_title(textwrap.fill(f"{label} (top view, true camera, {matcher} matcher)", 48), fontsize=8)
         axk.set_xlabel("X (m, right)")
         axk.set_ylabel("Z (m, forward)")

@@ -1,6 +1,7 @@
 """Rendering of SMPL bodies: depth / instance maps and visibility figures (:func:`render_bodies`: an exact
 z-buffer, :mod:`.zbuffer`, or open3d ray casting, :mod:`.raycast`; a batched torch z-buffer for the trainer,
-:mod:`.torch_zbuffer`), and lit mesh overlays for previews (pyrender over EGL, :mod:`.overlay`). The renderers'
+:mod:`.torch_zbuffer`), lit mesh overlays for previews (pyrender over EGL, :mod:`.overlay`) and the plotting
+primitives of pmmd's pictures (person colours, colour maps, top views: :mod:`.plots`). The renderers'
 back ends (open3d, numba, torch, pyrender) are imported lazily, so importing this package loads none of them
 and compiles nothing."""
 

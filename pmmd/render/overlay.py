@@ -13,17 +13,12 @@ import os
 import numpy as np
 
 from .common import faces_per_body
+from .plots import body_colours
 from .rays import check_intrinsics
 
 EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2"
 _EGL_HINT = (f"headless rendering needs Mesa EGL: install the system packages {EGL_PACKAGES} "
              f"(apt-get install {EGL_PACKAGES}) and keep PYOPENGL_PLATFORM=egl")
-
-# Distinct, light colours (RGB in [0, 1]) cycled over bodies.
-PALETTE = np.array([
-    [0.90, 0.40, 0.35], [0.35, 0.65, 0.90], [0.45, 0.80, 0.45], [0.95, 0.75, 0.30], [0.70, 0.50, 0.85],
-    [0.30, 0.80, 0.80], [0.90, 0.55, 0.75], [0.65, 0.65, 0.40], [0.55, 0.55, 0.95], [0.95, 0.60, 0.45],
-])
 
 # Light direction tilted ~25 degrees up and left of the viewing direction, so that shading shows shape.
 _a, _b = np.radians(25.0), np.radians(-20.0)
@@ -70,19 +65,6 @@ def _renderer(w: int, h: int):
     return pyrender, r
 
 
-def _colors(colors, p: int) -> np.ndarray:
-    if colors is None:
-        return PALETTE[np.arange(p) % len(PALETTE)]
-    c = np.asarray(colors, dtype=np.float64).reshape(-1, 3)
-    if np.issubdtype(np.asarray(colors).dtype, np.integer) or c.max(initial=0) > 1:
-        c = c / 255.0
-    if len(c) == 1:
-        c = np.repeat(c, p, axis=0)
-    if len(c) != p:
-        raise ValueError(f"need one colour per body ({p}), got {len(c)}")
-    return c
-
-
 def render_layers(vertices, faces, K: np.ndarray, image_size: tuple[int, int],
                   colors=None) -> tuple[np.ndarray, np.ndarray]:
     """Lit colour (H, W, 3) uint8 and OpenGL depth (H, W) float32 (0 = background) of the bodies."""
@@ -104,7 +86,7 @@ def render_layers(vertices, faces, K: np.ndarray, image_size: tuple[int, int],
     cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=znear, zfar=zfar)
     scene.add(cam, pose=cv_to_gl)
     scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=cv_to_gl @ _LIGHT_TILT)
-    for v, f, c in zip(bodies, faces_per_body(faces, bodies), _colors(colors, len(bodies))):
+    for v, f, c in zip(bodies, faces_per_body(faces, bodies), body_colours(colors, len(bodies))):
         mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=(*c, 1.0), metallicFactor=0.0,
                                                  roughnessFactor=0.7, alphaMode="OPAQUE")
         tm = trimesh.Trimesh(v, f, process=False)
@@ -118,7 +100,8 @@ def render_overlay(image: np.ndarray, vertices, faces, K: np.ndarray, colors=Non
     """``image`` (H, W, 3) uint8 with the bodies ``vertices`` (P, V, 3) (camera frame) drawn lit on top.
 
     ``faces``: (F, 3) shared by all bodies, or a list of P (F_k, 3) arrays.
-    ``colors``: (P, 3) RGB, uint8 or floats in [0, 1] (default: a fixed palette); ``alpha``: mesh opacity.
+    ``colors``: (P, 3) RGB, uint8 or floats in [0, 1] (default: :data:`pmmd.render.plots.PALETTE`);
+    ``alpha``: mesh opacity.
     """
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:

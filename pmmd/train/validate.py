@@ -120,24 +120,14 @@ class Validator:
 
 
 def top_view(persons: list[dict[str, Any]], target: dict[str, Any], size: int = 256) -> np.ndarray:
-    """Camera-frame pelvis X (right) vs Z (forward) in metres: GT circles, predictions crosses."""
-    import matplotlib
+    """Camera-frame pelvis X (right) vs Z (forward) in metres (:mod:`pmmd.render.plots`): GT circles, predictions
+    crosses; (size, size, 3) uint8 RGB."""
+    from pmmd.render import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(size / 80, size / 80), dpi=80)
-    gt = target["pelvis"].numpy().reshape(-1, 3)
-    ax.scatter(gt[:, 0], gt[:, 2], s=30, facecolors="none", edgecolors="k", label="GT")
+    fig, ax = plots.tile(size)
+    plots.mark_gt(ax, target["pelvis"].numpy().reshape(-1, 3), label="GT")
     if persons:
-        pr = np.stack([np.asarray(p["pelvis"], np.float64).reshape(3) for p in persons])
-        ax.scatter(pr[:, 0], pr[:, 2], marker="x", s=25, color="tab:red", label="predicted")
-    ax.set_xlabel("X (m)", fontsize=7)
-    ax.set_ylabel("Z (m)", fontsize=7)
-    ax.tick_params(labelsize=6)
-    ax.legend(fontsize=5, loc="upper right")
-    fig.tight_layout(pad=0.3)
-    fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return img
+        plots.mark_predicted(ax, np.stack([np.asarray(p["pelvis"], np.float64).reshape(3) for p in persons]),
+                             label="predicted")
+    plots.top_view_axes(ax, legend=True)
+    return plots.pixels(fig)

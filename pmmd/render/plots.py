@@ -1,0 +1,145 @@
+"""Drawing primitives of pmmd's pictures: one colour per person (:data:`PALETTE`), the colour maps of depth and
+instance maps, and the top view (bird's-eye: camera-frame X, right, against Z, forward, in metres) of persons'
+pelvises and meshes on matplotlib axes.
+
+What is plotted is the caller's: the evaluation's matched pelvises (:mod:`pmmd.evaluate.plots`), the validation
+images (:mod:`pmmd.train.validate`), the predicted meshes (:mod:`pmmd.cli.predict`), the stored and augmented
+persons (:mod:`pmmd.cli.augment`) and the mesh overlays (:mod:`.overlay`). matplotlib is imported on first use,
+with its non-interactive ``Agg`` back end.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+#: distinct, light colours (RGB in [0, 1]) cycled over bodies: body k, or source person k, gets ``PALETTE[k % 10]``
+PALETTE = np.array([
+    [0.90, 0.40, 0.35], [0.35, 0.65, 0.90], [0.45, 0.80, 0.45], [0.95, 0.75, 0.30], [0.70, 0.50, 0.85],
+    [0.30, 0.80, 0.80], [0.90, 0.55, 0.75], [0.65, 0.65, 0.40], [0.55, 0.55, 0.95], [0.95, 0.60, 0.45],
+])
+#: uint8 RGB of instance id 255 (a body that is present but not a target); no palette colour is grey
+GREY = np.array([128, 128, 128], np.uint8)
+
+
+# ------------------------------------------------------------------------------------------------------ colours
+def body_colours(colors, p: int) -> np.ndarray:
+    """(P, 3) float RGB in [0, 1] of ``p`` bodies: ``colors`` (P, 3) or one (3,) for all, uint8 or floats in [0, 1]
+    (integers or values above 1 are read as 0..255); None: the palette in body order."""
+    if colors is None:
+        return PALETTE[np.arange(p) % len(PALETTE)]
+    c = np.asarray(colors, dtype=np.float64).reshape(-1, 3)
+    if np.issubdtype(np.asarray(colors).dtype, np.integer) or c.max(initial=0) > 1:
+        c = c / 255.0
+    if len(c) == 1:
+        c = np.repeat(c, p, axis=0)
+    if len(c) != p:
+        raise ValueError(f"need one colour per body ({p}), got {len(c)}")
+    return c
+
+
+def person_colours(person_id: np.ndarray) -> np.ndarray:
+    """(P, 3) uint8 RGB, one per source person (by ``person_id``), the same in every panel and every view."""
+    return (255 * PALETTE[np.asarray(person_id, int) % len(PALETTE)]).astype(np.uint8)
+
+
+def depth_colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """(H, W) depth in metres -> (H, W, 3) uint8 RGB, turbo from ``lo`` (red, near) to ``hi`` (blue, far);
+    background (depth <= 0) black."""
+    x = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
+    c = cv2.applyColorMap((255 * (1 - x)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
+    c[depth <= 0] = 0
+    return np.ascontiguousarray(c)
+
+
+def depth_colour_bar(lo: float, hi: float, width: int, h: int) -> np.ndarray:
+    """(h, width, 3) uint8: a labelled vertical colour bar (near at the top) for :func:`depth_colour`."""
+    tile = np.full((h, width, 3), 255, np.uint8)
+    top, bot, x0 = 26, h - 12, 12
+    ramp = np.linspace(lo, hi, bot - top)[:, None].repeat(22, 1)
+    tile[top:bot, x0:x0 + 22] = depth_colour(ramp, lo, hi)
+    for v in np.linspace(lo, hi, 5):
+        y = int(round(top + (v - lo) / max(hi - lo, 1e-6) * (bot - top - 1)))
+        cv2.line(tile, (x0 + 22, y), (x0 + 28, y), (0, 0, 0), 1)
+        cv2.putText(tile, f"{v:.1f} m", (x0 + 31, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(tile, "depth (z, metres)", (x0, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return tile
+
+
+def instance_colour(inst: np.ndarray, person_id: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 instance map -> (H, W, 3) uint8 RGB in the persons' colours (k + 1 -> colour of person k),
+    255 (present, not a target) :data:`GREY`, background black."""
+    lut = np.zeros((256, 3), np.uint8)
+    lut[1:len(person_id) + 1] = person_colours(person_id)
+    lut[255] = GREY
+    return lut[inst]
+
+
+# ----------------------------------------------------------------------------------------------------- top view
+def pyplot():
+    """matplotlib's ``pyplot`` on the ``Agg`` back end (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def tile(size: int):
+    """(figure, axes) of a square picture of ``size`` x ``size`` pixels (80 dpi); :func:`pixels` renders it."""
+    return pyplot().subplots(figsize=(size / 80, size / 80), dpi=80)
+
+
+def pixels(fig) -> np.ndarray:
+    """The figure as (H, W, 3) uint8 RGB, laid out tight; the figure is closed."""
+    fig.tight_layout(pad=0.3)
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    pyplot().close(fig)
+    return img
+
+
+def top_view_axes(ax, title: str | None = None, z_label: str = "Z (m)", legend: bool = False,
+                  equal: bool = False) -> None:
+    """Labels of a :func:`tile`'s top view: X (m) across, ``z_label`` up, small fonts; the legend in the upper
+    right corner, and equal metres on both axes with ``equal``."""
+    if equal:
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X (m)", fontsize=7)
+    ax.set_ylabel(z_label, fontsize=7)
+    ax.tick_params(labelsize=6)
+    if legend:
+        ax.legend(fontsize=5, loc="upper right")
+    if title is not None:
+        ax.set_title(title, fontsize=7)
+
+
+def mark_gt(ax, xyz: np.ndarray, color="k", s: float = 30, label: str | None = None) -> None:
+    """GT (or stored) positions ``xyz`` (N, 3): hollow circles at (X, Z)."""
+    xyz = np.asarray(xyz)
+    ax.scatter(xyz[:, 0], xyz[:, 2], s=s, facecolors="none", edgecolors=color, label=label)
+
+
+def mark_predicted(ax, xyz: np.ndarray, color="tab:red", s: float = 25, label: str | None = None) -> None:
+    """Predicted (or augmented) positions ``xyz`` (N, 3): crosses at (X, Z)."""
+    xyz = np.asarray(xyz)
+    ax.scatter(xyz[:, 0], xyz[:, 2], marker="x", s=s, color=color, label=label)
+
+
+def link(ax, a: np.ndarray, b: np.ndarray, color, lw: float, alpha: float | None = None) -> None:
+    """A line from each ``a[i]`` to ``b[i]`` ((N, 3) each) at (X, Z): which cross belongs to which circle."""
+    for p, q in zip(a, b):
+        ax.plot([p[0], q[0]], [p[2], q[2]], color=color, lw=lw, alpha=alpha)
+
+
+def mark_camera(ax, label: str | None = None) -> None:
+    """The camera at the origin: a black triangle."""
+    ax.scatter([0], [0], marker="^", color="k", s=30, label=label)
+
+
+def mark_meshes(ax, vertices, every: int = 20) -> None:
+    """Bodies ``vertices`` (P, V, 3), each every ``every``-th vertex as a dot in its palette colour."""
+    for v, c in zip(vertices, body_colours(None, len(vertices))):
+        v = np.asarray(v)[::every]
+        ax.scatter(v[:, 0], v[:, 2], s=1, color=c)
