@@ -8,7 +8,7 @@ renderer (``renderer: zbuffer`` and ``raycast``); ``--no-loader`` skips the Data
 
 ``maps: deferred`` rows (``--deferred`` prints only them): the Step-2 loader rate as a ratio to the JPEG decode rate,
 min / median of 3 runs, each measured beside its own decode rate, and the step's torch draw of a batch
-(:class:`pmmd.train.targets.DeferredMaps`: pose + z-buffer) on CPU with 1 thread, its CPU-equivalent cost, and on
+(:class:`pmmd.augment.deferred.DeferredMaps`: pose + z-buffer) on CPU with 1 thread, its CPU-equivalent cost, and on
 CUDA when there is one.
 """
 

@@ -96,7 +96,7 @@ class BaselineLoader(torch.utils.data.Dataset):
 
 
 def draw_row(ds: Step2Dataset, jpeg: list[float], loader: list[float], reps: int, batch: int = 8) -> None:
-    """maps: deferred's other half, the step's draw (pmmd.train.targets.DeferredMaps: pose + z-buffer in torch) of
+    """maps: deferred's other half, the step's draw (pmmd.augment.deferred.DeferredMaps: pose + z-buffer in torch) of
     a batch on this CPU, 1 thread, as its own figure, and loader + draw on one core as a ratio to the JPEG decode;
     on CUDA too when there is one."""
     for dev, per in deferred_draw_ms(ds, reps, batch).items():

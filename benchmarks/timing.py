@@ -187,7 +187,7 @@ def time_shard_writer() -> None:
 
 def deferred_draw_ms(ds, reps: int, batch: int = 8) -> dict[str, list[float]]:
     """{device: ms per sample of each of ``reps`` draws}: the training step's draw (pose + torch z-buffer,
-    :class:`pmmd.train.targets.DeferredMaps`) of a batch of ``batch`` samples of a ``maps: deferred`` dataset
+    :class:`pmmd.augment.deferred.DeferredMaps`) of a batch of ``batch`` samples of a ``maps: deferred`` dataset
     ``ds``, on the CPU and on CUDA when there is one (the batch moved to the device inside the timed call)."""
     import torch
 

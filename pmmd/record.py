@@ -27,6 +27,9 @@ import numpy as np
 NUM_BETAS = 11
 INSTANCE_UNLABELLED = 255  # instance-map id of a body that is in the image but not among the written persons
 GENDERS = ("neutral", "male", "female")  # stored as int8 index into this tuple
+#: target key of a step's GT bodies, posed earlier in that step (``maps: deferred``, :mod:`pmmd.augment.deferred`):
+#: :meth:`pmmd.model.bodies.ModelBodies.ground_truth` reuses them instead of posing again
+GT_KEY = "gt_body"
 # Where a person's bbox_body comes from (int8 index): the projected mesh; the 2D joints grown by the converter's
 # documented margin (no mesh); the dataset's own annotated box (no mesh, no usable joints).
 BOX_SOURCES = ("mesh", "joints2d", "annotation")

@@ -43,7 +43,7 @@ def test_translation_is_added_as_smplx_adds_it_and_batches_do_not_matter(standin
     betas, go, bp, tr = _bodies(6, seed=1)
     full = standin_model.pose(betas, go, bp, tr)
     zero = standin_model.pose(betas, go, bp)
-    assert np.array_equal(full["vertices"], zero["vertices"] + tr[:, None])  # bit for bit (pmmd.train.targets)
+    assert np.array_equal(full["vertices"], zero["vertices"] + tr[:, None])  # bit for bit (pmmd.augment.deferred)
     assert np.array_equal(full["joints"], zero["joints"] + tr[:, None])
     for sel in ([2], [1, 2], [0, 2, 3, 4, 5]):  # alone, with a neighbour, with all but one (BLAS kernels differ)
         part = standin_model.pose(betas[sel], go[sel], bp[sel], tr[sel])

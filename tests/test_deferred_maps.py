@@ -1,4 +1,4 @@
-"""``maps: deferred``: the loader ships bodies instead of maps and the step draws them (pmmd.train.targets); the
+"""``maps: deferred``: the loader ships bodies instead of maps and the step draws them (pmmd.augment.deferred); the
 targets must be the CPU loader's (``maps: render``) for the same sample and seed, unlabelled bodies included."""
 
 import sys
@@ -129,15 +129,17 @@ def test_what_deferred_cannot_give_exactly_is_refused(over, message):
 def test_trainer_step_with_deferred_maps_gives_the_same_loss(tmp_path, agora_sample, monkeypatch):
     """One PMMD (model_small) step on CPU: the same loss terms as with maps: render, the depth and mask terms
     included, and the GT bodies posed once per image (the losses reuse the deferred render's forward)."""
+    from pmmd.augment.deferred import device
     from pmmd.model.bodies import ModelBodies
     from pmmd.train import load_recipe
     from pmmd.train.build import build
     from pmmd.train.data import build_datasets
     from pmmd.train.loop import Trainer
 
-    calls = []
-    pose = ModelBodies.pose
+    calls = []  # GT forwards of the step: the losses' (ModelBodies.pose) and the deferred draw's (device.pose)
+    pose, draw_pose = ModelBodies.pose, device.pose
     monkeypatch.setattr(ModelBodies, "pose", lambda self, *a: calls.append(1) or pose(self, *a))
+    monkeypatch.setattr(device, "pose", lambda *a: calls.append(1) or draw_pose(*a))
     out = {}
     for maps in ("render", "deferred"):
         cfg = load_recipe("train_step2", ["model=model_small", "batch_size=2", "micro_batch=2", "amp=off",

@@ -13,7 +13,7 @@ arranged for posing the ~10 bodies of one image cheaply (benchmarks/bench_body.p
 Vertices and joints are float32 at zero translation; ``transl`` is then added in float32, as smplx adds it, so
 that a body posed here with its translation equals one posed at zero translation plus that translation, bit for
 bit, and a body's vertices do not depend on which other bodies share its forward (:data:`BLOCK_ROWS`): the
-loaders pose subsets of an image's bodies (those a crop or canvas shows) and :mod:`pmmd.train.targets` poses them
+loaders pose subsets of an image's bodies (those a crop or canvas shows) and :mod:`pmmd.augment.deferred` poses them
 all, and the maps must agree bit for bit. Against smplx the difference is float32 rounding only (measured in
 tests/test_body_lbs.py).
 """

@@ -59,7 +59,7 @@ def to_target(rec: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
         t["depth"] = torch.from_numpy(rec["depth"])
         t["instance"] = torch.from_numpy(inst)
         t["masks"] = torch.from_numpy(inst[None] == np.arange(1, p + 1, dtype=np.uint8)[:, None, None])
-    for k in DEFERRED_KEYS:  # maps: deferred (pmmd.train.targets draws depth, instance and masks)
+    for k in DEFERRED_KEYS:  # maps: deferred (pmmd.augment.deferred.DeferredMaps draws depth, instance and masks)
         if k in rec:
             t[k] = torch.from_numpy(np.ascontiguousarray(rec[k]))
     t["valid"] = torch.from_numpy(rec["valid"])
@@ -105,8 +105,8 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
     images = torch.stack([b[0] for b in batch])
     targets = [b[1] for b in batch]
     if any("deferred_order" in t for t in targets):
-        raise ValueError("maps: deferred samples are drawn per image by pmmd.train.targets.DeferredMaps: batch them "
-                         "with pmmd.data.collate (or use maps: render with collate_padded)")
+        raise ValueError("maps: deferred samples are drawn per image by pmmd.augment.deferred.DeferredMaps: batch "
+                         "them with pmmd.data.collate (or use maps: render with collate_padded)")
     counts = torch.tensor([len(t["boxes"]) for t in targets], dtype=torch.int64)
     m = int(counts.max()) if max_persons is None and len(targets) else int(max_persons or 0)
     out: dict[str, Any] = {"num_persons": counts, "person_valid": torch.zeros(len(targets), m, dtype=torch.bool),
@@ -216,7 +216,7 @@ class Step2Dataset(_Base):
       applied, ``epoch`` included).
 
     With ``maps: deferred`` the target holds, instead of ``depth``, ``instance`` and ``masks``, what
-    :class:`pmmd.train.targets.DeferredMaps` draws them from: ``deferred_order`` (``Int64Tensor[N]``: every body
+    :class:`pmmd.augment.deferred.DeferredMaps` draws them from: ``deferred_order`` (``Int64Tensor[N]``: every body
     of the image in draw order), ``deferred_draw`` (``BoolTensor[N]``), ``deferred_truncation`` (``IntTensor[P]``),
     the other bodies' ``other_global_orient``, ``other_body_pose``, ``other_betas``, ``other_transl``,
     ``other_gender``, and where the image has them ``stored_unlabelled_mask`` (``BoolTensor[H, W]``) and

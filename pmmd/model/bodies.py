@@ -10,11 +10,9 @@ from typing import Any
 import torch
 
 from pmmd.body.registry import body_model, gendered_model
-from pmmd.record import GENDERS
+from pmmd.record import GENDERS, GT_KEY
 
 from .rotation import axis_angle_to_matrix
-
-GT_KEY = "gt_body"  # target key of GT bodies posed earlier in the step (ModelBodies.ground_truth reuses them)
 
 
 class ModelBodies:
@@ -56,8 +54,8 @@ class ModelBodies:
     def ground_truth(self, t: dict[str, Any], device: torch.device) -> dict[str, torch.Tensor]:
         """Every person of a target: GT rotation matrices (P, 24, 3, 3), pelvis-centred vertices (P, V, 3) and
         pelvis-centred joints (P, 45, 3) from its gendered model (NaN rows for persons without SMPL). A target
-        whose bodies were already posed in this step (``maps: deferred``, :mod:`pmmd.train.targets`) holds them
-        under :data:`GT_KEY`: that forward is reused, not repeated."""
+        whose bodies were already posed in this step (``maps: deferred``, :mod:`pmmd.augment.deferred`) holds them
+        under :data:`pmmd.record.GT_KEY`: that forward is reused, not repeated."""
         cached = t.get(GT_KEY)
         if cached is not None and cached["vertices"].device == torch.device(device):
             return cached

@@ -62,8 +62,8 @@ class PMMD(nn.Module):
     - ``masks`` (``BoolTensor[P, H, W]``), ``instance`` (``UInt8Tensor[H, W]``; pixels of
       :data:`pmmd.record.INSTANCE_UNLABELLED` are left out of the mask and depth losses) and ``depth``
       (``FloatTensor[H, W]``, metres for ``K``, 0 = background): where a target lacks them the mask / depth loss
-      leaves it out (``maps: deferred`` targets get them from :class:`pmmd.train.targets.DeferredMaps` first);
-    - ``gt_body`` (:data:`pmmd.model.bodies.GT_KEY`, optional): GT bodies already posed in this step.
+      leaves it out (``maps: deferred`` targets get them from :class:`pmmd.augment.deferred.DeferredMaps` first);
+    - ``gt_body`` (:data:`pmmd.record.GT_KEY`, optional): GT bodies already posed in this step.
 
     It returns a ``Dict[str, Tensor]`` of weighted scalar losses (the total is their sum; a term of weight 0 is
     absent): ``loss_objectness``, ``loss_rpn_box``, ``loss_classifier``, ``loss_box_reg``, ``loss_betas``,

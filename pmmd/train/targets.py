@@ -1,160 +1,22 @@
-"""``maps: deferred`` in the step: depth, instance, masks and the visible-pixel fields of the batch's deferred
-samples drawn on the training device (docs/training.md, "maps: deferred").
-
-The loader (:mod:`pmmd.augment.deferred`) shipped every body of the image in its order; they are posed in one
-forward per gender in that order (the loader's batch; under the loader's torch thread count on CPU, so the float32
-vertices are the loader's), the persons' rows kept as the step's GT bodies (:data:`pmmd.model.bodies.GT_KEY`, reused
-by the losses), and drawn by :func:`pmmd.render.torch_zbuffer.render_batch` (back faces culled, as the CPU
-re-render): same tie rule, same near-plane clipping. Ids are the loader's: kept person j -> j + 1, every other
-body -> 255; stored unlabelled pixels (warped) replace a pixel where it is empty or they are nearer.
-"""
+"""``maps: deferred`` in the step: the device half (:class:`pmmd.augment.deferred.DeferredMaps`) with the body
+models the model uses, its GT bodies made as the model's losses make them (docs/training.md, "maps: deferred")."""
 
 from __future__ import annotations
 
-import contextlib
-from typing import Any, Sequence
-
 import torch
 
-from pmmd.augment.deferred import KEYS, OTHER_FIELDS
-from pmmd.model.bodies import GT_KEY, ModelBodies
-from pmmd.record import INSTANCE_UNLABELLED
-from pmmd.render.torch_zbuffer import render_batch
-from pmmd.threads import torch_threads
-
-
-def deferred(targets: Sequence[dict[str, Any]]) -> list[int]:
-    """Indices of the targets whose maps are still to be drawn."""
-    return [i for i, t in enumerate(targets) if "deferred_order" in t]
-
-
-def _bodies_in_order(t: dict[str, Any]) -> dict[str, torch.Tensor]:
-    """Parameters of every body of the image in the loader's order (kept persons and other bodies interleaved)."""
-    order = t["deferred_order"].long()
-    n = len(order)
-    out = {}
-    for k in OTHER_FIELDS:
-        mine, other = t[k], t[f"other_{k}"]
-        full = mine.new_zeros((n,) + tuple(mine.shape[1:]))
-        person = order >= 0
-        full[person] = mine[order[person]]
-        full[~person] = other[-order[~person] - 1].to(mine.dtype)
-        out[k] = full
-    return out
-
-
-def _visible_boxes(masks: torch.Tensor) -> torch.Tensor:
-    """(P, H, W) bool -> (P, 4) float32 [cmin, rmin, cmax + 1, rmax + 1] (NaN if empty), as
-    :func:`pmmd.render.common.visible_boxes`."""
-    p, h, w = masks.shape
-    cols, rows = masks.any(1), masks.any(2)
-    ar_w = torch.arange(w, device=masks.device)
-    ar_h = torch.arange(h, device=masks.device)
-    big = max(h, w) + 1
-    c0 = torch.where(cols, ar_w, big).amin(1)
-    c1 = torch.where(cols, ar_w, -1).amax(1) + 1
-    r0 = torch.where(rows, ar_h, big).amin(1)
-    r1 = torch.where(rows, ar_h, -1).amax(1) + 1
-    box = torch.stack([c0, r0, c1, r1], 1).float()
-    return torch.where(cols.any(1)[:, None], box, torch.tensor(float("nan"), device=masks.device))
-
-
-class DeferredMaps:
-    """Draws the deferred samples' maps of a batch in place (``targets`` already on ``device``). ``bodies``: the
-    model's :class:`pmmd.model.bodies.ModelBodies` (its GT forward is the one the losses then reuse)."""
-
-    def __init__(self, bodies: ModelBodies, chunk: int = 1 << 22) -> None:
-        self.bodies = bodies
-        self.chunk = int(chunk)
-        self._faces: dict[torch.device, torch.Tensor] = {}
-
-    def faces(self, device: torch.device) -> torch.Tensor:
-        f = self._faces.get(device)
-        if f is None:
-            faces = self.bodies.gendered("neutral").faces
-            f = self._faces[device] = torch.as_tensor(faces, dtype=torch.long, device=device)
-        return f
-
-    def __call__(self, images: torch.Tensor, targets: Sequence[dict[str, Any]], device: torch.device | str):
-        todo = deferred(targets)
-        if not todo:
-            return targets
-        device = torch.device(device)
-        h, w = int(images.shape[-2]), int(images.shape[-1])
-        # the loader's thread count on CPU: float32 sums depend on it (pmmd.threads)
-        threads = torch_threads() if device.type == "cpu" else contextlib.nullcontext()
-        verts, labels = [], []
-        with threads:
-            for i in todo:
-                t = targets[i]
-                full = _bodies_in_order(t)
-                v0, j0 = self.bodies.pose(full["betas"], full["global_orient"], full["body_pose"], full["gender"],
-                                          torch.ones(len(full["betas"]), dtype=torch.bool), device)
-                order = t["deferred_order"].to(device).long()
-                person = torch.nonzero(order >= 0).flatten()
-                t[GT_KEY] = self.bodies.centred(t["global_orient"], t["body_pose"], v0[person], j0[person],
-                                                t["has_smpl"])
-                draw = t["deferred_draw"].to(device).bool()
-                posed = v0 + full["transl"].float().to(device)[:, None]
-                self._truncation(t, posed[person], h, w)
-                verts.append(posed[draw])
-                labels.append(torch.where(order >= 0, order + 1, INSTANCE_UNLABELLED)[draw])
-        n = max(len(v) for v in verts)
-        V = torch.zeros(len(todo), n, 6890, 3, dtype=torch.float64, device=device)
-        valid = torch.zeros(len(todo), n, dtype=torch.bool, device=device)
-        lut = torch.zeros(len(todo), n + 1, dtype=torch.uint8, device=device)
-        for b, (v, lab) in enumerate(zip(verts, labels)):
-            V[b, :len(v)], valid[b, :len(v)], lut[b, 1:len(v) + 1] = v, True, lab.to(torch.uint8)
-        K = torch.stack([targets[i]["K"].to(device, torch.float64) for i in todo])
-        r = render_batch(V, self.faces(device), K, (h, w), valid=valid, cull_backfaces=True, chunk=self.chunk)
-        inst = torch.gather(lut, 1, r["instance"].view(len(todo), -1).long()).view(len(todo), h, w)
-        depth = r["depth"]
-        for b, i in enumerate(todo):
-            self._fill(targets[i], depth[b], inst[b])
-        return targets
-
-    def _truncation(self, t: dict[str, Any], verts: torch.Tensor, h: int, w: int) -> None:
-        """The truncation the loader left to the step (persons the canvas cuts): the CPU loader's estimate
-        (:func:`pmmd.augment.truncation.boxes_and_truncation`, its z-buffer kernel on the CPU) from these
-        bodies, bit for bit the loader's on CPU; a few grids of a few partial bodies per image."""
-        n = t.get("deferred_truncation")
-        if n is None or not bool((n > 0).any()):
-            return
-        from pmmd.augment.truncation import boxes_and_truncation
-
-        n = n.cpu()
-        K = t["K"].detach().cpu().double().numpy()
-        trunc = t["truncation"].cpu().clone()
-        for size in torch.unique(n[n > 0]).tolist():  # one call per grid size (the loader gives all persons one)
-            rows = torch.nonzero(n == size).flatten()
-            v = verts[rows.to(verts.device)].detach().to("cpu", torch.float64).numpy()
-            _, tr = boxes_and_truncation(v, self.bodies.gendered("neutral").faces, K, (h, w), int(size),
-                                         renderer="zbuffer")
-            trunc[rows] = torch.from_numpy(tr)
-        t["truncation"] = trunc.to(t["truncation"].device)
-
-    @staticmethod
-    def _fill(t: dict[str, Any], depth: torch.Tensor, inst: torch.Tensor) -> None:
-        if "stored_unlabelled_mask" in t:  # pmmd.augment.core._render_maps' rule
-            wd = t.pop("stored_unlabelled_depth").to(depth.device)
-            un = t.pop("stored_unlabelled_mask").to(depth.device) & ((inst == 0) | (wd < depth))
-            depth = torch.where(un, wd, depth)
-            inst = torch.where(un, torch.tensor(INSTANCE_UNLABELLED, dtype=torch.uint8, device=inst.device), inst)
-        p = len(t["boxes"])
-        ids = torch.arange(1, p + 1, dtype=torch.uint8, device=inst.device)
-        masks = inst[None] == ids[:, None, None]
-        t["depth"], t["instance"], t["masks"] = depth, inst, masks
-        t["visible_pixels"] = masks.sum((1, 2)).to(torch.int32)
-        t["boxes_visible"] = _visible_boxes(masks)
-        for k in KEYS:
-            t.pop(k, None)
+from pmmd.augment.deferred import DeferredMaps
+from pmmd.model.bodies import ModelBodies
 
 
 def maps_for(model: torch.nn.Module, datasets) -> DeferredMaps:
     """The step's :class:`DeferredMaps`: with the model's own body models where it has them (PMMD), else with
-    those the (first) data set's shards name."""
+    those the (first) data set's shards name; the GT bodies it poses are :meth:`ModelBodies.centred`'s, which
+    :meth:`ModelBodies.ground_truth` then reads back."""
     bodies = getattr(model, "bodies", None)
-    if not isinstance(bodies, ModelBodies):
+    if isinstance(bodies, ModelBodies):
+        smpl_dir, standin = bodies.smpl_dir, bodies.standin
+    else:
         spec = next((d.bodies for d in datasets.values() if hasattr(d, "bodies")), None)
-        bodies = ModelBodies({"standin": spec.standin if spec else True}, spec.smpl_dir if spec else None)
-    return DeferredMaps(bodies)
+        smpl_dir, standin = (spec.smpl_dir, spec.standin) if spec else (None, True)
+    return DeferredMaps(smpl_dir, standin, ground_truth=ModelBodies.centred)

@@ -57,7 +57,7 @@ class Validator:
         self.micro = int(cfg["validation"]["micro_batch"])
         self.n_images = int(cfg["validation"]["images"])
         self.device = device
-        self.prepare = prepare  # e.g. pmmd.train.targets.DeferredMaps: draws maps: deferred samples' maps
+        self.prepare = prepare  # e.g. pmmd.augment.deferred.DeferredMaps: draws maps: deferred samples' maps
 
     def losses(self, model: torch.nn.Module) -> dict[str, float]:
         sums: dict[str, float] = {}

@@ -1,18 +1,4 @@
-"""``maps: deferred``: what the loader ships instead of depth / instance maps, so that the trainer renders them on
-its device in the step (:mod:`pmmd.train.targets`) exactly as ``maps: render`` would have on the CPU.
-
-Where ``render`` would re-render (the map moved, the image has persons), :func:`defer` records, instead of drawing:
-which bodies the CPU render would draw (:func:`pmmd.augment.persons.drawn`, the rule of ``maps: render`` too),
-every body of the image at that point in its order (kept persons and the bodies that become "present, not a
-target", id 255: Step-1's other persons, dropped persons), the latter's parameters, and the warped stored pixels
-of unlabelled bodies (id 255, no parameters) with their depth. The
-trainer poses all of them in one forward per gender in that order (the loader's batch, so the float32 vertices are
-the loader's on CPU), draws with the torch twin of the z-buffer and merges the stored unlabelled pixels with the
-same rule. ``visible_pixels`` / ``boxes_visible`` are -1 / NaN until then, and so is the ``truncation`` of persons
-whose box the canvas cuts (``deferred_truncation``: the grid size the trainer estimates it on from the bodies it
-poses), so that the loader poses nothing at all where the shards hold the flipped boxes (schema 6).
-docs/training.md, "maps: deferred".
-"""
+"""The loader's half of ``maps: deferred`` (:mod:`pmmd.augment.deferred`): what a sample ships instead of its maps."""
 
 from __future__ import annotations
 
@@ -22,12 +8,13 @@ import numpy as np
 
 from pmmd.record import INSTANCE_UNLABELLED
 
-from .persons import drawn
-from .state import AugState
+from ..persons import drawn
+from ..state import AugState
 
 #: body parameters shipped for the bodies that are drawn but not targets
 OTHER_FIELDS = ("global_orient", "body_pose", "betas", "transl", "gender")
-#: target keys of a deferred sample (besides the person fields); the stored-unlabelled pair only where it has pixels
+#: target keys of a deferred sample (besides the person fields; :mod:`pmmd.augment.deferred` describes them); the
+#: stored-unlabelled pair only where the image has such pixels
 KEYS = ("deferred_order", "deferred_draw", "deferred_truncation", "stored_unlabelled_mask",
         "stored_unlabelled_depth") + tuple(f"other_{k}" for k in OTHER_FIELDS)
 
@@ -48,7 +35,7 @@ def defer(rec: dict[str, Any], st: AugState, warped: tuple | None, pending: np.n
     rec.pop("depth", None)  # absent where the stored maps were not read (pmmd.augment.core._load_maps)
     rec.pop("instance", None)
     p = len(rec["global_orient"])
-    rec["visible_pixels"] = np.full(p, -1, np.int32)  # known once drawn (pmmd.train.targets)
+    rec["visible_pixels"] = np.full(p, -1, np.int32)  # known once drawn (.device)
     rec["bbox_visible"] = np.full((p, 4), np.nan, np.float32)
 
 
