@@ -130,21 +130,16 @@ def test_the_model_takes_the_folder_it_is_given(smpl_dir, tmp_path, monkeypatch)
     assert "PMMD_SMPL_DIR" not in os.environ
 
 
-# ------------------------------------------------------------------------- nothing in pmmd writes the environment
-#: the environment variables pmmd sets for libraries that read nothing else, each where it is set (setdefault or
-#: only where unset: a user's value wins). No variable of pmmd's own (PMMD_*) may be written.
+# --------------------------------------------------------------- only pmmd.runtime writes the environment
+#: the one module that writes the process environment (pmmd.runtime), and the variables it may set: those of
+#: libraries that read nothing else, each only where unset (setdefault: a user's value wins). No variable of
+#: pmmd's own (PMMD_*) is ever written; numba's cache folder is set through numba's config, not its variable.
+RUNTIME = "runtime.py"
 LIBRARY_SETTINGS = {
-    ("__init__.py", "OMP_WAIT_POLICY"),  # OpenMP runtime, read once when torch / open3d load it
-    ("body/lbs_kernel.py", "NUMBA_CACHE_DIR"),  # numba's on-disk kernel cache, read when numba is imported
-    ("render/zbuffer_kernel.py", "NUMBA_CACHE_DIR"),
-    ("shards/mapcodec_kernel.py", "NUMBA_CACHE_DIR"),
-    ("converters/resize_kernel.py", "NUMBA_CACHE_DIR"),
-    ("render/overlay.py", "PYOPENGL_PLATFORM"),  # PyOpenGL's platform, read when it is imported
-    ("cli/predict.py", "PYOPENGL_PLATFORM"),
-    ("cli/prepare.py", "PYOPENGL_PLATFORM"),
-    ("cli/augment.py", "PYOPENGL_PLATFORM"),
-    ("train/loop.py", "CUBLAS_WORKSPACE_CONFIG"),  # cuBLAS's deterministic workspace
-    ("converters/video.py", "OPENCV_FFMPEG_LOGLEVEL"),  # OpenCV's FFmpeg backend, read on its first open
+    "OMP_WAIT_POLICY",  # OpenMP runtime, read once when torch / open3d load it
+    "PYOPENGL_PLATFORM",  # PyOpenGL's platform, read when it is imported
+    "CUBLAS_WORKSPACE_CONFIG",  # cuBLAS's deterministic workspace
+    "OPENCV_FFMPEG_LOGLEVEL",  # OpenCV's FFmpeg backend, read on its first open
 }
 
 
@@ -157,10 +152,10 @@ def _name(node: ast.AST | None) -> str:
     return node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else "?"
 
 
-def environment_writes(root: Path = PMMD) -> list[tuple[str, int, str]]:
-    """(file relative to ``root``, line, variable or '?') of every write to the process environment under ``root``:
-    ``os.environ[...] =`` / ``del`` / ``+=``, ``os.environ.setdefault / update / pop / popitem / clear``,
-    ``os.putenv``, ``os.unsetenv``."""
+def environment_writes(root: Path = PMMD) -> list[tuple[str, int, str, str]]:
+    """(file relative to ``root``, line, variable or '?', how) of every write to the process environment under
+    ``root``: ``os.environ[...] =`` / ``+=`` (how ``"set"``), ``del`` (``"del"``), ``os.environ.setdefault /
+    update / pop / popitem / clear``, ``os.putenv``, ``os.unsetenv`` (how: the function's name)."""
     out = []
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root).as_posix()
@@ -172,23 +167,26 @@ def environment_writes(root: Path = PMMD) -> list[tuple[str, int, str]]:
                 targets = [node.target]
             for t in targets:
                 if isinstance(t, ast.Subscript) and _is_environ(t.value):
-                    out.append((rel, node.lineno, _name(t.slice)))
+                    out.append((rel, node.lineno, _name(t.slice), "del" if isinstance(node, ast.Delete) else "set"))
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
                 f = node.func
                 if _is_environ(f.value) and f.attr in ("setdefault", "update", "pop", "popitem", "clear"):
-                    out.append((rel, node.lineno, _name(node.args[0] if node.args else None)))
+                    out.append((rel, node.lineno, _name(node.args[0] if node.args else None), f.attr))
                 elif isinstance(f.value, ast.Name) and f.value.id == "os" and f.attr in ("putenv", "unsetenv"):
-                    out.append((rel, node.lineno, _name(node.args[0] if node.args else None)))
+                    out.append((rel, node.lineno, _name(node.args[0] if node.args else None), f.attr))
     return sorted(out)
 
 
-def test_nothing_in_pmmd_writes_the_environment_but_library_settings():
+def test_only_pmmd_runtime_writes_the_environment_and_only_library_settings():
     writes = environment_writes()
     assert writes, "the scan finds nothing: is it looking at pmmd/?"
     own = [w for w in writes if w[2].startswith("PMMD") or w[2] == "?"]
     assert not own, f"pmmd passes its own settings as arguments, it does not write them to os.environ: {own}"
-    other = [w for w in writes if (w[0], w[2]) not in LIBRARY_SETTINGS]
-    assert not other, f"new environment writes (pass the value as an argument instead): {other}"
+    elsewhere = [w for w in writes if w[0] != RUNTIME]
+    assert not elsewhere, f"environment writes outside pmmd/runtime.py (call a function of pmmd.runtime): {elsewhere}"
+    assert {w[2] for w in writes} == LIBRARY_SETTINGS, "pmmd.runtime sets the listed library variables, only those"
+    overriding = [w for w in writes if w[3] != "setdefault"]
+    assert not overriding, f"a user's value always wins (os.environ.setdefault): {overriding}"
     text = "\n".join(p.read_text() for p in PMMD.rglob("*.py"))
     assert "putenv" not in text and "environ.update" not in text
 
@@ -196,5 +194,5 @@ def test_nothing_in_pmmd_writes_the_environment_but_library_settings():
 def test_the_scan_sees_every_kind_of_write(tmp_path):
     (tmp_path / "a.py").write_text("import os\nos.environ['PMMD_SMPL_DIR'] = 'x'\nos.environ.setdefault('B', '1')\n"
                                    "os.putenv('C', '2')\ndel os.environ['D']\nos.environ.get('E')\n")
-    assert environment_writes(tmp_path) == [("a.py", 2, "PMMD_SMPL_DIR"), ("a.py", 3, "B"), ("a.py", 4, "C"),
-                                            ("a.py", 5, "D")]
+    assert environment_writes(tmp_path) == [("a.py", 2, "PMMD_SMPL_DIR", "set"), ("a.py", 3, "B", "setdefault"),
+                                            ("a.py", 4, "C", "putenv"), ("a.py", 5, "D", "del")]

@@ -4,6 +4,7 @@ the top-left fill rule, the equal-depth tie rule, perspective-correct depth and 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -166,10 +167,31 @@ def test_torch_equals_numba_batched(people):
 
 
 def test_import_compiles_nothing(tmp_path):
-    code = ("import sys, json; import pmmd.render, pmmd.augment, pmmd.converters.common; "
-            "print(json.dumps({m: m in sys.modules for m in ('numba', 'open3d')}))")
+    code = ("import sys, json; import pmmd.render, pmmd.augment, pmmd.converters.common, pmmd.body, pmmd.shards, "
+            "pmmd.cache; print(json.dumps({m: m in sys.modules for m in ('numba', 'open3d')}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {"numba": False, "open3d": False}
+
+
+def _compile_a_kernel(env: dict) -> dict:
+    """Compile (and run) one cached kernel in a fresh process with ``env``; numba's folder and the variable there."""
+    code = ("import json, os, numpy as np; from numba.core import config; "
+            "from pmmd.body.lbs_kernel import rodrigues; rodrigues(np.zeros((1, 3)), np.empty((1, 3, 3))); "
+            "print(json.dumps([config.CACHE_DIR, os.environ.get('NUMBA_CACHE_DIR')]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_kernels_are_cached_under_pmmd_cache_unless_numba_cache_dir_is_given(tmp_path):
+    """pmmd.cache.use_numba_cache sets numba's config, not the environment; a user's NUMBA_CACHE_DIR wins."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PMMD_CACHE"] = str(tmp_path / "pmmd")
+    folder, variable = _compile_a_kernel(env)
+    assert folder == str(tmp_path / "pmmd" / "numba") and variable is None
+    assert list((tmp_path / "pmmd" / "numba").rglob("*.nbi")) and list((tmp_path / "pmmd" / "numba").rglob("*.nbc"))
+    env.update(PMMD_CACHE=str(tmp_path / "pmmd2"), NUMBA_CACHE_DIR=str(tmp_path / "user"))
+    assert _compile_a_kernel(env) == [str(tmp_path / "user")] * 2
+    assert list((tmp_path / "user").rglob("*.nbi")) and not (tmp_path / "pmmd2" / "numba").exists()
 
 
 def test_renderer_names():

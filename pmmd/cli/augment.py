@@ -10,13 +10,13 @@ instance map. One colour per person in every panel: mesh (or outline), whole-bod
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from pmmd import runtime
 from pmmd.cli import interruptible
 from pmmd.render import plots
 from pmmd.render.plots import GREY, depth_colour, depth_colour_bar, instance_colour, person_colours
@@ -239,7 +239,7 @@ def preview(args: argparse.Namespace) -> Path:
 
 @interruptible("pmmd-augment")
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    runtime.pyopengl_egl()
     from pmmd.cli import HelpFormatter, OneLineParser, fail, positive_int
 
     ap = OneLineParser(prog="pmmd-augment", description=__doc__.splitlines()[0],

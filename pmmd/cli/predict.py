@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Callable
@@ -19,6 +18,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from pmmd import runtime
 from pmmd.cli import interruptible
 from pmmd.geometry import intrinsics_from_px
 
@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 @interruptible("pmmd-predict", "the files written so far are complete")
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    runtime.pyopengl_egl()
     ap = build_parser()
     args = ap.parse_args(argv)
     if (args.input is None) == (args.data is None):

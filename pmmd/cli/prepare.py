@@ -8,10 +8,10 @@ from the file's options mapping (option names with _ or -); options given on the
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from typing import Any
 
+from pmmd import runtime
 from pmmd.body.files import BodyModelError
 from pmmd.cli import EXIT_FAILED, EXIT_USAGE, HelpFormatter, OneLineParser, fail, interruptible, plain
 from pmmd.converters import CONVERTERS, converter_help, load_converter
@@ -71,7 +71,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 @interruptible("pmmd-prepare", "finished shards are kept: run the same command again to resume")
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    runtime.pyopengl_egl()
     args = parse_args(argv)
     mod = load_converter(args.dataset)
     try:

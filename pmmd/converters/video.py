@@ -15,6 +15,8 @@ from typing import Iterable, Iterator
 import cv2
 import numpy as np
 
+from pmmd import runtime
+
 
 class VideoError(Exception):
     """A video that cannot be opened or decoded; ``path`` and ``reason`` (one line) name the problem."""
@@ -26,9 +28,7 @@ class VideoError(Exception):
 
 
 def _open(path: str | os.PathLike) -> cv2.VideoCapture:
-    # FFmpeg prints its own complaint ("moov atom not found") on stderr for every broken file; the reason reaches the
-    # reject ledger through VideoError instead. Read when the backend opens its first file; a user's value wins.
-    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    runtime.quiet_ffmpeg()  # FFmpeg's own complaints on stderr: the reason reaches the reject ledger as VideoError
     if not os.path.isfile(path):
         raise VideoError(path, "video file not found")
     cap = cv2.VideoCapture(str(path))

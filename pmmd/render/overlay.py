@@ -12,6 +12,8 @@ import os
 
 import numpy as np
 
+from pmmd import runtime
+
 from .common import faces_per_body
 from .plots import body_colours
 from .rays import check_intrinsics
@@ -38,7 +40,7 @@ os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def _pyrender():
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    runtime.pyopengl_egl()
     if not hasattr(np, "infty"):  # pyrender 0.1.45 uses np.infty, removed in numpy 2
         np.infty = np.inf
     try:

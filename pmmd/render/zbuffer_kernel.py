@@ -11,15 +11,12 @@ exactly equal 1/z the lower body index keeps the pixel; polygons are clipped aga
 
 from __future__ import annotations
 
-import os
+import numba as nb
+import numpy as np
 
-from ..cache import cache_dir
+from ..cache import use_numba_cache
 
-if "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir() / "numba")
-
-import numba as nb  # noqa: E402
-import numpy as np  # noqa: E402
+use_numba_cache()
 
 
 @nb.njit(cache=True, inline="always")

@@ -17,15 +17,12 @@ predictor leaves 1.75 bits of residual entropy per depth pixel; MED 2.25, averag
 
 from __future__ import annotations
 
-import os
+import numba as nb
+import numpy as np
 
-from ..cache import cache_dir
+from ..cache import use_numba_cache
 
-if "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir() / "numba")
-
-import numba as nb  # noqa: E402
-import numpy as np  # noqa: E402
+use_numba_cache()
 
 MAGIC = np.frombuffer(b"PMR1", np.uint8)
 HEADER = 20

@@ -12,6 +12,7 @@ from typing import Any, Mapping
 
 import torch
 
+from pmmd import runtime
 from pmmd.io import publish_link
 
 from . import distributed as D
@@ -33,7 +34,7 @@ def set_determinism(on: bool, cuda: bool = False) -> None:
     there they only warn, so a determinism-on GPU run is repeatable except for those sums.
     """
     if on:
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        runtime.cublas_deterministic()
     torch.use_deterministic_algorithms(on, warn_only=on and cuda)
     torch.backends.cudnn.deterministic = on
     torch.backends.cudnn.benchmark = not on
