@@ -27,9 +27,9 @@ from timing import command_seconds, fresh_process_rates, prepare_command  # benc
 
 _STARTUP = """
 from pmmd.body import standin_dir
-from pmmd.converters import common as C
+from pmmd.converters.posing import cached_body_model
 from pmmd.converters.mpi_inf_3dhp import command as M
-C.cached_body_model(standin_dir(), "neutral")
+cached_body_model(standin_dir(), "neutral")
 """
 
 
@@ -81,16 +81,16 @@ def main() -> None:
                                             "--workers", str(w), "--no-progress", *x),
                             n, startup, args.reps, "frames", decode_fps)
 
-    from pmmd.converters import common as C
     from pmmd.converters.mpi_inf_3dhp import command as M
+    from pmmd.converters.timers import TIMES
 
     ap2 = argparse.ArgumentParser()
     M.add_arguments(ap2)
     a = ap2.parse_args(["--root", str(root), "--split", "train", "--out", str(tmp / "inproc"), "--smpl-dir",
                         str(standin_dir()), "--smpl-fits", str(fits), "--no-progress"])
-    C.TIMES.clear()
+    TIMES.clear()
     M.convert(a)
-    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items()))
+    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(TIMES.items()))
     print(f"in-process stages (SPIN fits), ms per frame: {stages}")
 
 

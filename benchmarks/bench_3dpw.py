@@ -28,7 +28,8 @@ import cv2  # noqa: E402
 from timing import compare_workers, time_shard_writer  # noqa: E402  (benchmarks/timing.py)
 
 from pmmd.body import standin_dir  # noqa: E402
-from pmmd.converters import common as C  # noqa: E402
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
+from pmmd.converters.timers import TIMES
 from pmmd.converters.pw3d import command as pw3d  # noqa: E402
 from pmmd.converters.pw3d.sample import SampleSequence, write_sample  # noqa: E402
 
@@ -54,7 +55,7 @@ def main() -> None:
         write_sample(root, sequences=seqs)
     jpegs = sorted(str(p) for p in (root / "imageFiles").rglob("*.jpg"))
     print(f"input: 2 sequences x {a.frames} frames, {h}x{w}, 2 actors, ready in {time.perf_counter() - t0:.1f} s; "
-          f"stored at long side {C.DEFAULT_MAX_LONG_SIDE}; {a.frames_per_unit} frames per unit; {os.cpu_count()} cores")
+          f"stored at long side {DEFAULT_MAX_LONG_SIDE}; {a.frames_per_unit} frames per unit; {os.cpu_count()} cores")
     cv2.setNumThreads(1)
 
     def args(workers: int, threads: int, context: str) -> argparse.Namespace:
@@ -79,12 +80,12 @@ def main() -> None:
     convert(1, 1, "spawn")  # warm-up: imports, numba cache, body models of this process
     compare_workers(convert, lambda i: units[i][2] - units[i][1], decode_ms, a.reps, "frame", spawn=not a.no_spawn)
     time_shard_writer()
-    C.TIMES.clear()
+    TIMES.clear()
     t0 = time.perf_counter()
     convert(1, 1, "spawn")
     total, n = time.perf_counter() - t0, len(jpegs)
-    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items(), key=lambda kv: -kv[1]))
-    other = (total - sum(C.TIMES.values())) / n * 1000
+    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(TIMES.items(), key=lambda kv: -kv[1]))
+    other = (total - sum(TIMES.values())) / n * 1000
     print(f"per-stage breakdown, 1 worker, ms per frame: {stages}; other {other:.1f}")
     if not a.keep:
         shutil.rmtree(tmp, ignore_errors=True)

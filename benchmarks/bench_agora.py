@@ -36,7 +36,7 @@ from timing import compare_workers, time_shard_writer  # noqa: E402  (benchmarks
 
 from pmmd.body.standin import standin_dir  # noqa: E402
 from pmmd.cli.prepare import parse_args  # noqa: E402
-from pmmd.converters import common as C  # noqa: E402
+from pmmd.converters.timers import TIMES
 from pmmd.converters.agora import command as agora  # noqa: E402
 from pmmd.converters.agora.sample import write_sample  # noqa: E402
 
@@ -89,15 +89,15 @@ def main() -> None:
     compare_workers(lambda w, t, ctx: _convert(args(w, t, ctx)), images_of, decode_ms, a.reps, "image",
                     spawn=not a.no_spawn)
     time_shard_writer()
-    C.TIMES.clear()
+    TIMES.clear()
     t0 = time.perf_counter()
     _convert(args(1, 1, "spawn"))
     total = time.perf_counter() - t0
     n = len(pngs)
     print("per-stage breakdown, 1 worker, one more run (ms per image):")
-    for k, v in sorted(C.TIMES.items(), key=lambda kv: -kv[1]):
+    for k, v in sorted(TIMES.items(), key=lambda kv: -kv[1]):
         print(f"  {k:16s} {1000 * v / n:7.1f}")
-    print(f"  {'other':16s} {1000 * (total - sum(C.TIMES.values())) / n:7.1f}   (fit-to-camera math, records, "
+    print(f"  {'other':16s} {1000 * (total - sum(TIMES.values())) / n:7.1f}   (fit-to-camera math, records, "
           f"self-checks, merge)")
     if not a.keep:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -26,9 +26,9 @@ from timing import command_seconds, fresh_process_rates, prepare_command  # benc
 _STARTUP = """
 import sys
 from pmmd.body import standin_dir
-from pmmd.converters import common as C
+from pmmd.converters.posing import cached_body_model
 from pmmd.converters.coco import command as coco
-C.cached_body_model(standin_dir(), "neutral")
+cached_body_model(standin_dir(), "neutral")
 coco.prepare(coco.Options(root=sys.argv[1], split="train2014", smpl_dir=str(standin_dir()), eft=(sys.argv[2],),
                           cliff=sys.argv[3]))
 """
@@ -74,19 +74,19 @@ def main() -> None:
             str(paths["eft"]), "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()), "--workers", str(w),
             "--images-per-unit", str(max(1, n // 4)), "--no-progress"), n, startup, args.reps, "images", decode)
 
-    from pmmd.converters import common as C
     from pmmd.converters.coco import command as coco
+    from pmmd.converters.timers import TIMES
 
     ap2 = argparse.ArgumentParser()
     coco.add_arguments(ap2)
     a = ap2.parse_args(["--root", str(root), "--split", "train2014", "--out", str(tmp / "inproc"), "--eft",
                         str(paths["eft"]), "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()),
                         "--images-per-unit", str(n), "--no-progress"])
-    C.TIMES.clear()
+    TIMES.clear()
     t0 = time.perf_counter()
     coco.convert(a)
     dt = time.perf_counter() - t0
-    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items()))
+    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(TIMES.items()))
     print(f"in-process (after imports): {n / dt:.2f} images/s; stages, ms per image: {stages}")
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from pmmd.body import standin_body_model
-from pmmd.converters.common import pose_bodies
+from pmmd.converters.posing import pose_bodies
 from pmmd.threads import torch_threads
 
 

@@ -28,9 +28,9 @@ from timing import command_seconds, fresh_process_rates, prepare_command  # benc
 
 _STARTUP = """
 from pmmd.body import standin_dir
-from pmmd.converters import common as C
+from pmmd.converters.posing import cached_body_model
 from pmmd.converters.h36m import command as h36m
-C.cached_body_model(standin_dir(), "neutral")
+cached_body_model(standin_dir(), "neutral")
 """
 
 
@@ -43,9 +43,9 @@ def main() -> None:
     args = ap.parse_args()
 
     from pmmd.body import standin_dir
-    from pmmd.converters import common as C
     from pmmd.converters.h36m import command as h36m
     from pmmd.converters.h36m import reader as F
+    from pmmd.converters.timers import TIMES
     from pmmd.converters.h36m.sample import SampleSequence, frame_size, write_sample
     from pmmd.converters.video import read_frames
 
@@ -81,9 +81,9 @@ def main() -> None:
     h36m.add_arguments(ap2)
     a = ap2.parse_args(["--root", str(root), "--split", "train", "--out", str(tmp / "inproc"), "--smpl-dir",
                         str(standin_dir()), "--no-progress", *fit_args])
-    C.TIMES.clear()
+    TIMES.clear()
     h36m.convert(a)
-    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(C.TIMES.items()))
+    stages = ", ".join(f"{k} {v / n * 1000:.1f}" for k, v in sorted(TIMES.items()))
     print(f"in-process stages, ms per converted frame: {stages}")
 
 

@@ -1,4 +1,4 @@
-"""Cost of the truncated-image check (pmmd.converters.common.incomplete_image) against decoding the same image.
+"""Cost of the truncated-image check (pmmd.converters.images.incomplete_image) against decoding the same image.
 
 Run: ``.venv/bin/python benchmarks/bench_image_check.py [--size 1920x1080] [--reps 30]``. Encodes one textured
 image as JPEG (3DPW frames) and PNG (AGORA), then times, on the same bytes: the check on a complete file (the
@@ -14,7 +14,7 @@ import argparse
 import cv2
 import numpy as np
 
-from pmmd.converters.common import incomplete_image
+from pmmd.converters.images import incomplete_image
 from timing import run_times  # benchmarks/timing.py (scripts run from this folder)
 
 

@@ -15,7 +15,8 @@ import cv2
 import numpy as np
 
 from pmmd.body.standin import KID_TEMPLATE_NAME, standin_dir
-from pmmd.converters import common as C
+from pmmd.converters.posing import cached_body_model, pose_bodies
+from pmmd.converters.records import Bodies, build_record
 from pmmd.record import GENDERS
 from pmmd.shards import ShardSpec, ShardWriter
 
@@ -33,10 +34,10 @@ def _y_up_in_opencv(yaw: float) -> np.ndarray:
 
 def model():
     """The stand-in neutral body model with its kid template (as the converters load it)."""
-    return C.cached_body_model(standin_dir(), "neutral", kid_template=standin_dir() / KID_TEMPLATE_NAME)
+    return cached_body_model(standin_dir(), "neutral", kid_template=standin_dir() / KID_TEMPLATE_NAME)
 
 
-def scene_bodies(rng: np.random.Generator, n: int) -> C.Bodies:
+def scene_bodies(rng: np.random.Generator, n: int) -> Bodies:
     """``n`` bodies at 3-15 m, spread over the view, some overlapping, one partly out of the image."""
     z = np.sort(rng.uniform(3.0, 15.0, n))
     x = rng.uniform(-0.55, 0.55, n) * z * W / (2 * FOCAL)
@@ -49,12 +50,12 @@ def scene_bodies(rng: np.random.Generator, n: int) -> C.Bodies:
     bp[:, 3 * 15 + 2] -= 1.2  # arms down
     bp[:, 3 * 16 + 2] += 1.2
     m = model()
-    posed = C.pose_bodies(m, betas.astype(np.float32), go.astype(np.float32), bp.astype(np.float32),
+    posed = pose_bodies(m, betas.astype(np.float32), go.astype(np.float32), bp.astype(np.float32),
                           np.stack([x, y, z], 1).astype(np.float32))
     K = intrinsics()
     uv = posed["joints"] @ K.T
     j2 = np.concatenate([uv[..., :2] / uv[..., 2:], np.ones(uv.shape[:2] + (1,))], -1)
-    return C.Bodies(person_id=np.arange(n), betas=betas, global_orient=go, body_pose=bp,
+    return Bodies(person_id=np.arange(n), betas=betas, global_orient=go, body_pose=bp,
                     transl=np.stack([x, y, z], 1), is_kid=np.zeros(n, bool),
                     gender=np.full(n, GENDERS.index("neutral"), np.int8), joints2d=j2, joints3d=posed["joints"],
                     occlusion_source=np.full(n, np.nan), is_valid=np.ones(n, bool))
@@ -95,7 +96,7 @@ def write_scene(folder: str | Path, persons: int = 10, images: int = 4, seed: in
     with ShardWriter(shard, spec) as wr:
         for i in range(images):
             bodies = scene_bodies(rng, persons)
-            posed = C.pose_bodies(m, *(np.asarray(getattr(bodies, k), np.float32)
+            posed = pose_bodies(m, *(np.asarray(getattr(bodies, k), np.float32)
                                        for k in ("betas", "global_orient", "body_pose", "transl")))
             big = render_bodies(posed["vertices"], m.faces, intrinsics(SCALE_4K), (H * SCALE_4K, W * SCALE_4K),
                                 alone=False)
@@ -104,7 +105,7 @@ def write_scene(folder: str | Path, persons: int = 10, images: int = 4, seed: in
             name = f"scene_{i:05d}"
             cv2.imwrite(str(folder / "png4k" / f"{name}_3840x2160.png"), cv2.cvtColor(img4k, cv2.COLOR_RGB2BGR))
             cv2.imwrite(str(folder / "png720" / f"{name}_1280x720.png"), cv2.cvtColor(img720, cv2.COLOR_RGB2BGR))
-            rec, rejects = C.build_record(img720, intrinsics(), bodies, m, dataset="bench", split="train",
+            rec, rejects = build_record(img720, intrinsics(), bodies, m, dataset="bench", split="train",
                                           source=f"{name}.png")
             if rejects or len(rec["global_orient"]) != persons:
                 raise RuntimeError(f"scene {i}: {len(rejects)} bodies rejected ({rejects[:1]})")

@@ -172,14 +172,14 @@ def first_unit_extra(run_times: dict) -> float:
 
 def time_shard_writer() -> None:
     """Add the shard writer's time (per record: validation, JPEG and depth encoding, HDF5 appends; per shard: close,
-    fsync, checksum, publish) to ``pmmd.converters.common.TIMES`` as 'shard_write' / 'shard_close', for a
+    fsync, checksum, publish) to ``pmmd.converters.timers.TIMES`` as 'shard_write' / 'shard_close', for a
     benchmark's in-process stage breakdown (benchmark-only instrumentation)."""
-    from pmmd.converters import common as C
+    from pmmd.converters.timers import Timer
     from pmmd.shards import writer as W
 
     for name, stage in (("write", "shard_write"), ("close", "shard_close")):
         def timed(self, *a, _fn=getattr(W.ShardWriter, name), _stage=stage, **k):
-            with C.Timer(_stage):
+            with Timer(_stage):
                 return _fn(self, *a, **k)
 
         setattr(W.ShardWriter, name, timed)

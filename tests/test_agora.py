@@ -17,7 +17,7 @@ from pmmd.body import load_body_model
 from pmmd.body.standin import standin_dir
 from pmmd.cli.prepare import build_parser, parse_args
 from pmmd.converters.agora import command as agora
-from pmmd.converters import common as C
+from pmmd.converters.posing import cached_body_model
 from pmmd.converters.agora import reader as F
 from pmmd.converters.agora.sample import SCENES
 from pmmd.record import INSTANCE_UNLABELLED
@@ -294,7 +294,7 @@ def test_manual_merge_reproduces_the_manifest_and_its_selfcheck(agora_sample, tm
 
 def test_wrong_model_shows_up_in_the_3d_selfcheck(agora_sample, tmp_path, monkeypatch):
     """The male model where the dataframe's joints come from the neutral one: the 3D residual shows centimetres."""
-    monkeypatch.setattr(agora, "_body_model", lambda job: C.cached_body_model(job.smpl_dir, "male",
+    monkeypatch.setattr(agora, "_body_model", lambda job: cached_body_model(job.smpl_dir, "male",
                                                                                kid_template=job.kid_template))
     m = _convert(_data(agora_sample), tmp_path / "male", "--reproj-threshold", "1000", "--min-joints-in-image", "0")
     assert m["selfcheck"]["joints3d_error_m"]["median"] > 5e-3

@@ -14,7 +14,7 @@ import torch
 from pmmd.augment import BodyModels
 from pmmd.body import registry, standin_dir
 from pmmd.body.files import read_model_file
-from pmmd.converters.common import cached_body_model
+from pmmd.converters.posing import cached_body_model
 from pmmd.evaluate.bodies import Bodies
 from pmmd.model.bodies import ModelBodies
 from pmmd.train.build import build

@@ -17,7 +17,10 @@ import pytest
 
 from pmmd.body import standin_dir
 from pmmd.converters.agora import command as agora
-from pmmd.converters import common as C
+from pmmd.converters.files import clean_relative
+from pmmd.converters.images import ImageError, load_image, stored_size
+from pmmd.converters.records import build_record
+from pmmd.converters.summary import print_summary
 from pmmd.converters.pw3d.sample import SEQUENCES, write_sample
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
 
@@ -56,7 +59,7 @@ def _cli(capsys, argv: list[str], main=None) -> tuple[int, str]:
 
 def _sources_clean(out: Path) -> None:
     for s in [r["source"] for r in read_ledger(out / "rejects.jsonl")] + written_sources(out):
-        assert C.clean_relative(s) == s, s
+        assert clean_relative(s) == s, s
 
 
 # ------------------------------------------------------------------------------------- truncated images
@@ -69,13 +72,13 @@ def test_truncated_jpeg_and_png_are_truncated_image_not_grey(tmp_path):
     assert cv2.imread(str(tmp_path / "frame.jpg")) is not None  # OpenCV alone would label a grey-filled image
     for name, data in cases.items():
         (tmp_path / name).write_bytes(data)
-        with pytest.raises(C.ImageError) as e:
-            C.load_image(tmp_path / name)
+        with pytest.raises(ImageError) as e:
+            load_image(tmp_path / name)
         assert e.value.reason == "truncated_image" and name in str(e.value)
     for name, data in {"ok.jpg": jpg, "ok.png": png, "jpeg_in.png": jpg, "trailer.jpg": jpg + b"camera trailer",
                        "padded.jpg": jpg + b"\0" * 16}.items():
         (tmp_path / name).write_bytes(data)
-        got, size = C.load_image(tmp_path / name)
+        got, size = load_image(tmp_path / name)
         assert size == img.shape[:2] and got.shape == img.shape
 
 
@@ -88,10 +91,10 @@ def test_loaded_image_is_the_bgr_decode_resized_then_swapped(tmp_path):
         (tmp_path / name).write_bytes(data)
         bgr = cv2.imread(str(tmp_path / name), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
         for long_side in (1440, 1280, 999):
-            h, w = C.stored_size(*bgr.shape[:2], long_side)
+            h, w = stored_size(*bgr.shape[:2], long_side)
             want = cv2.cvtColor(cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA) if (h, w) != bgr.shape[:2]
                                 else bgr, cv2.COLOR_BGR2RGB)
-            got, size = C.load_image(tmp_path / name, long_side)
+            got, size = load_image(tmp_path / name, long_side)
             assert size == bgr.shape[:2] and got.dtype == np.uint8 and np.array_equal(got, want), (name, long_side)
 
 
@@ -323,16 +326,15 @@ def test_a_conversion_that_stops_part_way_is_exit_1_and_one_line(tmp_path, capsy
 
 
 def test_a_conversion_that_wrote_no_image_is_not_exit_0(tmp_path, capsys):
-    """Every converter closes with C.print_summary: when every image was rejected it says so and returns 1."""
-    from pmmd.converters import common as C
+    """Every converter closes with print_summary: when every image was rejected it says so and returns 1."""
 
     totals = {"images_written": 0, "images_seen": 3, "persons_written": 0, "persons_seen": 4,
               "rejects_by_reason": {"outside_image": 3}}
-    assert C.print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 1
+    assert print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nothing written" in err[0] and "rejects.jsonl" in err[0]
     totals["images_written"] = 1
-    assert C.print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 0
+    assert print_summary({"totals": totals, "body_model": {}}, tmp_path, "x/train", None) == 0
 
 
 # ------------------------------------------------------------------------------------ --smpl-dir with fits only
@@ -417,7 +419,7 @@ def test_an_image_without_a_meshed_person_is_the_record_of_no_body(standin_model
     got = W.unmeshed_record(image, K, 17, scene)
     bodies = W.fit_bodies([], {}, {}, K, 1.0, 1.0, np.zeros(2))
     bodies.joints2d = np.zeros((0, 17, 3))
-    want, rejects = C.build_record(image, K, bodies, standin_model, dataset="coco", split="train2014",
+    want, rejects = build_record(image, K, bodies, standin_model, dataset="coco", split="train2014",
                                    source="train2014/a.jpg")
     assert not rejects and sorted(got) == sorted(want)
     for k, v in want.items():

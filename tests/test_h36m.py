@@ -17,7 +17,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model, standin_dir
-from pmmd.converters import common as C
+from pmmd.converters.records import box_from_joints2d
 from pmmd.converters.h36m import command as h36m
 from pmmd.converters.h36m import reader as F
 from pmmd.converters.h36m.sample import write_sample
@@ -174,9 +174,9 @@ def test_joints_only_box_from_the_2d_joints(sample, tmp_path):
 
 def test_box_from_joints2d_uses_confident_joints_only():
     j = np.array([[10, 20, 1], [30, 60, 1], [500, 500, 0], [np.nan, 1, 1]], float)
-    np.testing.assert_allclose(C.box_from_joints2d(j, 0.25), [5, 10, 35, 70])
-    assert np.isnan(C.box_from_joints2d(np.zeros((3, 3)), 0.1)).all()
-    assert C.box_from_joints2d(j[None], 0.0).shape == (1, 4)
+    np.testing.assert_allclose(box_from_joints2d(j, 0.25), [5, 10, 35, 70])
+    assert np.isnan(box_from_joints2d(np.zeros((3, 3)), 0.1)).all()
+    assert box_from_joints2d(j[None], 0.0).shape == (1, 4)
 
 
 @pytest.mark.parametrize("mistake", ["t_is_C", "R_transposed"])

@@ -18,7 +18,8 @@ import pytest
 import scipy.io
 
 from pmmd.converters import load_converter
-from pmmd.converters import common as C
+from pmmd.converters.records import box_from_joints2d, build_joints_record
+from pmmd.converters.rejected import mark_unlabelled
 from pmmd.converters.mpi_inf_3dhp import command as M
 from pmmd.converters.mpi_inf_3dhp.sample import TEST, TRAIN, read_frame_code, write_sample
 from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PSEUDO_GT
@@ -118,9 +119,9 @@ def test_registry_and_help():
 
 def test_box_from_joints2d():
     j = np.array([[10.0, 20.0, 1.0], [30.0, 60.0, 1.0], [500.0, 500.0, 0.0]])
-    np.testing.assert_allclose(C.box_from_joints2d(j, 0.1), [8, 16, 32, 64])
-    assert C.box_from_joints2d(j, 0.0).dtype == np.float32
-    assert np.isnan(C.box_from_joints2d(np.zeros((1, 3, 3)), 0.1)).all()
+    np.testing.assert_allclose(box_from_joints2d(j, 0.1), [8, 16, 32, 64])
+    assert box_from_joints2d(j, 0.0).dtype == np.float32
+    assert np.isnan(box_from_joints2d(np.zeros((1, 3, 3)), 0.1)).all()
 
 
 def test_read_frames_semantics(sample, tmp_path):
@@ -190,11 +191,11 @@ def test_joints_only_persons(sample, joints_only):
     for r in recs:
         assert not r["has_smpl"].any() and not r["has_transl"].any() and r["pseudo_gt"][0] == 0
         assert r["box_source"][0] == BOX_SOURCES.index("joints2d")
-        np.testing.assert_allclose(r["bbox_body"][0], C.box_from_joints2d(r["joints2d"][0], 0.1), atol=1e-4)
+        np.testing.assert_allclose(r["bbox_body"][0], box_from_joints2d(r["joints2d"][0], 0.1), atol=1e-4)
         np.testing.assert_allclose(r["pelvis"][0], r["joints3d"][0][0], atol=1e-6)
         # no mesh: no depth, and the person's box is unlabelled (a body present, not a pixel target)
         assert not r["depth"].any() and set(np.unique(r["instance"]).tolist()) <= {0, INSTANCE_UNLABELLED}
-        assert (r["instance"] == C.mark_unlabelled(np.zeros_like(r["instance"]), r["bbox_body"])).all()
+        assert (r["instance"] == mark_unlabelled(np.zeros_like(r["instance"]), r["bbox_body"])).all()
         assert (r["instance"] == INSTANCE_UNLABELLED).any()
         assert r["reproj_error"][0] < 1e-3  # the sample's annot2 is annot3 projected exactly
     # expected frames from the raw files: every 10th of cameras 0,1,2,4..8 with all 17 joints inside 192 x 192
@@ -237,8 +238,8 @@ def test_fits_give_camera_frame_smpl_with_solved_transl(sample, fitted, standin_
         out = model(r["betas"], r["global_orient"], r["body_pose"], r["transl"])
         joints = out["joints"].double().numpy()[0]
         np.testing.assert_allclose(out["pelvis"].double().numpy()[0], r["pelvis"][0], atol=1e-5)
-        sel = [i for i, _ in M.F.SMPL_MAP]
-        np.testing.assert_allclose(joints[[j for _, j in M.F.SMPL_MAP]], r["joints3d"][0][sel], atol=1e-5)
+        sel = [i for i, _ in M.reader.SMPL_MAP]
+        np.testing.assert_allclose(joints[[j for _, j in M.reader.SMPL_MAP]], r["joints3d"][0][sel], atol=1e-5)
     # the solve is pelvis-aware: transl is not annot3's pelvis minus anything rotation-free
     r = smpl[0]
     assert np.abs(r["transl"][0] - r["joints3d"][0][0]).max() > 0.01
@@ -384,7 +385,7 @@ def test_build_joints_record_rejects():
     j3[1, 5, 0] = np.nan  # nan_joints
     j3[2, 0, 2] = -1.0  # behind_camera (pelvis)
     j2[3, :, 0] += 500  # outside_image
-    rec, rej = C.build_joints_record(img, np.eye(3), np.arange(4), j2, j3, dataset="d", split="s", source="x.jpg")
+    rec, rej = build_joints_record(img, np.eye(3), np.arange(4), j2, j3, dataset="d", split="s", source="x.jpg")
     assert [r.reason for r in rej] == ["nan_joints", "behind_camera", "outside_image"]
     assert list(rec["person_id"]) == [0] and rec["box_source"][0] == BOX_SOURCES.index("joints2d")
     np.testing.assert_allclose(rec["bbox_body"][0], [49, 47, 61, 83])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pmmd.body import standin_dir
-from pmmd.converters import common as C
+from pmmd.converters import posing
 from pmmd.converters.pw3d import command as pw3d
 from pmmd.converters.pw3d.sample import write_sample
 from pmmd.shards import read_manifest
@@ -28,31 +28,32 @@ def _equal(a: dict, b: dict) -> bool:
 
 
 def test_prefetched_rows_are_the_bodies_posed_alone():
-    model = C.cached_body_model(standin_dir(), "female")
+    model = posing.cached_body_model(standin_dir(), "female")
     betas, go, bp, tr = _bodies(20)
     go[4] = np.nan  # not posed ahead (build_record rejects it before posing)
-    poses = C.PosePrefetch()
+    poses = posing.PosePrefetch()
     poses.add(model, betas, go, bp, tr, mirrored=True)
     assert len(poses) == 2 * 19
-    stored = [C._stored(a, n) for a, n in zip((betas, go, bp, tr), C._POSE_PARAMS)]
+    stored = [posing.as_stored(a, n) for a, n in zip((betas, go, bp, tr), posing.POSE_PARAMS)]
     for idx in ([3], [0, 5, 7, 19], [6, 5, 100]):  # 100: not prefetched -> posed on the spot
         idx = np.array(idx)
         if 100 in idx:
             extra = _bodies(1, seed=1)
-            sel = [np.concatenate([s[idx[:2]], C._stored(e, n)]) for s, e, n in zip(stored, extra, C._POSE_PARAMS)]
+            sel = [np.concatenate([s[idx[:2]], posing.as_stored(e, n)])
+                   for s, e, n in zip(stored, extra, posing.POSE_PARAMS)]
         else:
             sel = [s[idx] for s in stored]
         got = poses.pose(model, *sel)
-        alone = [C.pose_bodies(model, *(s[q:q + 1] for s in sel)) for q in range(len(idx))]
+        alone = [posing.pose_bodies(model, *(s[q:q + 1] for s in sel)) for q in range(len(idx))]
         assert _equal(got, {k: np.concatenate([a[k] for a in alone]) for k in got})
     assert len(poses) == 2 * 19 - 6  # rows are handed out once
     # the mirrored bodies flipped_boxes poses for written persons are there too
-    persons = {n: s[[8, 9]] for s, n in zip(stored, C._POSE_PARAMS)}
-    persons["pelvis"] = C._stored(C.pose_bodies(model, *(s[[8, 9]] for s in stored))["pelvis"], "pelvis")
-    mgo, mbp, mtr, _ = C.mirrored_bodies(persons)
+    persons = {n: s[[8, 9]] for s, n in zip(stored, posing.POSE_PARAMS)}
+    persons["pelvis"] = posing.as_stored(posing.pose_bodies(model, *(s[[8, 9]] for s in stored))["pelvis"], "pelvis")
+    mgo, mbp, mtr, _ = posing.mirrored_bodies(persons)
     before = len(poses)
     assert _equal(poses.pose(model, persons["betas"], mgo, mbp, mtr),
-                  C.pose_bodies(model, persons["betas"], mgo, mbp, mtr))
+                  posing.pose_bodies(model, persons["betas"], mgo, mbp, mtr))
     assert len(poses) == before - 2
     poses.clear()
     assert len(poses) == 0
@@ -74,13 +75,13 @@ def _convert(root, out, *argv: str) -> dict:
 
 def test_3dpw_poses_in_batches_and_writes_the_same_shards(bad_sample, tmp_path, monkeypatch):
     calls: list[tuple[str, int]] = []
-    pose_bodies = C.pose_bodies
+    pose_bodies = posing.pose_bodies
 
     def counted(model, betas, *a, **k):
         calls.append((traceback.extract_stack()[-2].name, len(betas)))
         return pose_bodies(model, betas, *a, **k)
 
-    monkeypatch.setattr(C, "pose_bodies", counted)
+    monkeypatch.setattr(posing, "pose_bodies", counted)
     fast = _convert(bad_sample, tmp_path / "fast", "--frames-per-unit", "4")
     assert calls and {name for name, _ in calls} == {"add"}, calls  # no body posed outside the batches
     n_fast = len(calls)

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from pmmd.body import standin_body_model
-from pmmd.converters import common as C
+from pmmd.converters.posing import POSE_PARAMS, pose_bodies
+from pmmd.converters.records import Bodies, box_from_joints2d, build_joints_record, build_record
+from pmmd.converters.rejected import finish_image, marked_reject, union_box
 from pmmd.geometry import project, whole_body_box
 from pmmd.geometry.projection import front_part_box
 from pmmd.record import INSTANCE_UNLABELLED
@@ -29,10 +31,10 @@ def model():
     return standin_body_model("neutral", kid=False)
 
 
-def bodies(x: list[float], z: list[float], **kw) -> C.Bodies:
+def bodies(x: list[float], z: list[float], **kw) -> Bodies:
     """P upright stand-in bodies at camera-frame x (m) and depth z (m), with their projected joints as 2D joints."""
     p = len(x)
-    b = C.Bodies(person_id=np.arange(p) + 10, betas=np.zeros((p, 11)),
+    b = Bodies(person_id=np.arange(p) + 10, betas=np.zeros((p, 11)),
                  global_orient=np.tile([np.pi, 0.0, 0.0], (p, 1)), body_pose=np.zeros((p, 69)),
                  transl=np.stack([x, np.full(p, 0.2), z], 1), is_kid=np.zeros(p, bool), gender=np.zeros(p, np.int8),
                  joints2d=np.zeros((p, 45, 3)), joints3d=np.full((p, 45, 3), np.nan),
@@ -40,14 +42,14 @@ def bodies(x: list[float], z: list[float], **kw) -> C.Bodies:
     return b
 
 
-def posed_joints2d(model, b: C.Bodies) -> np.ndarray:
-    r = C.pose_bodies(model, *(np.asarray(getattr(b, n), np.float32) for n in C._POSE_PARAMS))
+def posed_joints2d(model, b: Bodies) -> np.ndarray:
+    r = pose_bodies(model, *(np.asarray(getattr(b, n), np.float32) for n in POSE_PARAMS))
     uv = project(r["joints"], K)
     return np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], -1), r["vertices"]
 
 
 def build(model, b, **kw):
-    return C.build_record(np.zeros((H, W, 3), np.uint8), K, b, model, dataset="t", split="train", source="a.jpg",
+    return build_record(np.zeros((H, W, 3), np.uint8), K, b, model, dataset="t", split="train", source="a.jpg",
                           **kw)
 
 
@@ -57,14 +59,14 @@ def test_a_person_rejected_before_posing_is_an_ignore_box_of_its_2d_joints(model
     b.reject[1] = ("missing_fit", "no fit file")  # its parameters are unusable, its 2D joints are known
     rec, rejects = build(model, b)
     assert rec["person_id"].tolist() == [10] and [r.mark for r in rejects] == ["ignore_box"]
-    want = C.box_from_joints2d(b.joints2d[1])
+    want = box_from_joints2d(b.joints2d[1])
     assert np.array_equal(rec["ignore_boxes"], want[None]) and rejects[0].box == tuple(float(v) for v in want)
     # its box's background is unlabelled (no silhouette could be rendered), the labelled person keeps its pixels
     x0, y0, x1, y1 = np.round(want).astype(int)
     win = rec["instance"][max(y0, 0) + 1:y1 - 1, max(x0, 0) + 1:x1 - 1]
     assert win.size and ((win == INSTANCE_UNLABELLED) | (win == 1)).all()
     assert (rec["instance"] == 1).sum() > 100
-    items = C.finish_image(rec, rejects)
+    items = finish_image(rec, rejects)
     assert items[0] is rec and items[1:] == rejects
 
 
@@ -73,7 +75,7 @@ def test_a_rendered_rejected_person_keeps_its_silhouette_and_gets_its_mesh_box(m
     b.joints2d, verts = posed_joints2d(model, b)
     b.filtered[0] = ("invalid", "the dataset's validity flag")
     rec, rejects = build(model, b)
-    want = C.union_box(whole_body_box(verts[0], K)[0], C.box_from_joints2d(b.joints2d[0]))
+    want = union_box(whole_body_box(verts[0], K)[0], box_from_joints2d(b.joints2d[0]))
     assert np.allclose(rec["ignore_boxes"], want[None], atol=1e-3)
     # exact silhouette: 255 only on the body (the trusted render), the rest of its box stays background
     un = rec["instance"] == INSTANCE_UNLABELLED
@@ -92,7 +94,7 @@ def test_a_fit_refuted_by_the_check_marks_its_whole_box(model):
 
     rec, rejects = build(model, b, check=check)
     box = np.asarray(rejects[0].box)
-    assert rejects[0].mark == "ignore_box" and box[2] >= C.box_from_joints2d(b.joints2d[0])[2]  # the union
+    assert rejects[0].mark == "ignore_box" and box[2] >= box_from_joints2d(b.joints2d[0])[2]  # the union
     x0, y0, x1, y1 = np.ceil(box - 0.5).astype(int)
     win = rec["instance"][max(y0, 0):min(y1, H), max(x0, 0):min(x1, W)]
     assert ((win == INSTANCE_UNLABELLED) | (win == 1)).all()
@@ -130,7 +132,7 @@ def test_an_unlocatable_person_rejects_the_image(model):
     b.reject[1] = ("bad_row", "nothing usable")
     rec, rejects = build(model, b)
     assert rejects[0].mark == "unlocated"
-    items = C.finish_image(rec, rejects)
+    items = finish_image(rec, rejects)
     assert isinstance(items[0], Reject) and items[0].reason == "unlocated_person" and items[0].num_persons == 1
     assert items[0].person_id is None and items[1:] == rejects
 
@@ -141,12 +143,12 @@ def test_drop_image_rejects_every_image_holding_a_marked_person(model):
     b.filtered[1] = ("invalid", "flag")
     rec, rejects = build(model, b)
     assert {r.person_id: r.mark for r in rejects} == {11: "ignore_box", 12: "not_in_image"}
-    items = C.finish_image(rec, rejects, "drop-image")
+    items = finish_image(rec, rejects, "drop-image")
     assert items[0].reason == "rejected_person" and items[0].num_persons == 1
     assert [r.mark for r in items[1:]] == ["image_rejected", "not_in_image"]
     b.filtered[1] = None  # only a person outside the image: the image is written either way
     rec, rejects = build(model, b)
-    assert C.finish_image(rec, rejects, "drop-image")[0] is rec
+    assert finish_image(rec, rejects, "drop-image")[0] is rec
 
 
 def test_joints_only_persons_are_marked_by_their_joints(model):
@@ -157,17 +159,17 @@ def test_joints_only_persons_are_marked_by_their_joints(model):
     j2[1, :, 0] += 150
     j3 = np.ones((2, 17, 3)) * 4.0
     j3[1, 3] = np.nan  # one NaN 3D joint: the person cannot be labelled, its 2D joints locate it
-    rec, rejects = C.build_joints_record(np.zeros((H, W, 3), np.uint8), K, np.array([0, 1]), j2, j3, dataset="t",
+    rec, rejects = build_joints_record(np.zeros((H, W, 3), np.uint8), K, np.array([0, 1]), j2, j3, dataset="t",
                                          split="train", source="f#000001")
     assert rec["person_id"].tolist() == [0] and rejects[0].reason == "nan_joints"
-    assert rejects[0].mark == "ignore_box" and np.array_equal(rec["ignore_boxes"][0], C.box_from_joints2d(j2[1]))
+    assert rejects[0].mark == "ignore_box" and np.array_equal(rec["ignore_boxes"][0], box_from_joints2d(j2[1]))
     for box in (rec["bbox_body"][0], rec["ignore_boxes"][0]):  # no mesh: both boxes' pixels are unlabelled
         x0, y0, x1, y1 = np.ceil(box - 0.5).astype(int)
         assert (rec["instance"][y0:y1, x0:x1] == INSTANCE_UNLABELLED).all()
     j2[1, :, 2] = 0.0  # and without 2D joints it cannot be located: the frame is rejected
-    rec, rejects = C.build_joints_record(np.zeros((H, W, 3), np.uint8), K, np.array([0, 1]), j2, j3, dataset="t",
+    rec, rejects = build_joints_record(np.zeros((H, W, 3), np.uint8), K, np.array([0, 1]), j2, j3, dataset="t",
                                          split="train", source="f#000001")
-    assert C.finish_image(rec, rejects)[0].reason == "unlocated_person"
+    assert finish_image(rec, rejects)[0].reason == "unlocated_person"
 
 
 def test_the_writer_refuses_a_written_image_with_an_unmarked_rejected_person(tmp_path):
@@ -254,9 +256,9 @@ def test_agora_sample_drop_image_rejects_the_kids_image(agora):
 
 def test_a_box_of_no_area_in_the_image_is_unlocated_outside_it_not_in_the_image():
     point = np.array([50.0, 60.0, 50.0, 60.0])  # one 2D joint: a person is there, its box marks no pixel
-    assert C.marked_reject("a.jpg", 1, ("few_keypoints", "x"), point, (H, W)).mark == "unlocated"
-    assert C.marked_reject("a.jpg", 1, ("few_keypoints", "x"), point + [400, 0, 400, 0], (H, W)).mark == "not_in_image"
-    r = C.marked_reject("a.jpg", 1, ("few_keypoints", "x"), np.array([-20.0, 5, -10, 30]), (H, W))
+    assert marked_reject("a.jpg", 1, ("few_keypoints", "x"), point, (H, W)).mark == "unlocated"
+    assert marked_reject("a.jpg", 1, ("few_keypoints", "x"), point + [400, 0, 400, 0], (H, W)).mark == "not_in_image"
+    r = marked_reject("a.jpg", 1, ("few_keypoints", "x"), np.array([-20.0, 5, -10, 30]), (H, W))
     assert r.mark == "not_in_image" and r.box == (-20.0, 5.0, -10.0, 30.0)
-    assert C.marked_reject("a.jpg", 1, ("nan_params", "x"), None, (H, W)).mark == "unlocated"
-    assert C.marked_reject("a.jpg", 1, ("outside_image", "x"), None, (H, W), seen_outside=True).mark == "not_in_image"
+    assert marked_reject("a.jpg", 1, ("nan_params", "x"), None, (H, W)).mark == "unlocated"
+    assert marked_reject("a.jpg", 1, ("outside_image", "x"), None, (H, W), seen_outside=True).mark == "not_in_image"

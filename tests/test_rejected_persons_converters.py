@@ -4,7 +4,7 @@ written image (ledger ``mark`` 'ignore_box' with the box the image's ``ignore_bo
 over its box where no trusted silhouette of it was rendered), or, where nothing locates it, its image a reject with
 the reason; never background. ``pmmd-inspect --verify`` must pass on every output (docs/shard-format.md,
 "Rejected persons"). Expected boxes come from the raw files (pickle, cdflib, json, h5py, scipy.io, np.load), with
-:func:`pmmd.converters.common.box_from_joints2d` as the definition of a joints' box. AGORA:
+:func:`pmmd.converters.records.box_from_joints2d` as the definition of a joints' box. AGORA:
 tests/test_rejected_persons.py.
 """
 
@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from pmmd.body import standin_dir
-from pmmd.converters import common as C
+from pmmd.converters.records import box_from_joints2d
+from pmmd.converters.rejected import union_box
 from pmmd.converters.lsp import reader as LSP
 from pmmd.record import INSTANCE_UNLABELLED
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
@@ -128,7 +129,7 @@ def test_3dpw_actor_with_nan_trans_is_an_ignore_box_of_its_openpose_joints(pw3d)
     found = np.abs(p2d).sum(1) > 0
     p2d[found, :2] += PIXEL_OFFSET  # OpenPose pixel centres at integers -> pmmd's
     src = f"imageFiles/{PW3D_SEQ}/image_{PW3D_FRAME:05d}.jpg"
-    rec = assert_ignore_region(pw3d["ignore"], src, PW3D_ACTOR, "nan_params", C.box_from_joints2d(p2d))
+    rec = assert_ignore_region(pw3d["ignore"], src, PW3D_ACTOR, "nan_params", box_from_joints2d(p2d))
     assert rec["person_id"].tolist() == [0]  # the other actor is labelled
     assert_sound(pw3d["ignore"])
 
@@ -190,7 +191,7 @@ def h36m_d2_box(h36m: dict, frame: int) -> np.ndarray:
     spin17 = [11, 6, 7, 8, 1, 2, 3, 12, 24, 14, 15, 17, 18, 19, 25, 26, 27]  # SPIN's 17 of the 32 (datasets/h36m.md)
     assert H36M_JOINT in spin17
     j2 = h36m["d2"][frame].reshape(32, 2)[spin17]
-    return C.box_from_joints2d(np.concatenate([j2, np.ones((17, 1))], 1))
+    return box_from_joints2d(np.concatenate([j2, np.ones((17, 1))], 1))
 
 
 def h36m_source(h36m: dict, out: Path, frame: int) -> str:
@@ -259,7 +260,7 @@ def mpi(tmp_path_factory) -> dict:
 
 def mpi_box(mpi: dict, frame: int) -> np.ndarray:
     j2 = np.concatenate([mpi["annot2"][frame] + 0.5, np.ones((17, 1))], 1)  # release pixels + 0.5, confidence 1
-    return C.box_from_joints2d(j2)
+    return box_from_joints2d(j2)
 
 
 def test_mpi_inf_3dhp_nan_spin_fit_is_an_ignore_box_of_its_annot2_joints(mpi):
@@ -411,7 +412,7 @@ def test_mpii_person_with_a_single_joint_is_marked_by_its_joint_and_centre_scale
     part = h5["part"][MPII_FEW]
     xy = part[(part != 0).any(1)] - 0.5
     assert len(xy) == 1
-    want = C.union_box(np.concatenate([xy[0], xy[0]]), mpii_scale_box(h5, MPII_FEW))
+    want = union_box(np.concatenate([xy[0], xy[0]]), mpii_scale_box(h5, MPII_FEW))
     assert_ignore_region(out, mpii_source(h5, MPII_FEW), MPII_FEW, "few_keypoints", want)
     assert_sound(out)
 

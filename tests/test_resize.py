@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pmmd.converters import common as C
+from pmmd.converters.images import load_image
 from pmmd.converters import resize as R
 
 
@@ -53,7 +53,7 @@ def test_load_image_3to2_is_decode_then_inter_area(tmp_path):
     img = cv2.GaussianBlur(rng.integers(0, 256, (1920, 1080, 3), dtype=np.uint8), (0, 0), 3)
     path = tmp_path / "image_00000.jpg"
     assert cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
-    got, size = C.load_image(path, 1280)
+    got, size = load_image(path, 1280)
     rgb = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION), cv2.COLOR_BGR2RGB)
     assert size == (1920, 1080) and got.shape == (1280, 720, 3)
     assert np.array_equal(got, _area(rgb, (1280, 720)))

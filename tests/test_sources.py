@@ -16,7 +16,7 @@ import pytest
 
 from pmmd.body import standin_dir
 from pmmd.converters import CONVERTERS
-from pmmd.converters.common import clean_relative
+from pmmd.converters.files import clean_relative
 from pmmd.record import frame_source, split_frame_source
 from pmmd.shards import read_ledger
 from pmmd.shards.ledger import relative_message

@@ -166,7 +166,7 @@ def test_torch_equals_numba_batched(people):
 
 
 def test_import_compiles_nothing(tmp_path):
-    code = ("import sys, json; import pmmd.render, pmmd.augment, pmmd.converters.common; "
+    code = ("import sys, json; import pmmd.render, pmmd.augment, pmmd.converters.records; "
             "print(json.dumps({m: m in sys.modules for m in ('numba', 'open3d')}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {"numba": False, "open3d": False}

@@ -1,7 +1,7 @@
 """The body models of a process: one :class:`pmmd.body.BodyModel` per SMPL folder, gender and kid template.
 
 Everything in pmmd that poses bodies takes its models from here: the converters
-(:func:`pmmd.converters.common.cached_body_model`), the loaders' augmentation (:class:`pmmd.augment.BodyModels`),
+(:func:`pmmd.converters.posing.cached_body_model`), the loaders' augmentation (:class:`pmmd.augment.BodyModels`),
 the model's predictions and ground truth (:class:`pmmd.model.bodies.ModelBodies`) and the evaluator
 (:class:`pmmd.evaluate.bodies.Bodies`). A process so holds each model file once, and the CPU forward
 (:meth:`BodyModel.pose`, :mod:`pmmd.body.lbs`) and the torch forward (``model(...)``, on another device through

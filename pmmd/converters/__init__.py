@@ -4,8 +4,10 @@ Each dataset is one subpackage, ``pmmd/converters/<dataset>/``: ``reader`` (the 
 formats), ``sample`` (the built-in sample, written in that exact layout) and ``command``, which exposes
 ``add_arguments(parser)`` (its ``pmmd-prepare <name>`` options), ``run(args) -> int`` and a one-line ``HELP``.
 ``pmmd-prepare`` imports a converter only when it is asked for, so registering one is one line below (name ->
-command module). Shared machinery (posing, rendering, writing, the run loop) lives in :mod:`pmmd.converters.common`
-and :mod:`pmmd.shards`; a converter holds only what is particular to its dataset.
+command module). Shared machinery lives in modules named by what they own: ``records`` (a record from camera-frame
+bodies), ``posing``, ``rejected`` (the rejected-persons rule), ``images``, ``files``, ``options``, ``summary``,
+``timers``, ``wild`` (in-the-wild datasets) and ``pseudo_gt``, and in :mod:`pmmd.shards` (writing, the run loop); a
+converter holds only what is particular to its dataset.
 """
 
 from __future__ import annotations

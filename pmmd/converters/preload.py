@@ -16,7 +16,8 @@ import smplx  # noqa: F401
 import torch  # noqa: F401
 
 import pmmd.body.model  # noqa: F401  (trimesh-free since the stand-in generator imports it lazily)
-import pmmd.converters.common  # noqa: F401
+import pmmd.converters.images  # noqa: F401
+import pmmd.converters.records  # noqa: F401  (posing, rejected and timers with it)
 import pmmd.converters.resize
 import pmmd.shards.runner  # noqa: F401
 from pmmd.render import render_bodies

@@ -4,8 +4,8 @@ Shared by the COCO / MPII / LSP converters. Each annotated person of the image i
 ``kind``: ``fit`` (a pseudo-GT fit was matched: a meshed person, posed, rendered and self-checked), ``2d`` (written
 without SMPL: its keypoints and box, no pixels) or a reject reason (``crowd``, ``few_keypoints``, ...: not written,
 its box an ignore region). Meshed persons that fail a check (``reprojection``, ``behind_camera``, ...) become ignore
-regions too (the union of the dataset's box, the keypoints' box and the fit's mesh box: :mod:`pmmd.converters.common`,
-"rejected persons"). The background pixels of every 2D-only person's and ignore region's box are
+regions too (the union of the dataset's box, the keypoints' box and the fit's mesh box:
+:mod:`pmmd.converters.rejected`). The background pixels of every 2D-only person's and ignore region's box are
 :data:`pmmd.record.INSTANCE_UNLABELLED` in the instance map (a body present, not a target), so depth losses skip them.
 """
 
@@ -18,14 +18,17 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from pmmd.converters import pseudo_gt
+from pmmd.converters.files import clean_relative
+from pmmd.converters.images import ImageError, load_image
+from pmmd.converters.posing import cached_body_model
+from pmmd.converters.records import Bodies, Posed, build_record
+from pmmd.converters.rejected import (DEFAULT_REJECTED_PERSONS, apply_marks, finish_image, label_options,
+                                     mark_unlabelled, marked_reject)
 from pmmd.geometry import project, scale_K
 from pmmd.geometry.projection import box_outside_share
 from pmmd.record import BOX_SOURCES, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons
 from pmmd.shards import Reject, ShardSpec
-
-from pmmd.converters import common as C
-from pmmd.converters import pseudo_gt as G
-
 
 JOINT_BOX_MARGIN = 0.1  # a 2D-only person's box without a dataset box: its joints' box grown by this share of its
 # long side on every side (MPII, LSP: the head top is annotated, the feet below the ankles are not)
@@ -62,7 +65,7 @@ class Scene:
     renderer: str
     max_reproj_box: float
     joint_map: np.ndarray  # model joint (of smplx's 45) standing for each dataset keypoint (-1: none)
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS  # --rejected-persons
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS  # --rejected-persons
 
 
 @dataclass(frozen=True)
@@ -89,11 +92,11 @@ def fit_option(opts: Any) -> str | None:
 def open_image(root: str | os.PathLike, src: str, max_long_side: int | None, num_persons: int
                ) -> tuple[np.ndarray, int, int] | Reject:
     """(stored image, file height, file width), or the image's Reject (outside the root, missing, unreadable)."""
-    if C.clean_relative(src) != src:
+    if clean_relative(src) != src:
         return Reject(src, "image_outside_root", f"{src!r} is not a path inside --root", num_persons=num_persons)
     try:
-        image, (h0, w0) = C.load_image(Path(root) / src, max_long_side)
-    except C.ImageError as e:
+        image, (h0, w0) = load_image(Path(root) / src, max_long_side)
+    except ImageError as e:
         return Reject(src, e.reason, str(e), num_persons=num_persons)
     return image, h0, w0
 
@@ -102,12 +105,12 @@ def camera(w0: int, h0: int, sx: float, sy: float, persons: list[WildPerson], ch
     """K of the stored image: CLIFF's focal (``focal_l`` of the image's first CLIFF fit, else sqrt(W^2 + H^2)) and
     principal point (W // 2, H // 2) of the file's size, scaled to the stored size."""
     rows = [chosen[p.pid] for p in persons if p.kind == "fit" and chosen[p.pid][0] == "cliff"]
-    focal = float(fits["cliff"][rows[0][1]].focal[rows[0][2]]) if rows else G.cliff_focal(w0, h0)
-    return scale_K(G.intrinsics(w0, h0, focal), sx, sy)
+    focal = float(fits["cliff"][rows[0][1]].focal[rows[0][2]]) if rows else pseudo_gt.cliff_focal(w0, h0)
+    return scale_K(pseudo_gt.intrinsics(w0, h0, focal), sx, sy)
 
 
 def fit_bodies(persons: list[WildPerson], chosen: dict, fits: dict, K: np.ndarray, sx: float, sy: float,
-               to_stored: np.ndarray) -> C.Bodies:
+               to_stored: np.ndarray) -> Bodies:
     """Bodies of the meshed persons: CLIFF's ``global_t`` as ``transl`` (``has_transl``), EFT's crop camera turned
     into ``transl`` with CLIFF's crop-to-full formula under K (no ``has_transl``). ``to_stored`` (2,): added to a
     fit's ``center`` to bring it into pmmd pixels of the file (e.g. -0.5 for MATLAB's 1-based centres)."""
@@ -125,10 +128,10 @@ def fit_bodies(persons: list[WildPerson], chosen: dict, fits: dict, K: np.ndarra
             has_transl[k] = True
         else:
             centre = (f.center[row] + to_stored) * np.array([sx, sy])
-            b["transl"][k] = G.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
+            b["transl"][k] = pseudo_gt.crop_to_full(f.cam[row:row + 1], centre[None], f.box[row:row + 1] * sx, K)[0]
         pseudo[k] = PSEUDO_GT.index(source)
     j2 = np.stack([p.joints2d for p in persons]) if persons else np.zeros((0, 0, 3))
-    return C.Bodies(person_id=np.array([p.pid for p in persons], np.int64), is_kid=np.zeros(n, bool),
+    return Bodies(person_id=np.array([p.pid for p in persons], np.int64), is_kid=np.zeros(n, bool),
                     gender=np.zeros(n, np.int8), joints2d=j2, joints3d=np.zeros((n, 0, 3)),
                     occlusion_source=np.full(n, np.nan), is_valid=np.ones(n, bool), has_transl=has_transl,
                     has_joints3d=False, pseudo_gt=pseudo, **b)
@@ -150,7 +153,7 @@ def reprojection(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray, box_si
 
 
 def _check(K: np.ndarray, box_side: np.ndarray, limit: float, joint_map: np.ndarray):
-    def check(posed: C.Posed, bodies: C.Bodies) -> list:
+    def check(posed: Posed, bodies: Bodies) -> list:
         px, rel = reprojection(posed.joints, bodies.joints2d[posed.index], K, box_side[posed.index], joint_map)
         bodies.reproj_error[posed.index], bodies.reproj_error_box[posed.index] = px, rel
         return [("reprojection", f"fit reprojects {px[q]:.1f} px = {rel[q]:.3f} box from the keypoints (> {limit})")
@@ -174,7 +177,7 @@ def two_d_only(persons: list[WildPerson], num_joints: int, size: tuple[int, int]
 
 def unmeshed_record(image: np.ndarray, K: np.ndarray, num_joints: int, scene: Scene) -> dict[str, Any]:
     """The record of an image without a meshed person before its 2D-only persons are added: what
-    :func:`pmmd.converters.common.build_record` gives for no body (empty depth and instance maps, no person)."""
+    :func:`pmmd.converters.records.build_record` gives for no body (empty depth and instance maps, no person)."""
     h, w = image.shape[:2]
     return dict(image=image, K=np.asarray(K, np.float64), image_size=np.array([h, w], np.int32), dataset=scene.dataset,
                 split=scene.split, source=scene.source, depth=np.zeros((h, w), np.float32),
@@ -182,10 +185,10 @@ def unmeshed_record(image: np.ndarray, K: np.ndarray, num_joints: int, scene: Sc
                 **empty_persons(num_joints, 0, 0))
 
 
-def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bodies: C.Bodies, scene: Scene
+def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bodies: Bodies, scene: Scene
                 ) -> list[dict[str, Any] | Reject]:
     """The record of one image and the rejects of its persons (see the module doc), through
-    :func:`pmmd.converters.common.finish_image`; ``bodies`` are the ``fit`` persons' (:func:`fit_bodies`), in
+    :func:`pmmd.converters.rejected.finish_image`; ``bodies`` are the ``fit`` persons' (:func:`fit_bodies`), in
     their order."""
     h, w = image.shape[:2]
     num_joints = len(scene.joint_map)
@@ -195,8 +198,8 @@ def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bod
     bodies.box = np.array([box[p.pid] for p in meshed], np.float64).reshape(-1, 4)
     if len(bodies):
         side = np.array([max(box[p.pid][2] - box[p.pid][0], box[p.pid][3] - box[p.pid][1]) for p in meshed])
-        model = C.cached_body_model(scene.smpl_dir, "neutral")
-        record, fit_rejects = C.build_record(image, K, bodies, model, dataset=scene.dataset, split=scene.split,
+        model = cached_body_model(scene.smpl_dir, "neutral")
+        record, fit_rejects = build_record(image, K, bodies, model, dataset=scene.dataset, split=scene.split,
                                              source=scene.source, renderer=scene.renderer,
                                              check=_check(K, side, scene.max_reproj_box, scene.joint_map))
     else:  # nothing to pose or render: no body model (a conversion without fits has none)
@@ -204,11 +207,11 @@ def wild_record(image: np.ndarray, K: np.ndarray, persons: list[WildPerson], bod
     extra = two_d_only(flat, num_joints, (h, w))
     for k in PERSON_FIELD_NAMES:
         record[k] = np.concatenate([record[k], extra[k]])
-    record["instance"] = C.mark_unlabelled(record["instance"], extra["bbox_body"])
-    rejects = [C.marked_reject(scene.source, p.pid, (p.kind, p.message), p.box, (h, w)) for p in persons
+    record["instance"] = mark_unlabelled(record["instance"], extra["bbox_body"])
+    rejects = [marked_reject(scene.source, p.pid, (p.kind, p.message), p.box, (h, w)) for p in persons
                if p.kind not in ("fit", "2d")]
-    C.apply_marks(record, rejects, [True] * len(rejects))
-    return C.finish_image(record, sorted(rejects + fit_rejects, key=lambda r: r.person_id), scene.rejected_persons)
+    apply_marks(record, rejects, [True] * len(rejects))
+    return finish_image(record, sorted(rejects + fit_rejects, key=lambda r: r.person_id), scene.rejected_persons)
 
 
 def wild_spec(dataset: str, joints2d_format: str, num_joints: int, opts: Any, args: Any, selfcheck: dict,
@@ -216,11 +219,11 @@ def wild_spec(dataset: str, joints2d_format: str, num_joints: int, opts: Any, ar
     """The ShardSpec of an in-the-wild conversion: 2D joints only (no dataset 3D joints), the neutral body model
     (none without fits: :func:`fit_option`), the self-check's threshold, and the options every such converter records
     plus ``options``."""
-    model = C.cached_body_model(opts.smpl_dir, "neutral") if fit_option(opts) else None
+    model = cached_body_model(opts.smpl_dir, "neutral") if fit_option(opts) else None
     return ShardSpec(
         dataset=dataset, split=opts.split, joints2d_format=joints2d_format, joints3d_format="none",
         num_joints2d=num_joints, num_joints3d=0, jpeg_quality=args.jpeg_quality, max_long_side=opts.max_long_side,
         body_model=model.identity if model is not None else None,
         selfcheck=dict(selfcheck, max_reproj_box=opts.max_reproj_box),
         options={"images_per_unit": args.images_per_unit, "renderer": opts.renderer, "sample": bool(args.sample),
-                 "max_reproj_box": opts.max_reproj_box, **C.label_options(opts.rejected_persons), **options})
+                 "max_reproj_box": opts.max_reproj_box, **label_options(opts.rejected_persons), **options})

@@ -26,11 +26,19 @@ import numpy as np
 import pandas as pd
 
 from pmmd.body.safe_pickle import dataframe_allow_list, load_file
-from pmmd.converters.agora import reader as F
-from pmmd.converters import common as C
+from pmmd.converters.agora import reader
+from pmmd.converters.files import clean_relative, input_folder, relative_inside
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE, ImageError, load_image
+from pmmd.converters.options import check_options
+from pmmd.converters.posing import cached_body_model, rest_pelvis
+from pmmd.converters.records import Bodies, Posed, build_record
+from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, add_label_arguments, finish_image, label_options
+from pmmd.converters.summary import print_summary
+from pmmd.converters.timers import Timer
 from pmmd.geometry import project, resize_K, rigid_transform_smpl
 from pmmd.record import GENDERS, NUM_BETAS
 from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
+from pmmd.shards.schema import DEFAULT_JPEG_QUALITY
 
 HELP = "AGORA (SMPL camera dataframes, SMPL fits, 1280x720 or 3840x2160 PNGs); --sample for the built-in sample"
 DATASET = "agora"
@@ -45,7 +53,7 @@ KID_TEMPLATE = "smpl_kid_template.npy"
 KID_TEMPLATE_DIRS = (".", "utils", "smpl_gt")
 
 DEFAULTS: dict[str, Any] = dict(  # documented in datasets/agora.md and pipelines/prepare_agora.yaml
-    split="train", image_res="1280x720", max_long_side=C.DEFAULT_MAX_LONG_SIDE, jpeg_quality=C.DEFAULT_JPEG_QUALITY,
+    split="train", image_res="1280x720", max_long_side=DEFAULT_MAX_LONG_SIDE, jpeg_quality=DEFAULT_JPEG_QUALITY,
     images_per_unit=64, reproj_threshold=2.0, require_valid=True, min_occlusion=0.0, max_occlusion=90.0,
     min_joints_in_image=8, count_joints=25, workers=1,
 )
@@ -72,7 +80,7 @@ class Job:
     count_joints: int
     duplicates: tuple[tuple[str, int, str], ...] = ()  # (dataframe, row, where the image was first named)
     renderer: str = "zbuffer"
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS
 
 
 # ---------------------------------------------------------------------------------------------- discovery
@@ -110,7 +118,7 @@ def find_kid_template(root: Path, smpl_dir: str | None, explicit: str | None) ->
 
 def image_dirs(root: Path, split: str, image_res: str, explicit: str | None) -> tuple[str, ...]:
     if explicit:
-        return (C.input_folder(explicit),)
+        return (input_folder(explicit),)
     res = image_res
     out = []
     for d in IMAGE_DIRS:
@@ -122,17 +130,17 @@ def image_dirs(root: Path, split: str, image_res: str, explicit: str | None) -> 
 
 def check_columns(df: pd.DataFrame, path: Path) -> list[str]:
     """Raise ValueError naming missing required columns or the SMPL-X dataframe; return unknown extra columns."""
-    missing = [c for c in F.REQUIRED_COLUMNS if c not in df.columns]
+    missing = [c for c in reader.REQUIRED_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"{path}: required column(s) {missing} missing (columns: {list(df.columns)})")
     for j in df["gt_joints_2d"]:
         if len(j):
             n = np.asarray(j[0]).shape[0]
-            if n != F.NUM_JOINTS:
+            if n != reader.NUM_JOINTS:
                 kind = " (the SMPL-X dataframe: use the SMPL one, 'Camera dataframe with SMPL joints')" if n == 127 else ""
-                raise ValueError(f"{path}: gt_joints_2d has {n} joints, expected {F.NUM_JOINTS}{kind}")
+                raise ValueError(f"{path}: gt_joints_2d has {n} joints, expected {reader.NUM_JOINTS}{kind}")
             break
-    return list(df.attrs.get("pmmd_extra_columns", [c for c in df.columns if c not in F.KNOWN_COLUMNS]))
+    return list(df.attrs.get("pmmd_extra_columns", [c for c in df.columns if c not in reader.KNOWN_COLUMNS]))
 
 
 # ------------------------------------------------------------------------------------------ worker caches
@@ -144,10 +152,10 @@ _IMAGE_INDEX: dict[tuple, dict[str, Path]] = {}
 def _dataframe(path: str) -> pd.DataFrame:
     df = _DF_CACHE.get(path)
     if df is None:
-        with C.Timer("read_dataframe"):
+        with Timer("read_dataframe"):
             df = read_dataframe(path)
-            extra = [str(c) for c in df.columns if c not in F.KNOWN_COLUMNS]
-            df = df[[c for c in df.columns if c in F.KNOWN_COLUMNS and c != "gt_verts"]]
+            extra = [str(c) for c in df.columns if c not in reader.KNOWN_COLUMNS]
+            df = df[[c for c in df.columns if c in reader.KNOWN_COLUMNS and c != "gt_verts"]]
             df.attrs["pmmd_extra_columns"] = extra
         _DF_CACHE.clear()  # one dataframe per process: units are ordered by dataframe
         _DF_CACHE[path] = df
@@ -195,7 +203,7 @@ def _image_index(dirs: tuple[str, ...]) -> dict[str, Path]:
 
 
 def _body_model(job: Job):
-    return C.cached_body_model(job.smpl_dir, "neutral", kid_template=job.kid_template)
+    return cached_body_model(job.smpl_dir, "neutral", kid_template=job.kid_template)
 
 
 # --------------------------------------------------------------------------------------------- conversion
@@ -216,7 +224,7 @@ def process_unit(job: Job, unit: str) -> Iterator[dict[str, Any] | Reject]:
     for i in range(int(start), int(stop)):
         if (name, i) in dups:
             row = df.iloc[i]
-            file_name = F.image_file_name(row["imgPath"], job.image_res)
+            file_name = reader.image_file_name(row["imgPath"], job.image_res)
             yield Reject(f"{DUPLICATE_SOURCE}/{name}/row_{i}", "duplicate_row",
                          f"{name} row {i} names {file_name} again (first at {dups[(name, i)]}); converted once",
                          num_persons=_num_persons(row))
@@ -228,10 +236,10 @@ def _source(job: Job, path: Path | None, file_name: str) -> str:
     """Clean relative path of the image: below --root, else below the --image-dir it was found in."""
     if path is not None:
         for base in (job.root, *job.image_dirs):
-            rel = C.relative_inside(path, base)
+            rel = relative_inside(path, base)
             if rel is not None:
                 return rel
-    return C.clean_relative(f"images/{job.split}/{file_name}") or f"images/{job.split}/unnamed"
+    return clean_relative(f"images/{job.split}/{file_name}") or f"images/{job.split}/unnamed"
 
 
 def _num_persons(row: pd.Series) -> int:
@@ -248,7 +256,7 @@ def find_duplicates(dataframes: list[tuple[str, pd.DataFrame]], image_res: str) 
     out = []
     for name, df in dataframes:
         for i, img in enumerate(df["imgPath"]):
-            f = F.image_file_name(str(img), image_res)
+            f = reader.image_file_name(str(img), image_res)
             if f in first:
                 out.append((name, i, first[f]))
             else:
@@ -258,14 +266,14 @@ def find_duplicates(dataframes: list[tuple[str, pd.DataFrame]], image_res: str) 
 
 def _lists(row: pd.Series) -> tuple[int, str | None]:
     """Number of persons of a row, or an error message when its per-person lists disagree."""
-    lens = {c: len(row[c]) for c in F.PER_PERSON_COLUMNS}
+    lens = {c: len(row[c]) for c in reader.PER_PERSON_COLUMNS}
     n = lens["gt_path_smpl"]
     bad = {c: v for c, v in lens.items() if v != n}
     return n, (f"per-person columns have different lengths: {lens}" if bad else None)
 
 
 def process_row(job: Job, row: pd.Series) -> Iterator[dict[str, Any] | Reject]:
-    file_name = F.image_file_name(row["imgPath"], job.image_res)
+    file_name = reader.image_file_name(row["imgPath"], job.image_res)
     path = _image_index(job.image_dirs).get(file_name)
     source = _source(job, path, file_name)
     try:
@@ -278,53 +286,53 @@ def process_row(job: Job, row: pd.Series) -> Iterator[dict[str, Any] | Reject]:
         return
     try:
         if path is None:
-            raise C.ImageError("missing_image", f"{file_name} not found under {', '.join(job.image_dirs) or job.root}")
-        image, src_size = C.load_image(path, job.max_long_side)
-    except C.ImageError as e:
+            raise ImageError("missing_image", f"{file_name} not found under {', '.join(job.image_dirs) or job.root}")
+        image, src_size = load_image(path, job.max_long_side)
+    except ImageError as e:
         yield Reject(source, e.reason, str(e), num_persons=p)
         return
-    want = F.IMAGE_RES[job.image_res]
+    want = reader.IMAGE_RES[job.image_res]
     if src_size != want:
         yield Reject(source, "bad_image_size", f"image is {src_size[1]}x{src_size[0]}, expected {job.image_res}",
                      num_persons=p)
         return
     try:
-        cam = F.camera_for_image(file_name, row["camX"], row["camY"], row["camZ"], row["camYaw"])
+        cam = reader.camera_for_image(file_name, row["camX"], row["camY"], row["camZ"], row["camYaw"])
     except (TypeError, ValueError) as e:
         yield Reject(source, "bad_row", f"camera columns: {e}", num_persons=p)
         return
     h, w = image.shape[:2]
-    K = resize_K(F.intrinsics(cam, src_size), src_size, (h, w))
+    K = resize_K(reader.intrinsics(cam, src_size), src_size, (h, w))
     bodies = _bodies(job, row, cam, p, (h, w))
     model = _body_model(job)
-    threshold = job.reproj_threshold * w / F.SIZE_720[1]
+    threshold = job.reproj_threshold * w / reader.SIZE_720[1]
     check = functools.partial(_reprojection_check, K=K, threshold=threshold)
-    record, rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=job.split, source=source,
+    record, rejects = build_record(image, K, bodies, model, dataset=DATASET, split=job.split, source=source,
                                      min_joints_in_image=job.min_joints_in_image, count_joints=job.count_joints,
                                      check=check, check_joints3d=True, renderer=job.renderer)
-    yield from C.finish_image(record, rejects, job.rejected_persons)
+    yield from finish_image(record, rejects, job.rejected_persons)
 
 
-def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, int]) -> C.Bodies:
+def _bodies(job: Job, row: pd.Series, cam: reader.Camera, p: int, size: tuple[int, int]) -> Bodies:
     """Camera-frame SMPL parameters and dataset fields of the p persons of a row."""
     h, w = size
     z = lambda *s: np.zeros((p,) + s)  # noqa: E731
-    b = C.Bodies(person_id=np.arange(p), betas=z(NUM_BETAS), global_orient=z(3), body_pose=z(69), transl=z(3),
+    b = Bodies(person_id=np.arange(p), betas=z(NUM_BETAS), global_orient=z(3), body_pose=z(69), transl=z(3),
                  is_kid=np.zeros(p, bool), gender=np.full(p, GENDERS.index("neutral"), np.int8),
-                 joints2d=np.full((p, F.NUM_JOINTS, 3), np.nan), joints3d=np.full((p, F.NUM_JOINTS, 3), np.nan),
+                 joints2d=np.full((p, reader.NUM_JOINTS, 3), np.nan), joints3d=np.full((p, reader.NUM_JOINTS, 3), np.nan),
                  occlusion_source=np.full(p, np.nan), is_valid=np.ones(p, bool))
     fits: list[tuple[int, dict, np.ndarray, np.ndarray]] = []
     for k in range(p):
         try:
-            j2 = np.asarray(row["gt_joints_2d"][k], float).reshape(F.NUM_JOINTS, 2)
-            b.joints2d[k, :, :2] = j2 * (w / F.SIZE_4K[1], h / F.SIZE_4K[0])
+            j2 = np.asarray(row["gt_joints_2d"][k], float).reshape(reader.NUM_JOINTS, 2)
+            b.joints2d[k, :, :2] = j2 * (w / reader.SIZE_4K[1], h / reader.SIZE_4K[0])
             b.joints2d[k, :, 2] = 1.0
-            b.joints3d[k] = np.asarray(row["gt_joints_3d"][k], float).reshape(F.NUM_JOINTS, 3)
+            b.joints3d[k] = np.asarray(row["gt_joints_3d"][k], float).reshape(reader.NUM_JOINTS, 3)
             occ = float(row["occlusion"][k])
             b.occlusion_source[k] = occ / 100.0
             b.is_valid[k] = bool(row["isValid"][k])
             b.is_kid[k] = bool(row["kid"][k])
-            R, t = F.fit_to_camera(cam, float(row["Yaw"][k]),
+            R, t = reader.fit_to_camera(cam, float(row["Yaw"][k]),
                                    np.array([row["X"][k], row["Y"][k], row["Z"][k]], float))
         except (TypeError, ValueError) as e:
             b.reject[k] = ("bad_row", f"person {k}: {e}")
@@ -335,12 +343,12 @@ def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, in
             b.filtered[k] = ("occlusion_range", f"occlusion {occ:g} % outside [{job.min_occlusion:g}, "
                                                 f"{job.max_occlusion:g}]")
         try:
-            with C.Timer("read_fits"):
-                fit = F.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
+            with Timer("read_fits"):
+                fit = reader.load_fit(_fit_path(job, str(row["gt_path_smpl"][k])))
         except FitOutsideRoot as e:
             b.reject[k] = ("fit_outside_root", str(e))
             continue
-        except F.FitError as e:
+        except reader.FitError as e:
             b.reject[k] = (e.reason, str(e))
             continue
         betas = np.zeros(NUM_BETAS)
@@ -355,7 +363,7 @@ def _bodies(job: Job, row: pd.Series, cam: F.Camera, p: int, size: tuple[int, in
         fits.append((k, fit, R, t))
     if fits:
         ks = [f[0] for f in fits]
-        j0 = C.rest_pelvis(_body_model(job), b.betas[ks])
+        j0 = rest_pelvis(_body_model(job), b.betas[ks])
         for (k, fit, R, t), j in zip(fits, j0):
             go, tr, _ = rigid_transform_smpl(fit["global_orient"], fit["transl"], j, R, t)
             b.global_orient[k], b.transl[k], b.body_pose[k] = go, tr, fit["body_pose"]
@@ -368,7 +376,7 @@ class FitOutsideRoot(ValueError):
 
 def _fit_path(job: Job, gt_path: str) -> Path:
     """The fit pickle of a ``gt_path_smpl`` entry, below one of the fit folders (the first where it exists)."""
-    rel = C.clean_relative(gt_path[:-4] + ".pkl" if gt_path.endswith(".obj") else gt_path)
+    rel = clean_relative(gt_path[:-4] + ".pkl" if gt_path.endswith(".obj") else gt_path)
     if rel is None:
         raise FitOutsideRoot(f"gt_path_smpl {gt_path!r} is not a path inside {job.fit_dirs[0]}")
     for d in job.fit_dirs:
@@ -378,9 +386,9 @@ def _fit_path(job: Job, gt_path: str) -> Path:
     return Path(job.fit_dirs[0]) / rel
 
 
-def _reprojection_check(posed: C.Posed, bodies: C.Bodies, *, K: np.ndarray, threshold: float) -> list:
+def _reprojection_check(posed: Posed, bodies: Bodies, *, K: np.ndarray, threshold: float) -> list:
     """Per posed body: the largest distance (stored pixels) between its projected joints and gt_joints_2d."""
-    uv = project(posed.joints[:, : F.NUM_JOINTS], K)
+    uv = project(posed.joints[:, : reader.NUM_JOINTS], K)
     gt = bodies.joints2d[posed.index, :, :2]
     err = np.linalg.norm(uv - gt, axis=-1).max(-1)
     out = []
@@ -401,7 +409,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--split", choices=SPLITS, default=d["split"])
     ap.add_argument("--smpl-dir", help="folder with SMPL_NEUTRAL.pkl (default $PMMD_SMPL_DIR)")
     ap.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
-    ap.add_argument("--image-res", choices=tuple(F.IMAGE_RES), default=d["image_res"],
+    ap.add_argument("--image-res", choices=tuple(reader.IMAGE_RES), default=d["image_res"],
                     help="which release images to read (default %(default)s)")
     ap.add_argument("--max-long-side", type=int, default=d["max_long_side"],
                     help="stored long side; larger images are downscaled (default %(default)s)")
@@ -429,13 +437,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="write the built-in sample (stand-in bodies, NOT SMPL) under --out and convert it")
     ap.add_argument("--sample-images", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--no-progress", action="store_true")
-    C.add_label_arguments(ap)
+    add_label_arguments(ap)
     add_runner_arguments(ap)
 
 
 def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]:
     """Job, dataframe-derived notes (unknown columns), and the options recorded in the manifest."""
-    root = Path(C.input_folder(args.root))
+    root = Path(input_folder(args.root))
     if not root.is_dir():
         raise FileNotFoundError(f"--root {root} is not a folder")
     _DF_CACHE.clear()  # files may have changed since an earlier conversion in this process
@@ -450,9 +458,9 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
         if cols:
             extra[p.name] = cols
         frames.append((p.name, df[["imgPath"]]))
-        names.update(F.image_file_name(str(v), args.image_res) for v in df["imgPath"])
+        names.update(reader.image_file_name(str(v), args.image_res) for v in df["imgPath"])
     kid = find_kid_template(root, args.smpl_dir, args.kid_template)
-    fit_dirs = (C.input_folder(args.fits_dir),) if args.fits_dir else tuple(str(root / d) for d in FIT_DIRS)
+    fit_dirs = (input_folder(args.fits_dir),) if args.fits_dir else tuple(str(root / d) for d in FIT_DIRS)
     dirs = image_dirs(root, args.split, args.image_res, args.image_dir)
     if not names & set(_image_index(dirs)):
         searched = dirs or tuple(str(root / d.format(split=args.split, res=args.image_res)) for d in IMAGE_DIRS)
@@ -467,7 +475,7 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
               min_joints_in_image=args.min_joints_in_image, count_joints=args.count_joints,
               duplicates=find_duplicates(frames, args.image_res),
               renderer=getattr(args, "renderer", "zbuffer"),
-              rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
+              rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
     from pmmd.io import sha256_file
 
     options = dict(
@@ -480,7 +488,7 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
         camera="by image file name: hdri, cam00-cam03, ag2, else dataframe camX/camY/camZ/camYaw + ground plane "
                "(0, -1.7, 0) m; sensor 36 x 20.25 mm; principal point W/2, H/2 (pixel-corner convention, no shift)",
         joints2d="gt_joints_2d (4K pixels) scaled by stored W/3840, H/2160; confidence 1",
-        **C.label_options(job.rejected_persons),
+        **label_options(job.rejected_persons),
     )
     return job, list(extra), options
 
@@ -498,8 +506,8 @@ def check_filters(args: argparse.Namespace) -> None:
     if vals["reproj_threshold"] is not None and vals["reproj_threshold"] <= 0:
         raise ValueError(f"--reproj-threshold must be > 0 px, got {vals['reproj_threshold']:g}")
     n, k = getattr(args, "count_joints", None), getattr(args, "min_joints_in_image", None)
-    if n is not None and not 1 <= n <= F.NUM_JOINTS:
-        raise ValueError(f"--count-joints must be in 1..{F.NUM_JOINTS}, got {n}")
+    if n is not None and not 1 <= n <= reader.NUM_JOINTS:
+        raise ValueError(f"--count-joints must be in 1..{reader.NUM_JOINTS}, got {n}")
     if n is not None and k is not None and not 0 <= k <= n:
         raise ValueError(f"--min-joints-in-image must be in 0..--count-joints ({n}), got {k}")
     if getattr(args, "sample_images", None) is not None and args.sample_images < 1:
@@ -507,7 +515,7 @@ def check_filters(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    C.check_options(args, ("images_per_unit",))
+    check_options(args, ("images_per_unit",))
     check_filters(args)
     if args.sample:
         from pmmd.body.standin import standin_dir
@@ -526,17 +534,17 @@ def run(args: argparse.Namespace) -> int:
     r2, r3 = manifest["selfcheck"]["reproj_error_px"], manifest["selfcheck"]["joints3d_error_m"]
     line = (f"reprojection px mean {r2['mean']:.2e} median {r2['median']:.2e} max {r2['max']:.2e}; "
             f"3D joints m mean {r3['mean']:.2e} max {r3['max']:.2e}") if r2["count"] else None
-    return C.print_summary(manifest, args.out, f"agora/{args.split}", line)
+    return print_summary(manifest, args.out, f"agora/{args.split}", line)
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    C.check_options(args, ("images_per_unit",))
+    check_options(args, ("images_per_unit",))
     check_filters(args)
     job, _, options = build_job(args)
     model = _body_model(job)
     spec = ShardSpec(dataset=DATASET, split=job.split, joints2d_format="agora_smpl45", joints3d_format="agora_smpl45",
-                     num_joints2d=F.NUM_JOINTS, num_joints3d=F.NUM_JOINTS, jpeg_quality=args.jpeg_quality,
+                     num_joints2d=reader.NUM_JOINTS, num_joints3d=reader.NUM_JOINTS, jpeg_quality=args.jpeg_quality,
                      max_long_side=job.max_long_side, options=options,
                      body_model=model.identity, selfcheck=selfcheck_spec(job.reproj_threshold))
     units = make_units(job, args.images_per_unit)

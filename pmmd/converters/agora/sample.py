@@ -30,7 +30,7 @@ import pandas as pd
 
 from pmmd.body import load_body_model
 from pmmd.body.standin import KID_TEMPLATE_NAME, standin_dir
-from pmmd.converters.agora import reader as F
+from pmmd.converters.agora import reader
 from pmmd.render import render_bodies
 from pmmd.render.rays import rays_from_points
 
@@ -58,7 +58,7 @@ def _rodrigues(rx: float, ry: float) -> np.ndarray:
     return cv2.Rodrigues(np.array([rx, ry, 0.0], float))[0]
 
 
-def official_chain(points: np.ndarray, cam: F.Camera, yaw: float, placement_cm: np.ndarray) -> np.ndarray:
+def official_chain(points: np.ndarray, cam: reader.Camera, yaw: float, placement_cm: np.ndarray) -> np.ndarray:
     """Steps 1-4 of the official chain applied to fit-frame points (N, 3), as projection.py writes them."""
     p_body = np.roll(np.asarray(placement_cm, float) / 100.0, 2) * np.array([1.0, -1.0, 1.0])
     p_cam = np.roll(np.asarray(cam.position_cm, float) / 100.0, 2) * np.array([1.0, -1.0, 1.0])
@@ -74,15 +74,15 @@ def _project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     return uvw[:, :2] / uvw[:, 2:3]
 
 
-def _camera_rows(rng: np.random.Generator, stem: str) -> tuple[dict, F.Camera]:
+def _camera_rows(rng: np.random.Generator, stem: str) -> tuple[dict, reader.Camera]:
     vals = dict(camX=float(rng.uniform(-600, 600)), camY=float(rng.uniform(-600, 600)),
                 camZ=float(rng.uniform(0, 40)), camYaw=float(rng.uniform(-180, 180)))
-    return vals, F.camera_for_image(stem + ".png", **vals)
+    return vals, reader.camera_for_image(stem + ".png", **vals)
 
 
-def _place(cam: F.Camera, depth: float, u: float, K: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def _place(cam: reader.Camera, depth: float, u: float, K: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Unreal placement (cm) on the ground (Z = 0) of a body whose pelvis is about ``depth`` m away at column u."""
-    p_cam = F.camera_position(cam)
+    p_cam = reader.camera_position(cam)
     h = -p_cam[1]  # camera height above the ground (OpenCV y points down, ground at y = 0)
     s, c = np.sin(np.deg2rad(cam.pitch_deg)), np.cos(np.deg2rad(cam.pitch_deg))
     forward = (depth - s * (h - 0.9)) / c  # pelvis ~0.9 m above the ground
@@ -90,7 +90,7 @@ def _place(cam: F.Camera, depth: float, u: float, K: np.ndarray, rng: np.random.
     g3 = np.array([x, h, forward])
     w = _rodrigues(0.0, np.deg2rad(cam.yaw_deg)) @ g3 + p_cam
     w[1] = 0.0
-    return F.opencv_to_unreal(w)
+    return reader.opencv_to_unreal(w)
 
 
 def _pose(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +105,7 @@ def _pose(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 def _persons(rng: np.random.Generator, img: int, kind: str, K: np.ndarray) -> list[dict]:
     """Roles, depths and columns of the persons of image ``img``."""
-    w = F.SIZE_720[1]
+    w = reader.SIZE_720[1]
     lo, hi = DEPTHS.get(kind, DEPTH_CAM0)
     n = int(rng.integers(5, 9))
     people = []
@@ -132,7 +132,7 @@ def _persons(rng: np.random.Generator, img: int, kind: str, K: np.ndarray) -> li
     return people
 
 
-def _shade(image_size, K, cam: F.Camera, verts: list[np.ndarray], faces: np.ndarray, colors: np.ndarray,
+def _shade(image_size, K, cam: reader.Camera, verts: list[np.ndarray], faces: np.ndarray, colors: np.ndarray,
            rng: np.random.Generator) -> np.ndarray:
     """RGB uint8: ground plane (checker) and sky gradient, bodies Lambert-shaded from ray-cast normals."""
     h, w = image_size
@@ -141,7 +141,7 @@ def _shade(image_size, K, cam: F.Camera, verts: list[np.ndarray], faces: np.ndar
     d_cam = rays[:, 3:]
     A = (_rodrigues(np.deg2rad(cam.pitch_deg), 0.0) @ _rodrigues(0.0, np.deg2rad(-cam.yaw_deg))).astype(np.float32)
     d_w = d_cam @ A  # world direction of each ray (A maps world to camera)
-    p_cam = F.camera_position(cam).astype(np.float32)
+    p_cam = reader.camera_position(cam).astype(np.float32)
     norm = np.sqrt(np.einsum("ij,ij->i", d_w, d_w))
     elev = np.clip(-d_w[:, 1] / norm, 0, 1)
     img = np.array([150.0, 190.0, 235.0], np.float32) * (1 - 0.5 * elev)[:, None]
@@ -196,7 +196,7 @@ def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), image
     for img in range(num_images):
         stem = f"{SCENES[img % len(SCENES)]}_{img:05d}"
         cam_vals, cam = _camera_rows(rng, stem)
-        K720, K4k = F.intrinsics(cam, F.SIZE_720), F.intrinsics(cam, F.SIZE_4K)
+        K720, K4k = reader.intrinsics(cam, reader.SIZE_720), reader.intrinsics(cam, reader.SIZE_4K)
         people = _persons(rng, img, cam.kind if not cam.kind.startswith("cam0") else "cam0", K720)
         cols = {c: [] for c in COLUMNS if c not in ("imgPath", "camX", "camY", "camZ", "camYaw")}
         params = []
@@ -221,7 +221,7 @@ def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), image
             group = "kids" if pp["kid"] else "adults"
             name = f"pmmd_{img:04d}_{k:02d}_{pp['role']}_0_0"
             rel = f"smpl_gt/trainset_pmmd_{group}_bfh/{name}.obj"
-            F.write_fit(root / rel.replace(".obj", ".pkl"), go, bp, betas, transl, requires_grad=(k % 2 == 0))
+            reader.write_fit(root / rel.replace(".obj", ".pkl"), go, bp, betas, transl, requires_grad=(k % 2 == 0))
             verts_cam.append(v_cam)
             for c, v in (("X", placement[0]), ("Y", placement[1]), ("Z", placement[2]), ("Yaw", yaw),
                          ("gender", "female" if rng.random() < 0.5 else "male"), ("gt_path_smpl", rel),
@@ -231,13 +231,13 @@ def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), image
                          ("gt_verts", v_cam.astype(np.float32))):
                 cols[c].append(v)
         # The dataframe's occlusion (percent) and isValid (occlusion in 0-90) from a render of all bodies.
-        r = render_bodies(verts_cam, adult.faces, K720, F.SIZE_720)
+        r = render_bodies(verts_cam, adult.faces, K720, reader.SIZE_720)
         occ = np.where(r.alone_pixels > 0, np.nan_to_num(r.occlusion, nan=1.0), 1.0) * 100.0
         cols["occlusion"] = [float(round(o, 2)) for o in occ]
         cols["isValid"] = [bool(0 <= o <= 90) for o in occ]
         colors = rng.uniform(60, 230, (len(people), 3))
-        image = _shade(F.SIZE_720, K720, cam, verts_cam, adult.faces, colors, rng)
-        cv2.imwrite(str(root / "images" / SPLIT / (stem + F.SUFFIX_720)), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        image = _shade(reader.SIZE_720, K720, cam, verts_cam, adult.faces, colors, rng)
+        cv2.imwrite(str(root / "images" / SPLIT / (stem + reader.SUFFIX_720)), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
         rows.append(dict(imgPath=stem + ".png", **cam_vals, **cols))
     for d in range(0, num_images, images_per_dataframe):
         chunk = rows[d:d + images_per_dataframe]

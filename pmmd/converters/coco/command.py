@@ -27,13 +27,15 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import standin_dir
-from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
-
-from pmmd.converters import common as C
-from pmmd.converters import pseudo_gt as G
-from pmmd.converters.coco import reader as F
-from pmmd.converters import wild as W
+from pmmd.converters import pseudo_gt, wild
+from pmmd.converters.coco import reader
+from pmmd.converters.files import input_folder
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
+from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
 from pmmd.converters.pseudo_gt import choose_fits
+from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS
+from pmmd.converters.summary import print_summary
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 HELP = "MS-COCO keypoints (+ EFT / CLIFF pseudo-GT) -> shards, every annotated person, ignore regions"
 DATASET = "coco"
@@ -53,9 +55,9 @@ class Options:
     cliff: str | None = None
     min_keypoints: int = DEFAULT_MIN_KEYPOINTS
     max_reproj_box: float = DEFAULT_MAX_REPROJ_BOX
-    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS
 
 
 @dataclass
@@ -64,7 +66,7 @@ class Prepared:
 
     coco: Any
     items: list[int]  # ids of the images with at least one person annotation
-    fits: dict[str, "list[G.Fits]"]
+    fits: dict[str, "list[pseudo_gt.Fits]"]
     chosen: dict[int, tuple[str, int, int]]  # annotation id -> (source, file index, row)
     summary: dict[str, Any]
 
@@ -72,9 +74,9 @@ class Prepared:
 @functools.lru_cache(maxsize=2)  # once per process and options
 def prepare(opts: Options) -> Prepared:
     """Read and match everything once per process (the main process for the spec, each worker for its units)."""
-    coco = F.load_coco(F.annotation_file(opts.root, opts.split))
-    fits = F.load_fits(opts.cliff, opts.eft)
-    chosen, files = choose_fits(F.persons(coco), fits)
+    coco = reader.load_coco(reader.annotation_file(opts.root, opts.split))
+    fits = reader.load_fits(opts.cliff, opts.eft)
+    chosen, files = choose_fits(reader.persons(coco), fits)
     summary: dict[str, Any] = {"priority": "cliff > eft (in --eft order) > 2D only", "files": files}
     anns = coco.dataset["annotations"]
     ids = sorted(int(i) for i in coco.imgs if coco.imgToAnns.get(i))
@@ -86,7 +88,7 @@ def prepare(opts: Options) -> Prepared:
 
 
 def _stored_keypoints(ann: dict, sx: float, sy: float) -> np.ndarray:
-    kp = F.keypoints(ann)
+    kp = reader.keypoints(ann)
     kp[:, 0] *= sx
     kp[:, 1] *= sy
     return kp
@@ -96,8 +98,8 @@ def image_items(o: Options, prep: Prepared, iid: int) -> Iterator[dict[str, Any]
     """The record and rejects of COCO image ``iid``: every annotation a meshed, 2D-only or ignore person."""
     info = prep.coco.imgs[iid]
     anns = sorted(prep.coco.imgToAnns[iid], key=lambda a: a["id"])
-    src = F.image_path(o.split, info["file_name"])
-    got = W.open_image(o.root, src, o.max_long_side, len(anns))
+    src = reader.image_path(o.split, info["file_name"])
+    got = wild.open_image(o.root, src, o.max_long_side, len(anns))
     if isinstance(got, Reject):
         yield got
         return
@@ -111,7 +113,7 @@ def image_items(o: Options, prep: Prepared, iid: int) -> Iterator[dict[str, Any]
     persons = []
     for a in anns:
         kp = _stored_keypoints(a, sx, sy)
-        p = W.WildPerson(int(a["id"]), kp, F.bbox_xyxy(a) * np.array([sx, sy, sx, sy]), "annotation", "2d")
+        p = wild.WildPerson(int(a["id"]), kp, reader.bbox_xyxy(a) * np.array([sx, sy, sx, sy]), "annotation", "2d")
         n_kp = int((kp[:, 2] > 0).sum())
         if a["iscrowd"]:
             p.kind, p.message = "crowd", "crowd annotation: an ignore region"
@@ -121,12 +123,12 @@ def image_items(o: Options, prep: Prepared, iid: int) -> Iterator[dict[str, Any]
             p.kind, p.message = "few_keypoints", (f"{n_kp} labelled keypoints (< {o.min_keypoints}) and no fit: "
                                                   "an ignore region")
         persons.append(p)
-    K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
+    K = wild.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
     meshed = [p for p in persons if p.kind == "fit"]
-    bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.zeros(2))
-    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_COCO17,
+    bodies = wild.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.zeros(2))
+    scene = wild.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, reader.SMPL45_TO_COCO17,
                     o.rejected_persons)
-    yield from W.wild_record(image, K, persons, bodies, scene)
+    yield from wild.wild_record(image, K, persons, bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck (datasets/coco.md, "Self-check")
@@ -139,7 +141,7 @@ SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck (datasets/coco.md, "Self-ch
 
 
 def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
-    return W.wild_spec(DATASET, "coco17", 17, opts, args, SELFCHECK, {
+    return wild.wild_spec(DATASET, "coco17", 17, opts, args, SELFCHECK, {
         "min_keypoints": opts.min_keypoints,
         "pseudo_gt": prep.summary,
         "camera": "K = [[f, 0, W // 2], [0, f, H // 2]]: CLIFF's focal_l (sqrt(W^2 + H^2) where no CLIFF fit) and "
@@ -155,7 +157,7 @@ def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardS
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", help="COCO folder holding annotations/ and <split>/ images")
-    p.add_argument("--split", choices=F.SPLITS, help="release split (EFT and CLIFF name 2014 images; a 2017 split is "
+    p.add_argument("--split", choices=reader.SPLITS, help="release split (EFT and CLIFF name 2014 images; a 2017 split is "
                                                      "matched to them by image and annotation id)")
     p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON",
                    help="EFT fitting JSON(s), e.g. COCO2014-All-ver01.json; earlier files win where two fit one person")
@@ -170,33 +172,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default %(default)s)")
     p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT,
                    help="images per shard / work unit (default %(default)s)")
-    C.add_output_arguments(p, "COCO / EFT / CLIFF")
+    add_output_arguments(p, "COCO / EFT / CLIFF")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    C.check_options(args, ("images_per_unit",))
-    C.require_smpl_dir(args, W.fit_option(args))
+    check_options(args, ("images_per_unit",))
+    require_smpl_dir(args, wild.fit_option(args))
     if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
         raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
-    opts = Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
+    opts = Options(root=input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft),
                    cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
+                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
     prep = prepare(opts)
     if not prep.items:
-        raise ValueError(f"{F.annotation_file(opts.root, opts.split)} has no image with a person annotation")
+        raise ValueError(f"{reader.annotation_file(opts.root, opts.split)} has no image with a person annotation")
     if not (Path(opts.root) / opts.split).is_dir():
         raise FileNotFoundError(f"no image folder {Path(opts.root) / opts.split}")
     n, per = len(prep.items), args.images_per_unit
     units = [(s, min(n, s + per)) for s in range(0, n, per)]
     spec = make_spec(opts, args, prep)
-    files = [F.annotation_file(opts.root, opts.split)] + [Path(e) for e in opts.eft] + (
+    files = [reader.annotation_file(opts.root, opts.split)] + [Path(e) for e in opts.eft] + (
         [Path(opts.cliff)] if opts.cliff else [])
     sources = describe_sources(opts.root, files=files)
-    return run_conversion(units, W.Unit(opts, prepare, image_items), args.out, spec, workers=args.workers, part=args.part,
+    return run_conversion(units, wild.Unit(opts, prepare, image_items), args.out, spec, workers=args.workers, part=args.part,
                           mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
 
 
@@ -209,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
         args.root, args.split = str(data), args.split or "train2014"
         args.eft, args.cliff = args.eft or [str(paths["eft"])], args.cliff or str(paths["cliff"])
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
-    C.require_root_and_split(args)
+    require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
@@ -222,4 +224,4 @@ def run(args: argparse.Namespace) -> int:
         if f["unmatched"]:
             print(f"{f['source']} {Path(f['file']).name}: {f['entries']} entries, {f['used']} used, unmatched "
                   f"{f['unmatched']}")
-    return C.print_summary(manifest, args.out, f"coco/{args.split}", line)
+    return print_summary(manifest, args.out, f"coco/{args.split}", line)

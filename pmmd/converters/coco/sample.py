@@ -26,8 +26,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
-from pmmd.converters import pseudo_gt as G
-from pmmd.converters.coco import reader as F
+from pmmd.converters import pseudo_gt
+from pmmd.converters.coco import reader
 from pmmd.converters.pw3d.sample import _image as shaded_image
 
 NOISE_PX = 0.7
@@ -87,8 +87,8 @@ def write_sample(root: str | os.PathLike, seed: int = 0, layout: tuple = IMAGES)
     model = standin_body_model("neutral", kid=False)
     images, anns, eft, cliff = [], [], [], []
     for iid, (h, w), persons in layout:
-        f = G.cliff_focal(w, h)
-        K = G.intrinsics(w, h, f)
+        f = pseudo_gt.cliff_focal(w, h)
+        K = pseudo_gt.intrinsics(w, h, f)
         images.append({"id": iid, "file_name": file_name(iid), "height": h, "width": w, "license": 1,
                        "coco_url": "", "date_captured": "2013-11-14 11:18:45", "flickr_url": ""})
         verts = []
@@ -107,9 +107,9 @@ def write_sample(root: str | os.PathLike, seed: int = 0, layout: tuple = IMAGES)
             verts.append(v)
             uv_v = (v @ K.T)[:, :2] / v[:, 2:3]
             box = np.concatenate([np.clip(uv_v.min(0), 0, [w, h]), np.clip(uv_v.max(0), 0, [w, h])])
-            coco3d = j[F.SMPL45_TO_COCO17]
+            coco3d = j[reader.SMPL45_TO_COCO17]
             uv = (coco3d @ K.T)[:, :2] / coco3d[:, 2:3] + rng.normal(0, NOISE_PX, (17, 2))
-            idx = np.round(uv - F.KEYPOINT_PIXEL_OFFSET)  # COCO stores integer pixel indices
+            idx = np.round(uv - reader.KEYPOINT_PIXEL_OFFSET)  # COCO stores integer pixel indices
             inside = (idx[:, 0] >= 0) & (idx[:, 0] < w) & (idx[:, 1] >= 0) & (idx[:, 1] < h)
             vis = np.where(inside, 2, 0)
             vis[inside & (rng.random(17) < 0.15)] = 1  # labelled but occluded
@@ -133,13 +133,13 @@ def write_sample(root: str | os.PathLike, seed: int = 0, layout: tuple = IMAGES)
             "images": images, "annotations": anns,
             "categories": [{"supercategory": "person", "id": 1, "name": "person", "keypoints": list(KEYPOINT_NAMES),
                             "skeleton": [list(s) for s in SKELETON]}]}
-    paths = {"coco": F.annotation_file(root, SPLIT), "eft": root / "eft" / "COCO2014-All-ver01.json",
+    paths = {"coco": reader.annotation_file(root, SPLIT), "eft": root / "eft" / "COCO2014-All-ver01.json",
              "cliff": root / "cliffGT_v1" / "coco2014part_cliffGT.npz"}
     for p in paths.values():
         p.parent.mkdir(parents=True, exist_ok=True)
     paths["coco"].write_text(json.dumps(coco), encoding="utf-8")
     paths["eft"].write_text(json.dumps({"ver": 0.1, "data": eft}), encoding="utf-8")
-    np.savez(paths["cliff"], **{k: np.array([r[k] for r in cliff]) for k in G.CLIFF_KEYS})
+    np.savez(paths["cliff"], **{k: np.array([r[k] for r in cliff]) for k in pseudo_gt.CLIFF_KEYS})
     (root / "README.txt").write_text(
         "pmmd's COCO / EFT / CLIFF-format sample: release layouts and keys, bodies from pmmd's stand-in body model "
         "(NOT SMPL).\nConvert it with the stand-in folder as --smpl-dir (pmmd-prepare coco --sample does this).\n")
@@ -155,16 +155,16 @@ SKELETON = ((16, 14), (14, 12), (17, 15), (15, 13), (12, 13), (6, 12), (7, 13), 
 
 def _spin24(idx: np.ndarray, vis: np.ndarray) -> np.ndarray:
     part = np.zeros((24, 3))
-    part[F.COCO17_TO_SPIN24, :2] = idx
-    part[F.COCO17_TO_SPIN24, 2] = (vis > 0).astype(float)
+    part[reader.COCO17_TO_SPIN24, :2] = idx
+    part[reader.COCO17_TO_SPIN24, 2] = (vis > 0).astype(float)
     part[part[:, 2] == 0, :2] = 0
     return part
 
 
 def _cliff_row(iid, aid, centre, scale, idx, vis, b, focal, joints) -> dict:
     S = np.zeros((24, 4))
-    S[F.COCO17_TO_SPIN24, :3] = joints[F.SMPL45_TO_COCO17] - joints[0]
-    S[F.COCO17_TO_SPIN24, 3] = 1.0
+    S[reader.COCO17_TO_SPIN24, :3] = joints[reader.SMPL45_TO_COCO17] - joints[0]
+    S[reader.COCO17_TO_SPIN24, 3] = 1.0
     S[14, :] = (0.0, 0.0, 0.0, 1.0)  # SPIN's pelvis slot
     return {"imgname": f"{SPLIT}/{file_name(iid)}", "center": centre, "scale": scale, "part": _spin24(idx, vis),
             "annot_id": aid, "pose": np.concatenate([b["global_orient"], b["body_pose"]]), "shape": b["betas"],

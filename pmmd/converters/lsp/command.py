@@ -16,29 +16,32 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import standin_dir
-from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
-
-from pmmd.converters import common as C
-from pmmd.converters import wild as W
-from pmmd.converters.lsp import reader as F
+from pmmd.converters import wild
+from pmmd.converters.files import input_folder
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
+from pmmd.converters.lsp import reader
+from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
 from pmmd.converters.pseudo_gt import Persons, choose_fits
+from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS
+from pmmd.converters.summary import print_summary
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 HELP = "Leeds Sports Pose (images + joints.mat, 1000 / 1000 split, + EFT fits) -> shards"
 DATASET = "lsp"
-LAYOUT = F.LSP
+LAYOUT = reader.LSP
 
 
 @dataclass(frozen=True)
 class Options:
     root: str
     split: str
-    layout: F.Layout
+    layout: reader.Layout
     smpl_dir: str | None
     eft: tuple[str, ...] = ()
     max_reproj_box: float = 0.08
-    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS
 
 
 @dataclass
@@ -52,13 +55,13 @@ class Prepared:
 
 @functools.lru_cache(maxsize=2)  # once per process and options
 def prepare(opts: Options) -> Prepared:
-    j = F.load_joints(Path(opts.root) / "joints.mat", opts.layout)
-    idx = list(F.split_range(opts.layout, opts.split, len(j)))
+    j = reader.load_joints(Path(opts.root) / "joints.mat", opts.layout)
+    idx = list(reader.split_range(opts.layout, opts.split, len(j)))
     # SPIN's centre over all 14 entries (HR-LSPET's placeholders too), as the EFT fits' centres were made: it only
-    # matches fits to images; keypoints and boxes use the annotated joints alone (F.joints2d)
+    # matches fits to images; keypoints and boxes use the annotated joints alone (reader.joints2d)
     centre = lambda m: (m[:, :2].min(0) + m[:, :2].max(0)) / 2  # noqa: E731
-    persons = Persons.build([(i, Path(F.image_path(opts.layout, i)).name, centre(j[i]), False) for i in idx])
-    fits = F.load_fits(opts.eft)
+    persons = Persons.build([(i, Path(reader.image_path(opts.layout, i)).name, centre(j[i]), False) for i in idx])
+    fits = reader.load_fits(opts.eft)
     chosen, files = choose_fits(persons, fits)
     summary = {"priority": "eft (in --eft order) > 2D only", "files": files,
                "annotations": {"images_in_file": len(j), "images_in_split": len(idx)}}
@@ -67,26 +70,26 @@ def prepare(opts: Options) -> Prepared:
 
 def image_items(o: Options, prep: Prepared, i: int) -> Iterator[dict[str, Any] | Reject]:
     """The record of image ``i`` (0-based): its one person, meshed (EFT fit) or 2D-only."""
-    src = F.image_path(o.layout, i)
-    got = W.open_image(o.root, src, o.max_long_side, 1)
+    src = reader.image_path(o.layout, i)
+    got = wild.open_image(o.root, src, o.max_long_side, 1)
     if isinstance(got, Reject):
         yield got
         return
     image, h0, w0 = got
     h, w = image.shape[:2]
     sx, sy = w / w0, h / h0
-    j2 = F.joints2d(prep.joints[i], o.layout)
+    j2 = reader.joints2d(prep.joints[i], o.layout)
     j2[:, 0] *= sx
     j2[:, 1] *= sy
-    p = W.WildPerson(i, j2, W.joint_box(j2), "joints2d", "fit" if i in prep.chosen else "2d")
+    p = wild.WildPerson(i, j2, wild.joint_box(j2), "joints2d", "fit" if i in prep.chosen else "2d")
     if p.kind == "2d" and not (j2[:, 2] > 0).any():  # every joint missing (HR-LSPET flag 0): nothing locates it
         p.kind, p.message = "no_keypoints", "no annotated joint and no fit"
-    K = W.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
-    bodies = W.fit_bodies([p] if p.kind == "fit" else [], prep.chosen, prep.fits, K, sx, sy,
-                          np.full(2, F.MATLAB_TO_PMMD))
-    scene = W.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_LSP14,
+    K = wild.camera(w0, h0, sx, sy, [p], prep.chosen, prep.fits)
+    bodies = wild.fit_bodies([p] if p.kind == "fit" else [], prep.chosen, prep.fits, K, sx, sy,
+                          np.full(2, reader.MATLAB_TO_PMMD))
+    scene = wild.Scene(o.layout.name, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, reader.SMPL45_TO_LSP14,
                     o.rejected_persons)
-    yield from W.wild_record(image, K, [p], bodies, scene)
+    yield from wild.wild_record(image, K, [p], bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {
@@ -98,7 +101,7 @@ SELFCHECK: dict[str, Any] = {
 
 
 def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
-    return W.wild_spec(opts.layout.name, "lsp14", 14, opts, args, SELFCHECK, {
+    return wild.wild_spec(opts.layout.name, "lsp14", 14, opts, args, SELFCHECK, {
         "pseudo_gt": prep.summary,
         "split_rule": {k: [a, b] for k, a, b in opts.layout.splits},
         "pixels": "joints.mat is MATLAB 1-based: pmmd x = x - 1 + 0.5; confidence 1 for every joint (SPIN)",
@@ -108,7 +111,7 @@ def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardS
     })
 
 
-def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None:
+def add_arguments(p: argparse.ArgumentParser, layout: reader.Layout = LAYOUT) -> None:
     name = layout.name
     p.add_argument("--root", help=f"{name.upper()} folder holding joints.mat and the images")
     p.add_argument("--split", choices=[k for k, _, _ in layout.splits],
@@ -120,31 +123,31 @@ def add_arguments(p: argparse.ArgumentParser, layout: F.Layout = LAYOUT) -> None
     p.add_argument("--max-reproj-box", type=float, default=0.08,
                    help="reject a fit whose mean joint residual exceeds this share of the box's long side")
     p.add_argument("--images-per-unit", type=int, default=1000)
-    C.add_output_arguments(p, name.upper())
+    add_output_arguments(p, name.upper())
 
 
-def convert(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> dict[str, Any] | None:
-    C.check_options(args, ("images_per_unit",))
-    C.require_smpl_dir(args, W.fit_option(args))
+def convert(args: argparse.Namespace, layout: reader.Layout = LAYOUT) -> dict[str, Any] | None:
+    check_options(args, ("images_per_unit",))
+    require_smpl_dir(args, wild.fit_option(args))
     if not (args.max_reproj_box > 0):
         raise ValueError("--max-reproj-box must be > 0")
-    root = C.input_folder(args.root)
+    root = input_folder(args.root)
     opts = Options(root=root, split=args.split, layout=layout, smpl_dir=args.smpl_dir,
                    eft=tuple(str(Path(e).expanduser()) for e in args.eft), max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
+                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{Path(root) / 'joints.mat'} holds {len(prep.joints)} images: none in split {args.split}")
     n, per = len(prep.items), args.images_per_unit
     units = [(s, min(n, s + per)) for s in range(0, n, per)]
     files = [Path(root) / "joints.mat"] + [Path(e) for e in opts.eft]
-    return run_conversion(units, W.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
+    return run_conversion(units, wild.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
                           part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
                           sources=describe_sources(root, files=files))
 
 
-def run(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> int:
+def run(args: argparse.Namespace, layout: reader.Layout = LAYOUT) -> int:
     if args.sample:
         from pmmd.converters.lsp.sample import write_sample
 
@@ -152,10 +155,10 @@ def run(args: argparse.Namespace, layout: F.Layout = LAYOUT) -> int:
         args.root, args.split = str(paths["root"]), args.split or "train"
         args.eft = args.eft or ([str(paths["eft"])] if paths["eft"] else [])
         args.smpl_dir = str(standin_dir())
-    C.require_root_and_split(args)
+    require_root_and_split(args)
     manifest = convert(args, layout)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
     r = manifest["selfcheck"]["reproj_error_px"]
     line = f"fit reprojection px median {r['median']:.2f} p90 {r['p90']:.2f}" if r["count"] else None
-    return C.print_summary(manifest, args.out, f"{layout.name}/{args.split}", line)
+    return print_summary(manifest, args.out, f"{layout.name}/{args.split}", line)

@@ -21,9 +21,9 @@ import numpy as np
 import scipy.io
 
 from pmmd.body import standin_body_model
-from pmmd.converters import pseudo_gt as G
+from pmmd.converters import pseudo_gt
 from pmmd.converters.coco.sample import _body, pose
-from pmmd.converters.lsp import reader as F
+from pmmd.converters.lsp import reader
 from pmmd.converters.mpii.sample import _eft_row, _mpii_joints
 from pmmd.converters.pw3d.sample import _image as shaded_image
 
@@ -33,29 +33,29 @@ LSPET_MISSING = {2: {0: (0.0, 0.0), 5: (-1.0, 87.0)}}  # image -> HR-LSPET joint
 SIZES = ((300, 200), (260, 180), (240, 240))  # (H, W): portrait sports photos
 
 
-def write_sample(root: str | os.PathLike, layout: F.Layout = F.LSP, seed: int = 0) -> dict[str, Path | None]:
+def write_sample(root: str | os.PathLike, layout: reader.Layout = reader.LSP, seed: int = 0) -> dict[str, Path | None]:
     """Write the sample under ``root``; returns the paths of root, joints.mat and the EFT JSON (None for LSP)."""
     root = Path(root)
     rng = np.random.default_rng(seed)
     model = standin_body_model("neutral", kid=False)
     joints, eft = [], []
     for i, (h, w) in enumerate(SIZES):
-        K = G.intrinsics(w, h, G.cliff_focal(w, h))
+        K = pseudo_gt.intrinsics(w, h, pseudo_gt.cliff_focal(w, h))
         b = _body(rng, 0.05, 4.2)
         v, j = pose(model, b)
         uv = _mpii_joints(j, v, K)[MPII_TO_LSP] + rng.normal(0, 0.7, (14, 2))
-        mat = np.column_stack([uv - F.MATLAB_TO_PMMD, np.zeros(14)])  # 1-based; LSP: flag 0 = visible
-        if layout is F.LSP:
+        mat = np.column_stack([uv - reader.MATLAB_TO_PMMD, np.zeros(14)])  # 1-based; LSP: flag 0 = visible
+        if layout is reader.LSP:
             mat[list(LSP_OCCLUDED.get(i, ())), 2] = 1.0
         else:
             mat[:, 2] = 1.0
             for jj, xy in LSPET_MISSING.get(i, {}).items():
                 mat[jj] = (*xy, 0.0)
         joints.append(mat)
-        path = root / F.image_path(layout, i)
+        path = root / reader.image_path(layout, i)
         path.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(path), shaded_image(rng, (h, w), [v], model.faces, K))
-        if layout is F.LSPET and i < 2:
+        if layout is reader.LSPET and i < 2:
             lo, hi = mat[:, :2].min(0), mat[:, :2].max(0)
             part = np.zeros((16, 2))
             part[MPII_TO_LSP] = mat[:, :2]

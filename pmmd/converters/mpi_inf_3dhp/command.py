@@ -20,13 +20,19 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import standin_dir
+from pmmd.converters.files import input_folder
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE, ImageError, downscale_to_stored, load_image
+from pmmd.converters.mpi_inf_3dhp import reader
+from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
+from pmmd.converters.posing import as_stored, cached_body_model, pose_bodies
+from pmmd.converters.records import JOINTS_BOX_MARGIN, Bodies, Posed, build_joints_record, build_record
+from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, finish_image, label_options
+from pmmd.converters.summary import print_summary
+from pmmd.converters.timers import Timer
+from pmmd.converters.video import VideoError, read_frames
 from pmmd.geometry import project, scale_K
 from pmmd.record import NUM_BETAS, PSEUDO_GT, frame_source
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
-
-from pmmd.converters import common as C
-from pmmd.converters.mpi_inf_3dhp import reader as F
-from pmmd.converters.video import VideoError, read_frames
 
 HELP = "MPI-INF-3DHP (S*/Seq* annot.mat + AVI videos, test set MAT v7.3) -> shards, 3D joints (+ SMPL from SPIN fits)"
 DATASET = "mpi-inf-3dhp"
@@ -34,7 +40,7 @@ SPLITS = ("train", "test")
 DEFAULT_FRAME_STEP = {"train": 10, "test": 1}
 DEFAULT_FRAMES_PER_UNIT = 500
 DEFAULT_MAX_FIT_ERROR = 0.10  # metres, mean over the mapped joints after the transl solve
-SMPL17, SMPL45 = (np.array(v) for v in zip(*F.SMPL_MAP))
+SMPL17, SMPL45 = (np.array(v) for v in zip(*reader.SMPL_MAP))
 
 
 @dataclass(frozen=True)
@@ -44,7 +50,7 @@ class Options:
     root: str
     split: str
     smpl_dir: str | None = None
-    cameras: tuple[int, ...] = F.TRAIN_CAMERAS
+    cameras: tuple[int, ...] = reader.TRAIN_CAMERAS
     frame_step: int = 10
     select: str = "step"  # 'step' | 'fits'
     outside: str = "skip"  # 'skip' | 'keep'
@@ -54,15 +60,15 @@ class Options:
     test_joints3d: str = "univ_annot3"
     test_frames: str = "valid"
     test_intrinsics: str = "fitted"
-    box_margin: float = C.JOINTS_BOX_MARGIN
-    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    box_margin: float = JOINTS_BOX_MARGIN
+    max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS
 
 
 @lru_cache(maxsize=1)
-def cached_fits(path: str, names: str | None) -> F.Fits:
-    return F.load_fits(path, names)
+def cached_fits(path: str, names: str | None) -> reader.Fits:
+    return reader.load_fits(path, names)
 
 
 # ---------------------------------------------------------------------------------------------------- units
@@ -73,20 +79,20 @@ def list_units(opts: Options, frames_per_unit: int = DEFAULT_FRAMES_PER_UNIT) ->
     if not root.is_dir():
         raise FileNotFoundError(f"--root {root} is not a folder")
     if opts.split == "train":
-        seqs = F.train_sequences(root)
+        seqs = reader.train_sequences(root)
         if not seqs:
             raise FileNotFoundError(f"no S*/Seq* folders under {root} (release layout: S1/Seq1/annot.mat, ...)")
         return [(s, q, c) for s, q in seqs for c in opts.cameras]
-    troot = F.test_root(root)
-    tss = F.numbered(troot, "TS")
+    troot = reader.test_root(root)
+    tss = reader.numbered(troot, "TS")
     if not tss:
         raise FileNotFoundError(f"no TS* folders in {troot} (release layout: mpi_inf_3dhp_test_set/TS1/annot_data.mat)")
     units = []
     for _, p in tss:
         rel = p.relative_to(root).as_posix()
         try:
-            n = F.load_test_annot(p / "annot_data.mat").num_frames
-        except F.MpiFormatError:
+            n = reader.load_test_annot(p / "annot_data.mat").num_frames
+        except reader.MpiFormatError:
             units.append((rel, 0, -1))
             continue
         units += [(rel, s, min(n, s + frames_per_unit)) for s in range(0, n, frames_per_unit)]
@@ -95,7 +101,7 @@ def list_units(opts: Options, frames_per_unit: int = DEFAULT_FRAMES_PER_UNIT) ->
 
 def source_name(subject: int, seq: int, camera: int, frame: int) -> str:
     """Source of 0-based frame ``frame`` of a training video (:func:`pmmd.record.frame_source`)."""
-    return frame_source(F.video_path(subject, seq, camera), frame)
+    return frame_source(reader.video_path(subject, seq, camera), frame)
 
 
 def joints_inside(j2: np.ndarray, w: int, h: int) -> bool:
@@ -105,14 +111,14 @@ def joints_inside(j2: np.ndarray, w: int, h: int) -> bool:
 
 def pmmd_K(K: np.ndarray) -> np.ndarray:
     out = np.array(K, np.float64)
-    out[:2, 2] += F.PIXEL_OFFSET
+    out[:2, 2] += reader.PIXEL_OFFSET
     return out
 
 
 def stored_frame(rgb: np.ndarray, K0: np.ndarray, max_long_side: int | None) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The frame at the stored resolution, its K and the scale factors (x, y)."""
     h0, w0 = rgb.shape[:2]
-    rgb = C.downscale_to_stored(rgb, max_long_side)
+    rgb = downscale_to_stored(rgb, max_long_side)
     h, w = rgb.shape[:2]
     return rgb, scale_K(K0, w / w0, h / h0), w / w0, h / h0
 
@@ -120,8 +126,8 @@ def stored_frame(rgb: np.ndarray, K0: np.ndarray, max_long_side: int | None) -> 
 def joints2d_of(uv_release: np.ndarray, sx: float, sy: float) -> np.ndarray:
     """(17, 3) stored pixels + confidence 1 from release pixels (17, 2)."""
     out = np.ones((len(uv_release), 3))
-    out[:, 0] = (uv_release[:, 0] + F.PIXEL_OFFSET) * sx
-    out[:, 1] = (uv_release[:, 1] + F.PIXEL_OFFSET) * sy
+    out[:, 0] = (uv_release[:, 0] + reader.PIXEL_OFFSET) * sx
+    out[:, 1] = (uv_release[:, 1] + reader.PIXEL_OFFSET) * sy
     return out
 
 
@@ -140,7 +146,7 @@ def solve_transl(joints_no_transl: np.ndarray, joints3d: np.ndarray) -> tuple[np
 
 
 def _fit_check(max_error: float):
-    def check(posed: C.Posed, bodies: C.Bodies) -> list:
+    def check(posed: Posed, bodies: Bodies) -> list:
         out = []
         for q, k in enumerate(posed.index):
             err = float(np.linalg.norm(posed.joints[q, SMPL45] - bodies.joints3d[k, SMPL17], axis=-1).mean())
@@ -168,18 +174,18 @@ class ProcessUnit:
     # ------------------------------------------------------------------------------------------- train
     def train(self, s: int, q: int, c: int) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
-        video = F.video_path(s, q, c)
-        d = Path(o.root) / F.seq_dir(s, q)
+        video = reader.video_path(s, q, c)
+        d = Path(o.root) / reader.seq_dir(s, q)
         try:
-            annot = F.load_annot(d / "annot.mat")
-        except F.MpiFormatError as e:
+            annot = reader.load_annot(d / "annot.mat")
+        except reader.MpiFormatError as e:
             yield Reject(video, "unreadable_annotation", str(e))
             return
         try:
-            cam = F.read_calibration(d / "camera.calibration").get(c)
+            cam = reader.read_calibration(d / "camera.calibration").get(c)
             if cam is None:
-                raise F.MpiFormatError(f"{d / 'camera.calibration'}: has no camera {c}")
-        except F.MpiFormatError as e:
+                raise reader.MpiFormatError(f"{d / 'camera.calibration'}: has no camera {c}")
+        except reader.MpiFormatError as e:
             yield Reject(video, "unreadable_calibration", str(e))
             return
         n = annot.num_frames
@@ -194,7 +200,7 @@ class ProcessUnit:
             if k >= n:
                 yield Reject(src, "no_annotation", f"the fits name frame {k}, annot.mat has {n} frames",
                              num_persons=1)
-            elif o.outside == "skip" and not joints_inside(annot.annot2[c][k][list(F.TRAIN_TO_17)], *cam.size):
+            elif o.outside == "skip" and not joints_inside(annot.annot2[c][k][list(reader.TRAIN_TO_17)], *cam.size):
                 yield Reject(src, "joints_outside_image", f"a joint of annot2 lies outside the {cam.size[0]}x"
                                                           f"{cam.size[1]} frame", num_persons=1)
             else:
@@ -215,8 +221,8 @@ class ProcessUnit:
                 yield Reject(source_name(s, q, c, k), "missing_frame",
                              f"{video} ends before frame {k} (annot.mat has {n} frames)", num_persons=1)
 
-    def train_frame(self, s: int, q: int, c: int, k: int, rgb: np.ndarray, annot: F.TrainAnnot, cam: F.Camera,
-                    fits: F.Fits | None) -> Iterator[dict[str, Any] | Reject]:
+    def train_frame(self, s: int, q: int, c: int, k: int, rgb: np.ndarray, annot: reader.TrainAnnot, cam: reader.Camera,
+                    fits: reader.Fits | None) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
         src = source_name(s, q, c, k)
         if rgb.shape[1::-1] != cam.size:
@@ -224,42 +230,42 @@ class ProcessUnit:
                                             f"{cam.size[0]}x{cam.size[1]}", num_persons=1)
             return
         image, K, sx, sy = stored_frame(rgb, pmmd_K(cam.K), o.max_long_side)
-        j2 = joints2d_of(annot.annot2[c][k][list(F.TRAIN_TO_17)], sx, sy)
-        j3 = annot.annot3[c][k][list(F.TRAIN_TO_17)]
+        j2 = joints2d_of(annot.annot2[c][k][list(reader.TRAIN_TO_17)], sx, sy)
+        j3 = annot.annot3[c][k][list(reader.TRAIN_TO_17)]
         reproj = reproj_median(j3, j2, K)
         key = (s, q, c, k)
         if fits is None or key not in fits.pose or not fits.has_smpl[key]:
-            record, rejects = C.build_joints_record(image, K, np.array([0]), j2[None], j3[None], dataset=DATASET,
-                                                    split=o.split, source=src, pelvis_joint=F.PELVIS17,
+            record, rejects = build_joints_record(image, K, np.array([0]), j2[None], j3[None], dataset=DATASET,
+                                                    split=o.split, source=src, pelvis_joint=reader.PELVIS17,
                                                     margin=o.box_margin)
             record["reproj_error"][:] = reproj
-            yield from C.finish_image(record, rejects, o.rejected_persons)
+            yield from finish_image(record, rejects, o.rejected_persons)
             return
-        model = C.cached_body_model(o.smpl_dir, "neutral")
+        model = cached_body_model(o.smpl_dir, "neutral")
         pose, shape = fits.pose[key], fits.shape[key]
         betas = np.zeros((1, NUM_BETAS))
         betas[0, :10] = shape
         go, bp = pose[None, :3], pose[None, 3:]
-        stored = lambda x, name: C._stored(x, name)  # noqa: E731  (pose what the shard stores)
-        j0 = C.pose_bodies(model, stored(betas, "betas"), stored(go, "global_orient"), stored(bp, "body_pose"),
+        stored = lambda x, name: as_stored(x, name)  # noqa: E731  (pose what the shard stores)
+        j0 = pose_bodies(model, stored(betas, "betas"), stored(go, "global_orient"), stored(bp, "body_pose"),
                            np.zeros((1, 3), np.float32))["joints"][0]
         transl, _ = solve_transl(j0, j3)
-        bodies = C.Bodies(
+        bodies = Bodies(
             person_id=np.array([0]), betas=betas, global_orient=go, body_pose=bp, transl=transl[None],
             is_kid=np.zeros(1, bool), gender=np.zeros(1, np.int8), joints2d=j2[None], joints3d=j3[None],
             occlusion_source=np.full(1, np.nan), is_valid=np.ones(1, bool), reproj_error=np.array([reproj]),
             pseudo_gt=PSEUDO_GT.index("spin"))
-        record, rejects = C.build_record(image, K, bodies, model, dataset=DATASET, split=o.split, source=src,
+        record, rejects = build_record(image, K, bodies, model, dataset=DATASET, split=o.split, source=src,
                                          check=_fit_check(o.max_fit_error), renderer=o.renderer)
-        yield from C.finish_image(record, rejects, o.rejected_persons)
+        yield from finish_image(record, rejects, o.rejected_persons)
 
     # -------------------------------------------------------------------------------------------- test
     def test(self, ts_rel: str, start: int, stop: int) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
         mat = f"{ts_rel}/annot_data.mat"
         try:
-            annot = F.load_test_annot(Path(o.root) / mat)
-        except F.MpiFormatError as e:
+            annot = reader.load_test_annot(Path(o.root) / mat)
+        except reader.MpiFormatError as e:
             yield Reject(mat, "unreadable_annotation", str(e))
             return
         ts = Path(ts_rel).name
@@ -267,33 +273,33 @@ class ProcessUnit:
         for k in range(start, stop):
             if o.test_frames == "valid" and not annot.valid[k]:
                 continue
-            src = F.test_image(ts_rel, k)
+            src = reader.test_image(ts_rel, k)
             try:
-                rgb, (h0, w0) = C.load_image(Path(o.root) / src, None)
-            except C.ImageError as e:
+                rgb, (h0, w0) = load_image(Path(o.root) / src, None)
+            except ImageError as e:
                 yield Reject(src, e.reason, str(e), num_persons=1)
                 continue
-            K0 = K_fit if K_fit is not None else F.nominal_test_K(ts, (h0, w0))
-            uv = annot.annot2[k][list(F.TEST_TO_17)]
+            K0 = K_fit if K_fit is not None else reader.nominal_test_K(ts, (h0, w0))
+            uv = annot.annot2[k][list(reader.TEST_TO_17)]
             if o.outside == "skip" and not joints_inside(uv, w0, h0):
                 yield Reject(src, "joints_outside_image", f"a joint of annot2 lies outside the {w0}x{h0} image",
                              num_persons=1)
                 continue
             image, K, sx, sy = stored_frame(rgb, pmmd_K(K0), o.max_long_side)
             j2 = joints2d_of(uv, sx, sy)
-            a3 = annot.annot3[k][list(F.TEST_TO_17)]
-            j3 = annot.univ_annot3[k][list(F.TEST_TO_17)] if o.test_joints3d == "univ_annot3" else a3
-            record, rejects = C.build_joints_record(image, K, np.array([0]), j2[None], j3[None], dataset=DATASET,
-                                                    split=o.split, source=src, pelvis_joint=F.PELVIS17,
+            a3 = annot.annot3[k][list(reader.TEST_TO_17)]
+            j3 = annot.univ_annot3[k][list(reader.TEST_TO_17)] if o.test_joints3d == "univ_annot3" else a3
+            record, rejects = build_joints_record(image, K, np.array([0]), j2[None], j3[None], dataset=DATASET,
+                                                    split=o.split, source=src, pelvis_joint=reader.PELVIS17,
                                                     margin=o.box_margin)
             record["reproj_error"][:] = reproj_median(a3, j2, K)
-            yield from C.finish_image(record, rejects, o.rejected_persons)
+            yield from finish_image(record, rejects, o.rejected_persons)
 
 
 def _timed(it: Iterator) -> Iterator:
     """Items of ``it``, the time spent producing them added to ``TIMES['video_decode']``."""
     while True:
-        with C.Timer("video_decode"):
+        with Timer("video_decode"):
             try:
                 item = next(it)
             except StopIteration:
@@ -301,10 +307,10 @@ def _timed(it: Iterator) -> Iterator:
         yield item
 
 
-def test_intrinsics(annot: F.TestAnnot) -> np.ndarray:
+def test_intrinsics(annot: reader.TestAnnot) -> np.ndarray:
     """K fitted to a test sequence's own annot3 -> annot2 (valid frames; all frames if none is valid)."""
     sel = annot.valid if annot.valid.any() else np.ones_like(annot.valid)
-    K, _ = F.fit_intrinsics(annot.annot3[sel].reshape(-1, 3), annot.annot2[sel].reshape(-1, 2))
+    K, _ = reader.fit_intrinsics(annot.annot3[sel].reshape(-1, 3), annot.annot2[sel].reshape(-1, 2))
     return K
 
 
@@ -321,7 +327,7 @@ SELFCHECK: dict[str, Any] = {
 def body_model_identity(opts: Options) -> dict[str, Any] | None:
     if not opts.fits:
         return None  # joints only: no body model (a loader needs no SMPL files for these shards)
-    m = C.cached_body_model(opts.smpl_dir, "neutral").identity
+    m = cached_body_model(opts.smpl_dir, "neutral").identity
     return {"name": m["name"], "standin": m["standin"], "sha256": m["sha256"],
             "files": {"neutral": {"file": m["file"], "sha256": m["sha256"]}}}
 
@@ -329,9 +335,9 @@ def body_model_identity(opts: Options) -> dict[str, Any] | None:
 def make_spec(opts: Options, args: argparse.Namespace) -> ShardSpec:
     options: dict[str, Any] = {
         "renderer": opts.renderer, "sample": bool(args.sample), "frame_step": opts.frame_step,
-        **C.label_options(opts.rejected_persons),
-        "outside_joints": opts.outside, "box_margin": opts.box_margin, "pixel_offset": F.PIXEL_OFFSET,
-        "joints": "17 joints (SPIN's 3DHP subset, left leg first): " + ", ".join(F.JOINTS17),
+        **label_options(opts.rejected_persons),
+        "outside_joints": opts.outside, "box_margin": opts.box_margin, "pixel_offset": reader.PIXEL_OFFSET,
+        "joints": "17 joints (SPIN's 3DHP subset, left leg first): " + ", ".join(reader.JOINTS17),
         "box": "without a fit: bbox_body = box of the 17 annot2 joints grown by box_margin x its size per side "
                "(box_source joints2d); with a fit: the projected mesh (box_source mesh)",
     }
@@ -361,8 +367,8 @@ def _cameras(text: str) -> tuple[int, ...]:
         cams = tuple(sorted({int(v) for v in str(text).split(",") if v.strip()}))
     except ValueError:
         raise argparse.ArgumentTypeError(f"--cameras takes camera numbers like 0,1,2, got {text!r}") from None
-    if not cams or any(c < 0 or c >= F.NUM_CAMERAS for c in cams):
-        raise argparse.ArgumentTypeError(f"--cameras must name cameras 0..{F.NUM_CAMERAS - 1}, got {text!r}")
+    if not cams or any(c < 0 or c >= reader.NUM_CAMERAS for c in cams):
+        raise argparse.ArgumentTypeError(f"--cameras must name cameras 0..{reader.NUM_CAMERAS - 1}, got {text!r}")
     return cams
 
 
@@ -375,7 +381,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--smpl-fits-names", help="SPIN's mpi_inf_3dhp_train.npz, whose imgname rows name the rows of a "
                                              "fits NPZ without imgname (static_fits/mpi-inf-3dhp_mview_fits.npz)")
     p.add_argument("--smpl-dir", help="SMPL folder with the neutral model (for --smpl-fits; default $PMMD_SMPL_DIR)")
-    p.add_argument("--cameras", type=_cameras, default=F.TRAIN_CAMERAS, metavar="C,C,...",
+    p.add_argument("--cameras", type=_cameras, default=reader.TRAIN_CAMERAS, metavar="C,C,...",
                    help="training cameras (default 0,1,2,4,5,6,7,8; 11-13 look down from the ceiling)")
     p.add_argument("--frame-step", type=int, default=None,
                    help="keep frames k with k %% step == 0 (default 10 for train, 1 for test)")
@@ -395,11 +401,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test-intrinsics", choices=("fitted", "nominal"), default="fitted",
                    help="test K: fitted per sequence to its own annot3 -> annot2 (default) or ROMP's nominal focal "
                         "with the principal point at the image centre")
-    p.add_argument("--box-margin", type=float, default=C.JOINTS_BOX_MARGIN,
+    p.add_argument("--box-margin", type=float, default=JOINTS_BOX_MARGIN,
                    help="joint box growth per side, share of its size (default %(default)s)")
     p.add_argument("--frames-per-unit", type=int, default=DEFAULT_FRAMES_PER_UNIT,
                    help="test frames per shard / work unit (train: one unit per video; default %(default)s)")
-    C.add_output_arguments(p, "MPI-INF-3DHP", "its train split with its fits")
+    add_output_arguments(p, "MPI-INF-3DHP", "its train split with its fits")
 
 
 def options_from(args: argparse.Namespace) -> Options:
@@ -412,7 +418,7 @@ def options_from(args: argparse.Namespace) -> Options:
     step = DEFAULT_FRAME_STEP[split] if args.frame_step is None else args.frame_step
     if step < 1:
         raise ValueError(f"--frame-step must be >= 1, got {step}")
-    C.require_smpl_dir(args, "--smpl-fits" if args.smpl_fits else None)
+    require_smpl_dir(args, "--smpl-fits" if args.smpl_fits else None)
     for name in ("smpl_fits", "smpl_fits_names"):
         v = getattr(args, name)
         if v and not Path(v).is_file():
@@ -421,7 +427,7 @@ def options_from(args: argparse.Namespace) -> Options:
     if select == "fits" and not args.smpl_fits:
         raise ValueError("--select fits needs --smpl-fits")
     outside = ("skip" if split == "train" else "keep") if args.outside_joints == "auto" else args.outside_joints
-    return Options(root=C.input_folder(args.root), split=split, smpl_dir=args.smpl_dir,
+    return Options(root=input_folder(args.root), split=split, smpl_dir=args.smpl_dir,
                    cameras=tuple(args.cameras), frame_step=step, select=select, outside=outside,
                    fits=str(Path(args.smpl_fits).resolve()) if args.smpl_fits else None,
                    fits_names=str(Path(args.smpl_fits_names).resolve()) if args.smpl_fits_names else None,
@@ -429,13 +435,13 @@ def options_from(args: argparse.Namespace) -> Options:
                    test_frames=args.test_frames, test_intrinsics=args.test_intrinsics,
                    box_margin=float(args.box_margin), max_long_side=args.max_long_side,
                    renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
+                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
 
 
 def annotation_files(opts: Options, units: list[tuple]) -> list[Path]:
     root = Path(opts.root)
     if opts.split == "train":
-        files = [root / F.seq_dir(s, q) / n for s, q in sorted({u[:2] for u in units})
+        files = [root / reader.seq_dir(s, q) / n for s, q in sorted({u[:2] for u in units})
                  for n in ("annot.mat", "camera.calibration")]
     else:
         files = [root / ts / "annot_data.mat" for ts in sorted({u[0] for u in units})]
@@ -445,7 +451,7 @@ def annotation_files(opts: Options, units: list[tuple]) -> list[Path]:
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    C.check_options(args, ("frames_per_unit",))
+    check_options(args, ("frames_per_unit",))
     opts = options_from(args)
     if opts.fits:
         cached_fits(opts.fits, opts.fits_names)  # a broken fits file fails here, before any conversion
@@ -467,7 +473,7 @@ def run(args: argparse.Namespace) -> int:
         if args.split == "train" and not args.smpl_fits:
             args.smpl_fits = str(data / "spin_fits" / "mpi_inf_3dhp_train.npz")
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
-    C.require_root_and_split(args)
+    require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
@@ -476,4 +482,4 @@ def run(args: argparse.Namespace) -> int:
     line = f"annot3 -> annot2 reprojection px median {r2['median']:.3f} max {r2['max']:.3f}" if r2["count"] else None
     if r3["count"]:
         line = f"{line}; SPIN fit residual m mean {r3['mean']:.2e} max {r3['max']:.2e} ({r3['count']} fits)"
-    return C.print_summary(manifest, args.out, f"{DATASET}/{args.split}", line, what="person-frames")
+    return print_summary(manifest, args.out, f"{DATASET}/{args.split}", line, what="person-frames")

@@ -24,7 +24,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
-from pmmd.converters.mpi_inf_3dhp import reader as F
+from pmmd.converters.mpi_inf_3dhp import reader
 from pmmd.converters.pw3d.sample import _image, _look_at, _motion
 
 # 3DHP joint (JOINTS28 order) -> stand-in (smplx) joints averaged; the SMPL_MAP joints are exact SMPL joints.
@@ -103,7 +103,7 @@ def write_mat73(path: Path, arrays: dict[str, np.ndarray]) -> None:
 def _calibration_text(cams: list[tuple[np.ndarray, np.ndarray, int]]) -> str:
     """Skeletool calibration text of (K, world->camera 4x4 with T in mm, size) per camera."""
     fmt = lambda m: " ".join(f"{v:.9g}" for v in np.ravel(m)) + " "  # noqa: E731  (the writer ends with a space)
-    lines = [F.CALIBRATION_HEADER]
+    lines = [reader.CALIBRATION_HEADER]
     for c, (K, E, size) in enumerate(cams):
         K4 = np.eye(4)
         K4[:3, :3] = K
@@ -126,7 +126,7 @@ def _cameras(rng: np.random.Generator, spec: SampleSequence, centre: np.ndarray)
     """(K_file, world->camera 4x4 in metres, 4x4 with T in mm) of the 14 cameras: 11 round the subject at chest
     height, 3 looking down from the ceiling (11-13)."""
     out = []
-    for c in range(F.NUM_CAMERAS):
+    for c in range(reader.NUM_CAMERAS):
         a = 2 * np.pi * c / 11 + rng.normal(0, 0.05)
         high = c >= 11
         pos = centre + np.array([3.6 * np.sin(a), 2.4 if high else 0.2 + 0.05 * c, -3.6 * np.cos(a)])
@@ -153,10 +153,10 @@ def write_train_sequence(root: Path, spec: SampleSequence, seed: int, fits: list
     joints_w, verts_w = out["joints"].double().numpy(), out["vertices"].double().numpy()
     j28_w = _joints28(joints_w)
     cams = _cameras(rng, spec, trans.mean(0))
-    d = root / F.seq_dir(spec.subject, spec.seq)
+    d = root / reader.seq_dir(spec.subject, spec.seq)
     (d / "imageSequence").mkdir(parents=True, exist_ok=True)
-    annot2, annot3 = np.empty((F.NUM_CAMERAS, 1), object), np.empty((F.NUM_CAMERAS, 1), object)
-    univ = np.empty((F.NUM_CAMERAS, 1), object)
+    annot2, annot3 = np.empty((reader.NUM_CAMERAS, 1), object), np.empty((reader.NUM_CAMERAS, 1), object)
+    univ = np.empty((reader.NUM_CAMERAS, 1), object)
     for c, (K, T, _) in enumerate(cams):
         R, t = T[:3, :3], T[:3, 3]
         j3 = j28_w @ R.T + t  # (n, 28, 3) camera frame, metres
@@ -166,19 +166,19 @@ def write_train_sequence(root: Path, spec: SampleSequence, seed: int, fits: list
         univ[c, 0] = ((j3[:, 4:5] + UNIV_SCALE * (j3 - j3[:, 4:5])) * 1000).reshape(n, 84)
         nv = n - 4 if c in spec.short_video else n + 3 if c in spec.long_video else n
         K_pmmd = K.copy()
-        K_pmmd[:2, 2] += F.PIXEL_OFFSET
+        K_pmmd[:2, 2] += reader.PIXEL_OFFSET
         frames = []
         for k in range(nv):
             kk = min(k, n - 1)
             img = _image(rng, (spec.size, spec.size), [verts_w[kk] @ R.T + t], model.faces, K_pmmd)
             frame_code(img, k)
             frames.append(img)
-        path = root / F.video_path(spec.subject, spec.seq, c)
+        path = root / reader.video_path(spec.subject, spec.seq, c)
         if c in spec.corrupt_video:
             path.write_bytes(b"RIFF\x10\x00\x00\x00AVI LIST not a complete AVI file" + bytes(200))
         else:
             _write_video(path, frames)
-        if fits is not None and c in F.TRAIN_CAMERAS:
+        if fits is not None and c in reader.TRAIN_CAMERAS:
             go_c = (Rotation.from_matrix(R) * Rotation.from_rotvec(poses[:, :3])).as_rotvec()
             for k in range(0, n, 5):
                 fits.append((f"S{spec.subject}/Seq{spec.seq}/imageFrames/video_{c}/frame_{k + 1:06d}.jpg",
@@ -186,7 +186,7 @@ def write_train_sequence(root: Path, spec: SampleSequence, seed: int, fits: list
     import scipy.io
 
     annot = {"annot2": annot2, "annot3": annot3, "univ_annot3": univ,
-             "frames": np.arange(n, dtype=np.uint16)[:, None], "cameras": np.arange(F.NUM_CAMERAS, dtype=np.uint8)[None]}
+             "frames": np.arange(n, dtype=np.uint16)[:, None], "cameras": np.arange(reader.NUM_CAMERAS, dtype=np.uint8)[None]}
     if spec.corrupt_annot:
         (d / "annot.mat").write_bytes(b"MATLAB 5.0 MAT-file, truncated" + bytes(60))
     else:
@@ -206,18 +206,18 @@ def write_test_sequence(root: Path, name: str, n: int, size: tuple[int, int], in
     with torch.no_grad():
         out = model(np.repeat(betas[None], n, 0), poses[:, :3], poses[:, 3:], trans)
     j28 = _joints28(out["joints"].double().numpy())
-    f = F.NOMINAL_TEST_FOCAL[name] * w / TEST_SIZE_REF[name]
+    f = reader.NOMINAL_TEST_FOCAL[name] * w / TEST_SIZE_REF[name]
     K = np.array([[f, 0, w / 2 - 3.0], [0, f, h / 2 + 2.0], [0, 0, 1.0]])  # off-centre principal point
-    j3 = j28[:, F.TRAIN_TO_17][:, np.argsort(F.TEST_TO_17)]  # pmmd's 17 -> the test order
+    j3 = j28[:, reader.TRAIN_TO_17][:, np.argsort(reader.TEST_TO_17)]  # pmmd's 17 -> the test order
     uv = j3[..., :2] / j3[..., 2:] * np.diag(K)[:2] + K[:2, 2]
     d = root / "mpi_inf_3dhp_test_set" / name
     (d / "imageSequence").mkdir(parents=True, exist_ok=True)
     K_pmmd = K.copy()
-    K_pmmd[:2, 2] += F.PIXEL_OFFSET
+    K_pmmd[:2, 2] += reader.PIXEL_OFFSET
     for k in range(n):
         img = _image(rng, size, [out["vertices"][k].double().numpy()], model.faces, K_pmmd)
         frame_code(img, k)
-        cv2.imwrite(str(root / F.test_image(f"mpi_inf_3dhp_test_set/{name}", k)), img, [cv2.IMWRITE_JPEG_QUALITY, 92])
+        cv2.imwrite(str(root / reader.test_image(f"mpi_inf_3dhp_test_set/{name}", k)), img, [cv2.IMWRITE_JPEG_QUALITY, 92])
     valid = np.ones((n, 1))
     valid[list(invalid)] = 0
     pelvis = j3[:, 14:15]
@@ -229,7 +229,7 @@ def write_test_sequence(root: Path, name: str, n: int, size: tuple[int, int], in
         "valid_frame": valid, "activity_annotation": rng.integers(1, 8, (n, 1)).astype(np.float64)})
 
 
-TEST_SIZE_REF = {k: v[1] for k, v in F.TEST_IMAGE_SIZE.items()}  # the release's width per test sequence
+TEST_SIZE_REF = {k: v[1] for k, v in reader.TEST_IMAGE_SIZE.items()}  # the release's width per test sequence
 
 
 def write_fits(root: Path, rows: list, rng: np.random.Generator, flaws: bool = True) -> Path:

@@ -17,12 +17,15 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import standin_dir
-from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
-
-from pmmd.converters import common as C
-from pmmd.converters import wild as W
-from pmmd.converters.mpii import reader as F
+from pmmd.converters import wild
+from pmmd.converters.files import input_folder
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
+from pmmd.converters.mpii import reader
+from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
 from pmmd.converters.pseudo_gt import Persons, choose_fits
+from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, union_box
+from pmmd.converters.summary import print_summary
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 HELP = "MPII Human Pose (images + train.h5, + EFT / CLIFF pseudo-GT) -> shards, every annotated person"
 DATASET = "mpii"
@@ -40,9 +43,9 @@ class Options:
     cliff: str | None = None
     min_keypoints: int = DEFAULT_MIN_KEYPOINTS
     max_reproj_box: float = 0.08
-    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS
 
 
 @dataclass
@@ -57,13 +60,13 @@ class Prepared:
 
 @functools.lru_cache(maxsize=2)  # once per process and options
 def prepare(opts: Options) -> Prepared:
-    annot = F.load_annotations(opts.annot)
+    annot = reader.load_annotations(opts.annot)
     rows: dict[str, list[int]] = {}
     for i, name in enumerate(annot["imgname"].tolist()):
         rows.setdefault(name, []).append(i)
     # fits' centres are in the h5's (1-based) pixels, as SPIN's preprocessing passed them on
     persons = Persons.build([(i, name, annot["center"][i], False) for i, name in enumerate(annot["imgname"])])
-    fits = F.load_fits(opts.cliff, opts.eft)
+    fits = reader.load_fits(opts.cliff, opts.eft)
     chosen, files = choose_fits(persons, fits)
     summary = {"priority": "cliff > eft (in --eft order) > 2D only", "files": files,
                "annotations": {"rows": len(annot["imgname"]), "images": len(rows)}}
@@ -73,7 +76,7 @@ def prepare(opts: Options) -> Prepared:
 def scale_box(center: np.ndarray, scale: float, sx: float, sy: float) -> np.ndarray:
     """The square of side 200 x ``scale`` (the person's height) about the h5's MATLAB ``center``, in stored pmmd
     pixels: the region that marks a person without annotated joints (NaN if the h5's values are not usable)."""
-    c = np.asarray(center, np.float64) + F.MATLAB_TO_PMMD
+    c = np.asarray(center, np.float64) + reader.MATLAB_TO_PMMD
     half = 100.0 * float(scale)
     if not (np.isfinite(c).all() and np.isfinite(half) and half > 0):
         return np.full(4, np.nan)
@@ -83,8 +86,8 @@ def scale_box(center: np.ndarray, scale: float, sx: float, sy: float) -> np.ndar
 def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any] | Reject]:
     """The record and rejects of MPII image ``name``: every h5 row of it a meshed, 2D-only or ignore person."""
     rows = prep.rows[name]
-    src = F.image_path(name)
-    got = W.open_image(o.root, src, o.max_long_side, len(rows))
+    src = reader.image_path(name)
+    got = wild.open_image(o.root, src, o.max_long_side, len(rows))
     if isinstance(got, Reject):
         yield got
         return
@@ -93,15 +96,15 @@ def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any
     sx, sy = w / w0, h / h0
     persons = []
     for i in rows:
-        j2 = F.joints2d(prep.annot["part"][i])
+        j2 = reader.joints2d(prep.annot["part"][i])
         j2[:, 0] *= sx
         j2[:, 1] *= sy
-        p = W.WildPerson(int(i), j2, W.joint_box(j2), "joints2d", "2d")
+        p = wild.WildPerson(int(i), j2, wild.joint_box(j2), "joints2d", "2d")
         n = int((j2[:, 2] > 0).sum())
         jb = p.box
         if n == 0 or not (jb[2] > jb[0] and jb[3] > jb[1]):  # no annotated joint, or one point (a box of no area,
             # which would mark nothing): the h5's centre and scale (person height / 200) still locate the person
-            u = C.union_box(jb, scale_box(prep.annot["center"][i], prep.annot["scale"][i], sx, sy))
+            u = union_box(jb, scale_box(prep.annot["center"][i], prep.annot["scale"][i], sx, sy))
             p.box = np.full(4, np.nan) if u is None else u.astype(np.float64)
             p.box_source = "annotation"
         if i in prep.chosen:
@@ -109,12 +112,12 @@ def image_items(o: Options, prep: Prepared, name: str) -> Iterator[dict[str, Any
         elif n < o.min_keypoints:
             p.kind, p.message = "few_keypoints", f"{n} annotated joints (< {o.min_keypoints}) and no fit"
         persons.append(p)
-    K = W.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
+    K = wild.camera(w0, h0, sx, sy, persons, prep.chosen, prep.fits)
     meshed = [p for p in persons if p.kind == "fit"]
-    bodies = W.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, F.MATLAB_TO_PMMD))
-    scene = W.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, F.SMPL45_TO_MPII16,
+    bodies = wild.fit_bodies(meshed, prep.chosen, prep.fits, K, sx, sy, np.full(2, reader.MATLAB_TO_PMMD))
+    scene = wild.Scene(DATASET, o.split, src, o.smpl_dir, o.renderer, o.max_reproj_box, reader.SMPL45_TO_MPII16,
                     o.rejected_persons)
-    yield from W.wild_record(image, K, persons, bodies, scene)
+    yield from wild.wild_record(image, K, persons, bodies, scene)
 
 
 SELFCHECK: dict[str, Any] = {
@@ -126,7 +129,7 @@ SELFCHECK: dict[str, Any] = {
 
 
 def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardSpec:
-    return W.wild_spec(DATASET, "mpii16", 16, opts, args, SELFCHECK, {
+    return wild.wild_spec(DATASET, "mpii16", 16, opts, args, SELFCHECK, {
         "min_keypoints": opts.min_keypoints, "pseudo_gt": prep.summary,
         "annotation": Path(opts.annot).name,
         "pixels": "train.h5 part / center are MATLAB 1-based: pmmd x = x - 1 + 0.5; (0, 0) = not annotated",
@@ -138,7 +141,7 @@ def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardS
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", help="MPII folder holding images/ (and annot/<split>.h5)")
-    p.add_argument("--split", choices=F.SPLITS, help="pose-hg-train's split (train.h5 / valid.h5)")
+    p.add_argument("--split", choices=reader.SPLITS, help="pose-hg-train's split (train.h5 / valid.h5)")
     p.add_argument("--annot", help="the split's h5 (default ROOT/annot/SPLIT.h5)")
     p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON", help="EFT fits, e.g. MPII_ver01.json")
     p.add_argument("--cliff", metavar="CLIFF_NPZ", help="CLIFF pseudo-GT, cliffGT_v1/mpii_cliffGT.npz")
@@ -149,21 +152,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-reproj-box", type=float, default=0.08,
                    help="reject a fit whose mean joint residual exceeds this share of the box's long side")
     p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT)
-    C.add_output_arguments(p, "MPII")
+    add_output_arguments(p, "MPII")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
-    C.check_options(args, ("images_per_unit",))
-    C.require_smpl_dir(args, W.fit_option(args))
+    check_options(args, ("images_per_unit",))
+    require_smpl_dir(args, wild.fit_option(args))
     if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
         raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
-    root = C.input_folder(args.root)
-    opts = Options(root=root, split=args.split, annot=str(Path(args.annot or F.annotation_file(root, args.split))),
+    root = input_folder(args.root)
+    opts = Options(root=root, split=args.split, annot=str(Path(args.annot or reader.annotation_file(root, args.split))),
                    smpl_dir=args.smpl_dir, eft=tuple(str(Path(e).expanduser()) for e in args.eft),
                    cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
                    min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
                    max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
+                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{opts.annot} holds no person")
@@ -172,7 +175,7 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     n, per = len(prep.items), args.images_per_unit
     units = [(s, min(n, s + per)) for s in range(0, n, per)]
     files = [Path(opts.annot)] + [Path(e) for e in opts.eft] + ([Path(opts.cliff)] if opts.cliff else [])
-    return run_conversion(units, W.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
+    return run_conversion(units, wild.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
                           part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
                           sources=describe_sources(root, files=files))
 
@@ -185,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
         args.root, args.split, args.annot = str(paths["root"]), args.split or "train", str(paths["annot"])
         args.eft, args.cliff = args.eft or [str(paths["eft"])], args.cliff or str(paths["cliff"])
         args.smpl_dir = str(standin_dir())
-    C.require_root_and_split(args)
+    require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
@@ -195,4 +198,4 @@ def run(args: argparse.Namespace) -> int:
     for f in manifest["options"]["pseudo_gt"]["files"]:
         print(f"{f['source']} {Path(f['file']).name}: {f['entries']} entries, {f['used']} used, unmatched "
               f"{f['unmatched']}")
-    return C.print_summary(manifest, args.out, f"mpii/{args.split}", line)
+    return print_summary(manifest, args.out, f"mpii/{args.split}", line)

@@ -22,9 +22,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
-from pmmd.converters import pseudo_gt as G
+from pmmd.converters import pseudo_gt
 from pmmd.converters.coco.sample import _body, pose
-from pmmd.converters.mpii import reader as F
+from pmmd.converters.mpii import reader
 from pmmd.converters.pw3d.sample import _image as shaded_image
 
 # model joints standing in for MPII's pelvis, thorax, upper neck (SMPL pelvis, spine3, neck); head top below
@@ -36,7 +36,7 @@ IMAGES = ((15601864, (270, 360), (("cliff", (-0.9, 4.4)), ("eft", (0.3, 5.2)), (
 def _mpii_joints(joints: np.ndarray, verts: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(16, 2) pmmd pixels of the stand-in's MPII joints (head top: the topmost vertex above the head joint)."""
     pts = np.zeros((16, 3))
-    for m, s in enumerate(F.SMPL45_TO_MPII16):
+    for m, s in enumerate(reader.SMPL45_TO_MPII16):
         if s >= 0:
             pts[m] = joints[s]
     for m, s in _EXTRA.items():
@@ -56,21 +56,22 @@ def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
     eft, cliff = [], []
     for idx, (iid, (h, w), persons) in enumerate(IMAGES):
         name = f"{iid:09d}.jpg"
-        K = G.intrinsics(w, h, G.cliff_focal(w, h))
+        K = pseudo_gt.intrinsics(w, h, pseudo_gt.cliff_focal(w, h))
         verts = []
         for person, (kind, (x, z)) in enumerate(persons):
             b = _body(rng, x, z)
             v, j = pose(model, b)
             verts.append(v)
             uv = _mpii_joints(j, v, K) + rng.normal(0, 0.7, (16, 2))
-            part = np.round(uv - F.MATLAB_TO_PMMD)  # MATLAB 1-based integers
+            part = np.round(uv - reader.MATLAB_TO_PMMD)  # MATLAB 1-based integers
             keep = (part[:, 0] >= 1) & (part[:, 0] <= w) & (part[:, 1] >= 1) & (part[:, 1] <= h)
             if kind == "few":
                 keep &= np.arange(16) < 4
             part[~keep] = 0
             vis = keep & (rng.random(16) > 0.15)
             lo, hi = uv[keep].min(0), uv[keep].max(0)
-            centre = (lo + hi) / 2 - F.MATLAB_TO_PMMD + rng.normal(0, 2, 2)  # objpos, 1-based, not the exact centre
+            # objpos, 1-based, not the exact centre
+            centre = (lo + hi) / 2 - reader.MATLAB_TO_PMMD + rng.normal(0, 2, 2)
             scale = float((hi - lo).max()) / 200
             for k, val in (("center", centre), ("imgname", name.encode()), ("index", float(idx)),
                            ("normalize", 0.6 * 200 * scale), ("part", part), ("person", float(person)),
@@ -81,13 +82,13 @@ def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
                               "part": _spin24(part, keep), "pose": np.concatenate([b["global_orient"],
                                                                                    b["body_pose"]]),
                               "shape": b["betas"], "has_smpl": 1.0, "global_t": b["transl"],
-                              "focal_l": G.cliff_focal(w, h), "S": np.zeros((24, 4))})
+                              "focal_l": pseudo_gt.cliff_focal(w, h), "S": np.zeros((24, 4))})
             if kind in ("eft", "both"):
                 eft.append(_eft_row(name, centre, 1.2 * scale, b, K, part, keep))
         img = shaded_image(rng, (h, w), verts, model.faces, K)
         (root / "images").mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(root / "images" / name), img, [cv2.IMWRITE_JPEG_QUALITY, 92])
-    paths = {"root": root, "annot": F.annotation_file(root, "train"), "eft": root / "eft" / "MPII_ver01.json",
+    paths = {"root": root, "annot": reader.annotation_file(root, "train"), "eft": root / "eft" / "MPII_ver01.json",
              "cliff": root / "cliffGT_v1" / "mpii_cliffGT.npz"}
     for k in ("annot", "eft", "cliff"):
         paths[k].parent.mkdir(parents=True, exist_ok=True)
@@ -96,7 +97,7 @@ def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
         for k, v in rows.items():
             f[k] = np.array(v, dtype="S13" if k == "imgname" else np.float64)
     paths["eft"].write_text(json.dumps({"ver": 0.1, "data": eft}), encoding="utf-8")
-    np.savez(paths["cliff"], **{k: np.array([r[k] for r in cliff]) for k in G.CLIFF_KEYS if k != "annot_id"})
+    np.savez(paths["cliff"], **{k: np.array([r[k] for r in cliff]) for k in pseudo_gt.CLIFF_KEYS if k != "annot_id"})
     (root / "README.txt").write_text(
         "pmmd's MPII-format sample (pose-hg-train train.h5, EFT, CLIFF): bodies from pmmd's stand-in body model "
         "(NOT SMPL).\nConvert it with the stand-in folder as --smpl-dir (pmmd-prepare mpii --sample does this).\n")
@@ -105,14 +106,14 @@ def write_sample(root: str | os.PathLike, seed: int = 0) -> dict[str, Path]:
 
 def _spin24(part: np.ndarray, keep: np.ndarray) -> np.ndarray:
     out = np.zeros((24, 3))
-    out[F.MPII16_TO_SPIN24, :2] = part
-    out[F.MPII16_TO_SPIN24, 2] = keep.astype(float)
+    out[reader.MPII16_TO_SPIN24, :2] = part
+    out[reader.MPII16_TO_SPIN24, 2] = keep.astype(float)
     return out
 
 
 def _eft_row(name: str, centre: np.ndarray, scale: float, b: dict, K: np.ndarray, part, keep) -> dict:
     bs = 200 * scale
-    c = centre + F.MATLAB_TO_PMMD  # the crop centre in pmmd pixels, as the converter reads it
+    c = centre + reader.MATLAB_TO_PMMD  # the crop centre in pmmd pixels, as the converter reads it
     s = 2 * K[0, 0] / (bs * b["transl"][2])  # inverse of pseudo_gt.crop_to_full
     t = b["transl"][:2] - 2 * (c - K[:2, 2]) / (bs * s)
     rot = Rotation.from_rotvec(np.concatenate([b["global_orient"], b["body_pose"]]).reshape(24, 3)).as_matrix()

@@ -19,19 +19,24 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import BodyModelError, standin_dir
+from pmmd.converters.files import clean_relative, input_folder
+from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE, ImageError, load_image
+from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split
+from pmmd.converters.posing import PosePrefetch, cached_body_model, rest_pelvis
+from pmmd.converters.pw3d import reader
+from pmmd.converters.records import Bodies, Posed, build_record
+from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, finish_image, label_options
+from pmmd.converters.summary import print_summary
 from pmmd.geometry import project, scale_K
 from pmmd.record import GENDERS, NUM_BETAS
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
-
-from pmmd.converters import common as C
-from pmmd.converters.pw3d import reader as F
 
 HELP = "3DPW (sequenceFiles/*.pkl + imageFiles) -> shards, camera-frame SMPL with translation"
 DATASET = "3dpw"
 MODELS = ("gendered", "neutral")
 VALIDITY = ("official", "campose", "all")
 DEFAULT_FRAMES_PER_UNIT = 500
-PREFETCH_FRAMES = 32  # frames whose bodies are posed in one batch per actor (C.PosePrefetch)
+PREFETCH_FRAMES = 32  # frames whose bodies are posed in one batch per actor (PosePrefetch)
 
 
 @dataclass(frozen=True)
@@ -43,9 +48,9 @@ class Options:
     smpl_dir: str | None
     model: str = "gendered"
     validity: str = "official"
-    max_long_side: int | None = C.DEFAULT_MAX_LONG_SIDE
+    max_long_side: int | None = DEFAULT_MAX_LONG_SIDE
     renderer: str = "zbuffer"
-    rejected_persons: str = C.DEFAULT_REJECTED_PERSONS
+    rejected_persons: str = DEFAULT_REJECTED_PERSONS
 
 
 def model_gender(opts: Options, gender: str) -> str:
@@ -66,11 +71,11 @@ def scan_sequences(root: str | os.PathLike, split: str, frames_per_unit: int = D
     ValueError naming the folder when the split holds no sequence file or no frame."""
     out = []
     folder = Path(root) / "sequenceFiles" / split
-    files = F.sequence_files(root, split)
+    files = reader.sequence_files(root, split)
     if not files:
         raise ValueError(f"{folder} is empty: no *.pkl sequence files for split {split}")
     for path in files:
-        seq = F.load_sequence(path)
+        seq = reader.load_sequence(path)
         n, rel = seq.num_frames, path.relative_to(root).as_posix()
         out.append((seq.name, n, [(rel, s, min(n, s + frames_per_unit)) for s in range(0, n, frames_per_unit)]))
     if not any(units for _, _, units in out):
@@ -81,7 +86,7 @@ def scan_sequences(root: str | os.PathLike, split: str, frames_per_unit: int = D
 def image_folder(name: str) -> str | None:
     """``imageFiles/<name>`` as a clean relative path, or None when a sequence name is not one folder name
     (absolute, '..', a path): such a name would point outside --root."""
-    rel = C.clean_relative(f"imageFiles/{name}")
+    rel = clean_relative(f"imageFiles/{name}")
     return rel if rel is not None and rel.count("/") == 1 and name not in ("", ".", "..") else None
 
 
@@ -90,14 +95,14 @@ def check_images(root: str | os.PathLike, scanned: list[tuple[str, int, list]]) 
     would write nothing)."""
     folders = [(image_folder(name), name, n) for name, n, _ in scanned]
     for folder, name, n in folders:
-        if folder and any((Path(root) / F.image_path(name, k)).is_file() for k in range(n)):
+        if folder and any((Path(root) / reader.image_path(name, k)).is_file() for k in range(n)):
             return
     searched = [str(Path(root) / f) for f, _, n in folders if f and n]
     raise FileNotFoundError(f"no frame image of the split exists (image_00000.jpg, ...); searched "
                             f"{', '.join(searched) or 'nothing: every sequence name points outside --root'}")
 
 
-def camera_frame(seq: F.Sequence, opts: Options, frames: slice | np.ndarray) -> dict[str, np.ndarray]:
+def camera_frame(seq: reader.Sequence, opts: Options, frames: slice | np.ndarray) -> dict[str, np.ndarray]:
     """Camera-frame parameters of every actor at ``frames``: arrays (A, F, ...) with NaN where inputs are NaN."""
     a = seq.num_actors
     poses, trans, cams = seq.poses[:, frames], seq.trans[:, frames], seq.cam_poses[frames]
@@ -105,20 +110,21 @@ def camera_frame(seq: F.Sequence, opts: Options, frames: slice | np.ndarray) -> 
     go = np.full((a, nf, 3), np.nan)
     transl, pelvis = go.copy(), go.copy()
     for i in range(a):
-        model = C.cached_body_model(opts.smpl_dir, model_gender(opts, seq.genders[i]))
-        j0 = C.rest_pelvis(model, seq.betas[i])[0]
+        model = cached_body_model(opts.smpl_dir, model_gender(opts, seq.genders[i]))
+        j0 = rest_pelvis(model, seq.betas[i])[0]
         ok = np.isfinite(poses[i]).all(-1) & np.isfinite(trans[i]).all(-1) & np.isfinite(cams).all((-1, -2))
         if ok.any():
-            go[i, ok], transl[i, ok], pelvis[i, ok] = F.camera_frame_params(j0, poses[i, ok], trans[i, ok], cams[ok])
+            go[i, ok], transl[i, ok], pelvis[i, ok] = reader.camera_frame_params(j0, poses[i, ok], trans[i, ok],
+                                                                                 cams[ok])
     return {"global_orient": go, "body_pose": poses[..., 3:], "transl": transl, "pelvis": pelvis}
 
 
 def reproj_median(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Per body, median pixel distance between projected COCO-18 model joints (P, 45, 3) and confident
     OpenPose joints (P, 18, 3); NaN where none is confident."""
-    coco = np.einsum("cj,pjk->pck", F.coco18_regressor(joints.shape[1]), joints)
+    coco = np.einsum("cj,pjk->pck", reader.coco18_regressor(joints.shape[1]), joints)
     d = np.linalg.norm(project(coco, K) - joints2d[..., :2], axis=-1)
-    d = np.where(joints2d[..., 2] > F.COCO18_CONF_MIN, d, np.nan)
+    d = np.where(joints2d[..., 2] > reader.COCO18_CONF_MIN, d, np.nan)
     out = np.full(len(d), np.nan)
     for p, row in enumerate(d):  # np.median of the finite entries: nanmedian's value, without its overhead
         row = row[np.isfinite(row)]
@@ -128,23 +134,23 @@ def reproj_median(joints: np.ndarray, joints2d: np.ndarray, K: np.ndarray) -> np
 
 
 def _reproj_check(K: np.ndarray):
-    def check(posed: C.Posed, bodies: C.Bodies) -> list:
+    def check(posed: Posed, bodies: Bodies) -> list:
         bodies.reproj_error[posed.index] = reproj_median(posed.joints, bodies.joints2d[posed.index], K)
         return [None] * len(posed.index)
     return check
 
 
-def _betas(seq: F.Sequence) -> np.ndarray:
+def _betas(seq: reader.Sequence) -> np.ndarray:
     """(A, 11) betas of the actors (adults: betas[10] = 0)."""
     betas = np.zeros((seq.num_actors, NUM_BETAS))
     betas[:, :10] = seq.betas
     return betas
 
 
-def _prefetch(poses: C.PosePrefetch, seq: F.Sequence, models: list, cam: dict[str, np.ndarray], frames: slice
+def _prefetch(poses: PosePrefetch, seq: reader.Sequence, models: list, cam: dict[str, np.ndarray], frames: slice
               ) -> None:
     """Pose the actors of the unit's frames ``frames`` (positions in ``cam``) and their mirrored bodies in one
-    batch per actor (:class:`pmmd.converters.common.PosePrefetch`: the records do not change, the forwards get
+    batch per actor (:class:`pmmd.converters.posing.PosePrefetch`: the records do not change, the forwards get
     cheaper)."""
     poses.clear()
     betas = _betas(seq)
@@ -154,13 +160,13 @@ def _prefetch(poses: C.PosePrefetch, seq: F.Sequence, models: list, cam: dict[st
                   cam["transl"][i, frames], mirrored=True)
 
 
-def _bodies(seq: F.Sequence, opts: Options, cam: dict[str, np.ndarray], valid: np.ndarray, k: int, q: int,
-            sx: float, sy: float) -> C.Bodies:
+def _bodies(seq: reader.Sequence, opts: Options, cam: dict[str, np.ndarray], valid: np.ndarray, k: int, q: int,
+            sx: float, sy: float) -> Bodies:
     """Bodies of frame ``k``; ``cam`` holds :func:`camera_frame` of the unit, ``q`` is k's position in it,
     ``valid`` the sequence's official validity (A, N)."""
     a = seq.num_actors
     betas = _betas(seq)
-    j2d = F.pmmd_joints2d(seq.poses2d[:, k])
+    j2d = reader.pmmd_joints2d(seq.poses2d[:, k])
     j2d[..., 0] *= sx
     j2d[..., 1] *= sy
     valid = valid[:, k]
@@ -170,11 +176,11 @@ def _bodies(seq: F.Sequence, opts: Options, cam: dict[str, np.ndarray], valid: n
             filtered[i] = ("campose_invalid", f"campose_valid[{i}][{k}] is 0 (camera not aligned to the image)")
         elif not valid[i] and opts.validity == "official":
             filtered[i] = ("no_poses2d", f"poses2d[{i}][{k}] is all zero (fewer than 6 OpenPose joints)")
-    return C.Bodies(
+    return Bodies(
         person_id=np.arange(a), betas=betas, global_orient=cam["global_orient"][:, q],
         body_pose=cam["body_pose"][:, q], transl=cam["transl"][:, q], is_kid=np.zeros(a, bool),
         gender=np.array([GENDERS.index(model_gender(opts, g)) for g in seq.genders], np.int8),
-        joints2d=j2d, joints3d=F.world_to_camera(seq.joint_positions[:, k], seq.cam_poses[k]),
+        joints2d=j2d, joints3d=reader.world_to_camera(seq.joint_positions[:, k], seq.cam_poses[k]),
         occlusion_source=np.full(a, np.nan), is_valid=valid, filtered=filtered,
     )
 
@@ -188,7 +194,7 @@ class ProcessUnit:
     def __call__(self, unit: tuple[str, int, int]) -> Iterator[dict[str, Any] | Reject]:
         rel, start, stop = unit
         o = self.opts
-        seq = F.load_sequence(Path(o.root) / rel)
+        seq = reader.load_sequence(Path(o.root) / rel)
         if image_folder(seq.name) is None:
             safe = f"imageFiles/{Path(rel).stem}"
             for k in range(start, stop):
@@ -196,27 +202,27 @@ class ProcessUnit:
                              f"{rel}: sequence name {seq.name!r} is not a folder name inside --root",
                              num_persons=seq.num_actors)
             return
-        models = [C.cached_body_model(o.smpl_dir, model_gender(o, g)) for g in seq.genders]
+        models = [cached_body_model(o.smpl_dir, model_gender(o, g)) for g in seq.genders]
         cam = camera_frame(seq, o, slice(start, stop))
         valid = seq.valid()
-        K0 = F.pmmd_intrinsics(seq.K)
-        poses = C.PosePrefetch()
+        K0 = reader.pmmd_intrinsics(seq.K)
+        poses = PosePrefetch()
         for q, k in enumerate(range(start, stop)):
             if q % PREFETCH_FRAMES == 0:
                 _prefetch(poses, seq, models, cam, slice(q, q + PREFETCH_FRAMES))
-            src = F.image_path(seq.name, k)
+            src = reader.image_path(seq.name, k)
             try:
-                image, (h0, w0) = C.load_image(Path(o.root) / src, o.max_long_side)
-            except C.ImageError as e:
+                image, (h0, w0) = load_image(Path(o.root) / src, o.max_long_side)
+            except ImageError as e:
                 yield Reject(src, e.reason, str(e), num_persons=seq.num_actors)
                 continue
             h, w = image.shape[:2]
             K = scale_K(K0, w / w0, h / h0)
             bodies = _bodies(seq, o, cam, valid, k, q, w / w0, h / h0)
-            record, rejects = C.build_record(image, K, bodies, models, dataset=DATASET, split=o.split, source=src,
+            record, rejects = build_record(image, K, bodies, models, dataset=DATASET, split=o.split, source=src,
                                              check=_reproj_check(K), check_joints3d=True,
                                              renderer=o.renderer, poses=poses)
-            yield from C.finish_image(record, rejects, o.rejected_persons)
+            yield from finish_image(record, rejects, o.rejected_persons)
 
 
 SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck: what the figures compare (datasets/3dpw.md, "Self-checks")
@@ -225,7 +231,7 @@ SELFCHECK: dict[str, Any] = {  # ShardSpec.selfcheck: what the figures compare (
     "reproj_error_px": dict(what="per person: median over OpenPose COCO-18 joints with confidence > conf_min of "
                                  "|projected model joint - poses2d|, stored pixels; OpenPose and SMPL joints differ "
                                  "by definition, so a few pixels are expected on real data",
-                            conf_min=F.COCO18_CONF_MIN),
+                            conf_min=reader.COCO18_CONF_MIN),
 }
 
 
@@ -242,7 +248,7 @@ def _has_neutral(smpl_dir: str | None) -> bool:
 def body_model_identity(opts: Options, genders: set[str]) -> dict[str, Any]:
     """ShardSpec.body_model: the models used, by gender."""
     try:
-        files = {g: C.cached_body_model(opts.smpl_dir, g).identity for g in sorted(genders)}
+        files = {g: cached_body_model(opts.smpl_dir, g).identity for g in sorted(genders)}
     except BodyModelError as e:
         if opts.model == "gendered" and _has_neutral(opts.smpl_dir):
             raise BodyModelError(f"{e} Only the neutral SMPL model is there: run with --model neutral (the ground "
@@ -264,13 +270,13 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list) -> ShardSpec
         selfcheck=SELFCHECK,
         options={
             "model": opts.model, "validity": opts.validity, "frames_per_unit": args.frames_per_unit,
-            "renderer": opts.renderer, **C.label_options(opts.rejected_persons),
+            "renderer": opts.renderer, **label_options(opts.rejected_persons),
             "sample": bool(args.sample), "sequences": sorted({u[0] for u in units}),
             "body_model_use": "gendered SMPL of `genders` per actor" if opts.model == "gendered" else
                               "neutral SMPL for every actor (not the model jointPositions were made with)",
             "betas": "betas[:10] of the sequence file, betas[10] = 0",
             "camera": "cam_poses (world -> camera) applied to the parameters about J0(betas) of the model used",
-            "pixel_offset": F.PIXEL_OFFSET,
+            "pixel_offset": reader.PIXEL_OFFSET,
             "pixels": "cam_intrinsics cx, cy and poses2d x, y + 0.5 (3DPW / OpenPose put pixel centres at integers)",
             "joints2d": "poses2d transposed to (18, 3) x, y, confidence, OpenPose COCO-18 order; undetected = 0",
             "joints3d": "jointPositions (24 SMPL joints of the gendered model) moved by cam_poses",
@@ -281,7 +287,7 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list) -> ShardSpec
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", help="3DPW folder holding sequenceFiles/ and imageFiles/")
-    p.add_argument("--split", choices=F.SPLITS, help="release split (folder name; 'validation', not 'val')")
+    p.add_argument("--split", choices=reader.SPLITS, help="release split (folder name; 'validation', not 'val')")
     p.add_argument("--smpl-dir", help="SMPL folder (male + female for --model gendered, neutral for --model "
                                       "neutral; default $PMMD_SMPL_DIR)")
     p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
@@ -295,16 +301,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the official flag")
     p.add_argument("--frames-per-unit", type=int, default=DEFAULT_FRAMES_PER_UNIT,
                    help="frames per shard / work unit (default %(default)s)")
-    C.add_output_arguments(p, "3DPW")
+    add_output_arguments(p, "3DPW")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    C.check_options(args, ("frames_per_unit",))
-    opts = Options(root=C.input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
+    check_options(args, ("frames_per_unit",))
+    opts = Options(root=input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
                    model=args.model, validity=args.validity, max_long_side=args.max_long_side,
                    renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", C.DEFAULT_REJECTED_PERSONS))
+                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
     scanned = scan_sequences(opts.root, opts.split, args.frames_per_unit)
     check_images(opts.root, scanned)
     units = [u for _, _, us in scanned for u in us]
@@ -316,7 +322,7 @@ def convert(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    C.check_options(args, ("frames_per_unit",))  # before --sample writes anything
+    check_options(args, ("frames_per_unit",))  # before --sample writes anything
     if args.sample:
         from pmmd.converters.pw3d.sample import write_sample
 
@@ -324,7 +330,7 @@ def run(args: argparse.Namespace) -> int:
         write_sample(data)
         args.root, args.split = str(data), args.split or "train"
         args.smpl_dir = str(standin_dir())  # the sample's bodies are the stand-in's
-    C.require_root_and_split(args)
+    require_root_and_split(args)
     manifest = convert(args)  # errors: one line and the exit status from pmmd.cli.prepare
     if manifest is None:
         return 0
@@ -333,4 +339,4 @@ def run(args: argparse.Namespace) -> int:
     if r3["count"]:
         p2 = f"median {r2['median']:.2f} p90 {r2['p90']:.2f}" if r2["count"] else "none (no confident joints)"
         line = f"jointPositions residual m mean {r3['mean']:.2e} max {r3['max']:.2e}; poses2d residual px {p2}"
-    return C.print_summary(manifest, args.out, f"3dpw/{args.split}", line, what="person-frames")
+    return print_summary(manifest, args.out, f"3dpw/{args.split}", line, what="person-frames")
