@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from pmmd.augment import Pipeline, body_models_for, sample_rng
-from pmmd.augment.core import begin, finish, on_canvas, transform_boxes
+from pmmd.augment.core import begin, finish, transform_boxes
+from pmmd.geometry.projection import on_canvas
 from pmmd.augment.geometric import Padding3D, apply_flip, apply_rotate90
 from pmmd.shards import ShardDataset
 from pmmd.shards import schema as S

@@ -20,7 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pmmd.geometry.projection import box_outside_share
+from pmmd.geometry.projection import box_outside_share, on_canvas
 from pmmd.record import INSTANCE_UNLABELLED, PERSON_FIELD_NAMES, ignore_boxes
 from pmmd.render import check_renderer, get_renderer
 from pmmd.render.common import visible_boxes
@@ -379,10 +379,3 @@ def person_regions(rec: dict[str, Any], which: np.ndarray) -> np.ndarray:
     vis = rec["bbox_visible"][which].astype(np.float32)
     box = np.where(np.isfinite(box).all(1, keepdims=True), box, vis)
     return box[np.isfinite(box).all(1)].reshape(-1, 4)
-
-
-def on_canvas(boxes: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """(N,) bool: xyxy ``boxes`` that overlap the (H, W) canvas with a positive area."""
-    h, w = size
-    b = np.asarray(boxes, np.float64).reshape(-1, 4)
-    return (b[:, 2] > np.maximum(b[:, 0], 0)) & (b[:, 3] > np.maximum(b[:, 1], 0)) & (b[:, 0] < w) & (b[:, 1] < h)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from pmmd.geometry.projection import on_canvas
 from pmmd.record import INSTANCE_UNLABELLED, ignore_boxes, num_persons
 from pmmd.shards import Reject
 from pmmd.shards.ledger import REJECTED_PERSONS
@@ -53,12 +54,6 @@ def union_box(*boxes: np.ndarray | None) -> np.ndarray | None:
     return np.concatenate([b[:, :2].min(0), b[:, 2:].max(0)]).astype(np.float32)
 
 
-def overlaps_image(box: np.ndarray, image_size: tuple[int, int]) -> bool:
-    """The box xyxy covers part of the image rectangle [0, W] x [0, H] with positive area."""
-    h, w = image_size
-    return bool(min(box[2], w) > max(box[0], 0) and min(box[3], h) > max(box[1], 0))
-
-
 def marked_reject(source: str, person_id: int, reason: tuple[str, str], box: np.ndarray | None,
                   image_size: tuple[int, int], seen_outside: bool = False) -> Reject:
     """The Reject of a person, with its mark: 'ignore_box' with ``box`` (the region :func:`apply_marks` adds to the
@@ -70,7 +65,7 @@ def marked_reject(source: str, person_id: int, reason: tuple[str, str], box: np.
     h, w = image_size
     if b is None:
         mark = "not_in_image" if seen_outside else "unlocated"
-    elif overlaps_image(b, image_size):
+    elif on_canvas(b, image_size)[0]:
         mark = "ignore_box"
     elif b[0] <= w and b[2] >= 0 and b[1] <= h and b[3] >= 0 and (b[2] <= b[0] or b[3] <= b[1]):
         mark = "unlocated"  # a point or a line in the image: a person is there, but the box covers no pixel

@@ -1,4 +1,4 @@
-"""Pinhole projection and whole-body boxes (unclipped)."""
+"""Pinhole projection, whole-body boxes (unclipped) and how boxes meet the image."""
 
 from __future__ import annotations
 
@@ -88,3 +88,10 @@ def box_outside_share(box: np.ndarray, image_size: tuple[int, int]) -> float:
     area = (x1 - x0) * (y1 - y0)
     return 1.0 - inside / area if area > 0 else float("nan")
 
+
+def on_canvas(boxes: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(N,) bool: xyxy ``boxes`` (N, 4) or (4,) that overlap the (H, W) image or canvas [0, W] x [0, H] with a
+    positive area (x0 < W, x1 > max(x0, 0), and the same for y); a box with a NaN coordinate does not."""
+    h, w = size
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    return (b[:, 2] > np.maximum(b[:, 0], 0)) & (b[:, 3] > np.maximum(b[:, 1], 0)) & (b[:, 0] < w) & (b[:, 1] < h)
