@@ -13,11 +13,11 @@ import numpy as np
 import scipy.sparse
 
 from pmmd.io import atomic_open, sha256_file
+from pmmd.record import GENDERS
 
 from .safe_pickle import KID_TEMPLATE, load_model_pickle, restricted_load
 
 ENV_VAR = "PMMD_SMPL_DIR"
-GENDERS = ("neutral", "male", "female")
 _OFFICIAL = {  # official release names (v1.0.0 and v1.1.0); matched case-insensitively
     "neutral": ["basicModel_neutral_lbs_10_207_0_v1.0.0", "basicmodel_neutral_lbs_10_207_0_v1.1.0"],
     "female": ["basicModel_f_lbs_10_207_0_v1.0.0", "basicmodel_f_lbs_10_207_0_v1.1.0"],

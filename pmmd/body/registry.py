@@ -27,7 +27,9 @@ from typing import Iterator
 
 import numpy as np
 
-from .files import GENDERS, find_kid_template, find_model_file, read_model_file, resolve_smpl_dir, smpl_dir_or_env
+from pmmd.record import GENDERS
+
+from .files import find_kid_template, find_model_file, read_model_file, resolve_smpl_dir, smpl_dir_or_env
 from .model import BodyModel, kid_template_path, model_identity, read_model_bytes
 
 #: ``kid_template`` value of :func:`body_model`: the kid template beside the model files where there is one

@@ -6,10 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from pmmd.body.files import (GENDERS, BodyModelError, convert_to_npz, find_kid_template, find_model_file,
-                             read_kid_template, resolve_smpl_dir)
+from pmmd.body.files import (BodyModelError, convert_to_npz, find_kid_template, find_model_file, read_kid_template,
+                             resolve_smpl_dir)
 from pmmd.cli import HelpFormatter, OneLineParser, fail, interruptible, plain
 from pmmd.io import write_bytes
+from pmmd.record import GENDERS
 
 
 def _convert(args: argparse.Namespace) -> int:
