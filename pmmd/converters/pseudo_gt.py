@@ -19,7 +19,6 @@ the non-crowd person of its image whose centre is nearest to the fit's ``center`
 
 from __future__ import annotations
 
-import json
 import os
 from collections import Counter, defaultdict
 from dataclasses import dataclass
@@ -27,6 +26,8 @@ from pathlib import Path
 from typing import Any, Callable, Hashable
 
 import numpy as np
+
+from pmmd.converters.files import read_json
 
 CLIFF_KEYS = ("imgname", "center", "scale", "part", "annot_id", "pose", "shape", "has_smpl", "global_t", "focal_l",
               "S")
@@ -154,12 +155,7 @@ def _eft_array(p: Path, i: int, e: dict, key: str, shape: tuple) -> np.ndarray:
 def load_eft(path: str | os.PathLike, image_key: Callable[[str], Hashable]) -> Fits:
     """An EFT fitting JSON; PseudoGtFormatError naming the entry and key that is not in the release format."""
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"EFT file not found: {p}")
-    try:
-        doc = json.loads(p.read_bytes())
-    except (ValueError, UnicodeDecodeError) as e:
-        raise PseudoGtFormatError(f"{p}: not valid JSON ({str(e)[:120]})") from None
+    doc = read_json(p, "EFT file", PseudoGtFormatError)
     if not isinstance(doc, dict) or not isinstance(doc.get("data"), list):
         raise PseudoGtFormatError(f"{p}: not an EFT file (needs {{'ver': ..., 'data': [...]}})")
     rows = doc["data"]

@@ -21,6 +21,7 @@ import numpy as np
 from pmmd.converters import pseudo_gt
 from pmmd.converters.files import clean_relative
 from pmmd.converters.images import ImageError, load_image
+from pmmd.converters.options import check_options, require_smpl_dir
 from pmmd.converters.posing import cached_body_model
 from pmmd.converters.records import Bodies, Posed, build_record
 from pmmd.converters.rejected import (DEFAULT_REJECTED_PERSONS, apply_marks, finish_image, label_options,
@@ -28,7 +29,7 @@ from pmmd.converters.rejected import (DEFAULT_REJECTED_PERSONS, apply_marks, fin
 from pmmd.geometry import project, scale_K
 from pmmd.geometry.projection import box_outside_share
 from pmmd.record import BOX_SOURCES, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons
-from pmmd.shards import Reject, ShardSpec
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
 JOINT_BOX_MARGIN = 0.1  # a 2D-only person's box without a dataset box: its joints' box grown by this share of its
 # long side on every side (MPII, LSP: the head top is annotated, the feet below the ankles are not)
@@ -87,6 +88,50 @@ def fit_option(opts: Any) -> str | None:
     """The option that gives pseudo-GT fits ('--cliff', '--eft') in ``opts`` (parsed arguments or a converter's
     Options), or None: a conversion without fits writes 2D-only persons and uses no body model (no --smpl-dir)."""
     return "--cliff" if getattr(opts, "cliff", None) else "--eft" if opts.eft else None
+
+
+def check_arguments(args: Any) -> None:
+    """The option checks of an in-the-wild conversion (one-line ValueErrors): the counts, ``--smpl-dir`` where fits
+    are given (:func:`fit_option`), ``--max-reproj-box`` > 0 and, where the converter has it, ``--min-keypoints``
+    >= 0."""
+    check_options(args, ("images_per_unit",))
+    require_smpl_dir(args, fit_option(args))
+    if not hasattr(args, "min_keypoints"):
+        if not (args.max_reproj_box > 0):
+            raise ValueError("--max-reproj-box must be > 0")
+    elif not (args.max_reproj_box > 0) or args.min_keypoints < 0:
+        raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
+
+
+def option_values(args: Any) -> dict[str, Any]:
+    """The fields of a converter's Options that every in-the-wild converter takes from its arguments alike: fits
+    (``eft``, and ``cliff`` where the converter has it), the self-check threshold, ``min_keypoints`` where it has
+    it, the stored long side, the renderer and the rejected-persons policy."""
+    out: dict[str, Any] = dict(smpl_dir=args.smpl_dir, eft=tuple(str(Path(e).expanduser()) for e in args.eft))
+    if hasattr(args, "cliff"):
+        out["cliff"] = str(Path(args.cliff).expanduser()) if args.cliff else None
+    if hasattr(args, "min_keypoints"):
+        out["min_keypoints"] = args.min_keypoints
+    return dict(out, max_reproj_box=float(args.max_reproj_box), max_long_side=args.max_long_side,
+                renderer=getattr(args, "renderer", "zbuffer"),
+                rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
+
+
+def fit_files(opts: Any) -> list[Path]:
+    """The pseudo-GT files of a converter's Options: the EFT files in their order, then the CLIFF file if any."""
+    return [Path(e) for e in opts.eft] + ([Path(opts.cliff)] if getattr(opts, "cliff", None) else [])
+
+
+def convert_items(opts: Any, prepare: Callable[[Any], Any], image: Callable[[Any, Any, Any], Iterator[Any]],
+                  args: Any, spec: ShardSpec, files: list[Path]) -> dict[str, Any] | None:
+    """:func:`pmmd.shards.run_conversion` of ``prepare(opts).items`` in units of ``--images-per-unit`` items, each
+    converted by ``image`` (:class:`Unit`), the sources being ``files`` below ``opts.root``; the manifest once every
+    unit is done."""
+    n, per = len(prepare(opts).items), args.images_per_unit
+    units = [(s, min(n, s + per)) for s in range(0, n, per)]
+    sources = describe_sources(opts.root, files=files)
+    return run_conversion(units, Unit(opts, prepare, image), args.out, spec, workers=args.workers, part=args.part,
+                          mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
 
 
 def open_image(root: str | os.PathLike, src: str, max_long_side: int | None, num_persons: int

@@ -31,11 +31,11 @@ from pmmd.converters import pseudo_gt, wild
 from pmmd.converters.coco import reader
 from pmmd.converters.files import input_folder
 from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
-from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
+from pmmd.converters.options import add_output_arguments, require_root_and_split
 from pmmd.converters.pseudo_gt import choose_fits
 from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS
 from pmmd.converters.summary import print_summary
-from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
+from pmmd.shards import Reject, ShardSpec
 
 HELP = "MS-COCO keypoints (+ EFT / CLIFF pseudo-GT) -> shards, every annotated person, ignore regions"
 DATASET = "coco"
@@ -177,29 +177,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the conversion described by parsed arguments; returns the manifest once every unit is done."""
-    check_options(args, ("images_per_unit",))
-    require_smpl_dir(args, wild.fit_option(args))
-    if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
-        raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
-    opts = Options(root=input_folder(args.root), split=args.split, smpl_dir=args.smpl_dir,
-                   eft=tuple(str(Path(e).expanduser()) for e in args.eft),
-                   cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
-                   min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
-                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
+    wild.check_arguments(args)
+    opts = Options(root=input_folder(args.root), split=args.split, **wild.option_values(args))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{reader.annotation_file(opts.root, opts.split)} has no image with a person annotation")
     if not (Path(opts.root) / opts.split).is_dir():
         raise FileNotFoundError(f"no image folder {Path(opts.root) / opts.split}")
-    n, per = len(prep.items), args.images_per_unit
-    units = [(s, min(n, s + per)) for s in range(0, n, per)]
     spec = make_spec(opts, args, prep)
-    files = [reader.annotation_file(opts.root, opts.split)] + [Path(e) for e in opts.eft] + (
-        [Path(opts.cliff)] if opts.cliff else [])
-    sources = describe_sources(opts.root, files=files)
-    return run_conversion(units, wild.Unit(opts, prepare, image_items), args.out, spec, workers=args.workers, part=args.part,
-                          mp_context=args.mp_context, progress=not args.no_progress, sources=sources)
+    files = [reader.annotation_file(opts.root, opts.split)] + wild.fit_files(opts)
+    return wild.convert_items(opts, prepare, image_items, args, spec, files)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import os
 import re
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from pmmd.converters.files import read_json
 from pmmd.converters.pseudo_gt import Fits, Persons, PseudoGtFormatError, load_cliff, load_eft
 
 SPLITS = ("train2014", "val2014", "train2017", "val2017")
@@ -67,12 +67,7 @@ def load_coco(path: str | os.PathLike):
     from pycocotools.coco import COCO
 
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"COCO annotation file not found: {p}")
-    try:
-        data = json.loads(p.read_bytes())
-    except (ValueError, UnicodeDecodeError) as e:
-        raise CocoFormatError(f"{p}: not valid JSON ({str(e)[:120]})") from None
+    data = read_json(p, "COCO annotation file", CocoFormatError)
     if not isinstance(data, dict) or not isinstance(data.get("images"), list) \
             or not isinstance(data.get("annotations"), list):
         raise CocoFormatError(f"{p}: not a COCO annotation file (needs lists 'images' and 'annotations')")

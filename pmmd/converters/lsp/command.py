@@ -20,11 +20,11 @@ from pmmd.converters import wild
 from pmmd.converters.files import input_folder
 from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
 from pmmd.converters.lsp import reader
-from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
+from pmmd.converters.options import add_output_arguments, require_root_and_split
 from pmmd.converters.pseudo_gt import Persons, choose_fits
 from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS
 from pmmd.converters.summary import print_summary
-from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
+from pmmd.shards import Reject, ShardSpec
 
 HELP = "Leeds Sports Pose (images + joints.mat, 1000 / 1000 split, + EFT fits) -> shards"
 DATASET = "lsp"
@@ -127,24 +127,14 @@ def add_arguments(p: argparse.ArgumentParser, layout: reader.Layout = LAYOUT) ->
 
 
 def convert(args: argparse.Namespace, layout: reader.Layout = LAYOUT) -> dict[str, Any] | None:
-    check_options(args, ("images_per_unit",))
-    require_smpl_dir(args, wild.fit_option(args))
-    if not (args.max_reproj_box > 0):
-        raise ValueError("--max-reproj-box must be > 0")
+    wild.check_arguments(args)
     root = input_folder(args.root)
-    opts = Options(root=root, split=args.split, layout=layout, smpl_dir=args.smpl_dir,
-                   eft=tuple(str(Path(e).expanduser()) for e in args.eft), max_reproj_box=float(args.max_reproj_box),
-                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
+    opts = Options(root=root, split=args.split, layout=layout, **wild.option_values(args))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{Path(root) / 'joints.mat'} holds {len(prep.joints)} images: none in split {args.split}")
-    n, per = len(prep.items), args.images_per_unit
-    units = [(s, min(n, s + per)) for s in range(0, n, per)]
-    files = [Path(root) / "joints.mat"] + [Path(e) for e in opts.eft]
-    return run_conversion(units, wild.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
-                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
-                          sources=describe_sources(root, files=files))
+    spec = make_spec(opts, args, prep)
+    return wild.convert_items(opts, prepare, image_items, args, spec, [Path(root) / "joints.mat"] + wild.fit_files(opts))
 
 
 def run(args: argparse.Namespace, layout: reader.Layout = LAYOUT) -> int:

@@ -21,11 +21,11 @@ from pmmd.converters import wild
 from pmmd.converters.files import input_folder
 from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
 from pmmd.converters.mpii import reader
-from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split, require_smpl_dir
+from pmmd.converters.options import add_output_arguments, require_root_and_split
 from pmmd.converters.pseudo_gt import Persons, choose_fits
 from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, union_box
 from pmmd.converters.summary import print_summary
-from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
+from pmmd.shards import Reject, ShardSpec
 
 HELP = "MPII Human Pose (images + train.h5, + EFT / CLIFF pseudo-GT) -> shards, every annotated person"
 DATASET = "mpii"
@@ -156,28 +156,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
-    check_options(args, ("images_per_unit",))
-    require_smpl_dir(args, wild.fit_option(args))
-    if not (args.max_reproj_box > 0) or args.min_keypoints < 0:
-        raise ValueError("--max-reproj-box must be > 0 and --min-keypoints >= 0")
+    wild.check_arguments(args)
     root = input_folder(args.root)
     opts = Options(root=root, split=args.split, annot=str(Path(args.annot or reader.annotation_file(root, args.split))),
-                   smpl_dir=args.smpl_dir, eft=tuple(str(Path(e).expanduser()) for e in args.eft),
-                   cliff=str(Path(args.cliff).expanduser()) if args.cliff else None,
-                   min_keypoints=args.min_keypoints, max_reproj_box=float(args.max_reproj_box),
-                   max_long_side=args.max_long_side, renderer=getattr(args, "renderer", "zbuffer"),
-                   rejected_persons=getattr(args, "rejected_persons", DEFAULT_REJECTED_PERSONS))
+                   **wild.option_values(args))
     prep = prepare(opts)
     if not prep.items:
         raise ValueError(f"{opts.annot} holds no person")
     if not (Path(root) / "images").is_dir():
         raise FileNotFoundError(f"no image folder {Path(root) / 'images'}")
-    n, per = len(prep.items), args.images_per_unit
-    units = [(s, min(n, s + per)) for s in range(0, n, per)]
-    files = [Path(opts.annot)] + [Path(e) for e in opts.eft] + ([Path(opts.cliff)] if opts.cliff else [])
-    return run_conversion(units, wild.Unit(opts, prepare, image_items), args.out, make_spec(opts, args, prep), workers=args.workers,
-                          part=args.part, mp_context=args.mp_context, progress=not args.no_progress,
-                          sources=describe_sources(root, files=files))
+    spec = make_spec(opts, args, prep)
+    return wild.convert_items(opts, prepare, image_items, args, spec, [Path(opts.annot)] + wild.fit_files(opts))
 
 
 def run(args: argparse.Namespace) -> int:
