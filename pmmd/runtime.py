@@ -2,7 +2,7 @@
 
 Each function sets one variable where it is unset (``os.environ.setdefault``) and is called where the library
 needs it, before the library reads it. This is the one module of pmmd that writes the process environment
-(tests/test_body_registry.py checks it); pmmd's own settings (``PMMD_*``) are arguments, never written here.
+(tests/body/test_registry.py checks it); pmmd's own settings (``PMMD_*``) are arguments, never written here.
 numba's kernel cache has an API and is set through it (:func:`pmmd.cache.use_numba_cache`).
 """
 
