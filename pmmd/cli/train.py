@@ -41,12 +41,11 @@ def _first_difference(a, b, prefix: str = "") -> str | None:
     return None if a == b else f"{prefix.rstrip('.')} ({b!r} in the run, {a!r} now)"
 
 
-def check_body_model(cfg: dict, smpl_dir: str | None) -> None:
-    """A model that needs the SMPL files finds them (else a BodyModelError before anything is built)."""
+def check_body_model(model_cfg: dict, smpl_dir: str | None) -> None:
+    """A model (config) that needs the SMPL files finds them (else a BodyModelError before anything is built)."""
     from pmmd.body import find_model_file
-    from pmmd.train.build import model_config
 
-    body = model_config(cfg).get("body_model")
+    body = model_cfg.get("body_model")
     if isinstance(body, dict) and not body.get("standin", False):
         find_model_file(body.get("smpl_dir") or smpl_dir, "neutral")
 
@@ -54,10 +53,12 @@ def check_body_model(cfg: dict, smpl_dir: str | None) -> None:
 def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict]:
     """Effective config and the training / validation shard sets; every check that needs no model or data
     (``smpl_dir``: the SMPL folder the command line resolved)."""
+    from pmmd.train.build import model_config
     from pmmd.train.data import parse_data_spec
 
     overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
     cfg = load_recipe(args.recipe, overrides)
+    model_cfg = model_config(cfg)  # every model key checked, every loss weight a term of the model
     if cfg["require_init"] and not cfg["init"]:
         raise ConfigError(f"{args.recipe} continues an earlier step: give --init RUN_DIR (or a checkpoint file)")
     out = Path(args.out)
@@ -84,7 +85,7 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
         if name in into:
             raise ConfigError(f"data set '{name}' given twice")
         into[name] = path
-    check_body_model(cfg, smpl_dir)
+    check_body_model(model_cfg, smpl_dir)
     missing = [n for n in sets if n not in cfg["data"]["mixing"]]
     if missing:
         raise ConfigError(f"no mixing probability for data set '{missing[0]}'; add data.mixing.{missing[0]}=P "

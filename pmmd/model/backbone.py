@@ -48,15 +48,16 @@ def load_backbone_weights(body: nn.Module, path: str | os.PathLike) -> None:
 
 
 def build_backbone(cfg: dict[str, Any], weights: str | os.PathLike | None = None) -> BackboneWithFPN:
-    """ResNet trunk (all stages trainable) + FPN over C2-C5 with a max-pool P6 ('0'..'3', 'pool')."""
-    name = str(cfg.get("name", "resnet50"))
+    """ResNet trunk (all stages trainable) + FPN over C2-C5 with a max-pool P6 ('0'..'3', 'pool'); ``cfg``: the
+    model config's ``backbone`` section; ``weights`` (a file) wins over its ``weights``."""
+    name = str(cfg["name"])
     if name not in RESNETS:
         raise ValueError(f"backbone name must be one of {sorted(RESNETS)}, got {name!r}")
-    body = getattr(resnet, name)(weights=None, norm_layer=norm_layer(str(cfg.get("norm", "batchnorm"))))
-    weights = weights or cfg.get("weights")
+    body = getattr(resnet, name)(weights=None, norm_layer=norm_layer(str(cfg["norm"])))
+    weights = weights or cfg["weights"]
     if weights:
         load_backbone_weights(body, weights)
     c5 = RESNETS[name]
     in_channels = [c5 // 8, c5 // 4, c5 // 2, c5]
     return BackboneWithFPN(body, {"layer1": "0", "layer2": "1", "layer3": "2", "layer4": "3"}, in_channels,
-                           int(cfg.get("fpn_channels", 256)), extra_blocks=LastLevelMaxPool())
+                           int(cfg["fpn_channels"]), extra_blocks=LastLevelMaxPool())

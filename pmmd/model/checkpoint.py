@@ -10,6 +10,8 @@ import torch
 
 from pmmd.io import torch_save
 
+from .config import ModelConfigError
+
 
 class CheckpointError(ValueError):
     """A file that is not a readable pmmd model checkpoint (the message names it)."""
@@ -42,7 +44,10 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu", smpl_dir: str |
     from .pmmd import build_model
 
     ckpt = read_checkpoint(path, map_location)
-    model = build_model(ckpt["config"], smpl_dir=smpl_dir)
+    try:
+        model = build_model(ckpt["config"], smpl_dir=smpl_dir)
+    except ModelConfigError as e:  # a config this code's schema does not have
+        raise CheckpointError(f"{path}: {e}") from None
     sd = ckpt["model"]
     if sd and all(k.startswith("module.") for k in sd):  # saved from a DistributedDataParallel wrapper
         sd = {k[len("module."):]: v for k, v in sd.items()}

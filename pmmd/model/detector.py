@@ -129,29 +129,29 @@ class PersonRoIHeads(RoIHeads):
 
 
 def build_rpn(cfg: dict[str, Any], channels: int) -> PersonRPN:
-    sizes = tuple((int(s),) for s in cfg.get("anchor_sizes", (32, 64, 128, 256, 512)))
-    ratios = (tuple(float(r) for r in cfg.get("aspect_ratios", (0.5, 1.0, 2.0))),) * len(sizes)
+    sizes = tuple((int(s),) for s in cfg["anchor_sizes"])
+    ratios = (tuple(float(r) for r in cfg["aspect_ratios"]),) * len(sizes)
     gen = AnchorGenerator(sizes, ratios)
     return PersonRPN(
-        gen, RPNHead(channels, gen.num_anchors_per_location()[0]), float(cfg.get("fg_iou", 0.7)),
-        float(cfg.get("bg_iou", 0.3)), int(cfg.get("batch_size_per_image", 256)),
-        float(cfg.get("positive_fraction", 0.5)),
-        dict(training=int(cfg.get("pre_nms_top_n_train", 2000)), testing=int(cfg.get("pre_nms_top_n_test", 1000))),
-        dict(training=int(cfg.get("post_nms_top_n_train", 2000)), testing=int(cfg.get("post_nms_top_n_test", 1000))),
-        float(cfg.get("nms_thresh", 0.7)), float(cfg.get("score_thresh", 0.0)),
-        ignore_iof=cfg.get("ignore_iof", IGNORE_IOF))
+        gen, RPNHead(channels, gen.num_anchors_per_location()[0]), float(cfg["fg_iou"]),
+        float(cfg["bg_iou"]), int(cfg["batch_size_per_image"]),
+        float(cfg["positive_fraction"]),
+        dict(training=int(cfg["pre_nms_top_n_train"]), testing=int(cfg["pre_nms_top_n_test"])),
+        dict(training=int(cfg["post_nms_top_n_train"]), testing=int(cfg["post_nms_top_n_test"])),
+        float(cfg["nms_thresh"]), float(cfg["score_thresh"]),
+        ignore_iof=cfg["ignore_iof"])
 
 
 def build_box_heads(cfg: dict[str, Any], channels: int) -> PersonRoIHeads:
-    res = int(cfg.get("pool_size", 7))
-    rep = int(cfg.get("representation", 1024))
+    res = int(cfg["pool_size"])
+    rep = int(cfg["representation"])
     return PersonRoIHeads(
-        MultiScaleRoIAlign(["0", "1", "2", "3"], res, int(cfg.get("sampling_ratio", 2))),
-        TwoMLPHead(channels * res * res, rep), FastRCNNPredictor(rep, 2), float(cfg.get("fg_iou", 0.5)),
-        float(cfg.get("bg_iou", 0.5)), int(cfg.get("batch_size_per_image", 512)),
-        float(cfg.get("positive_fraction", 0.25)), None, float(cfg.get("score_thresh", 0.05)),
-        float(cfg.get("nms_thresh", 0.5)), int(cfg.get("detections_per_img", 100)),
-        ignore_iof=cfg.get("ignore_iof", IGNORE_IOF))
+        MultiScaleRoIAlign(["0", "1", "2", "3"], res, int(cfg["sampling_ratio"])),
+        TwoMLPHead(channels * res * res, rep), FastRCNNPredictor(rep, 2), float(cfg["fg_iou"]),
+        float(cfg["bg_iou"]), int(cfg["batch_size_per_image"]),
+        float(cfg["positive_fraction"]), None, float(cfg["score_thresh"]),
+        float(cfg["nms_thresh"]), int(cfg["detections_per_img"]),
+        ignore_iof=cfg["ignore_iof"])
 
 
 def box_losses(heads: RoIHeads, features: dict[str, torch.Tensor], proposals: list[torch.Tensor],

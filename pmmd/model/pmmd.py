@@ -96,37 +96,35 @@ class PMMD(nn.Module):
         super().__init__()
         cfg = load_model_config(config)
         self.config = cfg
-        ab = cfg.get("ablation", {})
-        self.f0 = float(cfg.get("canonical_focal", 1000.0))
+        ab = cfg["ablation"]
+        self.f0 = float(cfg["canonical_focal"])
         self.weights = {k: float(v) for k, v in cfg["losses"].items()}
-        if not ab.get("global_vertex_loss", True):
+        if not ab["global_vertex_loss"]:
             self.weights["vert_global"] = 0.0
         self.normalize = Normalize()
         self.backbone = build_backbone(cfg["backbone"], backbone_weights)
         c = self.backbone.out_channels
-        self.rpn = build_rpn(cfg.get("rpn", {}), c)
-        self.roi_heads = build_box_heads(cfg.get("box_head", {}), c)
-        cp = cfg.get("cp_roi", {})
-        self.margin = float(cp.get("margin", 0.0))
-        plain = not ab.get("cp_roi_align", True)
-        pool_kw = dict(output_size=int(cp.get("output_size", 14)), sampling_ratio=int(cp.get("sampling_ratio", 2)),
-                       margin=self.margin, plain=plain)
-        self.smpl_pooler = CPRoIPooler(("0", "1", "2", "3"), canonical_scale=float(cp.get("canonical_scale", 224)),
-                                       canonical_level=int(cp.get("canonical_level", 4)), **pool_kw)
-        sh = dict(cfg.get("smpl_head", {}))
-        self.rois_per_image = int(sh.pop("rois_per_image", 64))
-        self.smpl_head = SMPLHead(c, dense_attention=ab.get("dense_attention", True), **sh)
-        self.depth_head = DepthHead(c, **cfg.get("depth_head", {}))
-        self.use_global = bool(ab.get("global_translation_feature", True))
+        self.rpn = build_rpn(cfg["rpn"], c)
+        self.roi_heads = build_box_heads(cfg["box_head"], c)
+        cp = cfg["cp_roi"]
+        self.margin = float(cp["margin"])
+        pool_kw = dict(output_size=int(cp["output_size"]), sampling_ratio=int(cp["sampling_ratio"]),
+                       margin=self.margin, plain=not ab["cp_roi_align"])
+        self.smpl_pooler = CPRoIPooler(("0", "1", "2", "3"), canonical_scale=float(cp["canonical_scale"]),
+                                       canonical_level=int(cp["canonical_level"]), **pool_kw)
+        sh = dict(cfg["smpl_head"])
+        self.rois_per_image = int(sh.pop("rois_per_image"))
+        self.smpl_head = SMPLHead(c, dense_attention=ab["dense_attention"], **sh)
+        self.depth_head = DepthHead(c, **cfg["depth_head"])
+        self.use_global = bool(ab["global_translation_feature"])
         self.trans_pooler = CPRoIPooler(("0",), **pool_kw)
         self.trans_head = TranslationHead(self.depth_head.out_channels, self.smpl_head.local_dim,
-                                          use_global=self.use_global,
-                                          use_local=ab.get("local_translation_feature", True),
-                                          **cfg.get("translation_head", {}))
-        disc = cfg.get("discriminator", {})
-        self.discriminator = SMPLDiscriminator(**disc.get("args", {})) if disc.get("enabled", False) else None
-        self.clip_boxes = bool(cfg.get("box_head", {}).get("clip_boxes", False))
-        self.bodies = ModelBodies(cfg.get("body_model"), smpl_dir)  # plain attribute: not in the state dict
+                                          use_global=self.use_global, use_local=ab["local_translation_feature"],
+                                          **cfg["translation_head"])
+        disc = cfg["discriminator"]
+        self.discriminator = SMPLDiscriminator(**disc["args"]) if disc["enabled"] else None
+        self.clip_boxes = bool(cfg["box_head"]["clip_boxes"])
+        self.bodies = ModelBodies(cfg["body_model"], smpl_dir)  # plain attribute: not in the state dict
 
     # ------------------------------------------------------------------ shared parts
     def _valid_boxes(self, targets, b: int, h: int, w: int, device) -> torch.Tensor:

@@ -53,9 +53,9 @@ def predict(model, images: Sequence[np.ndarray], K: Sequence[np.ndarray], *, ver
     transl (3) and pelvis (3) in the camera of the given K (metres); ``vertices`` (6890, 3) on request."""
     if len(images) != len(K):
         raise ValueError(f"need one K per image: {len(images)} images, {len(K)} K")
-    pc = model.config.get("predict", {})
-    canvas = tuple(int(v) for v in pc.get("canvas", (512, 832)))
-    thresh = float(pc.get("score_thresh", 0.5) if score_thresh is None else score_thresh)
+    pc = model.config["predict"]
+    canvas = tuple(int(v) for v in pc["canvas"])
+    thresh = float(pc["score_thresh"] if score_thresh is None else score_thresh)
     was = model.training
     model.eval()
     dev = next(model.parameters()).device

@@ -12,19 +12,24 @@ import torch
 
 from pmmd.model.bodies import ModelBodies
 from pmmd.model.checkpoint import CheckpointError, read_checkpoint
-from pmmd.model.config import load_model_config
+from pmmd.model.config import ModelConfigError, load_model_config
+from pmmd.model.pmmd import build_model
 
 from .checkpoint import resolve_checkpoint
 from .config import ConfigError
 
 
 def model_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The model config dict of a recipe, with ``losses:`` weights applied (only terms the model has)."""
+    """The model config dict of a recipe, with ``losses:`` weights applied (only terms the model has). PMMD's
+    config (``model_builder`` :func:`pmmd.model.build_model`) is complete and checked key by key
+    (:func:`pmmd.model.load_model_config`); another builder's is its mapping as given, over its ``base:``."""
     spec = cfg["model"]
     try:
-        mcfg = copy.deepcopy(load_model_config(spec))
+        mcfg = load_model_config(spec, strict=model_builder(cfg) is build_model)
     except FileNotFoundError as e:  # names the shipped configs
         raise ConfigError(f"model config {spec!r}: {e}") from None
+    except ModelConfigError as e:
+        raise ConfigError(str(e)) from None
     if cfg["losses"]:
         terms = mcfg.get("losses")
         if not isinstance(terms, dict):

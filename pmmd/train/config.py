@@ -2,7 +2,8 @@
 
 Every key a recipe may set is in :data:`DEFAULTS` (docs/training.md says what each means and where its value
 comes from); a key that is not there is a :class:`ConfigError` before anything is built. Dicts named in
-:data:`OPEN_KEYS` hold user-chosen names (dataset names, loss terms) and are merged, not checked.
+:data:`OPEN_KEYS` hold user-chosen names (dataset names, loss terms) and are merged, not checked. ``model`` names
+the model config; ``model.KEY=VALUE`` overrides are merged into it and checked by the model's own loader.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import yaml
 
 from pmmd.configs import read_config
 from pmmd.io import write_text
+from pmmd.model.config import merge_config
 
 # BEV's mixture (Arthur151/ROMP configs/v6_train.yml) under pmmd's dataset names; renormalised over the sets given.
 BEV_MIXING = {"h36m": 0.14, "muco": 0.14, "coco": 0.12, "lsp": 0.06, "agora": 0.14, "3dpw": 0.14,
@@ -77,17 +79,30 @@ def _merge(base: dict, new: dict, prefix: str = "", replace_open: bool = True) -
             known = ", ".join(sorted(map(str, base)))
             raise ConfigError(f"unknown config key '{key}' (known{' under ' + prefix.rstrip('.') if prefix else ''}:"
                               f" {known})")
-        if key in OPEN_KEYS:
+        if key == "model":
+            out[k] = _model_spec(base[k], v, replace_open)
+        elif key in OPEN_KEYS:
             if not isinstance(v, dict):
                 raise ConfigError(f"config key '{key}' must be a mapping, got {v!r}")
             out[k] = copy.deepcopy(v) if replace_open else {**base[k], **copy.deepcopy(v)}
-        elif isinstance(base[k], dict) and key != "model":
+        elif isinstance(base[k], dict):
             if not isinstance(v, dict):
                 raise ConfigError(f"config key '{key}' must be a mapping, got {v!r}")
             out[k] = _merge(base[k], v, key + ".", replace_open)
         else:
             out[k] = _typed(key, base[k], v)
     return out
+
+
+def _model_spec(current: Any, new: Any, replace: bool) -> Any:
+    """The recipe's ``model`` after ``new``: a recipe's own value (``replace``) or a name / path replaces it; an
+    override's mapping (``model.KEY=VALUE``) is merged into it, into a named config as ``{base: NAME, KEY: ...}``
+    (the model's loader then checks every key, :func:`pmmd.model.load_model_config`)."""
+    if replace or not isinstance(new, dict):
+        return copy.deepcopy(new)
+    if isinstance(current, dict):
+        return merge_config(current, new, strict=False)
+    return {"base": current, **copy.deepcopy(new)}
 
 
 def _typed(key: str, default: Any, value: Any) -> Any:

@@ -131,3 +131,13 @@ def test_ctrl_c_is_one_line_and_exit_130(module, monkeypatch, capsys):
     assert mod.main(argv) == 130
     err = capsys.readouterr().err
     assert "interrupted" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_train_unknown_model_key_is_one_line_before_anything_is_built(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "pmmd.cli.train", "train_tiny", "model.smpl_head.hiden=8",
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.splitlines() == ["pmmd-train: error: unknown model config key 'smpl_head.hiden' (nearest known: "
+                                     "smpl_head.hidden)"], r.stderr
+    assert not out.exists()

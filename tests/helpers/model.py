@@ -16,7 +16,7 @@ def deterministic_step1(size: int | None = None) -> dict:
 
 def small_model(**over) -> torch.nn.Module:
     from pmmd.model import build_model, load_model_config
-    from pmmd.model.config import _merge
+    from pmmd.model.config import merge_config
 
     torch.manual_seed(0)
-    return build_model(_merge(load_model_config("model_small"), over))
+    return build_model(merge_config(load_model_config("model_small"), over))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 
 import cv2
 import numpy as np
@@ -206,6 +207,11 @@ def test_checkpoint_round_trip(model, step1_batch, tmp_path):
     for x, y in zip(a, b):
         for k in ("boxes", "scores", "pelvis", "betas"):
             assert torch.equal(x[k], y[k]), k
+    foreign = torch.load(path, weights_only=True)
+    foreign["config"]["smpl_head"]["layers"] = 3
+    torch.save(foreign, tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="foreign.pt: unknown model config key 'smpl_head.layers'"):
+        load_checkpoint(tmp_path / "foreign.pt")
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="bad.pt"):
         load_checkpoint(tmp_path / "bad.pt")
@@ -294,6 +300,31 @@ def test_config_base_merge():
     assert small["losses"] == full["losses"] and "base" not in small
     cfg = copy.deepcopy(small)
     assert build_model(cfg).config == small
+
+
+def test_config_is_the_schema_with_the_user_keys_and_refuses_unknown_keys(tmp_path):
+    from pmmd.model import ModelConfigError, load_model_config
+
+    full = load_model_config("model_pmmd")
+    cfg = load_model_config({"rpn": {"nms_thresh": 0.6}, "losses": {"depth": 0.0}})
+    assert cfg["rpn"]["nms_thresh"] == 0.6 and cfg["losses"]["depth"] == 0.0
+    assert cfg["rpn"]["fg_iou"] == full["rpn"]["fg_iou"] and cfg["backbone"] == full["backbone"]
+    assert load_model_config({}) == full and load_model_config({"base": "model_small"}) == \
+        load_model_config("model_small")
+    for bad, message in [({"backbone": {"nmae": "resnet18"}}, "'backbone.nmae' (nearest known: backbone.name"),
+                         ({"discriminator": {"args": {"hiden": 8}}}, "'discriminator.args.hiden' (nearest known: "
+                                                                    "discriminator.args.hidden"),
+                         ({"smpl_heda": {}}, "'smpl_heda' (nearest known: smpl_head"),
+                         ({"rpn": 3}, "'rpn' must be a mapping"),
+                         ({"canonical_focal": {"x": 1}}, "'canonical_focal' takes a value, not a mapping")]:
+        with pytest.raises(ModelConfigError, match=re.escape(message)):
+            load_model_config(bad)
+        with pytest.raises(ModelConfigError):
+            build_model({"base": "model_small", **bad})
+    path = tmp_path / "m.yaml"
+    path.write_text("base: model_small\nbox_head: {score_thres: 0.1}\n")
+    with pytest.raises(ModelConfigError, match="'box_head.score_thres' .*box_head.score_thresh"):
+        load_model_config(path)
 
 
 def test_valid_box_is_the_image_rectangle_on_the_canvas(agora_sample):

@@ -71,12 +71,29 @@ def test_overrides_merge_and_parse():
     assert cfg["data"]["mixing"]["agora"] == 0.5 and "3dpw" in cfg["data"]["mixing"]  # merged, not replaced
 
 
+def test_model_overrides_merge_into_the_named_model_config():
+    from pmmd.model import load_model_config
+    from pmmd.train.build import model_config
+
+    cfg = load_recipe("train_tiny", ["model.body_model.standin=false", "model.rpn.nms_thresh=0.6",
+                                     "model.body_model.smpl_dir=/x"])
+    assert cfg["model"] == {"base": "model_small", "body_model": {"standin": False, "smpl_dir": "/x"},
+                            "rpn": {"nms_thresh": 0.6}}
+    mcfg, small = model_config(cfg), load_model_config("model_small")
+    assert mcfg["backbone"] == small["backbone"] and mcfg["rpn"] == {**small["rpn"], "nms_thresh": 0.6}
+    assert mcfg["body_model"] == {"standin": False, "smpl_dir": "/x"}
+    assert load_recipe("train_tiny", ["model.rpn.nms_thresh=0.6", "model=model_pmmd"])["model"] == "model_pmmd"
+
+
 @pytest.mark.parametrize("bad, message", [
     (["optim.lrr=1e-3"], "unknown config key 'optim.lrr'"),
     (["batchsize=4"], "unknown config key 'batchsize'"),
     (["amp=fp8"], "config key 'amp' is 'fp8'"),
     (["micro_batch=0"], "'micro_batch' must be a positive integer"),
     (["optim=3"], "'optim' must be a mapping"),
+    (["model.backbone.nmae=resnet34"], "unknown model config key 'backbone.nmae' (nearest known: backbone.name"),
+    (["model.losses.loss_betas=1"], "unknown model config key 'losses.loss_betas' (nearest known: losses.betas"),
+    (["model.smpl_head=3"], "model config key 'smpl_head' must be a mapping"),
 ])
 def test_bad_config_fails_before_training(tmp_path, capsys, agora_sample, pw3d_sample, bad, message):
     out = tmp_path / "run"
