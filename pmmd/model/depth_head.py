@@ -1,5 +1,6 @@
 """Global depth head: FPN levels P2-P5 merged to one 1/4-resolution map (semantic-FPN pattern) that predicts the
-body-surface depth at the canonical focal f0 = 1000 px, and its masked loss (docs/model.md, "Global depth head").
+body-surface depth at the canonical focal f0 = 1000 px, and its masked loss with the targets it reads
+(docs/model.md, "Global depth head").
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from pmmd.geometry import CANONICAL_FOCAL, to_canonical_focal
+
+from .losses import unlabelled_pixels
 
 _MAX_LOG_DEPTH = math.log(1e4)  # 10 km: keeps exp finite under AMP; never reached by a sane prediction
 
@@ -110,3 +113,17 @@ def depth_loss(pred: Tensor, gt_depth_canvas: Tensor, K_canvas: Tensor | np.ndar
     target = torch.where(body, target, torch.zeros_like(target))  # no NaN / inf reaches the graph
     diff = torch.where(body, (up[:, 0] - target).abs(), up.new_zeros(()))
     return diff.sum() / body.sum().clamp(min=1)
+
+
+def depth_head_loss(depth: Tensor, targets: Sequence[dict]) -> Tensor:
+    """The depth head's term: :func:`depth_loss` of ``depth`` (B, 1, h, w) over the images whose target has a
+    ``depth`` map (with its ``K``; its unlabelled pixels left out, :func:`pmmd.model.losses.unlabelled_pixels`);
+    0 with a graph when none has."""
+    have = [i for i, t in enumerate(targets) if "depth" in t]
+    if not have:
+        return depth.sum() * 0.0
+    dev = depth.device
+    gt = torch.stack([targets[i]["depth"].to(dev, torch.float32) for i in have])
+    K = torch.stack([targets[i]["K"].to(dev, torch.float32) for i in have])
+    unlabelled = torch.stack([unlabelled_pixels(targets[i], tuple(gt.shape[-2:]), dev) for i in have])
+    return depth_loss(depth[have], gt, K, unlabelled=unlabelled)

@@ -154,6 +154,21 @@ def build_box_heads(cfg: dict[str, Any], channels: int) -> PersonRoIHeads:
         ignore_iof=cfg["ignore_iof"])
 
 
+def detection_targets(targets: list[dict[str, Any]], device) -> tuple[list[dict[str, torch.Tensor]],
+                                                                        list[torch.Tensor]]:
+    """Per image the detector's targets (``boxes`` float32, ``labels`` all 1, ``ignore_boxes``: see
+    :func:`ignore_regions`) and the indices into the target's persons of those boxes: a person whose whole-body
+    box is not finite or thinner than 1 px is no detection target (and so gets no loss)."""
+    det, keep = [], []
+    for t in targets:
+        bx = t["boxes"].to(device, torch.float32).reshape(-1, 4)
+        ok = torch.isfinite(bx).all(1) & (bx[:, 2] - bx[:, 0] >= 1) & (bx[:, 3] - bx[:, 1] >= 1)
+        keep.append(torch.nonzero(ok).flatten())
+        det.append({"boxes": bx[ok], "labels": torch.ones(int(ok.sum()), dtype=torch.int64, device=device),
+                    "ignore_boxes": ignore_regions(t).to(device)})
+    return det, keep
+
+
 def box_losses(heads: RoIHeads, features: dict[str, torch.Tensor], proposals: list[torch.Tensor],
                image_sizes: list[tuple[int, int]], targets: list[dict[str, torch.Tensor]]):
     """torchvision's box-head training step, also returning the positive RoIs and their matched GT indices

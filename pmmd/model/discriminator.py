@@ -1,4 +1,5 @@
-"""HMR / CRMH's SMPL pose and shape discriminator (optional, off by default: ``discriminator.enabled``).
+"""HMR / CRMH's SMPL pose and shape discriminator (optional, off by default: ``discriminator.enabled``) and its
+loss terms (``adv``, ``disc``).
 
 Per-joint pose critics share a 1x1-conv embedding of the 23 body rotation matrices, a full-pose critic reads all
 embeddings, and a shape critic reads the betas: 23 + 1 + 1 logits. Real samples are the GT parameters of the
@@ -6,6 +7,8 @@ batch's SMPL-labelled persons (drawn from the training shards by the loader). Le
 """
 
 from __future__ import annotations
+
+from typing import Mapping
 
 import torch
 from torch import nn
@@ -47,3 +50,13 @@ def adversarial_losses(disc: SMPLDiscriminator, rotmat: torch.Tensor, betas: tor
     else:
         d = (fake ** 2).mean()
     return adv, d
+
+
+def discriminator_losses(disc: SMPLDiscriminator, pred: Mapping[str, torch.Tensor],
+                         gt: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """``adv`` and ``disc`` (:func:`adversarial_losses`, unweighted) of the SMPL head's ``rotmat`` / ``betas``
+    against the real samples: the GT parameters (:func:`pmmd.model.smpl_head.smpl_targets`) of the SMPL-labelled
+    rows."""
+    has = gt["has_smpl"]
+    adv, d = adversarial_losses(disc, pred["rotmat"], pred["betas"], gt["rotmat"][has], gt["betas"][has, :10])
+    return {"adv": adv, "disc": d}

@@ -1,15 +1,40 @@
-"""PMMD's person-level losses as pure functions of aligned prediction / GT tensors (one row per RoI).
+"""PMMD's person-level losses as pure functions of aligned prediction / GT tensors (one row per RoI), and the
+helpers the heads gather their GT rows with (each head's module holds its own targets and terms).
 
-Each returns the mean over the RoIs whose supervision flag is set (0 with a graph when none is), so that a COCO
-person with 2D joints only contributes to ``j2d`` and ``mask``. Conventions: squared errors are squared Euclidean
-norms per point averaged over points (``trans``: the squared norm of the 3-vector, Eq. 3 / 5 of the paper);
-``pose``: CRMH's MSE over the 24 rotation matrices' entries; ``betas``: MSE over the 10 shape entries.
+Each loss returns the mean over the RoIs whose supervision flag is set (0 with a graph when none is), so that a
+COCO person with 2D joints only contributes to ``j2d`` and ``mask``. Conventions: squared errors are squared
+Euclidean norms per point averaged over points (``trans``: the squared norm of the 3-vector, Eq. 3 / 5 of the
+paper); ``pose``: CRMH's MSE over the 24 rotation matrices' entries; ``betas``: MSE over the 10 shape entries.
 """
 
 from __future__ import annotations
 
+from typing import Any, Callable, Mapping, Sequence
+
 import torch
 import torch.nn.functional as F
+
+from pmmd.record import INSTANCE_UNLABELLED
+
+
+def unlabelled_pixels(target: Mapping[str, Any], size: tuple[int, int], device) -> torch.Tensor:
+    """(H, W) bool: the target's pixels of bodies that are present but no target (``instance`` ==
+    :data:`pmmd.record.INSTANCE_UNLABELLED`); none where the target has no instance map."""
+    if "instance" not in target:
+        return torch.zeros(size, dtype=torch.bool, device=device)
+    return target["instance"].to(device) == INSTANCE_UNLABELLED
+
+
+def gather_rows(targets: Sequence[Mapping[str, Any]], person: Sequence[torch.Tensor], device,
+                rows: Callable[[int, Mapping[str, Any], torch.Tensor], dict[str, torch.Tensor]]
+                ) -> dict[str, torch.Tensor]:
+    """GT rows of the sampled RoIs, concatenated over the images: ``rows(i, targets[i], idx)`` gives image i's
+    tensors for ``idx`` = ``person[i]`` on ``device`` (the matched person of each of its RoIs, (R_i,) int64)."""
+    parts: dict[str, list[torch.Tensor]] = {}
+    for i, (t, idx) in enumerate(zip(targets, person)):
+        for k, v in rows(i, t, idx.to(device)).items():
+            parts.setdefault(k, []).append(v)
+    return {k: torch.cat(v) for k, v in parts.items()}
 
 
 def masked_mean(per_roi: torch.Tensor, flag: torch.Tensor) -> torch.Tensor:

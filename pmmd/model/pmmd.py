@@ -11,23 +11,22 @@ from torch import nn
 from torchvision.models.detection.image_list import ImageList
 
 from pmmd.geometry import matrix_to_axis_angle
-from pmmd.record import INSTANCE_UNLABELLED
 
-from . import losses as L
+from . import smpl_head, translation
 from .backbone import build_backbone
 from .bodies import ModelBodies
 from .config import load_model_config
-from .depth_head import DepthHead, depth_loss
-from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect, ignore_regions
-from .discriminator import SMPLDiscriminator, adversarial_losses
-from .joints import NUM_MODEL_JOINTS, ROOT_GROUPS, common_targets, predicted_common
-from .poolers import CPRoIPooler, cp_roi_labelled_mask_targets, valid_boxes_from_masks
-from .smpl_head import SMPLHead
-from .translation import TranslationHead, decode_translation
+from .depth_head import DepthHead, depth_head_loss
+from .detector import Normalize, box_losses, build_box_heads, build_rpn, detect, detection_targets
+from .discriminator import SMPLDiscriminator, discriminator_losses
+from .poolers import CPRoIPooler, valid_boxes_from_masks
+from .smpl_head import SMPLHead, mask_targets, predicted_bodies, sample_rois, smpl_losses, smpl_targets
+from .translation import TranslationHead, decode_translation, translation_losses, translation_targets
 
-LOSS_NAMES = ("loss_objectness", "loss_rpn_box", "loss_classifier", "loss_box_reg", "loss_betas", "loss_pose",
-              "loss_j3d", "loss_j2d", "loss_mask", "loss_depth", "loss_trans", "loss_vert_local",
-              "loss_vert_global", "loss_adv", "loss_disc")
+LOSS_NAMES = ("loss_objectness", "loss_rpn_box", "loss_classifier", "loss_box_reg", "loss_depth", "loss_betas",
+              "loss_pose", "loss_j3d", "loss_j2d", "loss_mask", "loss_trans", "loss_vert_local",
+              "loss_vert_global", "loss_adv", "loss_disc")  # the training output's terms, in its order
+PERSON_TERMS = smpl_head.TERMS + translation.TERMS  # the terms of the sampled RoIs (exactly 0 without any)
 
 
 class PMMD(nn.Module):
@@ -65,11 +64,13 @@ class PMMD(nn.Module):
       leaves it out (``maps: deferred`` targets get them from :class:`pmmd.augment.deferred.DeferredMaps` first);
     - ``gt_body`` (:data:`pmmd.record.GT_KEY`, optional): GT bodies already posed in this step.
 
-    It returns a ``Dict[str, Tensor]`` of weighted scalar losses (the total is their sum; a term of weight 0 is
-    absent): ``loss_objectness``, ``loss_rpn_box``, ``loss_classifier``, ``loss_box_reg``, ``loss_betas``,
-    ``loss_pose``, ``loss_j3d``, ``loss_j2d``, ``loss_mask``, ``loss_depth`` (canonical metres), ``loss_trans``,
-    ``loss_vert_local``, ``loss_vert_global`` (metres squared), and ``loss_adv`` / ``loss_disc`` with the
-    discriminator (:data:`LOSS_NAMES`; docs/model.md, "Losses").
+    It returns a ``Dict[str, Tensor]`` of weighted scalar losses in this order (the total is their sum; a term of
+    weight 0 is absent): ``loss_objectness``, ``loss_rpn_box``, ``loss_classifier``, ``loss_box_reg``,
+    ``loss_depth`` (canonical metres), ``loss_betas``, ``loss_pose``, ``loss_j3d``, ``loss_j2d``, ``loss_mask``,
+    ``loss_trans``, ``loss_vert_local``, ``loss_vert_global`` (metres squared), and ``loss_adv`` / ``loss_disc``
+    with the discriminator (:data:`LOSS_NAMES`; docs/model.md, "Losses"). Each head's module gathers its targets
+    and computes its terms (``detector``, ``depth_head``, ``smpl_head``, ``translation``, ``discriminator``);
+    the model weights them with the config's ``losses``.
 
     During inference, ``model(images)`` or ``model(images, targets)`` (targets give only ``valid_box``; or pass
     ``valid_boxes``, ``FloatTensor[B, 4]``) returns a list of B dicts of K detections each, float32:
@@ -141,7 +142,7 @@ class PMMD(nn.Module):
         return torch.stack(out)
 
     def _needs_depth(self) -> bool:
-        return self.use_global or self.weights.get("depth", 0.0) > 0 or not self.training
+        return self.use_global or self.weights["depth"] > 0 or not self.training
 
     def _heads(self, feats, boxes: list[torch.Tensor], size: tuple[int, int], valid: torch.Tensor,
                merged: torch.Tensor | None) -> dict[str, torch.Tensor]:
@@ -159,147 +160,53 @@ class PMMD(nn.Module):
                 valid_boxes: torch.Tensor | None = None):
         x = self.normalize(images)
         b, _, h, w = x.shape
-        sizes = [(h, w)] * b
         feats = self.backbone(x)
-        il = ImageList(x, sizes)
+        il = ImageList(x, [(h, w)] * b)
         valid = self._valid_boxes(targets, b, h, w, x.device) if valid_boxes is None else valid_boxes.to(x)
         depth = merged = None
         if self._needs_depth():
             depth, merged = self.depth_head(feats)
-        if self.training:
-            if targets is None:
-                raise ValueError("PMMD in training mode needs targets (call model.eval() to predict)")
-            return self._losses(il, feats, targets, valid, depth, merged)
-        return self._inference(il, feats, valid, depth, merged)
+        if not self.training:
+            return self._inference(il, feats, valid, depth, merged)
+        if targets is None:
+            raise ValueError("PMMD in training mode needs targets (call model.eval() to predict)")
+        return self._weighted(self._losses(il, feats, targets, valid, depth, merged))
 
     # ------------------------------------------------------------------ training
-    def _weighted(self, out: dict[str, torch.Tensor], name: str, value) -> None:
-        w = self.weights.get(name, 0.0)
-        if w:
-            out[f"loss_{name}"] = w * (value() if callable(value) else value)
-
     def _losses(self, il, feats, targets, valid, depth, merged) -> dict[str, torch.Tensor]:
+        """Every unweighted term of non-zero weight, each computed by its head's module from its own targets."""
         dev = il.tensors.device
-        h, w = il.image_sizes[0]
-        det, keep = [], []
-        for t in targets:
-            bx = t["boxes"].to(dev, torch.float32).reshape(-1, 4)
-            ok = torch.isfinite(bx).all(1) & (bx[:, 2] - bx[:, 0] >= 1) & (bx[:, 3] - bx[:, 1] >= 1)
-            keep.append(torch.nonzero(ok).flatten())
-            det.append({"boxes": bx[ok], "labels": torch.ones(int(ok.sum()), dtype=torch.int64, device=dev),
-                        "ignore_boxes": ignore_regions(t).to(dev)})
+        size = il.image_sizes[0]
+        det, keep = detection_targets(targets, dev)
         proposals, rpn = self.rpn(il, feats, det)
-        out: dict[str, torch.Tensor] = {}
-        self._weighted(out, "objectness", rpn["loss_objectness"])
-        self._weighted(out, "rpn_box", rpn["loss_rpn_box_reg"])
         cls, reg, pos, matched = box_losses(self.roi_heads, feats, proposals, il.image_sizes, det)
-        self._weighted(out, "classifier", cls)
-        self._weighted(out, "box_reg", reg)
-        pos, person = self._sample_rois(pos, [k[m] for k, m in zip(keep, matched)])
-        if depth is not None and self.weights.get("depth", 0.0):
-            self._weighted(out, "depth", lambda: self._depth_loss(depth, targets))
-        if sum(len(p) for p in pos) == 0:
+        terms = {"objectness": rpn["loss_objectness"], "rpn_box": rpn["loss_rpn_box_reg"], "classifier": cls,
+                 "box_reg": reg}
+        rois, person = sample_rois(pos, [k[m] for k, m in zip(keep, matched)], self.rois_per_image)
+        if depth is not None and self.weights["depth"]:
+            terms["depth"] = depth_head_loss(depth, targets)
+        if sum(len(r) for r in rois) == 0:
             zero = sum(p.sum() for p in self.parameters() if p.requires_grad) * 0.0
-            for name in ("betas", "pose", "j3d", "j2d", "mask", "trans", "vert_local", "vert_global"):
-                self._weighted(out, name, zero)
-            return out
-        pred = self._heads(feats, pos, (h, w), valid, merged)
-        gt = self._gather(targets, person, pos, valid, dev)
-        body = self.bodies.predicted(pred["rotmat"], pred["betas"])
-        root = body["joints"][:, :1]
-        verts, joints = body["vertices"] - root, predicted_common(body["joints"] - root)
-        self._weighted(out, "betas", lambda: L.loss_betas(pred["betas"], gt["betas"], gt["has_smpl"]))
-        self._weighted(out, "pose", lambda: L.loss_pose(pred["rotmat"], gt["rotmat"], gt["has_smpl"]))
-        self._weighted(out, "j3d", lambda: L.loss_j3d(joints, gt["joints3d"], gt["has_joints3d"], ROOT_GROUPS))
-        self._weighted(out, "j2d", lambda: L.loss_j2d(self._project(joints, pred["pelvis"], gt["K"], (h, w)),
-                                                     gt["joints2d"], gt["boxes"], gt["has_joints2d"],
-                                                     NUM_MODEL_JOINTS))
-        self._weighted(out, "mask", lambda: L.loss_mask(pred["mask_logits"][gt["has_mask"]],
-                                                       gt["mask"][gt["has_mask"]], gt["mask_weight"][gt["has_mask"]]))
-        self._weighted(out, "trans", lambda: L.loss_trans(pred["pelvis"], gt["pelvis"], gt["has_transl"]))
-        self._weighted(out, "vert_local", lambda: L.loss_vert_local(verts, gt["vertices"], gt["has_smpl"]))
-        self._weighted(out, "vert_global", lambda: L.loss_vert_global(
-            verts, pred["pelvis"], gt["vertices"], gt["pelvis"], gt["has_smpl"] & gt["has_transl"]))
+            return {**terms, **dict.fromkeys(PERSON_TERMS, zero)}
+        pred = self._heads(feats, rois, size, valid, merged)
+        gt = smpl_targets(targets, person, self.bodies, dev)
+        gt.update(mask_targets(targets, person, rois, valid, self.smpl_pooler, dev))
+        gt.update(translation_targets(targets, person, dev))
+        body = predicted_bodies(self.bodies, pred["rotmat"], pred["betas"])
+        terms.update(smpl_losses(pred, body, gt, size, self.f0, self.weights))
+        terms.update(translation_losses(pred["pelvis"], body["vertices"], gt, self.weights))
         if self.discriminator is not None:
-            adv, disc = adversarial_losses(self.discriminator, pred["rotmat"], pred["betas"],
-                                           gt["rotmat"][gt["has_smpl"]], gt["betas"][gt["has_smpl"], :10])
-            self._weighted(out, "adv", adv)
-            self._weighted(out, "disc", disc)
+            terms.update(discriminator_losses(self.discriminator, pred, gt))
+        return terms
+
+    def _weighted(self, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """``loss_<term>`` = weight x term for the terms of non-zero weight, in :data:`LOSS_NAMES` order."""
+        out = {}
+        for name in LOSS_NAMES:
+            term = name.removeprefix("loss_")
+            if term in terms and self.weights[term]:
+                out[name] = self.weights[term] * terms[term]
         return out
-
-    def _sample_rois(self, pos: list[torch.Tensor], person: list[torch.Tensor]):
-        """At most ``rois_per_image`` positive RoIs per image (random subset) for the SMPL branch."""
-        if self.rois_per_image <= 0:
-            return pos, person
-        out_b, out_p = [], []
-        for b, p in zip(pos, person):
-            if len(b) > self.rois_per_image:
-                sel = torch.randperm(len(b), device=b.device)[:self.rois_per_image]
-                b, p = b[sel], p[sel]
-            out_b.append(b)
-            out_p.append(p)
-        return out_b, out_p
-
-    def _project(self, joints: torch.Tensor, pelvis: torch.Tensor, K: torch.Tensor,
-                 size: tuple[int, int]) -> torch.Tensor:
-        """Pelvis-centred joints (R, J, 3) placed at the canonical pelvis (R, 3), then projected with the canvas's
-        own camera ``K`` (R, 3, 3): the canonical pelvis is moved back to the canvas camera exactly (same pixel,
-        depth x f / f0, as :func:`pmmd.geometry.from_canonical_focal`), so the loss is 0 at the GT for any focal."""
-        h, w = size
-        z = pelvis[:, 2].clamp_min(1e-2)
-        pix = torch.stack([self.f0 * pelvis[:, 0] / z + w / 2, self.f0 * pelvis[:, 1] / z + h / 2,
-                           torch.ones_like(z)], -1)
-        f = (K[:, 0, 0] + K[:, 1, 1]) / 2
-        true_pelvis = torch.linalg.solve(K, pix.unsqueeze(-1)).squeeze(-1) * (z * f / self.f0)[:, None]
-        p = (joints + true_pelvis[:, None]) @ K.transpose(1, 2)
-        return p[..., :2] / p[..., 2:3].clamp_min(1e-6)
-
-    def _depth_loss(self, depth: torch.Tensor, targets) -> torch.Tensor:
-        have = [i for i, t in enumerate(targets) if "depth" in t]
-        if not have:
-            return depth.sum() * 0.0
-        dev = depth.device
-        gt = torch.stack([targets[i]["depth"].to(dev, torch.float32) for i in have])
-        K = torch.stack([targets[i]["K"].to(dev, torch.float32) for i in have])
-        unlabelled = torch.stack([unlabelled_pixels(targets[i], tuple(gt.shape[-2:]), dev) for i in have])
-        return depth_loss(depth[have], gt, K, unlabelled=unlabelled)
-
-    def _gather(self, targets, person, pos, valid, dev) -> dict[str, torch.Tensor]:
-        """GT of every sampled RoI's matched person (concatenated over images)."""
-        rows: dict[str, list[torch.Tensor]] = {}
-
-        def add(k, v):
-            rows.setdefault(k, []).append(v)
-
-        for i, (t, idx, boxes) in enumerate(zip(targets, person, pos)):
-            idx = idx.to(dev)
-            body = self.bodies.ground_truth(t, dev)
-            for k in ("rotmat", "vertices"):
-                add(k, body[k][idx])
-            f = lambda k: t[k].to(dev)[idx]  # noqa: E731
-            add("betas", f("betas").float())
-            add("pelvis", f("pelvis_canonical").float())
-            add("boxes", f("boxes").float())
-            add("K", t["K"].to(dev).float().expand(len(idx), 3, 3))
-            j2, j3 = common_targets(t, dev)
-            add("joints2d", j2[idx])
-            add("joints3d", j3[idx])
-            for k in ("has_smpl", "has_transl", "has_joints2d", "has_joints3d"):
-                add(k, f(k).bool())
-            if "masks" in t:
-                masks = t["masks"].to(dev)
-                mask, weight = cp_roi_labelled_mask_targets(
-                    masks, unlabelled_pixels(t, tuple(masks.shape[-2:]), dev), boxes, self.smpl_pooler.output_size,
-                    valid[i], self.margin, self.smpl_pooler.sampling_ratio, index=idx)
-                add("mask", mask)
-                add("mask_weight", weight)
-                add("has_mask", torch.ones(len(idx), dtype=torch.bool, device=dev))
-            else:
-                s = self.smpl_pooler.output_size
-                add("mask", torch.zeros(len(idx), s, s, device=dev))
-                add("mask_weight", torch.ones(len(idx), s, s, device=dev))
-                add("has_mask", torch.zeros(len(idx), dtype=torch.bool, device=dev))
-        return {k: torch.cat(v) for k, v in rows.items()}
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
@@ -340,14 +247,6 @@ class PMMD(nn.Module):
         from .predict import predict
 
         return predict(self, images, K, vertices=vertices, score_thresh=score_thresh)
-
-
-def unlabelled_pixels(target: dict[str, Any], size: tuple[int, int], device) -> torch.Tensor:
-    """(H, W) bool: the target's pixels of bodies that are present but no target (``instance`` ==
-    :data:`pmmd.record.INSTANCE_UNLABELLED`); none where the target has no instance map."""
-    if "instance" not in target:
-        return torch.zeros(size, dtype=torch.bool, device=device)
-    return target["instance"].to(device) == INSTANCE_UNLABELLED
 
 
 def build_model(config: dict | str | os.PathLike | None = "model_pmmd",

@@ -1,15 +1,24 @@
 """Dense-attention local SMPL head: RoI mask branch whose confidence map is concatenated onto the RoI features,
 then CRMH's regressor (4 convs, pooling, 3 iterations of error feedback) for 6D pose, betas and local
-translation features."""
+translation features; the RoIs it trains on, its targets and its loss terms (``betas``, ``pose``, ``j3d``,
+``j2d``, ``mask``, ``vert_local``)."""
 
 from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
 
 import torch
 from torch import nn
 
+from . import losses as L
+from .bodies import ModelBodies
+from .joints import NUM_MODEL_JOINTS, ROOT_GROUPS, common_targets, predicted_common
+from .poolers import CPRoIPooler, cp_roi_labelled_mask_targets
 from .rotation import rot6d_to_matrix
+from .translation import project_to_canvas
 
 NUM_JOINTS = 24
+TERMS = ("betas", "pose", "j3d", "j2d", "mask", "vert_local")  # the head's loss terms (weights under ``losses``)
 
 
 def conv_bn_relu(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -88,3 +97,84 @@ class SMPLHead(nn.Module):
         return {"pose6d": p6, "rotmat": rot6d_to_matrix(p6), "betas": betas, "local_feat": local,
                 "mask_logits": mask_logits}
 
+
+
+def sample_rois(rois: list[torch.Tensor], person: list[torch.Tensor], rois_per_image: int
+                ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """At most ``rois_per_image`` (<= 0: all) of each image's positive RoIs (R_i, 4) and their matched persons
+    (R_i,), a random subset (torch's generator), for the SMPL branch."""
+    if rois_per_image <= 0:
+        return rois, person
+    out_b, out_p = [], []
+    for b, p in zip(rois, person):
+        if len(b) > rois_per_image:
+            sel = torch.randperm(len(b), device=b.device)[:rois_per_image]
+            b, p = b[sel], p[sel]
+        out_b.append(b)
+        out_p.append(p)
+    return out_b, out_p
+
+
+def predicted_bodies(bodies: ModelBodies, rotmat: torch.Tensor, betas: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The predicted neutral bodies (rotations (R, 24, 3, 3), betas (R, 10)), pelvis-centred: ``vertices``
+    (R, 6890, 3) and ``joints`` (R, J, 3) in the trained common slots (:func:`pmmd.model.joints.predicted_common`)."""
+    body = bodies.predicted(rotmat, betas)
+    root = body["joints"][:, :1]
+    return {"vertices": body["vertices"] - root, "joints": predicted_common(body["joints"] - root)}
+
+
+def smpl_targets(targets: Sequence[Mapping[str, Any]], person: Sequence[torch.Tensor], bodies: ModelBodies,
+                 device) -> dict[str, torch.Tensor]:
+    """GT rows of the sampled RoIs' matched persons: ``rotmat`` (R, 24, 3, 3) and pelvis-centred ``vertices``
+    (R, V, 3) of the record's gendered body (:meth:`ModelBodies.ground_truth`), ``betas`` (R, 11), ``boxes``
+    (R, 4), the canvas ``K`` (R, 3, 3), common-layout ``joints2d`` / ``joints3d``
+    (:func:`pmmd.model.joints.common_targets`) and the flags ``has_smpl``, ``has_joints2d``, ``has_joints3d``."""
+    def rows(i, t, idx):
+        body = bodies.ground_truth(t, device)
+        j2, j3 = common_targets(t, device)
+        f = lambda k: t[k].to(device)[idx]  # noqa: E731
+        return {"rotmat": body["rotmat"][idx], "vertices": body["vertices"][idx], "betas": f("betas").float(),
+                "boxes": f("boxes").float(), "K": t["K"].to(device).float().expand(len(idx), 3, 3),
+                "joints2d": j2[idx], "joints3d": j3[idx], "has_smpl": f("has_smpl").bool(),
+                "has_joints2d": f("has_joints2d").bool(), "has_joints3d": f("has_joints3d").bool()}
+
+    return L.gather_rows(targets, person, device, rows)
+
+
+def mask_targets(targets: Sequence[Mapping[str, Any]], person: Sequence[torch.Tensor], rois: Sequence[torch.Tensor],
+                 valid: torch.Tensor, pooler: CPRoIPooler, device) -> dict[str, torch.Tensor]:
+    """Mask-branch GT of the sampled RoIs (R_i, 4) per image: each matched person's visible mask resampled into
+    the RoI's CP-RoI geometry of ``pooler`` over the labelled pixels (``valid`` (B, 4) content boxes;
+    :func:`pmmd.model.poolers.cp_roi_labelled_mask_targets`): ``mask`` and ``mask_weight`` (R, S, S), and
+    ``has_mask`` (R,) False for the RoIs of a target without ``masks``."""
+    s = pooler.output_size
+
+    def rows(i, t, idx):
+        if "masks" not in t:
+            return {"mask": torch.zeros(len(idx), s, s, device=device),
+                    "mask_weight": torch.ones(len(idx), s, s, device=device),
+                    "has_mask": torch.zeros(len(idx), dtype=torch.bool, device=device)}
+        masks = t["masks"].to(device)
+        mask, weight = cp_roi_labelled_mask_targets(
+            masks, L.unlabelled_pixels(t, tuple(masks.shape[-2:]), device), rois[i], s, valid[i], pooler.margin,
+            pooler.sampling_ratio, index=idx)
+        return {"mask": mask, "mask_weight": weight, "has_mask": torch.ones(len(idx), dtype=torch.bool, device=device)}
+
+    return L.gather_rows(targets, person, device, rows)
+
+
+def smpl_losses(pred: Mapping[str, torch.Tensor], body: Mapping[str, torch.Tensor], gt: Mapping[str, torch.Tensor],
+                size: tuple[int, int], f0: float, weights: Mapping[str, float]) -> dict[str, torch.Tensor]:
+    """The head's unweighted terms of non-zero weight (:data:`TERMS`). ``pred``: the head's ``betas``, ``rotmat``
+    and ``mask_logits`` with the translation head's canonical ``pelvis``; ``body``: :func:`predicted_bodies`;
+    ``gt``: :func:`smpl_targets` and :func:`mask_targets` rows; ``size`` (H, W) and ``f0``: the canvas and the
+    canonical focal (the 2D joints are projected with each canvas's own K, :func:`project_to_canvas`)."""
+    m = gt["has_mask"]
+    terms = {"betas": lambda: L.loss_betas(pred["betas"], gt["betas"], gt["has_smpl"]),
+             "pose": lambda: L.loss_pose(pred["rotmat"], gt["rotmat"], gt["has_smpl"]),
+             "j3d": lambda: L.loss_j3d(body["joints"], gt["joints3d"], gt["has_joints3d"], ROOT_GROUPS),
+             "j2d": lambda: L.loss_j2d(project_to_canvas(body["joints"], pred["pelvis"], gt["K"], size, f0),
+                                       gt["joints2d"], gt["boxes"], gt["has_joints2d"], NUM_MODEL_JOINTS),
+             "mask": lambda: L.loss_mask(pred["mask_logits"][m], gt["mask"][m], gt["mask_weight"][m]),
+             "vert_local": lambda: L.loss_vert_local(body["vertices"], gt["vertices"], gt["has_smpl"])}
+    return {k: term() for k, term in terms.items() if weights[k]}

@@ -1,4 +1,5 @@
-"""Global + local translation heads and the RoI-relative parameterisation of the canonical pelvis.
+"""Global + local translation heads, the RoI-relative parameterisation of the canonical pelvis, and the head's
+targets and loss terms (``trans``, ``vert_global``).
 
 Parameterisation (canonical camera: focal f0, principal point (W/2, H/2) of the canvas; RoI = the centre-padded
 square of centre (cx, cy) and side b in canvas pixels). For the pelvis P = (X, Y, Z), projected to
@@ -14,8 +15,14 @@ exact for every Z > 0 (tested to 1e-6).
 
 from __future__ import annotations
 
+from typing import Any, Mapping, Sequence
+
 import torch
 from torch import nn
+
+from . import losses as L
+
+TERMS = ("trans", "vert_global")  # the head's loss terms (weights under the config's ``losses``)
 
 
 def roi_geometry(boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -83,3 +90,37 @@ class TranslationHead(nn.Module):
         if self.use_global:
             parts.insert(0, self.conv(global_feat).flatten(1))
         return self.mlp(torch.cat(parts, 1))
+
+
+def project_to_canvas(joints: torch.Tensor, pelvis: torch.Tensor, K: torch.Tensor, size: tuple[int, int],
+                      f0: float) -> torch.Tensor:
+    """Pelvis-centred joints (R, J, 3) placed at the canonical pelvis (R, 3), then projected with the canvas's
+    own camera ``K`` (R, 3, 3) to (R, J, 2) pixels: the canonical pelvis is moved back to the canvas camera
+    exactly (same pixel, depth x f / f0, as :func:`pmmd.geometry.from_canonical_focal`), so the 2D joint loss is
+    0 at the GT for any focal."""
+    h, w = size
+    z = pelvis[:, 2].clamp_min(1e-2)
+    pix = torch.stack([f0 * pelvis[:, 0] / z + w / 2, f0 * pelvis[:, 1] / z + h / 2, torch.ones_like(z)], -1)
+    f = (K[:, 0, 0] + K[:, 1, 1]) / 2
+    true_pelvis = torch.linalg.solve(K, pix.unsqueeze(-1)).squeeze(-1) * (z * f / f0)[:, None]
+    p = (joints + true_pelvis[:, None]) @ K.transpose(1, 2)
+    return p[..., :2] / p[..., 2:3].clamp_min(1e-6)
+
+
+def translation_targets(targets: Sequence[Mapping[str, Any]], person: Sequence[torch.Tensor], device
+                        ) -> dict[str, torch.Tensor]:
+    """GT rows of the sampled RoIs' matched persons: ``pelvis`` (R, 3, the target's ``pelvis_canonical``) and
+    ``has_transl`` (R,) bool."""
+    return L.gather_rows(targets, person, device, lambda i, t, idx: {
+        "pelvis": t["pelvis_canonical"].to(device)[idx].float(), "has_transl": t["has_transl"].to(device)[idx].bool()})
+
+
+def translation_losses(pelvis: torch.Tensor, vertices: torch.Tensor, gt: Mapping[str, torch.Tensor],
+                       weights: Mapping[str, float]) -> dict[str, torch.Tensor]:
+    """The head's unweighted terms of non-zero weight: ``trans`` (predicted canonical pelvis (R, 3) vs GT) and
+    ``vert_global`` (pelvis-centred predicted vertices (R, V, 3) placed at it vs the GT mesh at the GT pelvis).
+    ``gt``: :func:`translation_targets`' rows with the SMPL head's ``vertices`` and ``has_smpl``."""
+    terms = {"trans": lambda: L.loss_trans(pelvis, gt["pelvis"], gt["has_transl"]),
+             "vert_global": lambda: L.loss_vert_global(vertices, pelvis, gt["vertices"], gt["pelvis"],
+                                                       gt["has_smpl"] & gt["has_transl"])}
+    return {k: term() for k, term in terms.items() if weights[k]}

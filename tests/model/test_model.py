@@ -19,6 +19,7 @@ from pmmd.model import losses as L
 from pmmd.model.bodies import ModelBodies
 from pmmd.model.predict import letterbox, to_true_camera
 from pmmd.model.rotation import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+from pmmd.model.translation import project_to_canvas
 
 from tests.helpers.model import small_model
 
@@ -359,7 +360,7 @@ def test_j2d_projection_is_the_canvas_camera_exact_at_gt(model, which, step2_bat
         joints = body["joints"][has].double()
         pel_c = t["pelvis_canonical"][has].double()
         K = t["K"].double().expand(len(joints), 3, 3)
-        uv = model._project(joints, pel_c, K, (h, w))
+        uv = project_to_canvas(joints, pel_c, K, (h, w), model.f0)
         direct = project((joints + t["pelvis"][has].double()[:, None]).numpy(), t["K"].numpy())
         worst = max(worst, float(np.abs(uv.numpy() - direct).max()))
     f = float(targets[0]["K"][0, 0])
