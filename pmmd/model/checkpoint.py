@@ -17,12 +17,18 @@ class CheckpointError(ValueError):
     """A file that is not a readable pmmd model checkpoint (the message names it)."""
 
 
+def checkpoint_dict(model, config: dict[str, Any] | None = None, **extra: Any) -> dict[str, Any]:
+    """What a checkpoint file holds: ``{"model": state dict, "config": the model config (default
+    ``model.config``), "format": "pmmd-model", **extra}`` (the training loop's ``extra``: its resume state)."""
+    return {"model": model.state_dict(), "config": model.config if config is None else config,
+            "format": "pmmd-model", **extra}
+
+
 def save_checkpoint(path: str | os.PathLike, model, **extra: Any) -> Path:
-    """Write ``{"model", "config", **extra}`` atomically (:func:`pmmd.io.torch_save`)."""
+    """Write :func:`checkpoint_dict` atomically (:func:`pmmd.io.torch_save`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {"model": model.state_dict(), "config": model.config, "format": "pmmd-model", **extra}
-    return torch_save(state, path)
+    return torch_save(checkpoint_dict(model, **extra), path)
 
 
 def read_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:

@@ -20,6 +20,8 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import nn
 
+from pmmd.geometry import CANONICAL_FOCAL
+
 from . import losses as L
 
 TERMS = ("trans", "vert_global")  # the head's loss terms (weights under the config's ``losses``)
@@ -34,7 +36,7 @@ def roi_geometry(boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch
 
 
 def encode_translation(pelvis: torch.Tensor, boxes: torch.Tensor, image_size: tuple[int, int],
-                       f0: float = 1000.0, margin: float = 0.0) -> torch.Tensor:
+                       f0: float = CANONICAL_FOCAL, margin: float = 0.0) -> torch.Tensor:
     """Canonical pelvis (K, 3) -> (du, dv, d) relative to the (K, 4) boxes' square RoIs on an (H, W) canvas."""
     h, w = image_size
     cx, cy, side = roi_geometry(boxes)
@@ -45,7 +47,7 @@ def encode_translation(pelvis: torch.Tensor, boxes: torch.Tensor, image_size: tu
     return torch.stack([(u - cx) / side, (v - cy) / side, torch.log(z * side / f0)], 1)
 
 
-def decode_translation(t: torch.Tensor, boxes: torch.Tensor, image_size: tuple[int, int], f0: float = 1000.0,
+def decode_translation(t: torch.Tensor, boxes: torch.Tensor, image_size: tuple[int, int], f0: float = CANONICAL_FOCAL,
                        margin: float = 0.0) -> torch.Tensor:
     """Exact inverse of :func:`encode_translation`: (K, 3) parameters -> canonical pelvis (X, Y, Z) in metres."""
     h, w = image_size
@@ -81,7 +83,7 @@ class TranslationHead(nn.Module):
             self.mlp[-1].bias.copy_(torch.tensor([0.0, 0.0, init_depth]))
 
     def forward(self, global_feat: torch.Tensor | None, local_feat: torch.Tensor, boxes: torch.Tensor,
-                image_size: tuple[int, int], f0: float = 1000.0) -> torch.Tensor:
+                image_size: tuple[int, int], f0: float = CANONICAL_FOCAL) -> torch.Tensor:
         h, w = image_size
         cx, cy, side = roi_geometry(boxes)
         parts = [torch.stack([cx / w - 0.5, cy / h - 0.5, torch.log(side / f0)], 1)]

@@ -14,6 +14,7 @@ import torch
 
 from pmmd import runtime
 from pmmd.io import publish_link
+from pmmd.model.checkpoint import checkpoint_dict
 
 from . import distributed as D
 from .checkpoint import CheckpointManager, rng_state, set_rng_state
@@ -94,11 +95,10 @@ class Trainer:
     # ---- state -------------------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
         rngs = D.gather_objects(rng_state())
-        return {"model": self.raw.state_dict(), "config": getattr(self.raw, "config", self.model_cfg),
-                "format": "pmmd-model", "recipe": dict(self.cfg),
-                "optimizer": self.optimizer.state_dict(), "scaler": self.scaler.state_dict(),
-                "rng": rngs, "world": self.dist.world, "epoch": self.epoch, "step_in_epoch": self.step_in_epoch,
-                "step": self.global_step, "best": self.best}
+        return checkpoint_dict(self.raw, getattr(self.raw, "config", self.model_cfg), recipe=dict(self.cfg),
+                               optimizer=self.optimizer.state_dict(), scaler=self.scaler.state_dict(), rng=rngs,
+                               world=self.dist.world, epoch=self.epoch, step_in_epoch=self.step_in_epoch,
+                               step=self.global_step, best=self.best)
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.raw.load_state_dict(state["model"])
