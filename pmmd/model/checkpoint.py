@@ -10,17 +10,25 @@ import torch
 
 from pmmd.io import torch_save
 
+from .config import ModelConfigError
+
 
 class CheckpointError(ValueError):
     """A file that is not a readable pmmd model checkpoint (the message names it)."""
 
 
+def checkpoint_dict(model, config: dict[str, Any] | None = None, **extra: Any) -> dict[str, Any]:
+    """What a checkpoint file holds: ``{"model": state dict, "config": the model config (default
+    ``model.config``), "format": "pmmd-model", **extra}`` (the training loop's ``extra``: its resume state)."""
+    return {"model": model.state_dict(), "config": model.config if config is None else config,
+            "format": "pmmd-model", **extra}
+
+
 def save_checkpoint(path: str | os.PathLike, model, **extra: Any) -> Path:
-    """Write ``{"model", "config", **extra}`` atomically (:func:`pmmd.io.torch_save`)."""
+    """Write :func:`checkpoint_dict` atomically (:func:`pmmd.io.torch_save`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {"model": model.state_dict(), "config": model.config, "format": "pmmd-model", **extra}
-    return torch_save(state, path)
+    return torch_save(checkpoint_dict(model, **extra), path)
 
 
 def read_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:
@@ -42,7 +50,10 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu", smpl_dir: str |
     from .pmmd import build_model
 
     ckpt = read_checkpoint(path, map_location)
-    model = build_model(ckpt["config"], smpl_dir=smpl_dir)
+    try:
+        model = build_model(ckpt["config"], smpl_dir=smpl_dir)
+    except ModelConfigError as e:  # a config this code's schema does not have
+        raise CheckpointError(f"{path}: {e}") from None
     sd = ckpt["model"]
     if sd and all(k.startswith("module.") for k in sd):  # saved from a DistributedDataParallel wrapper
         sd = {k[len("module."):]: v for k, v in sd.items()}
