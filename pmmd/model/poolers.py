@@ -11,6 +11,8 @@ import torch
 from torch import Tensor, nn
 from torchvision.ops import roi_align
 
+from pmmd.render.torch_zbuffer import mask_boxes
+
 from .cp_roi_align import cp_roi_align, output_side, square_rois
 
 _EPS = 1e-6  # torchvision's LevelMapper epsilon
@@ -31,17 +33,7 @@ def valid_boxes_from_masks(valid: Tensor) -> Tensor:
     rotated image's mask is not a rectangle: its box also covers the padded corners."""
     if valid.dim() != 3:
         raise ValueError(f"valid masks must be (N, H, W), got shape {tuple(valid.shape)}")
-    out = torch.zeros(valid.shape[0], 4, device=valid.device)
-    rows, cols = valid.any(2), valid.any(1)
-    ar_h = torch.arange(valid.shape[1], device=valid.device)
-    ar_w = torch.arange(valid.shape[2], device=valid.device)
-    has = rows.any(1)
-    big = max(valid.shape[1], valid.shape[2]) + 1
-    out[:, 0] = torch.where(cols, ar_w, big).min(1).values.float()
-    out[:, 1] = torch.where(rows, ar_h, big).min(1).values.float()
-    out[:, 2] = torch.where(cols, ar_w, -1).max(1).values.float() + 1
-    out[:, 3] = torch.where(rows, ar_h, -1).max(1).values.float() + 1
-    return torch.where(has[:, None], out, torch.zeros_like(out))
+    return mask_boxes(valid, empty=0.0)
 
 
 def infer_scale(feature_hw: Sequence[int], image_size: Sequence[int]) -> float:

@@ -16,6 +16,23 @@ import torch
 from .zbuffer import NEAR
 
 
+def mask_boxes(masks: torch.Tensor, empty: float = float("nan")) -> torch.Tensor:
+    """(N, H, W) bool masks -> (N, 4) float32 boxes [cmin, rmin, cmax + 1, rmax + 1] of their pixels (pixel-corner
+    convention; the torch twin of :func:`pmmd.render.common.visible_boxes`); a mask without a pixel gets ``empty``
+    in all four."""
+    n, h, w = masks.shape
+    cols, rows = masks.any(1), masks.any(2)
+    ar_w = torch.arange(w, device=masks.device)
+    ar_h = torch.arange(h, device=masks.device)
+    big = max(h, w) + 1
+    c0 = torch.where(cols, ar_w, big).amin(1)
+    c1 = torch.where(cols, ar_w, -1).amax(1) + 1
+    r0 = torch.where(rows, ar_h, big).amin(1)
+    r1 = torch.where(rows, ar_h, -1).amax(1) + 1
+    box = torch.stack([c0, r0, c1, r1], 1).float()
+    return torch.where(cols.any(1)[:, None], box, torch.tensor(empty, device=masks.device))
+
+
 def _edge(ax, ay, bx, by, px, py):
     """Edge function with the end points in canonical order (exactly antisymmetric; the numba kernel's
     ``_edge_setup``: the same operations in the same order)."""

@@ -215,3 +215,17 @@ def test_non_finite_vertices_draw_nothing():
     t = render_batch(torch.as_tensor(bad)[None, None], torch.as_tensor([[0, 1, 2], [3, 4, 5]]),
                      torch.as_tensor(UNIT_K), (7, 8), cull_backfaces=False)
     assert t["alone_pixels"].tolist() == [[0]] and not t["instance"].any()
+
+
+def test_mask_boxes_are_the_visible_boxes_of_the_instance_map():
+    from pmmd.render.common import visible_boxes
+    from pmmd.render.torch_zbuffer import mask_boxes
+
+    rng = np.random.default_rng(4)
+    inst = rng.integers(0, 4, (37, 53)).astype(np.uint8) * (rng.random((37, 53)) < 0.05)
+    inst[inst == 2] = 0  # person 2 has no pixel
+    masks = torch.from_numpy(np.stack([inst == k + 1 for k in range(4)]))
+    want = visible_boxes(inst, 4)
+    assert np.isnan(want[1]).all()
+    np.testing.assert_array_equal(mask_boxes(masks).numpy(), want)
+    assert mask_boxes(masks, empty=0.0)[1].tolist() == [0.0, 0.0, 0.0, 0.0]

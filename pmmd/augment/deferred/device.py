@@ -15,7 +15,7 @@ import torch
 
 from pmmd.body.registry import by_gender, gendered_model
 from pmmd.record import GT_KEY, INSTANCE_UNLABELLED
-from pmmd.render.torch_zbuffer import render_batch
+from pmmd.render.torch_zbuffer import mask_boxes, render_batch
 from pmmd.threads import torch_threads
 
 from ..truncation import boxes_and_truncation
@@ -69,22 +69,6 @@ def _bodies_in_order(t: dict[str, Any]) -> dict[str, torch.Tensor]:
         full[~person] = other[-order[~person] - 1].to(mine.dtype)
         out[k] = full
     return out
-
-
-def _visible_boxes(masks: torch.Tensor) -> torch.Tensor:
-    """(P, H, W) bool -> (P, 4) float32 [cmin, rmin, cmax + 1, rmax + 1] (NaN if empty), as
-    :func:`pmmd.render.common.visible_boxes`."""
-    p, h, w = masks.shape
-    cols, rows = masks.any(1), masks.any(2)
-    ar_w = torch.arange(w, device=masks.device)
-    ar_h = torch.arange(h, device=masks.device)
-    big = max(h, w) + 1
-    c0 = torch.where(cols, ar_w, big).amin(1)
-    c1 = torch.where(cols, ar_w, -1).amax(1) + 1
-    r0 = torch.where(rows, ar_h, big).amin(1)
-    r1 = torch.where(rows, ar_h, -1).amax(1) + 1
-    box = torch.stack([c0, r0, c1, r1], 1).float()
-    return torch.where(cols.any(1)[:, None], box, torch.tensor(float("nan"), device=masks.device))
 
 
 class DeferredMaps:
@@ -178,7 +162,7 @@ class DeferredMaps:
         masks = inst[None] == ids[:, None, None]
         t["depth"], t["instance"], t["masks"] = depth, inst, masks
         t["visible_pixels"] = masks.sum((1, 2)).to(torch.int32)
-        t["boxes_visible"] = _visible_boxes(masks)
+        t["boxes_visible"] = mask_boxes(masks)
         for k in KEYS:
             t.pop(k, None)
 
