@@ -44,6 +44,13 @@ def masked_mean(per_roi: torch.Tensor, flag: torch.Tensor) -> torch.Tensor:
     return (per_roi * w).sum() / w.sum().clamp_min(1.0)
 
 
+def labelled(gt: torch.Tensor, flag: torch.Tensor) -> torch.Tensor:
+    """``gt`` (K, ...) with the rows outside ``flag`` (K,) bool set to 0. The GT of an unlabelled row may be NaN
+    (a person without SMPL or translation); a loss must not compute with it even where :func:`masked_mean` drops the
+    row, since the backward of a difference with NaN is NaN times the zero weight, i.e. NaN."""
+    return torch.where(flag.reshape(-1, *([1] * (gt.dim() - 1))), gt, torch.zeros((), dtype=gt.dtype, device=gt.device))
+
+
 def point_sq(a: torch.Tensor, b: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
     """Per row: mean over points (..., N, 3) of the squared distance, over ``valid`` (K, N) points only."""
     d = ((a - b) ** 2).sum(-1)
@@ -56,11 +63,11 @@ def point_sq(a: torch.Tensor, b: torch.Tensor, valid: torch.Tensor | None = None
 def loss_betas(pred: torch.Tensor, gt: torch.Tensor, has_smpl: torch.Tensor) -> torch.Tensor:
     """MSE of the first ``pred.shape[1]`` betas (the predicted body is the neutral adult; a kid's 11th beta,
     the kid-template weight, reaches it only through the vertex losses)."""
-    return masked_mean(((pred - gt[:, :pred.shape[1]]) ** 2).mean(1), has_smpl)
+    return masked_mean(((pred - labelled(gt[:, :pred.shape[1]], has_smpl)) ** 2).mean(1), has_smpl)
 
 
 def loss_pose(pred_rotmat: torch.Tensor, gt_rotmat: torch.Tensor, has_smpl: torch.Tensor) -> torch.Tensor:
-    return masked_mean(((pred_rotmat - gt_rotmat) ** 2).flatten(1).mean(1), has_smpl)
+    return masked_mean(((pred_rotmat - labelled(gt_rotmat, has_smpl)) ** 2).flatten(1).mean(1), has_smpl)
 
 
 def loss_j3d(pred: torch.Tensor, gt: torch.Tensor, has_joints3d: torch.Tensor,
@@ -100,18 +107,18 @@ def loss_j2d(pred_uv: torch.Tensor, gt: torch.Tensor, boxes: torch.Tensor, has_j
 
 def loss_trans(pred: torch.Tensor, gt: torch.Tensor, has_transl: torch.Tensor) -> torch.Tensor:
     """||t_hat - t_gt||^2 of the canonical pelvis (metres)."""
-    return masked_mean(((pred - gt) ** 2).sum(1), has_transl)
+    return masked_mean(((pred - labelled(gt, has_transl)) ** 2).sum(1), has_transl)
 
 
 def loss_vert_local(pred: torch.Tensor, gt: torch.Tensor, has_smpl: torch.Tensor) -> torch.Tensor:
     """||M(theta, beta) - M_gt||^2 of pelvis-centred vertices (K, V, 3)."""
-    return masked_mean(point_sq(pred, gt), has_smpl)
+    return masked_mean(point_sq(pred, labelled(gt, has_smpl)), has_smpl)
 
 
 def loss_vert_global(pred: torch.Tensor, pred_t: torch.Tensor, gt: torch.Tensor, gt_t: torch.Tensor,
                      flag: torch.Tensor) -> torch.Tensor:
     """||(M(theta, beta) + t_hat) - G||^2 with G = M_gt + t_gt (pelvis-centred meshes, canonical pelvis)."""
-    return masked_mean(point_sq(pred + pred_t[:, None], gt + gt_t[:, None]), flag)
+    return masked_mean(point_sq(pred + pred_t[:, None], labelled(gt, flag) + labelled(gt_t, flag)[:, None]), flag)
 
 
 def loss_mask(logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
