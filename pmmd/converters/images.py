@@ -89,12 +89,17 @@ def load_image(path: str | os.PathLike, max_long_side: int | None = DEFAULT_MAX_
         data = p.read_bytes()
     except OSError as e:
         raise ImageError("unreadable_image", f"cannot read {p}: {e.strerror or e}") from None
+    if not data:
+        raise ImageError("unreadable_image", f"empty image file (0 bytes): {p}")
     with Timer("image_check"):
         problem = incomplete_image(data)
     if problem:
         raise ImageError("truncated_image", f"{p}: {problem}")
     with Timer("png_decode"):
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), _READ_FLAGS)
+        try:
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), _READ_FLAGS)
+        except cv2.error:  # OpenCV asserts on some malformed headers instead of returning None
+            img = None
     if img is None:
         raise ImageError("unreadable_image", f"image does not decode: {p}")
     h, w = img.shape[:2]

@@ -441,3 +441,56 @@ def test_shards_without_a_body_model_are_evaluated_or_refused_in_one_line(sample
     rc, err = _cli(capsys, ["--data", str(out), "--baseline", "gt", "--out", str(tmp_path / "eval"), "--no-plots",
                             "--no-progress"], evaluate)
     assert rc == 2 and "SMPL" in err, err
+
+
+def _zero_byte_inputs(name: str, tmp: Path) -> tuple[list[str], Path]:
+    """(pmmd-prepare arguments, the image made 0 bytes) for a converter reading image files."""
+    if name == "agora":
+        from pmmd.converters.agora.sample import write_sample as agora_sample
+
+        root = agora_sample(tmp / "root", num_images=3, images_per_dataframe=3)
+        image, args = sorted((root / "images" / "train").glob("*.png"))[0], ["--smpl-dir", STANDIN]
+    elif name == "3dpw":
+        root = write_sample(tmp / "root")
+        image, args = sorted((root / "imageFiles").rglob("*.jpg"))[0], ["--split", "train", "--smpl-dir", STANDIN]
+    elif name == "coco":
+        from pmmd.converters.coco.sample import write_sample as coco_sample
+
+        root = tmp / "root"
+        coco_sample(root)
+        image, args = sorted((root / "train2014").glob("*.jpg"))[0], ["--split", "train2014"]
+    elif name == "mpii":
+        from pmmd.converters.mpii.sample import write_sample as mpii_sample
+
+        paths = mpii_sample(tmp / "root")
+        root = paths["root"]
+        image, args = sorted((root / "images").glob("*.jpg"))[0], ["--split", "train", "--annot", str(paths["annot"])]
+    else:
+        from pmmd.converters.lsp import reader as lsp_reader
+        from pmmd.converters.lsp.sample import write_sample as lsp_sample
+
+        root = lsp_sample(tmp / "root", getattr(lsp_reader, name.upper()))["root"]
+        image, args = sorted(p for p in root.rglob("im*") if p.is_file())[0], ["--split", "train"]
+    return [name, "--root", str(root), *args], image
+
+
+@pytest.mark.parametrize("name", ["agora", "3dpw", "coco", "mpii", "lsp", "lspet"])
+def test_a_zero_byte_image_is_an_unreadable_image_reject_and_the_run_goes_on(name, tmp_path):
+    from pmmd.cli.prepare import main
+
+    args, image = _zero_byte_inputs(name, tmp_path)
+    image.write_bytes(b"")
+    out = tmp_path / "out"
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0
+    ledger = read_ledger(out / "rejects.jsonl")
+    hits = [r for r in ledger if Path(r["source"]).name == image.name and r["person_id"] is None]
+    assert [r["reason"] for r in hits] == ["unreadable_image"], ledger
+    assert "0 bytes" in hits[0]["message"]
+    assert read_manifest(out)["totals"]["images_written"] >= 1
+
+
+def test_load_image_of_a_zero_byte_file_is_an_image_error(tmp_path):
+    (tmp_path / "a.jpg").write_bytes(b"")
+    with pytest.raises(ImageError) as e:
+        load_image(tmp_path / "a.jpg")
+    assert e.value.reason == "unreadable_image"
