@@ -11,7 +11,7 @@ import scipy.io
 
 from pmmd.body import standin_dir
 from pmmd.converters.lsp import command as lsp
-from pmmd.converters.lsp import reader as F
+from pmmd.converters.lsp import reader as lsp_reader
 from pmmd.converters.lsp.sample import write_sample
 from pmmd.converters.lspet import command as lspet
 from pmmd.shards import ShardDataset, read_manifest
@@ -31,7 +31,7 @@ def convert(module, paths, out):
 @pytest.fixture(scope="session")
 def samples(tmp_path_factory):
     base = tmp_path_factory.mktemp("lsp")
-    return {"lsp": write_sample(base / "lsp", F.LSP), "lspet": write_sample(base / "lspet", F.LSPET)}
+    return {"lsp": write_sample(base / "lsp", lsp_reader.LSP), "lspet": write_sample(base / "lspet", lsp_reader.LSPET)}
 
 
 def raw_joints(paths, name, rows: int = 2) -> np.ndarray:
@@ -69,7 +69,7 @@ def test_one_based_joints_are_corrected_and_every_image_kept(samples, tmp_path, 
         assert r["source"].endswith(".png") and m["joints2d_format"] == "lsp14"
         assert sum(bool(ds[i]["has_smpl"][0]) for i in range(len(ds))) == 2  # the two EFT fits
         assert m["selfcheck"]["reproj_error_px"]["median"] < 1.5
-    monkeypatch.setattr(F, "MATLAB_TO_PMMD", 0.5)  # read as 0-based pixel indices: one pixel off
+    monkeypatch.setattr(lsp_reader, "MATLAB_TO_PMMD", 0.5)  # read as 0-based pixel indices: one pixel off
     convert(module, paths, tmp_path / "zero_based")
     wrong = ShardDataset(str(tmp_path / "zero_based"))[0]
     assert np.allclose(wrong["joints2d"][0][:, :2] - 1, ref[int(wrong["person_id"][0])] - 0.5)
@@ -107,22 +107,47 @@ def test_visibility_flags_follow_each_release(samples, tmp_path, name):
 def test_hr_lspet_missing_joints_are_not_keypoints():
     """The reader alone: the same MATLAB joints read in each polarity."""
     mat = np.array([[10.0, 20.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 30.0, 0.0]] + [[5.0, 5.0, 1.0]] * 11)
-    lspet_j = F.joints2d(mat, F.LSPET)
+    lspet_j = lsp_reader.joints2d(mat, lsp_reader.LSPET)
     assert lspet_j[:3, 2].tolist() == [1.0, 0.0, 0.0] and (lspet_j[1:3] == 0).all()
     assert np.allclose(lspet_j[0, :2], [9.5, 19.5])
-    lsp_j = F.joints2d(mat, F.LSP)  # LSP: the flag says occluded, the joint is annotated
+    lsp_j = lsp_reader.joints2d(mat, lsp_reader.LSP)  # LSP: the flag says occluded, the joint is annotated
     assert (lsp_j[:, 2] == 1).all() and np.allclose(lsp_j[2, :2], [-1.5, 29.5])
 
 
 def test_lsp_split_is_the_first_and_second_thousand():
-    assert F.split_range(F.LSP, "train", 2000) == range(0, 1000)
-    assert F.split_range(F.LSP, "test", 2000) == range(1000, 2000)
-    assert F.split_range(F.LSPET, "train", 10000) == range(0, 10000)
-    assert F.image_path(F.LSP, 0) == "images/im0001.jpg" and F.image_path(F.LSPET, 9999) == "im10000.png"
+    assert lsp_reader.split_range(lsp_reader.LSP, "train", 2000) == range(0, 1000)
+    assert lsp_reader.split_range(lsp_reader.LSP, "test", 2000) == range(1000, 2000)
+    assert lsp_reader.split_range(lsp_reader.LSPET, "train", 10000) == range(0, 10000)
+    assert lsp_reader.image_path(lsp_reader.LSP, 0) == "images/im0001.jpg"
+    assert lsp_reader.image_path(lsp_reader.LSPET, 9999) == "im10000.png"
 
 
 def test_a_wrong_axis_order_is_refused(samples, tmp_path):
     j = scipy.io.loadmat(samples["lsp"]["joints"])["joints"]
     scipy.io.savemat(tmp_path / "joints.mat", {"joints": j.transpose(1, 0, 2)})
     with pytest.raises(ValueError, match=r"LSP stores \(3, 14, 'N'\)"):
-        F.load_joints(tmp_path / "joints.mat", F.LSP)
+        lsp_reader.load_joints(tmp_path / "joints.mat", lsp_reader.LSP)
+
+
+@pytest.mark.parametrize("kind", ["empty", "v7.3"])
+@pytest.mark.parametrize("layout", ["lsp", "lspet"])
+def test_an_empty_or_v73_joints_mat_is_a_one_line_error(layout, kind, tmp_path, capsys):
+    import h5py
+
+    from pmmd.cli.prepare import main
+
+    root = write_sample(tmp_path / layout, getattr(lsp_reader, layout.upper()))["root"]
+    mat = root / "joints.mat"
+    if kind == "empty":
+        mat.write_bytes(b"")
+    else:  # what MATLAB's save -v7.3 writes: a 512-byte text header, then HDF5
+        mat.unlink()
+        with h5py.File(mat, "w", userblock_size=512) as h:
+            h["joints"] = np.zeros((10, 14, 3))
+        with open(mat, "r+b") as f:
+            f.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, HDF5 schema 1.00 .".ljust(116) + bytes(8) + b"\x00\x02IM")
+    rc = main([layout, "--root", str(root), "--split", "train", "--out", str(tmp_path / "out"), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "joints.mat" in err[0], err
+    assert ("0 bytes" if kind == "empty" else "MAT v7.3") in err[0]
+    assert "Traceback" not in err[0]

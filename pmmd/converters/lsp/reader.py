@@ -56,9 +56,16 @@ def load_joints(path: str | os.PathLike, layout: Layout) -> np.ndarray:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{layout.name.upper()} joints file not found: {p}")
+    with open(p, "rb") as f:
+        head = f.read(128)
+    if not head:
+        raise PseudoGtFormatError(f"{p}: empty file (0 bytes), not {layout.name.upper()}'s joints.mat")
+    if head.startswith(b"MATLAB 7.3"):
+        raise PseudoGtFormatError(f"{p}: a MAT v7.3 (HDF5) file; {layout.name.upper()}'s joints.mat is MAT v5 "
+                                  "(use the file of the release as it is)")
     try:
         m = scipy.io.loadmat(p)
-    except (ValueError, OSError, TypeError, NotImplementedError) as e:
+    except (ValueError, OSError, TypeError, NotImplementedError, scipy.io.matlab.MatReadError) as e:
         raise PseudoGtFormatError(f"{p}: not a readable MATLAB file ({str(e)[:120]})") from None
     j = np.asarray(m.get("joints")) if "joints" in m else None
     if j is None or j.ndim != 3:
