@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -52,3 +54,19 @@ def read_json(path: str | os.PathLike, what: str, error: type[Exception]) -> Any
         return json.loads(p.read_bytes())
     except (ValueError, UnicodeDecodeError) as e:
         raise error(f"{p}: not valid JSON ({str(e)[:120]})") from None
+
+
+def read_npz(path: str | os.PathLike, what: str, error: type[Exception]) -> dict[str, Any]:
+    """Every array of the NPZ file ``path`` (read whole, never a pickle); FileNotFoundError ('{what} not found: ...')
+    if it is not a file, ``error`` (one line naming the file) if it is not a readable NPZ: truncated (not a zip),
+    a damaged member (CRC or deflate error), a member that is not an array or holds Python objects."""
+    import numpy as np
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} not found: {p}")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        raise error(f"{p}: not a readable NPZ without pickles ({str(e)[:120]})") from None

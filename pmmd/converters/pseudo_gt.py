@@ -27,7 +27,7 @@ from typing import Any, Callable, Hashable
 
 import numpy as np
 
-from pmmd.converters.files import read_json
+from pmmd.converters.files import read_json, read_npz
 
 CLIFF_KEYS = ("imgname", "center", "scale", "part", "annot_id", "pose", "shape", "has_smpl", "global_t", "focal_l",
               "S")
@@ -105,13 +105,7 @@ def _names(arr: np.ndarray) -> list[str]:
 def load_cliff(path: str | os.PathLike, image_key: Callable[[str], Hashable]) -> Fits:
     """A CLIFF pseudo-GT NPZ; PseudoGtFormatError naming the key for a missing key or a wrong shape."""
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"CLIFF file not found: {p}")
-    try:
-        z = np.load(p, allow_pickle=False)
-        data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise PseudoGtFormatError(f"{p}: not a readable NPZ ({str(e)[:120]})") from None
+    data = read_npz(p, "CLIFF file", PseudoGtFormatError)
     need = [k for k in CLIFF_KEYS if k not in data and k != "annot_id"]
     if need:
         raise PseudoGtFormatError(f"{p}: lacks the CLIFF keys {need} (has {sorted(data)})")

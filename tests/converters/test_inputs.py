@@ -494,3 +494,37 @@ def test_load_image_of_a_zero_byte_file_is_an_image_error(tmp_path):
     with pytest.raises(ImageError) as e:
         load_image(tmp_path / "a.jpg")
     assert e.value.reason == "unreadable_image"
+
+
+def _damage(path: Path, kind: str) -> None:
+    data = path.read_bytes()
+    if kind == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    else:  # one flipped byte inside the first member's data: a CRC (stored) or deflate (compressed) error
+        b = bytearray(data)
+        b[len(data) // 4] ^= 0xFF
+        path.write_bytes(bytes(b))
+
+
+@pytest.mark.parametrize("kind", ["truncated", "flipped_byte"])
+@pytest.mark.parametrize("dataset", ["coco", "mpi-inf-3dhp"])
+def test_a_damaged_cliff_or_spin_npz_is_a_one_line_error(dataset, kind, tmp_path, capsys):
+    from pmmd.cli.prepare import main
+
+    if dataset == "coco":
+        from pmmd.converters.coco.sample import write_sample as coco_sample
+
+        paths = coco_sample(tmp_path / "root")
+        npz, args = Path(paths["cliff"]), ["coco", "--root", str(tmp_path / "root"), "--split", "train2014",
+                                            "--cliff", str(paths["cliff"]), "--smpl-dir", STANDIN]
+    else:
+        from pmmd.converters.mpi_inf_3dhp.sample import write_sample as mpi_sample
+
+        root = mpi_sample(tmp_path / "root")
+        npz = root / "spin_fits" / "mpi_inf_3dhp_train.npz"
+        args = ["mpi-inf-3dhp", "--root", str(root), "--split", "train", "--smpl-fits", str(npz),
+                "--smpl-dir", STANDIN]
+    _damage(npz, kind)
+    rc = main([*args, "--out", str(tmp_path / "out"), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and npz.name in err[0] and "not a readable NPZ" in err[0], err

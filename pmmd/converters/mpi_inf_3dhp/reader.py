@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pmmd.body.keypoints import MOCAP17_NAMES
+from pmmd.converters.files import read_npz
 
 TRAIN_CAMERAS = (0, 1, 2, 4, 5, 6, 7, 8)  # the field's training cameras (SPIN, mmhuman3d); 11-13 look down
 NUM_CAMERAS = 14
@@ -298,11 +299,7 @@ def parse_image_name(name: str) -> tuple[int, int, int, int] | None:
 
 
 def _npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as e:
-        raise MpiFormatError(f"{path}: not a readable NPZ without pickles ({str(e)[:120]})") from None
+    return read_npz(path, "SMPL fits file", MpiFormatError)
 
 
 def load_fits(path: str | os.PathLike, names_path: str | os.PathLike | None = None) -> Fits:
