@@ -190,7 +190,8 @@ def detect(heads: RoIHeads, features: dict[str, torch.Tensor], proposals: list[t
     feats = heads.box_head(heads.box_roi_pool(features, proposals, image_sizes))
     logits, reg = heads.box_predictor(feats)
     counts = [len(p) for p in proposals]
-    boxes = heads.box_coder.decode(reg, proposals)[:, 1].split(counts)
+    # (R, classes, 4); spelled out because torchvision's decode of zero proposals loses the class axis
+    boxes = heads.box_coder.decode(reg, proposals).reshape(len(reg), reg.shape[1] // 4, 4)[:, 1].split(counts)
     scores = F.softmax(logits, -1)[:, 1].split(counts)
     out = []
     for b, s, size in zip(boxes, scores, image_sizes):

@@ -473,3 +473,16 @@ def test_joint_losses_equal_the_former_per_format_layout_for_agora_and_3dpw():
     # a 3D format without SMPL's pelvis (Human3.6M's 17 mocap joints) is centred on its own pelvis, not dropped
     _, g3 = target("agora_smpl45", torch.zeros(3, 0, 3), "h36m17_d3_mono", torch.rand(3, 17, 3, generator=g))
     assert float(L.loss_j3d(predicted_common(model), g3, flag, ROOT_GROUPS)) > 0
+
+
+def test_zero_proposals_give_empty_detections_of_every_key():
+    """NaN weights (a diverged run) leave no proposal: every output is empty, with its shape, and nothing raises."""
+    m = small_model().eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.fill_(float("nan"))
+        out = m(torch.zeros(2, 3, 256, 256, dtype=torch.uint8))
+    assert len(out) == 2
+    for o in out:
+        assert o["boxes"].shape == (0, 4) and o["scores"].shape == (0,) and o["rotmat"].shape == (0, 24, 3, 3)
+        assert o["pelvis"].shape == (0, 3) and o["betas"].shape == (0, 10) and o["mask"].shape[0] == 0
