@@ -98,6 +98,18 @@ class Fits:
         return np.isfinite(np.concatenate(parts, 1)).all(1)
 
 
+INT64 = np.iinfo(np.int64)
+
+
+def integer_id(value: Any, where: str) -> int:
+    """``value`` as an annotation / image id: a JSON integer (not a bool) in the int64 range, else
+    PseudoGtFormatError naming ``where`` (the file and the entry's key)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or not INT64.min <= int(value) <= INT64.max:
+        raise PseudoGtFormatError(f"{where} is {str(value)[:40]!r}, not an integer id")
+    return int(value)
+
+
 def _names(arr: np.ndarray) -> list[str]:
     return [v.decode("utf-8") if isinstance(v, bytes) else str(v) for v in np.asarray(arr).tolist()]
 
@@ -109,7 +121,13 @@ def load_cliff(path: str | os.PathLike, image_key: Callable[[str], Hashable]) ->
     need = [k for k in CLIFF_KEYS if k not in data and k != "annot_id"]
     if need:
         raise PseudoGtFormatError(f"{p}: lacks the CLIFF keys {need} (has {sorted(data)})")
+    if data["imgname"].ndim != 1 or data["imgname"].dtype.kind not in "US":
+        raise PseudoGtFormatError(f"{p}: 'imgname' is {data['imgname'].dtype} of shape {data['imgname'].shape}, "
+                                  "expected a 1-D array of image names")
     n = len(data["imgname"])
+    if "annot_id" in data and (data["annot_id"].dtype.kind not in "iu" or data["annot_id"].size != n):
+        raise PseudoGtFormatError(f"{p}: 'annot_id' is {data['annot_id'].dtype} of shape {data['annot_id'].shape}, "
+                                  f"expected {n} integer ids")
     for k, shape in CLIFF_SHAPES.items():
         if data[k].shape != (n,) + shape:
             raise PseudoGtFormatError(f"{p}: '{k}' has shape {data[k].shape}, expected {(n,) + shape}")
@@ -167,8 +185,10 @@ def load_eft(path: str | os.PathLike, image_key: Callable[[str], Hashable]) -> F
         center[i] = _eft_array(p, i, e, "bbox_center", (2,))
         scale[i] = _eft_array(p, i, e, "bbox_scale", (1,))[0]
         if e.get("annotId") is not None:
-            aid[i] = int(e["annotId"])
-        names.append(str(e["imageName"]))
+            aid[i] = integer_id(e["annotId"], f"{p}: data[{i}]['annotId']")
+        if not isinstance(e["imageName"], str):
+            raise PseudoGtFormatError(f"{p}: data[{i}]['imageName'] is {str(e['imageName'])[:40]!r}, not a file name")
+        names.append(e["imageName"])
     aa = rotmat_to_axis_angle(rot)
     return Fits("eft", str(p), aid, [image_key(s) for s in names], names, center,
                 200.0 * scale, aa[:, 0], aa[:, 1:].reshape(n, 69), shape, None, None, cam)

@@ -246,3 +246,51 @@ def test_loaders_and_targets_carry_ignore_regions(converted):
     assert len(crops) == 4  # 2 meshed + 1 2D-only person in image 1, 1 meshed in image 2
     _, t = crops[0]
     assert "ignore_boxes" in t
+
+
+def _mutate_json(path, fn):
+    doc = json.loads(path.read_text())
+    fn(doc)
+    path.write_text(json.dumps(doc))
+
+
+def _mutate_cliff(path, key, value):
+    z = dict(np.load(path))
+    z[key] = value
+    np.savez(path, **z)
+
+
+ODD_INPUTS = {  # (which file, how it is broken, what the one line must name)
+    "list image_id": ("coco", lambda d: d["annotations"][0].__setitem__("image_id", [d["annotations"][0]["image_id"]]),
+                      "annotations[0]['image_id']"),
+    "huge annotation id": ("coco", lambda d: d["annotations"][0].__setitem__("id", 2 ** 70), "annotations[0]['id']"),
+    "bool image id": ("coco", lambda d: d["images"][0].__setitem__("id", True), "images[0]['id']"),
+    "negative box": ("coco", lambda d: d["annotations"][0].__setitem__("bbox", [10, 10, -5, 20]), "bbox"),
+    "NaN keypoint": ("coco", lambda d: d["annotations"][0]["keypoints"].__setitem__(0, float("nan")), "keypoints"),
+    "list annotId": ("eft", lambda d: d["data"][0].__setitem__("annotId", [1]), "data[0]['annotId']"),
+    "huge annotId": ("eft", lambda d: d["data"][0].__setitem__("annotId", 2 ** 70), "data[0]['annotId']"),
+    "list imageName": ("eft", lambda d: d["data"][0].__setitem__("imageName", ["a.jpg"]), "data[0]['imageName']"),
+    "scalar imgname": ("cliff", ("imgname", np.array("COCO_train2014_000000000036.jpg")), "'imgname'"),
+    "float annot_id": ("cliff", ("annot_id", None), "'annot_id'"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ODD_INPUTS))
+def test_odd_types_in_coco_eft_and_cliff_files_are_one_line_errors_naming_file_and_key(case, tmp_path, capsys):
+    from pmmd.cli.prepare import main
+
+    paths = write_sample(tmp_path / "root")
+    which, how, key = ODD_INPUTS[case]
+    if which == "cliff":
+        name, value = how
+        if value is None:  # the ids as floats
+            value = np.load(paths["cliff"])["annot_id"].astype(float) + 0.5
+        _mutate_cliff(paths["cliff"], name, value)
+    else:
+        _mutate_json(paths[which], how)
+    rc = main(["coco", "--root", str(tmp_path / "root"), "--split", "train2014", "--eft", str(paths["eft"]),
+               "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()), "--out", str(tmp_path / "out"),
+               "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert paths[which].name in err[0] and key in err[0], err

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from pmmd.converters.files import read_json
-from pmmd.converters.pseudo_gt import Fits, Persons, PseudoGtFormatError, load_cliff, load_eft
+from pmmd.converters.pseudo_gt import Fits, Persons, PseudoGtFormatError, integer_id, load_cliff, load_eft
 
 SPLITS = ("train2014", "val2014", "train2017", "val2017")
 KEYPOINT_PIXEL_OFFSET = 0.5  # COCO keypoints are pixel indices; pmmd puts pixel centres at c + 0.5
@@ -62,6 +62,13 @@ def _quiet(fn, *a):
         return fn(*a)
 
 
+def _numbers(value: Any) -> np.ndarray | None:
+    """A JSON list of numbers (not bools) as float64, else None."""
+    if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+        return None
+    return np.asarray(value, dtype=float)
+
+
 def load_coco(path: str | os.PathLike):
     """The keypoint annotation file as a ``pycocotools.coco.COCO``, checked for the fields the converter reads."""
     from pycocotools.coco import COCO
@@ -74,18 +81,26 @@ def load_coco(path: str | os.PathLike):
     for i, im in enumerate(data["images"]):
         if not isinstance(im, dict) or not {"id", "file_name", "height", "width"} <= set(im):
             raise CocoFormatError(f"{p}: images[{i}] lacks id / file_name / height / width")
+        integer_id(im["id"], f"{p}: images[{i}]['id']")
+        if not isinstance(im["file_name"], str):
+            raise CocoFormatError(f"{p}: images[{i}]['file_name'] is {str(im['file_name'])[:40]!r}, not a file name")
     ids = {im["id"] for im in data["images"]}
     for i, a in enumerate(data["annotations"]):
         if not isinstance(a, dict) or not {"id", "image_id", "bbox", "iscrowd"} <= set(a):
             raise CocoFormatError(f"{p}: annotations[{i}] lacks id / image_id / bbox / iscrowd")
-        if a["image_id"] not in ids:
-            raise CocoFormatError(f"{p}: annotations[{i}] (id {a['id']}) names image {a['image_id']}, not in images")
-        b = np.asarray(a["bbox"], dtype=float) if isinstance(a["bbox"], list) else np.zeros(0)
-        if b.shape != (4,) or not np.isfinite(b).all():
-            raise CocoFormatError(f"{p}: annotations[{i}] (id {a['id']}): bbox is not [x, y, w, h]")
+        aid = integer_id(a["id"], f"{p}: annotations[{i}]['id']")
+        if integer_id(a["image_id"], f"{p}: annotations[{i}]['image_id']") not in ids:
+            raise CocoFormatError(f"{p}: annotations[{i}] (id {aid}) names image {a['image_id']}, not in images")
+        b = _numbers(a["bbox"])
+        if b is None or b.shape != (4,) or not np.isfinite(b).all() or (b[2:] < 0).any():
+            raise CocoFormatError(f"{p}: annotations[{i}] (id {aid}): bbox {str(a['bbox'])[:60]} is not "
+                                  "[x, y, w, h] with w, h >= 0")
         kp = a.get("keypoints", [0] * 3 * NUM_KEYPOINTS)
-        if not a["iscrowd"] and (not isinstance(kp, list) or len(kp) != 3 * NUM_KEYPOINTS):
-            raise CocoFormatError(f"{p}: annotations[{i}] (id {a['id']}): keypoints is not 17 x (x, y, v)")
+        if not a["iscrowd"]:
+            k = _numbers(kp)
+            if k is None or k.shape != (3 * NUM_KEYPOINTS,) or not np.isfinite(k).all():
+                raise CocoFormatError(f"{p}: annotations[{i}] (id {aid}): keypoints is not 17 x (x, y, v) of "
+                                      "finite numbers")
     coco = COCO()
     coco.dataset = data
     _quiet(coco.createIndex)
