@@ -3,7 +3,7 @@
 step: 1
 seed: 0
 model: model_pmmd                  # pipelines/model_pmmd.yaml
-model_builder: pmmd.model:build_model
+model_builder: pmmd                # PMMD (pmmd.train.build.BUILDERS: a name, never an import path)
 losses:                            # weights over the model config's; 0 turns a term off
   # Global terms OFF in Step 1. The paper says the global losses are "activated", but its reason (distance cues
   # are destroyed in 256 x 256 crops) and CRMH's crop pre-training (JiangWenPL/multiperson

@@ -4,7 +4,7 @@
 step: 2
 seed: 0
 model: model_pmmd                  # pipelines/model_pmmd.yaml
-model_builder: pmmd.model:build_model
+model_builder: pmmd                # PMMD (pmmd.train.build.BUILDERS: a name, never an import path)
 losses: {}                         # every term of the model config on (global depth, translation, vertex terms included)
 init: null                         # give --init STEP1_RUN (a run folder or checkpoint file)
 require_init: true                 # the paper's Step 2 continues Step 1: refuse to start from scratch

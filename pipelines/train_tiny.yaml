@@ -5,7 +5,7 @@
 step: 2
 seed: 0
 model: model_small                 # pipelines/model_small.yaml: the full model's structure, shrunk
-model_builder: pmmd.model:build_model
+model_builder: pmmd                # PMMD (pmmd.train.build.BUILDERS: a name, never an import path)
 losses: {}                         # every term on
 init: null
 require_init: false                # a smoke run starts from scratch

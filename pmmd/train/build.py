@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib
 import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -44,16 +43,42 @@ def model_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return mcfg
 
 
+#: model builders by name: a recipe's ``model_builder`` names one; nothing a recipe says is ever imported or called
+BUILDERS: dict[str, Callable[[dict], torch.nn.Module]] = {"pmmd": build_model}
+#: other spellings of a registered name (run folders written with the module path of PMMD's builder)
+ALIASES = {"pmmd.model:build_model": "pmmd"}
+#: entry-point group through which an installed package registers builders of its own
+ENTRY_POINTS = "pmmd.model_builders"
+
+
+def register_builder(name: str, builder: Callable[[dict], torch.nn.Module]) -> None:
+    """Make ``builder`` (model config dict -> ``nn.Module`` with PMMD's training contract, docs/training.md) the
+    model that ``model_builder: NAME`` builds. Called by code, never by a recipe; an installed package can do the same
+    through an entry point of group ``pmmd.model_builders`` (``NAME = "package.module:function"``)."""
+    if name in BUILDERS and BUILDERS[name] is not builder:
+        raise ValueError(f"model builder {name!r} is already registered")
+    BUILDERS[name] = builder
+
+
 def model_builder(cfg: Mapping[str, Any]) -> Callable[[dict], torch.nn.Module]:
-    """The callable named by ``model_builder`` ("package.module:function")."""
+    """The builder that the recipe's ``model_builder`` names (:data:`BUILDERS`, or an installed entry point of group
+    :data:`ENTRY_POINTS`); ConfigError for any other value, which is never imported."""
+    from importlib.metadata import entry_points
+
     name = str(cfg["model_builder"])
-    mod, sep, fn = name.partition(":")
-    if not sep:
-        raise ConfigError(f"model_builder {name!r} is not 'module:function'")
-    try:
-        return getattr(importlib.import_module(mod), fn)
-    except (ImportError, AttributeError) as e:
-        raise ConfigError(f"model_builder {name!r} cannot be imported ({e})") from None
+    name = ALIASES.get(name, name)
+    if name in BUILDERS:
+        return BUILDERS[name]
+    found = [ep for ep in entry_points(group=ENTRY_POINTS) if ep.name == name]
+    if found:
+        try:
+            return found[0].load()
+        except Exception as e:  # an installed plug-in that is broken
+            raise ConfigError(f"model_builder {name!r}: its entry point {found[0].value} fails to load ({e})") from None
+    known = sorted(set(BUILDERS) | {ep.name for ep in entry_points(group=ENTRY_POINTS)})
+    raise ConfigError(f"model_builder {name!r} is not a registered model builder (known: {', '.join(known)}); "
+                      f"builders are registered by code or by an installed package's {ENTRY_POINTS!r} entry point, "
+                      "never imported from a recipe")
 
 
 def build(cfg: Mapping[str, Any], smpl_dir: str | os.PathLike | None = None

@@ -26,7 +26,7 @@ DEFAULTS: dict[str, Any] = {
     "step": 2,
     "seed": 0,
     "model": "model_pmmd",
-    "model_builder": "pmmd.model:build_model",
+    "model_builder": "pmmd",
     "losses": {},
     "init": None,
     "require_init": False,

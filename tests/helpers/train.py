@@ -14,10 +14,12 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from pmmd.train.build import register_builder
+
 
 ROOT = Path(__file__).resolve().parents[2]
-#: environment of a training command run as a child process: the repository on the path (so that the recipe's
-#: ``model_builder: tests.helpers.train:build_tiny`` imports) and one OpenMP thread
+#: environment of a training command run as a child process (``python -m tests.helpers.train_cli``): the repository
+#: on the path and one OpenMP thread
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
        "OMP_NUM_THREADS": "1"}
 
@@ -63,12 +65,15 @@ def build_tiny(config: dict) -> TinyRegressor:
     return TinyRegressor(config)
 
 
+register_builder("tiny", build_tiny)  # recipes name it: model_builder: tiny
+
+
 TINY_MODEL = {"losses": {"loss_betas": 1.0, "loss_trans": 1.0}, "dropout": 0.1}
 
 
 def recipe(**over) -> dict:
     """A machinery-test recipe on Step-1 crops (small, warp maps, no workers)."""
-    cfg = {"step": 1, "seed": 3, "model": dict(TINY_MODEL), "model_builder": "tests.helpers.train:build_tiny",
+    cfg = {"step": 1, "seed": 3, "model": dict(TINY_MODEL), "model_builder": "tiny",
            "epochs": 2, "batch_size": 4, "micro_batch": 2, "amp": "off", "deterministic": True,
            "data": {"dataset": "step1", "augment_overrides": {"maps": "warp"}, "num_workers": 0,
                     "mixing": {"agora": 0.5, "3dpw": 0.5}, "epoch_samples": 16},

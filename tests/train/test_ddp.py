@@ -25,7 +25,7 @@ def test_torchrun_two_ranks_equal_one_process(tmp_path, agora_sample, pw3d_sampl
     data = ["--data", f"agora={agora_sample}", "--data", f"3dpw={pw3d_sample}"]
     assert main([str(recipe), *data, "--out", str(tmp_path / "one"), "--no-progress"]) == 0
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "pmmd.cli.train", str(recipe), *data, "--out", str(tmp_path / "two"), "--no-progress"]
+           "-m", "tests.helpers.train_cli", str(recipe), *data, "--out", str(tmp_path / "two"), "--no-progress"]
     p = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     one, two = H.losses_by_step(tmp_path / "one"), H.losses_by_step(tmp_path / "two")

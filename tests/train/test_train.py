@@ -225,7 +225,7 @@ def test_cli_nonfinite_exit_code(tmp_path, capsys, agora_sample, pw3d_sample):
 
 
 def _run(args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "pmmd.cli.train", *args, "--no-progress"], env=ENV,
+    return subprocess.Popen([sys.executable, "-m", "tests.helpers.train_cli", *args, "--no-progress"], env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
