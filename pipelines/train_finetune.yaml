@@ -19,9 +19,15 @@ data:
   dataset: step2
   augment: augment_step2           # pipelines/augment_step2.yaml: 3D padding p = 0.5, scale 0.8-1.2 (paper), flip 0.5
   augment_overrides: {}
-  mixing:                          # one dataset: the one --data names (ROMP's 3DPW fine-tune mixes crowdpose 0.2,
-    3dpw: 1.0                      # pw3d 0.8, configs/v1_hrnet_3dpw_ft.yml: add crowdpose=0.25 with a second --data)
-    agora: 1.0
+  mixing:                          # one dataset: the one --data names gets probability 1 (any converted one).
+    agora: 1.0                     # ROMP's 3DPW fine-tune (configs/v1_hrnet_3dpw_ft.yml) mixes pw3d 0.8 with
+    3dpw: 1.0                      # crowdpose 0.2, which pmmd cannot convert; pmmd's nearest: a second
+    h36m: 1.0                      # --data coco=... with data.mixing.3dpw=0.8 data.mixing.coco=0.2
+    mpi-inf-3dhp: 1.0
+    coco: 1.0
+    mpii: 1.0
+    lsp: 1.0
+    lspet: 1.0
   epoch_samples: null              # null: one epoch = as many samples as the sets given hold together
   num_workers: 8                   # DataLoader workers per GPU (loader cores per GPU: docs/performance.md)
   prefetch_factor: 2

@@ -24,15 +24,15 @@ data:
   dataset: step1
   augment: augment_step1           # pipelines/augment_step1.yaml (flip 0.5, square crop x1.2, colour jitter 0.8)
   augment_overrides: {}
-  mixing:                          # BEV, Arthur151/ROMP configs/v6_train.yml; renormalised over the --data sets
-    h36m: 0.14                     # given. PMMD's own ratios are "in the supplementary" (not available).
-    muco: 0.14
-    coco: 0.12
-    lsp: 0.06
-    agora: 0.14
-    3dpw: 0.14
-    relative_human: 0.16
-    posetrack: 0.10
+  mixing:                          # one entry per dataset pmmd converts, renormalised over the --data sets.
+    agora: 0.14                    # BEV, Arthur151/ROMP configs/v6_train.yml. PMMD's own ratios are "in the
+    3dpw: 0.14                     # BEV                supplementary" (not available); docs/training.md
+    h36m: 0.14                     # BEV
+    mpi-inf-3dhp: 0.16             # ROMP v1, configs/v1.yml (BEV has no 3DHP)
+    coco: 0.12                     # BEV
+    mpii: 0.10                     # ROMP v1, configs/v1.yml (BEV has no MPII)
+    lsp: 0.06                      # BEV
+    lspet: 0.06                    # pmmd's choice: no anchor gives LSPET alone; lsp's value (same joints, style)
   epoch_samples: null              # null: one epoch = as many samples as the sets given hold together
   num_workers: 8                   # DataLoader workers per GPU (loader cores per GPU: docs/performance.md)
   prefetch_factor: 2

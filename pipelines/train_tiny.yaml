@@ -21,9 +21,15 @@ data:
   augment: augment_step2
   augment_overrides:
     maps: warp                     # resampled maps: faster than re-rendering (docs/performance.md)
-  mixing:                          # the two built-in samples, equally
+  mixing:                          # the built-in samples, equally (every dataset pmmd converts has one)
     agora: 0.5
     3dpw: 0.5
+    h36m: 0.5
+    mpi-inf-3dhp: 0.5
+    coco: 0.5
+    mpii: 0.5
+    lsp: 0.5
+    lspet: 0.5
   epoch_samples: 16                # 4 steps per epoch
   num_workers: 1
   prefetch_factor: 2

@@ -42,6 +42,24 @@ def pw3d_sample(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def sample_shards(tmp_path_factory):
+    """``sample_shards(name)``: shard folder of the converted built-in sample of converter ``name``
+    (``pmmd-prepare NAME --sample``), made once per session on first use."""
+    from pmmd.cli.prepare import main
+
+    made = {}
+
+    def convert(name: str):
+        if name not in made:
+            out = tmp_path_factory.mktemp(f"{name}_sample")
+            assert main([name, "--sample", "--out", str(out), "--no-progress"]) == 0
+            made[name] = out
+        return made[name]
+
+    return convert
+
+
+@pytest.fixture(scope="session")
 def pw3d_release(tmp_path_factory):
     """A 3DPW-format release folder (``pmmd.converters.pw3d.sample.write_sample``), written once per session."""
     from pmmd.converters.pw3d.sample import write_sample

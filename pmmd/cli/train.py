@@ -21,7 +21,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("recipe", help="training recipe: a YAML path or a name in pipelines/ (train_step1, ...)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=3e-5")
     p.add_argument("--data", action="append", default=[], metavar="NAME=SHARDS_DIR",
-                   help="a training shard set (repeat; NAME selects its mixing probability)")
+                   help="a training shard set (repeat; NAME: the dataset its shards record, which selects its "
+                        "mixing probability)")
     p.add_argument("--val", action="append", default=[], metavar="NAME=SHARDS_DIR", help="validation shards")
     p.add_argument("--out", required=True, help="run folder (config, logs, checkpoints)")
     p.add_argument("--init", help="start from this checkpoint or run folder's weights (sets init=)")
@@ -54,7 +55,7 @@ def check_body_model(cfg: dict, smpl_dir: str | None) -> None:
 def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict]:
     """Effective config and the training / validation shard sets; every check that needs no model or data
     (``smpl_dir``: the SMPL folder the command line resolved)."""
-    from pmmd.train.data import parse_data_spec
+    from pmmd.train.sets import parse_data_spec
 
     overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
     cfg = load_recipe(args.recipe, overrides)
@@ -80,15 +81,11 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
         raise ConfigError("no training data: give --data NAME=SHARDS_DIR (e.g. --data agora=prepared/agora)")
     sets, val = {}, {}
     for spec, into in [(s, sets) for s in data_specs] + [(s, val) for s in val_specs]:
-        name, path = parse_data_spec(spec)
+        name, path = parse_data_spec(spec, cfg["data"]["mixing"] if into is sets else None)  # --val: a label
         if name in into:
             raise ConfigError(f"data set '{name}' given twice")
         into[name] = path
     check_body_model(cfg, smpl_dir)
-    missing = [n for n in sets if n not in cfg["data"]["mixing"]]
-    if missing:
-        raise ConfigError(f"no mixing probability for data set '{missing[0]}'; add data.mixing.{missing[0]}=P "
-                          f"(known: {', '.join(sorted(cfg['data']['mixing']))})")
     return cfg, sets, val
 
 

@@ -16,9 +16,11 @@ import yaml
 from pmmd.configs import read_config
 from pmmd.io import write_text
 
-# BEV's mixture (Arthur151/ROMP configs/v6_train.yml) under pmmd's dataset names; renormalised over the sets given.
-BEV_MIXING = {"h36m": 0.14, "muco": 0.14, "coco": 0.12, "lsp": 0.06, "agora": 0.14, "3dpw": 0.14,
-              "relative_human": 0.16, "posetrack": 0.10}
+#: One sampling probability per dataset pmmd converts (the ``dataset`` its shards' manifest records), renormalised
+#: over the sets given. BEV's mixture (Arthur151/ROMP configs/v6_train.yml) where BEV has the set; ROMP v1's
+#: (configs/v1.yml) for mpi-inf-3dhp and mpii; lspet is pmmd's choice, lsp's value (docs/training.md).
+MIXING = {"agora": 0.14, "3dpw": 0.14, "h36m": 0.14, "mpi-inf-3dhp": 0.16, "coco": 0.12, "mpii": 0.10,
+          "lsp": 0.06, "lspet": 0.06}
 
 DEFAULTS: dict[str, Any] = {
     "step": 2,
@@ -39,7 +41,7 @@ DEFAULTS: dict[str, Any] = {
         "dataset": "step2",
         "augment": None,
         "augment_overrides": {},
-        "mixing": dict(BEV_MIXING),
+        "mixing": dict(MIXING),
         "epoch_samples": None,
         "num_workers": 2,
         "prefetch_factor": 2,

@@ -1,10 +1,9 @@
-"""Shard sets named on the command line -> datasets, the mixing sampler and DataLoaders of a recipe."""
+"""Shard sets (pmmd.train.sets) -> datasets, the mixing sampler and DataLoaders of a recipe."""
 
 from __future__ import annotations
 
 import copy
 import os
-from pathlib import Path
 from typing import Any, Mapping
 
 import torch
@@ -12,27 +11,11 @@ import torch
 from pmmd.augment import load_config
 from pmmd.data import Step1CropDataset, Step2Dataset, collate, worker_init
 from pmmd.data import to_device as move_targets
-from pmmd.shards.reader import shard_files
 
 from .config import ConfigError
 from .mixing import MixingSampler, mixing_probabilities
 
 DATASETS = {"step1": Step1CropDataset, "step2": Step2Dataset}
-
-
-def parse_data_spec(text: str) -> tuple[str, Path]:
-    """``NAME=SHARDS_DIR`` -> (name, folder); the folder must hold shards."""
-    name, sep, folder = text.partition("=")
-    if not sep or not name or not folder:
-        raise ConfigError(f"--data/--val takes NAME=SHARDS_DIR, got {text!r}")
-    path = Path(folder)
-    if not path.exists():
-        raise ConfigError(f"data set '{name}': no shard folder at {path}")
-    try:
-        shard_files(path)  # raises, naming the folder, when it holds no shards
-    except (OSError, ValueError) as e:  # ValueError: ShardError (e.g. an unmerged --part output)
-        raise ConfigError(f"data set '{name}': {e}") from None
-    return name, path
 
 
 def augment_config(cfg: Mapping[str, Any], evaluation: bool = False) -> dict[str, Any]:
