@@ -91,6 +91,14 @@ def to_device(targets, device: str | torch.device, non_blocking: bool = False):
 
 PADDED_PERSON_KEYS = ("boxes", "boxes_visible", "labels", "gender") + PERSON_KEYS + (
     "joints2d_common", "joints2d_common_valid", "joints3d_common", "joints3d_common_valid")
+#: person fields in each image's own keypoint format (``joints2d_format``, ``joints3d_format``: J, J3 differ between
+#: datasets), padded to the batch's largest by :func:`collate_padded`
+NATIVE_JOINT_KEYS = ("joints2d", "joints3d")
+
+
+def _slots(joints: torch.Tensor) -> int:
+    """J of a (P, J, ...) joint array (0 for an empty one without a joint axis)."""
+    return int(joints.shape[1]) if joints.dim() > 1 else 0
 
 
 def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_persons: int | None = None
@@ -101,7 +109,13 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
     true count: persons beyond ``M`` are left out of the dense tensors but counted there (never silently), with
     ``masks`` (B, M, H, W) and ``person_index`` (B, M) giving each slot's index in the image's own target. Image
     fields (K, depth, instance, valid, ...) are stacked; ``dataset`` etc. become lists; ``ignore_boxes`` is padded
-    to (B, G, 4) with ``ignore_valid`` (B, G) (G = the batch's largest count)."""
+    to (B, G, 4) with ``ignore_valid`` (B, G) (G = the batch's largest count).
+
+    Any mix of datasets batches: ``joints2d`` (B, M, J, 3) and ``joints3d`` (B, M, J3, 3) keep each image's own
+    format (``joints2d_format``, ``joints3d_format``, one per image) and are zero-padded to the batch's largest
+    J / J3, with ``joints2d_native_valid`` (B, J) / ``joints3d_native_valid`` (B, J3) True for the slots of the
+    image's format; ``joints2d_common`` / ``joints3d_common`` hold the same keypoints in one layout for every
+    dataset (docs/joints.md)."""
     images = torch.stack([b[0] for b in batch])
     targets = [b[1] for b in batch]
     if any("deferred_order" in t for t in targets):
@@ -114,13 +128,19 @@ def collate_padded(batch: Sequence[tuple[torch.Tensor, dict[str, Any]]], max_per
     keys = PADDED_PERSON_KEYS + (("masks",) if "masks" in targets[0] else ())
     for k in keys:
         ref = targets[0][k]
-        out[k] = ref.new_zeros((len(targets), m) + tuple(ref.shape[1:]))
+        trailing = tuple(int(max(n)) for n in zip(*(t[k].shape[1:] for t in targets)))  # the batch's largest
+        out[k] = ref.new_zeros((len(targets), m) + trailing)
+    for k in NATIVE_JOINT_KEYS:  # (B, J): the slots of each image's format
+        out[f"{k}_native_valid"] = torch.zeros(len(targets), _slots(out[k][0]), dtype=torch.bool)
     for b, t in enumerate(targets):
         n = min(int(counts[b]), m)
         out["person_valid"][b, :n] = True
         out["person_index"][b, :n] = torch.arange(n)
         for k in keys:
-            out[k][b, :n] = t[k][:n]
+            v = t[k][:n]
+            out[k][(b, slice(0, n)) + tuple(slice(0, d) for d in v.shape[1:])] = v
+        for k in NATIVE_JOINT_KEYS:
+            out[f"{k}_native_valid"][b, :_slots(t[k])] = True
     g = max((len(t["ignore_boxes"]) for t in targets), default=0)
     out["ignore_boxes"] = torch.zeros(len(targets), g, 4)
     out["ignore_valid"] = torch.zeros(len(targets), g, dtype=torch.bool)

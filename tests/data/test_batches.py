@@ -82,6 +82,28 @@ def test_padded_collate(batch):
     assert torch.equal(few["boxes"][0], targets[0]["boxes"][:2])
 
 
+def test_padded_collate_mixes_datasets(batch, pw3d_sample):
+    """One AGORA image (45 native 2D joints) and one 3DPW image (18): the native joints are padded to the batch's
+    largest count with a per-image slot mask; the common layout is the same for both."""
+    agora = (batch[0][0], batch[1][0])
+    pw3d = Step2Dataset(pw3d_sample, seed=1)[0]
+    _, p = collate_padded([agora, pw3d])
+    (a, b) = agora[1], pw3d[1]
+    j2, j3 = a["joints2d"].shape[1], b["joints2d"].shape[1]
+    assert (j2, j3) == (45, 18) and p["dataset"] == ["agora", "3dpw"]
+    assert p["joints2d_format"] == [a["joints2d_format"], b["joints2d_format"]]
+    assert p["joints2d"].shape[2:] == (45, 3) and p["joints3d"].shape[2] == max(a["joints3d"].shape[1],
+                                                                                  b["joints3d"].shape[1])
+    assert p["joints2d_native_valid"].sum(1).tolist() == [45, 18]
+    assert p["joints3d_native_valid"].sum(1).tolist() == [a["joints3d"].shape[1], b["joints3d"].shape[1]]
+    for i, t in enumerate((a, b)):
+        n, j, j3d = len(t["boxes"]), t["joints2d"].shape[1], t["joints3d"].shape[1]
+        assert torch.equal(p["joints2d"][i, :n, :j], t["joints2d"]) and not p["joints2d"][i, :, j:].any()
+        assert torch.equal(p["joints3d"][i, :n, :j3d].nan_to_num(7.0), t["joints3d"].nan_to_num(7.0))
+        assert torch.equal(p["joints2d_common"][i, :n], t["joints2d_common"])
+        assert torch.equal(p["boxes"][i, :n], t["boxes"]) and p["person_valid"][i].sum() == n
+
+
 def test_common_joint_layout_round_trip():
     from pmmd.data.joints import NUM_COMMON
 
