@@ -1,7 +1,9 @@
 """Command-line entry points; shared help formatting (plain text, defaults shown).
 
-Entry-point modules import torch / open3d / the converters only once a command runs, so ``--help`` is fast
-(tests/cli/test_cli.py checks that it imports neither).
+Entry-point modules import torch, open3d, OpenCV, h5py and the model only once a command's arguments are
+checked, so ``--help`` and a usage or recipe error answer at once (tests/cli/test_cli.py checks the import set of
+every command's ``--help`` and of typical usage errors). ``pmmd-prepare DATASET`` loads that one converter, which
+imports OpenCV and h5py.
 
 Exit status, the same for every pmmd command (docs/reliability.md):
     0    done;
@@ -84,6 +86,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
     def _get_help_string(self, action: argparse.Action) -> str:
         h = action.help or ""
         d = action.default
-        if "default" in h or d is None or d is False or d is argparse.SUPPRESS or not action.option_strings:
+        if "default" in h or d is None or d is False or d is argparse.SUPPRESS or not action.option_strings or (
+                isinstance(d, (list, tuple)) and not d):
             return h
         return h + " (default: %(default)s)"

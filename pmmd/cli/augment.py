@@ -14,7 +14,6 @@ import os
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from pmmd.cli import interruptible
@@ -24,11 +23,15 @@ GREY = np.array([128, 128, 128], np.uint8)
 
 
 def _fit(img: np.ndarray, h: int = TILE_H) -> np.ndarray:
+    import cv2
+
     s = h / img.shape[0]
     return cv2.resize(img, (max(1, round(img.shape[1] * s)), h), interpolation=cv2.INTER_AREA)
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
+    import cv2
+
     img = np.ascontiguousarray(img)
     cv2.rectangle(img, (0, 0), (min(img.shape[1], 8 * len(text) + 8), 18), (0, 0, 0), -1)
     cv2.putText(img, text, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
@@ -46,6 +49,7 @@ def annotated(rec: dict, bodies, faces, overlay: str = "mesh") -> np.ndarray:
     """The record's image (full resolution) with, per person in its colour: the mesh (``overlay="mesh"``, blended)
     or the outline of its instance pixels (``"outline"``: the image itself stays untouched inside, to judge the
     alignment on real data) or nothing (``"off"``); thick box = whole body, thin box = visible pixels; joints."""
+    import cv2
     from pmmd.render import render_overlay
 
     img = rec["image"]
@@ -83,6 +87,8 @@ def annotated(rec: dict, bodies, faces, overlay: str = "mesh") -> np.ndarray:
 
 def draw_dashed_box(img: np.ndarray, box: np.ndarray, t: int = 1, dash: int = 8) -> None:
     """An ignore region: a box dashed black and white (no person colour is black or white)."""
+    import cv2
+
     x0, y0, x1, y1 = (int(round(v)) for v in box)
     for a, b in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
         n = max(1, int(np.hypot(b[0] - a[0], b[1] - a[1]) // dash))
@@ -99,6 +105,8 @@ def depth_range(depths: list[np.ndarray]) -> tuple[float, float]:
 
 
 def depth_colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    import cv2
+
     x = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
     c = cv2.applyColorMap((255 * (1 - x)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
     c[depth <= 0] = 0
@@ -107,6 +115,8 @@ def depth_colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 def depth_colour_bar(lo: float, hi: float, width: int, h: int = TILE_H) -> np.ndarray:
     """A labelled vertical colour bar (near at the top) for :func:`depth_colour`."""
+    import cv2
+
     tile = np.full((h, width, 3), 255, np.uint8)
     top, bot, x0 = 26, h - 12, 12
     ramp = np.linspace(lo, hi, bot - top)[:, None].repeat(22, 1)
@@ -129,6 +139,8 @@ def instance_colour(inst: np.ndarray, person_id: np.ndarray) -> np.ndarray:
 
 def legend(person_ids: np.ndarray, width: int, h: int = TILE_H) -> np.ndarray:
     """Which colour is which source person (``person_id``), and what grey means."""
+    import cv2
+
     tile = np.full((h, width, 3), 255, np.uint8)
     cv2.putText(tile, "instance: person_id", (8, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     ids = [int(i) for i in person_ids]
@@ -143,6 +155,8 @@ def legend(person_ids: np.ndarray, width: int, h: int = TILE_H) -> np.ndarray:
 
 
 def message_tile(text: str, width: int = TILE_H, h: int = TILE_H) -> np.ndarray:
+    import cv2
+
     tile = np.full((h, width, 3), 245, np.uint8)
     cv2.putText(tile, text, (8, h // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     return tile
@@ -236,6 +250,7 @@ def _preview_maps(cfg: dict) -> str:
 
 
 def preview(args: argparse.Namespace) -> Path:
+    import cv2
     from pmmd.augment import Pipeline, body_models_for, load_config, sample_rng
     from pmmd.augment.targets import add_canonical
     from pmmd.body.files import smpl_dir_or_env

@@ -17,11 +17,10 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
-from tqdm import tqdm
 
 from pmmd.body import BodyModelError
 from pmmd.body.files import smpl_dir_or_env
-from pmmd.cli import EXIT_FAILED, fail, interruptible
+from pmmd.cli import EXIT_FAILED, HelpFormatter, OneLineParser, fail, interruptible, plain
 from pmmd.predictions import PredictionFormatError
 
 DEFAULT_PROTOCOL = {"agora": "agora", "3dpw": "3dpw"}
@@ -57,8 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     from pmmd.evaluate.ignore import IGNORE_THRESH
     from pmmd.evaluate.protocols import PROTOCOLS
 
-    ap = argparse.ArgumentParser(prog="pmmd-eval", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(prog="pmmd-eval", description=plain(__doc__), formatter_class=HelpFormatter)
     ap.add_argument("--data", required=True, nargs="+", help="GT shard folder(s) or files")
     ap.add_argument("--predictions", nargs="+", default=[], metavar="PRED_DIR",
                     help="folder(s) of pmmd prediction files (pmmd.predictions; what pmmd-predict writes)")
@@ -145,8 +143,15 @@ def _checkpoint_items(records, predictor, batch: int, save: str | None, data) ->
 
 
 def evaluate(args: argparse.Namespace) -> int:
+    if not (args.predictions or args.checkpoint or args.baseline):
+        raise ValueError("give --predictions, --checkpoint or --baseline (at least one source to evaluate)")
+    if args.save_predictions and not args.checkpoint:
+        raise ValueError("--save-predictions saves what --checkpoint predicts: give --checkpoint too")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out} is a file, not a folder")
+    from tqdm import tqdm  # h5py, OpenCV and (below) torch: only once the arguments are checked
+
     from pmmd.evaluate import baselines as B
-    from pmmd.evaluate.bodies import Bodies
     from pmmd.evaluate.engine import Evaluator, run
     from pmmd.evaluate.plots import error_vs_distance, top_view
     from pmmd.evaluate.protocols import get_protocol
@@ -154,12 +159,6 @@ def evaluate(args: argparse.Namespace) -> int:
                                       write_report)
     from pmmd.shards import ShardDataset
 
-    if not (args.predictions or args.checkpoint or args.baseline):
-        raise ValueError("give --predictions, --checkpoint or --baseline (at least one source to evaluate)")
-    if args.save_predictions and not args.checkpoint:
-        raise ValueError("--save-predictions saves what --checkpoint predicts: give --checkpoint too")
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise ValueError(f"--out {args.out} is a file, not a folder")
     ds = ShardDataset(args.data, decode_image=False, maps="lazy")  # instance maps: only for the ignore rule
     if len(ds) == 0:
         raise ValueError(f"no images in {args.data}")
@@ -175,6 +174,8 @@ def evaluate(args: argparse.Namespace) -> int:
                             args.agora_body_verts)
     standin = _body_model_is_standin(ds)
     smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the evaluator's and the checkpoint's SMPL folder
+    from pmmd.evaluate.bodies import Bodies  # torch: once the shards are open
+
     bodies = Bodies(smpl_dir, standin=standin)
     sources: list[tuple[str, str, Any]] = []  # (label, kind, items factory)
     for d in args.predictions:
@@ -248,10 +249,7 @@ def evaluate(args: argparse.Namespace) -> int:
 
 
 def submission_main(argv: list[str]) -> int:
-    from pmmd.evaluate.agora_submission import write_submission
-    from pmmd.evaluate.bodies import Bodies
-
-    ap = argparse.ArgumentParser(prog="pmmd-eval agora-submission",
+    ap = OneLineParser(prog="pmmd-eval agora-submission", formatter_class=HelpFormatter,
                                  description="pmmd prediction files -> AGORA's official submission (one pickle per "
                                              "person, joints at 3840 x 2160, SMPL params) and its zip")
     ap.add_argument("pred_dir")
@@ -259,6 +257,9 @@ def submission_main(argv: list[str]) -> int:
     ap.add_argument("--smpl-dir", help="SMPL folder for the 2D joints (default $PMMD_SMPL_DIR)")
     ap.add_argument("--standin", action="store_true", help="use pmmd's stand-in body model (tests, the sample)")
     args = ap.parse_args(argv)
+    from pmmd.evaluate.agora_submission import write_submission  # torch: only once the arguments are checked
+    from pmmd.evaluate.bodies import Bodies
+
     bodies = Bodies(smpl_dir_or_env(args.smpl_dir), standin=args.standin)
     n, zpath = write_submission(args.pred_dir, args.out, bodies)
     print(f"wrote {n} person pickle(s) to {Path(args.out) / 'predictions'} and {zpath}")

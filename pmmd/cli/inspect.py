@@ -10,7 +10,6 @@ from rich.table import Table
 
 from pmmd.cli import interruptible
 from pmmd.io import write_json
-from pmmd.shards import inspect as I
 
 
 def _bins_table(title: str, counts: dict[str, int], unit: str = "persons") -> Table:
@@ -80,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"{opt} {path}: give a file name ending in {' / '.join(kinds)}")
         if not Path(path).resolve().parent.is_dir():
             ap.error(f"{opt} {path}: folder {Path(path).resolve().parent} does not exist")
+    from pmmd.shards import inspect as I  # h5py, OpenCV: only once the arguments are checked
+
     console = Console()
     progress = not args.no_progress
     problems: list[str] = []

@@ -16,11 +16,9 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-import cv2
 import numpy as np
 
-from pmmd.cli import interruptible
-from pmmd.geometry import intrinsics_from_px
+from pmmd.cli import HelpFormatter, OneLineParser, interruptible, plain
 
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp")
 DEFAULT_FOV = 60.0
@@ -45,6 +43,8 @@ Item = tuple[str, Callable[[], tuple[np.ndarray, np.ndarray, str]]]  # source, (
 
 def file_items(images: list[tuple[Path, str]], args: argparse.Namespace) -> list[Item]:
     """Image files, each with the camera of --focal / --fov (decoded when its turn comes)."""
+    import cv2
+
     def load(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
@@ -73,6 +73,8 @@ def shard_items(paths: list[str]) -> list[Item]:
 
 def camera(size: tuple[int, int], focal: float | None, fov: float | None) -> np.ndarray:
     """K of an (H, W) image from a focal length in pixels or a horizontal field of view in degrees."""
+    from pmmd.geometry import intrinsics_from_px
+
     h, w = size
     f = focal if focal is not None else (w / 2.0) / math.tan(math.radians(fov or DEFAULT_FOV) / 2.0)
     return intrinsics_from_px(f, f, w / 2.0, h / 2.0)
@@ -80,6 +82,7 @@ def camera(size: tuple[int, int], focal: float | None, fov: float | None) -> np.
 
 def top_view(persons: list[dict], h: int) -> np.ndarray:
     """Vertices seen from above: X (right) vs Z (forward) in metres, camera at the origin."""
+    import cv2
     import matplotlib
 
     matplotlib.use("Agg")
@@ -105,6 +108,7 @@ def top_view(persons: list[dict], h: int) -> np.ndarray:
 
 
 def picture(image: np.ndarray, persons: list[dict], faces: np.ndarray, K: np.ndarray) -> np.ndarray:
+    import cv2
     from pmmd.render import render_overlay
 
     over = render_overlay(image, [p["vertices"] for p in persons], faces, K)
@@ -115,7 +119,7 @@ def picture(image: np.ndarray, persons: list[dict], faces: np.ndarray, K: np.nda
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pmmd-predict", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="pmmd-predict", description=plain(__doc__), formatter_class=HelpFormatter)
     ap.add_argument("input", nargs="?", help="an image or a folder of images")
     ap.add_argument("--data", nargs="+", metavar="SHARDS",
                     help="prepared shard folders instead of images: each image with its stored K and source")
@@ -140,11 +144,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("give an image or folder, or --data SHARDS (one of the two)")
     if args.data and (args.focal is not None or args.fov is not None):
         ap.error("--focal / --fov do not apply to --data: each shard image has its own stored K")
+    import cv2
+
     from pmmd.body import BodyModelError
-    from pmmd.model import CheckpointError, load_checkpoint
     from pmmd.predictions import write_predictions
 
-    try:
+    try:  # CheckpointError is a ValueError
         if args.focal is not None and not args.focal > 0:
             raise ValueError(f"--focal must be > 0 pixels, got {args.focal}")
         if args.fov is not None and not 0 < args.fov < 180:
@@ -152,9 +157,10 @@ def main(argv: list[str] | None = None) -> int:
         if Path(args.out).exists() and not Path(args.out).is_dir():
             raise ValueError(f"--out {args.out} is a file, not a folder")
         items = shard_items(args.data) if args.data else file_items(find_images(Path(args.input)), args)
-        import torch
+        import torch  # the model: only once the arguments are checked and the inputs found
 
         from pmmd.body.files import smpl_dir_or_env
+        from pmmd.model import load_checkpoint
 
         model = load_checkpoint(args.checkpoint, map_location="cpu", smpl_dir=smpl_dir_or_env(args.smpl_dir))
         model = model.to(torch.device(args.device))
@@ -167,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                                  "SMPL); its parameters are for that model, so it predicts without SMPL files")
             model.bodies = ModelBodies({**spec, "smpl_dir": args.smpl_dir}, args.smpl_dir)
         faces = model.bodies.faces()
-    except (FileNotFoundError, ValueError, CheckpointError, BodyModelError, RuntimeError) as e:
+    except (FileNotFoundError, ValueError, BodyModelError, RuntimeError) as e:
         print(f"pmmd-predict: {e}", file=sys.stderr)
         return 2
     failed = total = 0

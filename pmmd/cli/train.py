@@ -12,12 +12,13 @@ import json
 import sys
 from pathlib import Path
 
+from pmmd.cli import HelpFormatter, OneLineParser, plain
 from pmmd.io import write_json
 from pmmd.train.config import ConfigError, load_recipe, save_recipe
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="pmmd-train", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="pmmd-train", description=plain(__doc__), formatter_class=HelpFormatter)
     p.add_argument("recipe", help="training recipe: a YAML path or a name in pipelines/ (train_step1, ...)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=3e-5")
     p.add_argument("--data", action="append", default=[], metavar="NAME=SHARDS_DIR",
@@ -90,17 +91,18 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
 
 
 def run(args: argparse.Namespace) -> int:
-    from pmmd.train import distributed as D
-    from pmmd.train.build import build
-    from pmmd.train.data import build_datasets
-    from pmmd.train.loop import Trainer
-
     from pmmd.body.files import smpl_dir_or_env
 
     smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the model's, the data sets' and validation's SMPL folder
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out {args.out} is a file, not a run folder")
     cfg, sets, val = prepare(args, smpl_dir)
+
+    from pmmd.train import distributed as D  # torch, the model and the loaders: only once every check passed
+    from pmmd.train.build import build
+    from pmmd.train.data import build_datasets
+    from pmmd.train.loop import NonFiniteError, Trainer
+
     info = D.init_distributed()
     try:
         out = Path(args.out)
@@ -114,7 +116,11 @@ def run(args: argparse.Namespace) -> int:
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,
                           progress=cfg["log"]["progress"] and not args.no_progress)
-        final = trainer.fit(resume=args.resume)
+        try:
+            final = trainer.fit(resume=args.resume)
+        except NonFiniteError as e:
+            print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
+            return 1
         if info.is_main:
             print(f"pmmd-train: {trainer.global_step} steps; checkpoint {final}")
         return 0
@@ -123,15 +129,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit status 2 for a command-line, recipe or data mistake (checked before torch is imported), 1 for a
+    non-finite loss."""
     from pmmd.body import BodyModelError
-    from pmmd.train.loop import NonFiniteError
 
     args = parse_args(argv)
     try:
         return run(args)
-    except (ConfigError, BodyModelError, NonFiniteError) as e:
+    except (ConfigError, BodyModelError) as e:
         print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 1 if isinstance(e, NonFiniteError) else 2
+        return 2
     except KeyboardInterrupt:
         print("pmmd-train: interrupted; resume with --resume", file=sys.stderr)
         return 130

@@ -17,16 +17,18 @@ Baselines predict the persons a matcher may match (``Protocol.valid``): a detect
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pmmd.geometry import CANONICAL_FOCAL, canvas_K, fit_to_canvas, from_canonical_focal, project
 from pmmd.record import GENDERS
 
-from .bodies import Bodies
 from .engine import PARAM_KEYS, stack_params
 from .protocols import Protocol
+
+if TYPE_CHECKING:  # torch: imported where bodies are posed, not by pmmd-eval's argument checks
+    from .bodies import Bodies
 
 BASELINES = ("gt", "crmh-depth", "const-depth")
 LABELS = {

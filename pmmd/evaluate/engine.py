@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -17,9 +17,11 @@ from pmmd.record import GENDERS, ignore_boxes
 
 from . import ignore as I
 from . import metrics as M
-from .bodies import Bodies
 from .matching import AGORA_COST_JOINTS, AGORA_IOU_THRESH, Matching, match_agora, match_nearest
 from .protocols import SMPL_HIPS, Protocol
+
+if TYPE_CHECKING:  # torch: imported where bodies are posed, not by pmmd-eval's argument checks
+    from .bodies import Bodies
 
 MATCHERS = ("agora", "nearest")
 PAIR_ERRORS = ("mpjpe", "pa_mpjpe", "pve", "pa_pve", "gpe", "gpve", "gpe_f1000", "gpve_f1000")

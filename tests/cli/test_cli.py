@@ -13,37 +13,83 @@ HELPS = {  # entry point, argv
     "prepare": ("pmmd.cli.prepare", ["--help"]),
     "prepare 3dpw": ("pmmd.cli.prepare", ["3dpw", "--help"]),
     "prepare agora": ("pmmd.cli.prepare", ["agora", "--help"]),
+    "augment": ("pmmd.cli.augment", ["--help"]),
     "augment preview": ("pmmd.cli.augment", ["preview", "--help"]),
     "inspect": ("pmmd.cli.inspect", ["--help"]),
+    "train": ("pmmd.cli.train", ["--help"]),
+    "eval": ("pmmd.cli.eval", ["--help"]),
+    "eval agora-submission": ("pmmd.cli.eval", ["agora-submission", "--help"]),
+    "predict": ("pmmd.cli.predict", ["--help"]),
     "smpl": ("pmmd.cli.smpl", ["--help"]),
     "smpl check": ("pmmd.cli.smpl", ["check", "--help"]),
 }
+USAGE_ERRORS = {  # entry point, argv ({tmp}: the test's tmp folder), what the one line says
+    "prepare without a dataset": ("pmmd.cli.prepare", [], "required: DATASET"),
+    "augment preview without shards": ("pmmd.cli.augment", ["preview"], "required: shards"),
+    "inspect without a path": ("pmmd.cli.inspect", [], "required: paths"),
+    "train without --out": ("pmmd.cli.train", ["train_tiny", "--data", "agora=x"], "required: --out"),
+    "train with a bad recipe key": ("pmmd.cli.train", ["train_tiny", "batchsize=4", "--data", "agora={tmp}",
+                                                       "--out", "{tmp}/run"], "unknown config key 'batchsize'"),
+    "train with an unknown recipe": ("pmmd.cli.train", ["train_nope", "--out", "{tmp}/run"], "no training recipe"),
+    "train without --data": ("pmmd.cli.train", ["train_tiny", "--out", "{tmp}/run"], "no training data"),
+    "eval without --data": ("pmmd.cli.eval", ["--out", "{tmp}/o"], "required: --data"),
+    "eval without a source": ("pmmd.cli.eval", ["--data", "{tmp}", "--out", "{tmp}/o"], "give --predictions"),
+    "predict without --checkpoint": ("pmmd.cli.predict", ["{tmp}", "--out", "{tmp}/o"], "required: --checkpoint"),
+    "predict with images and --data": ("pmmd.cli.predict", ["{tmp}", "--data", "{tmp}", "--checkpoint", "c",
+                                                            "--out", "{tmp}/o"], "one of the two"),
+    "smpl without a command": ("pmmd.cli.smpl", [], "required: cmd"),
+    "smpl standin without --out": ("pmmd.cli.smpl", ["standin"], "required: --out"),
+}
+#: what a command must not import before its arguments are checked (torch alone takes seconds to import)
+HEAVY = ("torch", "torchvision", "open3d", "smplx", "pyrender", "cv2", "h5py", "pmmd.model")
+#: the converters import OpenCV and h5py at module level: `pmmd-prepare DATASET --help` loads the one converter
+CONVERTER_MODULES = ("cv2", "h5py")
 PROBE = """
-import contextlib, io, sys
+import contextlib, io, json, sys
 from {module} import main
-out = io.StringIO()
-with contextlib.redirect_stdout(out):
+out, err, code = io.StringIO(), io.StringIO(), None
+with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
     try:
-        main({argv!r})
-    except SystemExit:
-        pass
-print(out.getvalue())
-print("HEAVY", sorted(m for m in ("torch", "open3d", "smplx", "pyrender") if m in sys.modules))
+        code = main({argv!r})
+    except SystemExit as e:
+        code = e.code
+print(json.dumps({{"out": out.getvalue(), "err": err.getvalue(), "code": code,
+                   "heavy": sorted(m for m in {heavy!r} if m in sys.modules)}}))
 """
+
+
+def probe(module: str, argv: list[str]) -> dict:
+    """Run ``main(argv)`` of ``module`` in a fresh interpreter: its output, exit status and heavy imports."""
+    import json
+
+    r = subprocess.run([sys.executable, "-c", PROBE.format(module=module, argv=argv, heavy=HEAVY)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
 
 
 @pytest.mark.parametrize("name", sorted(HELPS))
 def test_help_is_plain_shows_defaults_and_imports_no_heavy_module(name):
     module, argv = HELPS[name]
-    r = subprocess.run([sys.executable, "-c", PROBE.format(module=module, argv=argv)], capture_output=True,
-                       text=True, timeout=60)
-    text, heavy = r.stdout.rsplit("HEAVY", 1)
-    assert heavy.strip() == "[]", f"{name} --help imports {heavy.strip()}"
-    assert "usage:" in text
+    r = probe(module, argv)
+    allowed = CONVERTER_MODULES if name.startswith("prepare ") else ()
+    assert [m for m in r["heavy"] if m not in allowed] == [], f"{name} --help imports {r['heavy']}"
+    text = r["out"]
+    assert "usage:" in text and r["code"] == 0
     for markup in ("``", ":class:", ":func:", ":mod:"):
         assert markup not in text, (name, markup)
     if name in ("prepare 3dpw", "prepare agora", "augment preview"):
         assert "(default" in text  # every default is shown, by the formatter or the help text
+
+
+@pytest.mark.parametrize("name", sorted(USAGE_ERRORS))
+def test_usage_errors_are_one_line_before_any_heavy_import(name, tmp_path):
+    module, argv, message = USAGE_ERRORS[name]
+    r = probe(module, [a.format(tmp=tmp_path) for a in argv])
+    assert r["heavy"] == [], f"{name}: imports {r['heavy']} before its one-line error"
+    err = r["err"].strip()
+    assert r["code"] == 2 and message in err and len(err.splitlines()) == 1 and "Traceback" not in err, (name, err)
+    assert not (tmp_path / "run").exists() and not (tmp_path / "o").exists()
 
 
 def test_agora_help_has_defaults_and_no_markup(capsys):
