@@ -1,6 +1,8 @@
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -72,3 +74,21 @@ def test_tests_and_code_read_no_files_outside_the_repository():
     missing = [name for name in ("agora-like-dataframe-pandas-1.5.3.pkl", "schema3-shard-00000.h5")
                if name not in (ROOT / "tests" / "fixtures" / "README.md").read_text()]
     assert not missing, f"tests/fixtures/README.md does not describe {missing}"
+
+
+@pytest.mark.slow
+def test_readme_torchvision_example_trains_mask_rcnn_on_a_batch(agora_sample, tmp_path, monkeypatch):
+    """The README's torchvision block: torchvision's own Mask R-CNN (ResNet-50 FPN, random weights) computes every
+    loss on a collated batch once the uint8 images are converted to floats in [0, 1]."""
+    import torch
+
+    block = next(b for b in re.findall(r"```python\n(.*?)\n```", (ROOT / "README.md").read_text(), re.S)
+                 if "maskrcnn_resnet50_fpn" in b)
+    (tmp_path / "sample_out").symlink_to(agora_sample)
+    monkeypatch.chdir(tmp_path)
+    torch.manual_seed(0)
+    ns: dict = {}
+    exec(compile(block, "README.md", "exec"), ns)
+    assert ns["images"].dtype == torch.uint8  # what collate gives: the conversion is the example's
+    for k in ("loss_classifier", "loss_box_reg", "loss_mask", "loss_objectness", "loss_rpn_box_reg"):
+        assert torch.isfinite(ns["losses"][k]) and ns["losses"][k] > 0, (k, ns["losses"])

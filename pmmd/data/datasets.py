@@ -1,6 +1,7 @@
 """``Step2Dataset`` (augmented full images on the 512 x 832 canvas) and ``Step1CropDataset`` (one 256 x 256
-crop per person), returning ``(image, target)``; ``collate`` batches them as torchvision detection models take
-them (list of target dicts), ``collate_padded`` as dense tensors (docs/augmentation.md lists the target dict)."""
+crop per person), returning ``(image, target)``; ``collate`` batches them with targets as torchvision detection
+models take them (a list of target dicts; its models take the uint8 images as ``list(images.float() / 255)``),
+``collate_padded`` as dense tensors (docs/augmentation.md lists the target dict)."""
 
 from __future__ import annotations
 
