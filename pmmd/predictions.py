@@ -1,4 +1,4 @@
-"""Prediction files: what ``pmmd-predict`` writes and ``pmmd-eval --predictions`` reads (docs/evaluation.md, "Inputs").
+"""Prediction files: what ``pmmd-predict`` writes and ``pmmd-eval --predictions`` reads (docs/predictions-format.md).
 
 One JSON file per image, named after the image's ``source`` (the record's path relative to the dataset root, with
 ``/`` turned into ``__``; a video frame ``<video>#<frame>`` as if the video were a folder of frames: :func:`file_name`),

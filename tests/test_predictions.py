@@ -1,6 +1,7 @@
 """Prediction files (pmmd.predictions): round trip and clear errors on malformed files."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -55,3 +56,20 @@ def test_malformed_files_are_named(tmp_path):
         next(read_predictions(empty))
     with pytest.raises(PredictionFormatError, match="no such prediction folder"):
         next(read_predictions(tmp_path / "missing"))
+
+
+def test_the_format_page_lists_what_the_code_writes_and_checks(tmp_path):
+    """docs/predictions-format.md: its key tables are the keys written and checked, its file names file_name's."""
+    from pathlib import Path
+
+    from pmmd.predictions import PERSON_KEYS
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "predictions-format.md").read_text(encoding="utf-8")
+    top, person = text.split("Per person", 1)
+    person = person.split("## Units", 1)[0]
+    keys = lambda part: set(re.findall(r"^\| `(\w+)` \|", part, re.M))  # noqa: E731
+    written = json.loads(write_predictions(tmp_path, "a/b.png", np.eye(3), (4, 4), []).read_text())
+    assert keys(top) == set(written)
+    assert keys(person) == set(PERSON_KEYS) | {"betas", "gender"}
+    examples = re.findall(r"`([^`]+)` → `([^`]+\.json)`", text)
+    assert len(examples) == 2 and all(file_name(source) == name for source, name in examples), examples

@@ -59,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = OneLineParser(prog="pmmd-eval", description=plain(__doc__), formatter_class=HelpFormatter)
     ap.add_argument("--data", required=True, nargs="+", help="GT shard folder(s) or files")
     ap.add_argument("--predictions", nargs="+", default=[], metavar="PRED_DIR",
-                    help="folder(s) of pmmd prediction files (pmmd.predictions; what pmmd-predict writes)")
+                    help="folder(s) of pmmd prediction files (docs/predictions-format.md; what pmmd-predict "
+                         "writes)")
     ap.add_argument("--checkpoint", help="model checkpoint, run through pmmd.model.load_checkpoint(...).predict")
     ap.add_argument("--baseline", nargs="+", default=[], choices=BASELINES, help="reference baselines")
     ap.add_argument("--out", required=True, help="output folder")

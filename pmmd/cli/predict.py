@@ -1,7 +1,8 @@
 """``pmmd-predict IMAGE_OR_DIR --checkpoint CKPT [--focal PX | --fov DEG] --out DIR``: meshes in the camera frame.
 
-Per image: ``DIR/<source>.json`` in the pmmd prediction format (pmmd.predictions; ``source`` = the image's path
-relative to the given folder, or its file name) and ``DIR/<source>.png`` (meshes over the image | top view).
+Per image: ``DIR/<source>.json`` in the pmmd prediction format (docs/predictions-format.md; ``source`` = the
+image's path relative to the given folder, or its file name) and ``DIR/<source>.png`` (meshes over the image |
+top view).
 Without --focal / --fov the camera is a 60 degree horizontal field of view, principal point at the image centre.
 ``--data SHARDS`` instead predicts every image of prepared shards with its own stored camera ``K`` and ``source``,
 so that ``pmmd-eval --data SHARDS --predictions DIR`` scores the files as they are.
