@@ -6,8 +6,7 @@ Names are imported on first use (PEP 562), so ``from pmmd.body import BodyModelE
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pmmd.lazy import lazy_namespace
 
 _WHERE = {
     "BodyModelError": "files", "convert_to_npz": "files", "find_kid_template": "files", "find_model_file": "files",
@@ -17,15 +16,4 @@ _WHERE = {
     "standin_dir": "standin", "write_standin": "standin",
 }
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module 'pmmd.body' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"pmmd.body.{_WHERE[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = lazy_namespace(__name__, _WHERE)

@@ -6,8 +6,7 @@ argument checks import no torch."""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pmmd.lazy import lazy_namespace
 
 _WHERE = {
     "Matching": "matching", "joint_box_iou": "matching", "match_agora": "matching", "match_nearest": "matching",
@@ -17,15 +16,4 @@ _WHERE = {
     "validation_metrics": "validation",
 }
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module 'pmmd.evaluate' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"pmmd.evaluate.{_WHERE[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = lazy_namespace(__name__, _WHERE)

@@ -5,8 +5,7 @@ argument and recipe checks) does not import torch."""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pmmd.lazy import lazy_namespace
 
 _WHERE = {
     "DEFAULTS": "config", "ConfigError": "config", "load_recipe": "config", "parse_override": "config",
@@ -14,15 +13,4 @@ _WHERE = {
     "NonFiniteError": "loop", "Trainer": "loop",
 }
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module 'pmmd.train' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"pmmd.train.{_WHERE[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = lazy_namespace(__name__, _WHERE)
