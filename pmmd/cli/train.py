@@ -12,16 +12,18 @@ import json
 import sys
 from pathlib import Path
 
+from pmmd.cli import HelpFormatter, OneLineParser, plain
 from pmmd.io import write_json
 from pmmd.train.config import ConfigError, load_recipe, save_recipe
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="pmmd-train", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="pmmd-train", description=plain(__doc__), formatter_class=HelpFormatter)
     p.add_argument("recipe", help="training recipe: a YAML path or a name in pipelines/ (train_step1, ...)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=3e-5")
     p.add_argument("--data", action="append", default=[], metavar="NAME=SHARDS_DIR",
-                   help="a training shard set (repeat; NAME selects its mixing probability)")
+                   help="a training shard set (repeat; NAME: the dataset its shards record, which selects its "
+                        "mixing probability)")
     p.add_argument("--val", action="append", default=[], metavar="NAME=SHARDS_DIR", help="validation shards")
     p.add_argument("--out", required=True, help="run folder (config, logs, checkpoints)")
     p.add_argument("--init", help="start from this checkpoint or run folder's weights (sets init=)")
@@ -54,7 +56,7 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
     """Effective config and the training / validation shard sets; every check that needs no model or data
     (``smpl_dir``: the SMPL folder the command line resolved)."""
     from pmmd.train.build import model_config
-    from pmmd.train.data import parse_data_spec
+    from pmmd.train.sets import parse_data_spec
 
     overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
     cfg = load_recipe(args.recipe, overrides)
@@ -81,30 +83,27 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
         raise ConfigError("no training data: give --data NAME=SHARDS_DIR (e.g. --data agora=prepared/agora)")
     sets, val = {}, {}
     for spec, into in [(s, sets) for s in data_specs] + [(s, val) for s in val_specs]:
-        name, path = parse_data_spec(spec)
+        name, path = parse_data_spec(spec, cfg["data"]["mixing"] if into is sets else None)  # --val: a label
         if name in into:
             raise ConfigError(f"data set '{name}' given twice")
         into[name] = path
     check_body_model(model_cfg, smpl_dir)
-    missing = [n for n in sets if n not in cfg["data"]["mixing"]]
-    if missing:
-        raise ConfigError(f"no mixing probability for data set '{missing[0]}'; add data.mixing.{missing[0]}=P "
-                          f"(known: {', '.join(sorted(cfg['data']['mixing']))})")
     return cfg, sets, val
 
 
 def run(args: argparse.Namespace) -> int:
-    from pmmd.train import distributed as D
-    from pmmd.train.build import build
-    from pmmd.train.data import build_datasets
-    from pmmd.train.loop import Trainer
-
     from pmmd.body.files import smpl_dir_or_env
 
     smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the model's, the data sets' and validation's SMPL folder
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out {args.out} is a file, not a run folder")
     cfg, sets, val = prepare(args, smpl_dir)
+
+    from pmmd.train import distributed as D  # torch, the model and the loaders: only once every check passed
+    from pmmd.train.build import build
+    from pmmd.train.data import build_datasets
+    from pmmd.train.loop import NonFiniteError, Trainer
+
     info = D.init_distributed()
     try:
         out = Path(args.out)
@@ -118,7 +117,11 @@ def run(args: argparse.Namespace) -> int:
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,
                           progress=cfg["log"]["progress"] and not args.no_progress)
-        final = trainer.fit(resume=args.resume)
+        try:
+            final = trainer.fit(resume=args.resume)
+        except NonFiniteError as e:
+            print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
+            return 1
         if info.is_main:
             print(f"pmmd-train: {trainer.global_step} steps; checkpoint {final}")
         return 0
@@ -127,15 +130,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit status 2 for a command-line, recipe or data mistake (checked before torch is imported), 1 for a
+    non-finite loss."""
     from pmmd.body import BodyModelError
-    from pmmd.train.loop import NonFiniteError
 
     args = parse_args(argv)
     try:
         return run(args)
-    except (ConfigError, BodyModelError, NonFiniteError) as e:
+    except (ConfigError, BodyModelError) as e:
         print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 1 if isinstance(e, NonFiniteError) else 2
+        return 2
     except KeyboardInterrupt:
         print("pmmd-train: interrupted; resume with --resume", file=sys.stderr)
         return 130

@@ -10,7 +10,6 @@ with its non-interactive ``Agg`` back end.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 #: distinct, light colours (RGB in [0, 1]) cycled over bodies: body k, or source person k, gets ``PALETTE[k % 10]``
@@ -46,6 +45,8 @@ def person_colours(person_id: np.ndarray) -> np.ndarray:
 def depth_colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """(H, W) depth in metres -> (H, W, 3) uint8 RGB, turbo from ``lo`` (red, near) to ``hi`` (blue, far);
     background (depth <= 0) black."""
+    import cv2
+
     x = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
     c = cv2.applyColorMap((255 * (1 - x)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
     c[depth <= 0] = 0
@@ -54,6 +55,8 @@ def depth_colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 def depth_colour_bar(lo: float, hi: float, width: int, h: int) -> np.ndarray:
     """(h, width, 3) uint8: a labelled vertical colour bar (near at the top) for :func:`depth_colour`."""
+    import cv2
+
     tile = np.full((h, width, 3), 255, np.uint8)
     top, bot, x0 = 26, h - 12, 12
     ramp = np.linspace(lo, hi, bot - top)[:, None].repeat(22, 1)
