@@ -1,15 +1,19 @@
-"""The PMMD model (docs/model.md): one module per component."""
+"""The PMMD model (docs/model.md): one module per component.
 
-from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import ModelConfigError, load_model_config
-from .cp_roi_align import cp_roi_align
-from .depth_head import DepthHead, depth_loss
-from .pmmd import LOSS_NAMES, PMMD, build_model, count_parameters
-from .poolers import (CPRoIPooler, cp_roi_labelled_mask_targets, cp_roi_mask_targets, rois_from_boxes,
-                      valid_boxes_from_masks)
-from .translation import decode_translation, encode_translation
+Names are imported on first use (PEP 562, :mod:`pmmd.lazy`), so reading a model config
+(``pmmd.model.config``, which pmmd-train's recipe checks use) does not import torch."""
 
-__all__ = ["CPRoIPooler", "CheckpointError", "DepthHead", "LOSS_NAMES", "ModelConfigError", "PMMD", "build_model",
-           "count_parameters", "cp_roi_align", "cp_roi_labelled_mask_targets", "cp_roi_mask_targets",
-           "decode_translation", "depth_loss", "encode_translation", "load_checkpoint", "load_model_config",
-           "rois_from_boxes", "save_checkpoint", "valid_boxes_from_masks"]
+from __future__ import annotations
+
+from pmmd.lazy import lazy_namespace
+
+_WHERE = {
+    "CheckpointError": "checkpoint", "load_checkpoint": "checkpoint", "save_checkpoint": "checkpoint",
+    "ModelConfigError": "config", "load_model_config": "config", "cp_roi_align": "cp_roi_align",
+    "DepthHead": "depth_head", "depth_loss": "depth_head", "LOSS_NAMES": "pmmd", "PMMD": "pmmd",
+    "build_model": "pmmd", "count_parameters": "pmmd", "CPRoIPooler": "poolers",
+    "cp_roi_labelled_mask_targets": "poolers", "cp_roi_mask_targets": "poolers", "rois_from_boxes": "poolers",
+    "valid_boxes_from_masks": "poolers", "decode_translation": "translation", "encode_translation": "translation",
+}
+__all__ = sorted(_WHERE)
+__getattr__, __dir__ = lazy_namespace(__name__, _WHERE)

@@ -60,6 +60,9 @@ def load_model_config(config: dict | str | os.PathLike | None = None, *, strict:
     :class:`ModelConfigError`. ``strict=False`` loads another builder's config (``pmmd-train``'s
     ``model_builder``): its keys over its ``base:`` only, unchecked.
     """
+    if config is not None and not isinstance(config, (str, os.PathLike, dict)):
+        raise ModelConfigError(f"model config {str(config)[:60]!r} is {type(config).__name__}: give a name in "
+                               "pipelines/, a YAML path or a mapping")
     cfg = load_config(config, SCHEMA)
     if not isinstance(cfg, dict):
         raise ModelConfigError(f"model config {config!r} is not a mapping")

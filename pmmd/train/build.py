@@ -3,19 +3,17 @@
 from __future__ import annotations
 
 import copy
+import importlib
 import os
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-import torch
-
-from pmmd.model.bodies import ModelBodies
-from pmmd.model.checkpoint import CheckpointError, read_checkpoint
 from pmmd.model.config import ModelConfigError, load_model_config
-from pmmd.model.pmmd import build_model
 
-from .checkpoint import resolve_checkpoint
 from .config import ConfigError
+
+if TYPE_CHECKING:
+    import torch
 
 
 def model_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
@@ -23,8 +21,9 @@ def model_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     config (``model_builder`` :func:`pmmd.model.build_model`) is complete and checked key by key
     (:func:`pmmd.model.load_model_config`); another builder's is its mapping as given, over its ``base:``."""
     spec = cfg["model"]
+    check_builder_name(cfg)
     try:
-        mcfg = load_model_config(spec, strict=model_builder(cfg) is build_model)
+        mcfg = load_model_config(spec, strict=builder_name(cfg) == "pmmd")
     except FileNotFoundError as e:  # names the shipped configs
         raise ConfigError(f"model config {spec!r}: {e}") from None
     except ModelConfigError as e:
@@ -43,49 +42,76 @@ def model_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return mcfg
 
 
-#: model builders by name: a recipe's ``model_builder`` names one; nothing a recipe says is ever imported or called
-BUILDERS: dict[str, Callable[[dict], torch.nn.Module]] = {"pmmd": build_model}
+#: model builders by name: a recipe's ``model_builder`` names one; nothing a recipe says is ever imported or called.
+#: pmmd's own entries are ``module:function`` of pmmd, imported when first used (so the recipe checks import no torch).
+BUILDERS: dict[str, Callable[[dict], "torch.nn.Module"] | str] = {"pmmd": "pmmd.model.pmmd:build_model"}
 #: other spellings of a registered name (run folders written with the module path of PMMD's builder)
 ALIASES = {"pmmd.model:build_model": "pmmd"}
 #: entry-point group through which an installed package registers builders of its own
 ENTRY_POINTS = "pmmd.model_builders"
 
 
-def register_builder(name: str, builder: Callable[[dict], torch.nn.Module]) -> None:
+def builder_name(cfg: Mapping[str, Any]) -> str:
+    """The registered name the recipe's ``model_builder`` stands for (an alias resolved)."""
+    name = str(cfg["model_builder"])
+    return ALIASES.get(name, name)
+
+
+def register_builder(name: str, builder: Callable[[dict], "torch.nn.Module"]) -> None:
     """Make ``builder`` (model config dict -> ``nn.Module`` with PMMD's training contract, docs/training.md) the
     model that ``model_builder: NAME`` builds. Called by code, never by a recipe; an installed package can do the same
     through an entry point of group ``pmmd.model_builders`` (``NAME = "package.module:function"``)."""
-    if name in BUILDERS and BUILDERS[name] is not builder:
+    if name in BUILDERS and _resolve(BUILDERS[name]) is not builder:
         raise ValueError(f"model builder {name!r} is already registered")
     BUILDERS[name] = builder
 
 
-def model_builder(cfg: Mapping[str, Any]) -> Callable[[dict], torch.nn.Module]:
-    """The builder that the recipe's ``model_builder`` names (:data:`BUILDERS`, or an installed entry point of group
-    :data:`ENTRY_POINTS`); ConfigError for any other value, which is never imported."""
+def _resolve(entry: Callable[[dict], "torch.nn.Module"] | str) -> Callable[[dict], "torch.nn.Module"]:
+    if isinstance(entry, str):  # one of pmmd's own entries, never a recipe's value
+        module, _, fn = entry.partition(":")
+        return getattr(importlib.import_module(module), fn)
+    return entry
+
+
+def _entry_points() -> list:
     from importlib.metadata import entry_points
 
-    name = str(cfg["model_builder"])
-    name = ALIASES.get(name, name)
+    return list(entry_points(group=ENTRY_POINTS))
+
+
+def check_builder_name(cfg: Mapping[str, Any]) -> None:
+    """ConfigError unless the recipe's ``model_builder`` is a registered name (nothing is imported to check it)."""
+    name = builder_name(cfg)
+    if name not in BUILDERS and name not in {ep.name for ep in _entry_points()}:
+        known = sorted(set(BUILDERS) | {ep.name for ep in _entry_points()})
+        raise ConfigError(f"model_builder {name!r} is not a registered model builder (known: {', '.join(known)}); "
+                          f"builders are registered by code or by an installed package's {ENTRY_POINTS!r} entry "
+                          "point, never imported from a recipe")
+
+
+def model_builder(cfg: Mapping[str, Any]) -> Callable[[dict], "torch.nn.Module"]:
+    """The builder that the recipe's ``model_builder`` names (:data:`BUILDERS`, or an installed entry point of group
+    :data:`ENTRY_POINTS`); ConfigError for any other value, which is never imported."""
+    check_builder_name(cfg)
+    name = builder_name(cfg)
     if name in BUILDERS:
-        return BUILDERS[name]
-    found = [ep for ep in entry_points(group=ENTRY_POINTS) if ep.name == name]
-    if found:
-        try:
-            return found[0].load()
-        except Exception as e:  # an installed plug-in that is broken
-            raise ConfigError(f"model_builder {name!r}: its entry point {found[0].value} fails to load ({e})") from None
-    known = sorted(set(BUILDERS) | {ep.name for ep in entry_points(group=ENTRY_POINTS)})
-    raise ConfigError(f"model_builder {name!r} is not a registered model builder (known: {', '.join(known)}); "
-                      f"builders are registered by code or by an installed package's {ENTRY_POINTS!r} entry point, "
-                      "never imported from a recipe")
+        return _resolve(BUILDERS[name])
+    ep = next(ep for ep in _entry_points() if ep.name == name)
+    try:
+        return ep.load()
+    except Exception as e:  # an installed plug-in that is broken
+        raise ConfigError(f"model_builder {name!r}: its entry point {ep.value} fails to load ({e})") from None
 
 
 def build(cfg: Mapping[str, Any], smpl_dir: str | os.PathLike | None = None
-          ) -> tuple[torch.nn.Module, dict[str, Any]]:
+          ) -> tuple["torch.nn.Module", dict[str, Any]]:
     """(model, model config) of a recipe; weights from ``init`` when it names a checkpoint or run folder. A model
     with body models (:class:`pmmd.model.bodies.ModelBodies`) gets ``smpl_dir``, the SMPL folder where its config
     names none that exists here."""
+    import torch
+
+    from pmmd.model.bodies import ModelBodies
+
     mcfg = model_config(cfg)
     torch.manual_seed(int(cfg["seed"]))  # the same initial weights on every rank and every run
     model = model_builder(cfg)(copy.deepcopy(mcfg))
@@ -96,8 +122,12 @@ def build(cfg: Mapping[str, Any], smpl_dir: str | os.PathLike | None = None
     return model, mcfg
 
 
-def init_weights(model: torch.nn.Module, source: str | os.PathLike) -> Path:
+def init_weights(model: "torch.nn.Module", source: str | os.PathLike) -> Path:
     """Load the "model" weights of a checkpoint (or a run folder's final one) into ``model``, all keys matching."""
+    from pmmd.model.checkpoint import CheckpointError, read_checkpoint
+
+    from .checkpoint import resolve_checkpoint
+
     try:
         path = resolve_checkpoint(source)
     except FileNotFoundError as e:

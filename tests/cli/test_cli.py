@@ -41,7 +41,7 @@ USAGE_ERRORS = {  # entry point, argv ({tmp}: the test's tmp folder), what the o
     "smpl standin without --out": ("pmmd.cli.smpl", ["standin"], "required: --out"),
 }
 #: what a command must not import before its arguments are checked (torch alone takes seconds to import)
-HEAVY = ("torch", "torchvision", "open3d", "smplx", "pyrender", "cv2", "h5py", "pmmd.model")
+HEAVY = ("torch", "torchvision", "open3d", "smplx", "pyrender", "cv2", "h5py", "pmmd.model.pmmd")
 #: the converters import OpenCV and h5py at module level: `pmmd-prepare DATASET --help` loads the one converter
 CONVERTER_MODULES = ("cv2", "h5py")
 PROBE = """
