@@ -9,9 +9,12 @@ body_model:                    # predicted body: neutral adult (10 betas); GT bo
   smpl_dir: null               # SMPL folder; null (or a folder missing here): the command's --smpl-dir
 backbone:
   name: resnet50               # paper / CRMH: ResNet-50 + FPN (resnet18, resnet34, resnet101 also)
-  norm: batchnorm              # trainable BatchNorm (tv with weights=None); groupnorm for tiny per-GPU batches
+  norm: auto                   # auto: frozen_batchnorm with weights (tv detection), batchnorm without (tv with
+                               # weights=None); groupnorm for tiny per-GPU batches
   fpn_channels: 256            # tv / CRMH
-  weights: null                # a local torchvision-layout ResNet state dict to start from (--backbone-weights wins)
+  weights: null                # a local torchvision-layout ImageNet ResNet state dict (pmmd-train --backbone-weights)
+  trainable_layers: null       # stages trained from the top (layer4 .. conv1); null: 3 with weights (tv: stem and
+                               # layer1 frozen = mmdetection's frozen_stages=1), 5 (all) without
 rpn:                           # tv = mmdet-1x (CRMH): 256 anchors, IoU 0.7 / 0.3
   anchor_sizes: [32, 64, 128, 256, 512]   # tv: one size per FPN level P2-P6 (px)
   aspect_ratios: [0.5, 1.0, 2.0]          # tv: h / w of the anchors at every level

@@ -8,6 +8,7 @@ model_builder: pmmd.model:build_model
 losses: {}                         # every term of the model config on (global depth, translation, vertex terms included)
 init: null                         # give --init STEP2_RUN (a run folder or checkpoint file)
 require_init: true                 # a fine-tune continues Step 2: refuse to start from scratch
+require_backbone_weights: false    # its backbone comes with --init (Step 2 weights)
 epochs: 5                          # NOT given by the paper; ROMP's 3DPW fine-tune is likewise short. Tune per dataset
 max_steps: null
 batch_size: 64                     # paper: batch 64 in Step 2 (global: all GPUs x accumulation)

@@ -11,8 +11,10 @@ losses:                            # weights over the model config's; 0 turns a 
   loss_depth: 0.0
   loss_trans: 0.0
   loss_vert_global: 0.0
-init: null                         # from scratch (backbone weights, if any, come from the model config)
+init: null                         # the first step: no earlier run to start from
 require_init: false
+require_backbone_weights: true     # CRMH / PMMD start from an ImageNet ResNet-50: --backbone-weights FILE (or
+                                   # --from-scratch); torchvision's detection practice then (docs/model.md)
 epochs: 10                         # paper §4.2: "10 epochs Step-1"
 max_steps: null
 batch_size: 256                    # paper: batch 256 in Step 1 (global: all GPUs x accumulation)

@@ -8,6 +8,7 @@ model_builder: pmmd.model:build_model
 losses: {}                         # every term of the model config on (global depth, translation, vertex terms included)
 init: null                         # give --init STEP1_RUN (a run folder or checkpoint file)
 require_init: true                 # the paper's Step 2 continues Step 1: refuse to start from scratch
+require_backbone_weights: false    # its backbone comes with --init (Step 1 weights)
 epochs: 19                         # pmmd's choice ("19 more epochs"); the paper's §4.2 and ablation use 10 + 3
 max_steps: null
 batch_size: 64                     # paper: batch 64 in Step 2 (global: all GPUs x accumulation)

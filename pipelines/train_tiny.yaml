@@ -9,6 +9,7 @@ model_builder: pmmd.model:build_model
 losses: {}                         # every term on
 init: null
 require_init: false                # a smoke run starts from scratch
+require_backbone_weights: false    # a smoke run: --backbone-weights is optional
 epochs: 8                          # 32 steps: enough for the validation loss to fall clearly (docs/training.md)
 max_steps: null
 batch_size: 4                      # small enough for 2 CPU cores

@@ -1,4 +1,5 @@
-"""``pmmd-train RECIPE --data NAME=SHARDS_DIR ... --out RUN_DIR [--val NAME=DIR ...] [--resume] [key=value ...]``
+"""``pmmd-train RECIPE --data NAME=SHARDS_DIR ... --out RUN_DIR [--val NAME=DIR ...] [--backbone-weights PATH]
+[--resume] [key=value ...]``
 
 Runs in one process, or on every rank of a ``torchrun`` launch (docs/training.md). The effective config is
 written to ``RUN_DIR/config.yaml`` and the shard folders to ``RUN_DIR/run.json``; ``--resume`` continues the
@@ -26,6 +27,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--out", required=True, help="run folder (config, logs, checkpoints)")
     p.add_argument("--init", help="start from this checkpoint or run folder's weights (sets init=)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--backbone-weights", metavar="PATH",
+                       help="a torchvision ImageNet ResNet state dict to start the trunk from (model.backbone.weights)")
+    start.add_argument("--from-scratch", action="store_true",
+                       help="start a recipe that asks for --backbone-weights (train_step1) without them")
     p.add_argument("--smpl-dir", help="folder of the SMPL model files (real-SMPL shards; default $PMMD_SMPL_DIR)")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_intermixed_args(argv)
@@ -50,6 +56,20 @@ def check_body_model(model_cfg: dict, smpl_dir: str | None) -> None:
         find_model_file(body.get("smpl_dir") or smpl_dir, "neutral")
 
 
+def check_backbone_weights(cfg: dict, model_cfg: dict, recipe: str) -> None:
+    """The backbone weights a recipe asks for (``require_backbone_weights``) are given, and the file exists."""
+    from pmmd.model.imagenet import weights_hint
+
+    backbone = model_cfg.get("backbone") if isinstance(model_cfg.get("backbone"), dict) else {}
+    name, weights = backbone.get("name", "resnet50"), backbone.get("weights")
+    if cfg["require_backbone_weights"] and not weights:
+        raise ConfigError(f"{recipe} starts from ImageNet weights: give --backbone-weights FILE, torchvision's "
+                          f"{weights_hint(name)} (or --from-scratch)")
+    if weights and not Path(weights).is_file():
+        raise ConfigError(f"--backbone-weights {weights}: no such file (pmmd never downloads; torchvision "
+                          f"publishes {name} as {weights_hint(name)})")
+
+
 def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict]:
     """Effective config and the training / validation shard sets; every check that needs no model or data
     (``smpl_dir``: the SMPL folder the command line resolved)."""
@@ -57,10 +77,15 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
     from pmmd.train.data import parse_data_spec
 
     overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
+    if args.backbone_weights:
+        overrides.append(f"model.backbone.weights={json.dumps(str(Path(args.backbone_weights).resolve()))}")
+    if args.from_scratch:
+        overrides.append("require_backbone_weights=false")
     cfg = load_recipe(args.recipe, overrides)
     model_cfg = model_config(cfg)  # every model key checked, every loss weight a term of the model
     if cfg["require_init"] and not cfg["init"]:
         raise ConfigError(f"{args.recipe} continues an earlier step: give --init RUN_DIR (or a checkpoint file)")
+    check_backbone_weights(cfg, model_cfg, args.recipe)
     out = Path(args.out)
     run_file = out / "run.json"
     data_specs, val_specs = args.data, args.val
@@ -114,6 +139,9 @@ def run(args: argparse.Namespace) -> int:
             write_json(out / "run.json", {"data": {k: str(v.resolve()) for k, v in sets.items()},
                                           "val": {k: str(v.resolve()) for k, v in val.items()}}, indent=1)
         model, mcfg = build(cfg, smpl_dir)
+        report = getattr(model, "backbone_report", None)
+        if report is not None and info.is_main:
+            print(f"pmmd-train: {report.summary()}")
         datasets = build_datasets(cfg, sets, smpl_dir=smpl_dir)
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,

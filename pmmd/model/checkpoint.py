@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 from pathlib import Path
 from typing import Any
@@ -50,8 +51,11 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu", smpl_dir: str |
     from .pmmd import build_model
 
     ckpt = read_checkpoint(path, map_location)
+    config = copy.deepcopy(ckpt["config"])
+    if isinstance(config, dict) and isinstance(config.get("backbone"), dict):
+        config["backbone"]["weights"] = None  # the checkpoint's own weights replace the ImageNet start
     try:
-        model = build_model(ckpt["config"], smpl_dir=smpl_dir)
+        model = build_model(config, smpl_dir=smpl_dir)
     except ModelConfigError as e:  # a config this code's schema does not have
         raise CheckpointError(f"{path}: {e}") from None
     sd = ckpt["model"]

@@ -13,7 +13,7 @@ from torchvision.models.detection.image_list import ImageList
 from pmmd.geometry import matrix_to_axis_angle
 
 from . import smpl_head, translation
-from .backbone import build_backbone
+from .backbone import build_backbone, resolve_backbone_config
 from .bodies import ModelBodies
 from .config import load_model_config
 from .depth_head import DepthHead, depth_head_loss
@@ -87,7 +87,9 @@ class PMMD(nn.Module):
 
     Args:
         config: a model config dict, a YAML path or a name in ``pipelines/`` (``model_pmmd``, ``model_small``).
-        backbone_weights: a local torchvision-layout ResNet state dict to start from (never a download).
+        backbone_weights: a local torchvision-layout ImageNet ResNet state dict to start from (never a download;
+            wins over the config's ``backbone.weights``); :attr:`backbone_report` says what it loaded. The
+            config's automatic backbone keys are resolved in :attr:`config` (``norm``, ``trainable_layers``).
         smpl_dir: the SMPL folder where the config's ``body_model`` names none that exists here
             (:class:`pmmd.model.bodies.ModelBodies`).
     """
@@ -96,6 +98,7 @@ class PMMD(nn.Module):
                  backbone_weights: str | os.PathLike | None = None, smpl_dir: str | os.PathLike | None = None) -> None:
         super().__init__()
         cfg = load_model_config(config)
+        cfg["backbone"] = resolve_backbone_config(cfg["backbone"], backbone_weights)
         self.config = cfg
         ab = cfg["ablation"]
         self.f0 = float(cfg["canonical_focal"])
@@ -103,7 +106,7 @@ class PMMD(nn.Module):
         if not ab["global_vertex_loss"]:
             self.weights["vert_global"] = 0.0
         self.normalize = Normalize()
-        self.backbone = build_backbone(cfg["backbone"], backbone_weights)
+        self.backbone, self.backbone_report = build_backbone(cfg["backbone"])  # WeightsReport | None
         c = self.backbone.out_channels
         self.rpn = build_rpn(cfg["rpn"], c)
         self.roi_heads = build_box_heads(cfg["box_head"], c)

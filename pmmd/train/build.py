@@ -10,6 +10,7 @@ from typing import Any, Callable, Mapping
 
 import torch
 
+from pmmd.model.backbone import BackboneWeightsError
 from pmmd.model.bodies import ModelBodies
 from pmmd.model.checkpoint import CheckpointError, read_checkpoint
 from pmmd.model.config import ModelConfigError, load_model_config
@@ -62,25 +63,48 @@ def build(cfg: Mapping[str, Any], smpl_dir: str | os.PathLike | None = None
     with body models (:class:`pmmd.model.bodies.ModelBodies`) gets ``smpl_dir``, the SMPL folder where its config
     names none that exists here."""
     mcfg = model_config(cfg)
+    init = read_init(cfg["init"]) if cfg["init"] else None
+    if init is not None and model_builder(cfg) is build_model:
+        inherit_backbone(mcfg, init[1]["config"])
     torch.manual_seed(int(cfg["seed"]))  # the same initial weights on every rank and every run
-    model = model_builder(cfg)(copy.deepcopy(mcfg))
+    try:
+        model = model_builder(cfg)(copy.deepcopy(mcfg))
+    except BackboneWeightsError as e:
+        raise ConfigError(str(e)) from None
     if smpl_dir is not None and isinstance(getattr(model, "bodies", None), ModelBodies):
         model.bodies = ModelBodies(model.bodies.spec, smpl_dir)
-    if cfg["init"]:
-        init_weights(model, cfg["init"])
+    if init is not None:
+        init_weights(model, *init)
     return model, mcfg
 
 
-def init_weights(model: torch.nn.Module, source: str | os.PathLike) -> Path:
-    """Load the "model" weights of a checkpoint (or a run folder's final one) into ``model``, all keys matching."""
+def inherit_backbone(mcfg: dict[str, Any], init_config: Any) -> None:
+    """A model config's automatic backbone keys (``norm: auto``, ``trainable_layers: null``) take the ``--init``
+    checkpoint's resolved ones: a run started from an ImageNet-initialised step keeps its frozen BatchNorm and
+    frozen stages (and its checkpoint's keys fit)."""
+    theirs = init_config.get("backbone") if isinstance(init_config, dict) else None
+    if not isinstance(theirs, dict):
+        return
+    ours = mcfg["backbone"]
+    for key, auto in (("norm", "auto"), ("trainable_layers", None)):
+        if ours.get(key) == auto and theirs.get(key, auto) != auto:
+            ours[key] = theirs[key]
+
+
+def read_init(source: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
+    """(path, contents) of the checkpoint ``init`` names (a file, or a run folder's final one)."""
     try:
         path = resolve_checkpoint(source)
     except FileNotFoundError as e:
         raise ConfigError(f"init: {e}") from None
     try:
-        state = read_checkpoint(path)
+        return path, read_checkpoint(path)
     except CheckpointError as e:
         raise ConfigError(f"init: {e}") from None
+
+
+def init_weights(model: torch.nn.Module, path: Path, state: dict[str, Any]) -> Path:
+    """Load the "model" weights of an init checkpoint (:func:`read_init`) into ``model``, all keys matching."""
     try:
         result = model.load_state_dict(state["model"], strict=False)
     except RuntimeError as e:

@@ -30,6 +30,7 @@ DEFAULTS: dict[str, Any] = {
     "losses": {},
     "init": None,
     "require_init": False,
+    "require_backbone_weights": False,
     "epochs": 1,
     "max_steps": None,
     "batch_size": 64,

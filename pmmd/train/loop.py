@@ -190,9 +190,13 @@ class Trainer:
         if resumed:
             log.event("resume", step=self.global_step, path=str(resumed))
         else:
+            report = getattr(self.raw, "backbone_report", None)
             log.event("start", world=self.dist.world, mixing=self.data.probs, steps=self.total_steps,
                       accumulation=self.data.sampler.accumulation, init=self.cfg["init"],
-                      steps_per_epoch=self.data.sampler.steps_per_epoch)
+                      steps_per_epoch=self.data.sampler.steps_per_epoch,
+                      backbone_weights=None if report is None else
+                      {"path": report.path, "sha256": report.sha256, "loaded": len(report.loaded),
+                       "missing": 0, "unexpected": 0, "unused": list(report.unused)})
         every = max(1, int(self.cfg["log"]["every_steps"]))
         ck_every = int(self.cfg["checkpoint"]["every_steps"] or 0)
         spe = self.data.sampler.steps_per_epoch

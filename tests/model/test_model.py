@@ -244,23 +244,6 @@ def test_step1_recipe_weights_zero_drop_terms(step1_batch):
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
-def test_backbone_weights_from_a_local_file(tmp_path):
-    import torchvision
-
-    ref = torchvision.models.resnet18(weights=None)
-    torch.save(ref.state_dict(), tmp_path / "r18.pth")
-    from pmmd.model import load_model_config
-
-    m = build_model(load_model_config("model_small"), backbone_weights=tmp_path / "r18.pth")
-    assert torch.equal(m.backbone.body.conv1.weight, ref.conv1.weight)
-    assert isinstance(m.backbone.body.bn1, torch.nn.BatchNorm2d)  # trainable, never a random FrozenBN
-    torch.save({"conv1.weight": torch.zeros(3)}, tmp_path / "bad.pth")
-    from pmmd.model.backbone import BackboneWeightsError
-
-    with pytest.raises(BackboneWeightsError, match="bad.pth"):
-        build_model("model_small", backbone_weights=tmp_path / "bad.pth")
-
-
 def test_pmmd_predict_cli(model, agora_sample, tmp_path, capsys):
     from pmmd.cli.predict import main
     from pmmd.predictions import read_prediction_file
@@ -300,7 +283,8 @@ def test_config_base_merge():
     assert small["backbone"]["name"] == "resnet18" and small["backbone"]["norm"] == full["backbone"]["norm"]
     assert small["losses"] == full["losses"] and "base" not in small
     cfg = copy.deepcopy(small)
-    assert build_model(cfg).config == small
+    resolved = {**small["backbone"], "norm": "batchnorm", "trainable_layers": 5}  # the automatic keys made explicit
+    assert build_model(cfg).config == {**small, "backbone": resolved}
 
 
 def test_config_is_the_schema_with_the_user_keys_and_refuses_unknown_keys(tmp_path):

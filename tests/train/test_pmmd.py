@@ -30,9 +30,24 @@ def _params(state: dict, model) -> dict:
 def test_step1_then_step2_from_its_checkpoint(tmp_path, capsys, agora_sample, pw3d_sample):
     from pmmd.model.checkpoint import load_checkpoint
 
+    from torchvision.ops.misc import FrozenBatchNorm2d
+
+    from tests.helpers.model import write_imagenet_resnet
+
     data = ["--data", f"agora={agora_sample}", "--data", f"3dpw={pw3d_sample}"]
     s1 = tmp_path / "step1"
-    assert main(["train_step1", *SMALL, "max_steps=1", *data, "--out", str(s1), "--no-progress"]) == 0
+    rc = main(["train_step1", *SMALL, "max_steps=1", *data, "--out", str(s1), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "give --backbone-weights FILE" in err, err
+    assert "resnet18-f37072fd.pth" in err and "--from-scratch" in err and not s1.exists()
+    write_imagenet_resnet(tmp_path / "resnet18.pth")  # random values, torchvision's key names
+    assert main(["train_step1", *SMALL, "max_steps=1", *data, "--out", str(s1), "--no-progress",
+                 "--backbone-weights", str(tmp_path / "resnet18.pth")]) == 0
+    assert "100 of 100 trunk tensors loaded, 0 missing, 0 unexpected; unused: fc.weight, fc.bias" in \
+        capsys.readouterr().out
+    start = _records(s1)[0]
+    assert start["event"] == "start" and start["backbone_weights"]["loaded"] == 100
+    assert start["backbone_weights"]["sha256"] and start["backbone_weights"]["unused"] == ["fc.weight", "fc.bias"]
     logged = [r for r in _records(s1) if "train/loss" in r]
     assert len(logged) == 1 and logged[0]["step"] == 1  # log.every_steps 10: the last step is always logged
     terms = {k for k in logged[0] if k.startswith("train/loss_")}
@@ -51,6 +66,8 @@ def test_step1_then_step2_from_its_checkpoint(tmp_path, capsys, agora_sample, pw
     terms2 = {k for r in rec if "train/loss" in r for k in r}
     assert {"train/loss_depth", "train/loss_trans", "train/loss_vert_global"} <= terms2
     model = load_checkpoint(s2 / "checkpoints" / "final.pt")  # pmmd-predict / pmmd-eval read it like this
+    assert isinstance(model.backbone.body.bn1, FrozenBatchNorm2d)  # Step 2 keeps Step 1's ImageNet practice
+    assert model.config["backbone"]["trainable_layers"] == 3
     a = _params(torch.load(s1 / "checkpoints" / "final.pt", weights_only=True)["model"], model)
     b = _params(torch.load(s2 / "checkpoints" / "final.pt", weights_only=True)["model"], model)
     assert a.keys() == b.keys() and len(a) > 100 and all(torch.equal(a[k], b[k]) for k in a)

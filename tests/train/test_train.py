@@ -128,9 +128,27 @@ def test_missing_or_empty_shard_folder_fails_before_training(tmp_path, capsys, a
     assert not (tmp_path / "run").exists()
 
 
+def test_step1_asks_for_backbone_weights_unless_from_scratch(tmp_path, capsys, agora_sample):
+    out = ["--data", f"agora={agora_sample}", "--out", str(tmp_path / "run")]
+    rc = main(["train_step1", *out])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "train_step1 starts from ImageNet weights: give --backbone-weights FILE" in err
+    assert "resnet50-0676ba61.pth (IMAGENET1K_V1, https://download.pytorch.org/models/resnet50-0676ba61.pth)" in err
+    assert "resnet50-11ad3fa6.pth" in err and "(or --from-scratch)" in err
+    rc = main(["train_step1", *out, "--backbone-weights", str(tmp_path / "resnet50-0676ba61.pth")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "resnet50-0676ba61.pth: no such file" in err, err
+    assert "pmmd never downloads" in err and "https://download.pytorch.org/models/resnet50-0676ba61.pth" in err
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(SystemExit):
+        main(["train_step1", *out, "--from-scratch", "--backbone-weights", "x.pth"])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
 def test_full_model_without_smpl_files_fails_before_training(tmp_path, capsys, monkeypatch, agora_sample):
     monkeypatch.delenv("PMMD_SMPL_DIR", raising=False)
-    rc = main(["train_step1", "--data", f"agora={agora_sample}", "--out", str(tmp_path / "run")])
+    rc = main(["train_step1", "--data", f"agora={agora_sample}", "--out", str(tmp_path / "run"), "--from-scratch"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "no SMPL model folder given" in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "run").exists()
