@@ -2,8 +2,9 @@
 [--resume] [key=value ...]``
 
 Runs in one process, or on every rank of a ``torchrun`` launch (docs/training.md). The effective config is
-written to ``RUN_DIR/config.yaml`` and the shard folders to ``RUN_DIR/run.json``; ``--resume`` continues the
-run from its latest checkpoint with the same config.
+written to ``RUN_DIR/config.yaml``, the recipe, overrides and shard folders to ``RUN_DIR/run.json``;
+``RECIPE --resume --out RUN_DIR`` continues the run from its latest checkpoint with all of them (a longer
+``epochs`` / ``max_steps`` extends it; any other change is refused).
 """
 
 from __future__ import annotations
@@ -37,14 +38,39 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_intermixed_args(argv)
 
 
-def _first_difference(a, b, prefix: str = "") -> str | None:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b), key=str):
-            d = _first_difference(a.get(k), b.get(k), f"{prefix}{k}.")
-            if d:
-                return d
-        return None
-    return None if a == b else f"{prefix.rstrip('.')} ({b!r} in the run, {a!r} now)"
+#: recipe keys that ``--resume`` may change: a longer schedule extends the run from its latest checkpoint
+SCHEDULE_KEYS = ("epochs", "max_steps")
+
+
+def differences(now, run, prefix: str = "") -> list[tuple[str, object, object]]:
+    """(dotted key, value in the run, value now) of every key whose value differs between two configs."""
+    if isinstance(now, dict) and isinstance(run, dict):
+        out = []
+        for k in sorted(set(now) | set(run), key=str):
+            out += differences(now.get(k), run.get(k), f"{prefix}{k}.")
+        return out
+    return [] if now == run else [(prefix.rstrip("."), run, now)]
+
+
+def resumed_run(args: argparse.Namespace, out: Path) -> dict:
+    """The run folder's ``run.json`` for ``--resume`` (recipe, overrides, shard folders; ``{}`` when absent)."""
+    if not (out / "config.yaml").is_file():
+        raise ConfigError(f"--resume: {out} is not a pmmd-train run folder (no config.yaml)")
+    run_file = out / "run.json"
+    return json.loads(run_file.read_text()) if run_file.is_file() else {}
+
+
+def check_resume(cfg: dict, out: Path, run: dict, sets: dict, val: dict) -> None:
+    """``--resume`` continues the run's config: only :data:`SCHEDULE_KEYS` may differ, and the shard folders."""
+    diff = [d for d in differences(cfg, load_recipe(out / "config.yaml")) if d[0] not in SCHEDULE_KEYS]
+    if diff:
+        shown = "; ".join(f"{k} ({a!r} in the run, {b!r} now)" for k, a, b in diff)
+        raise ConfigError(f"--resume: the config differs from the run's at {shown}; only "
+                          f"{' and '.join(SCHEDULE_KEYS)} may change (other changes: a new --out with --init {out})")
+    for what, given in (("data", sets), ("val", val)):
+        given = {k: str(v.resolve()) for k, v in given.items()}
+        if what in run and given != run[what]:
+            raise ConfigError(f"--resume: --{what} differs from the run's ({run[what]} in the run, {given} now)")
 
 
 def check_body_model(model_cfg: dict, smpl_dir: str | None) -> None:
@@ -70,13 +96,16 @@ def check_backbone_weights(cfg: dict, model_cfg: dict, recipe: str) -> None:
                           f"publishes {name} as {weights_hint(name)})")
 
 
-def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict]:
-    """Effective config and the training / validation shard sets; every check that needs no model or data
-    (``smpl_dir``: the SMPL folder the command line resolved)."""
+def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict, dict]:
+    """Effective config, the training / validation shard sets and what ``run.json`` records of the command (recipe,
+    every override); every check that needs no model or data (``smpl_dir``: the SMPL folder the command line
+    resolved). ``--resume`` starts from the run's ``run.json``: its overrides, then this command's."""
     from pmmd.train.build import model_config
     from pmmd.train.data import parse_data_spec
 
-    overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
+    out = Path(args.out)
+    run = resumed_run(args, out) if args.resume else {}
+    overrides = list(run.get("overrides", [])) + list(args.overrides) + ([f"init={args.init}"] if args.init else [])
     if args.backbone_weights:
         overrides.append(f"model.backbone.weights={json.dumps(str(Path(args.backbone_weights).resolve()))}")
     if args.from_scratch:
@@ -86,20 +115,8 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
     if cfg["require_init"] and not cfg["init"]:
         raise ConfigError(f"{args.recipe} continues an earlier step: give --init RUN_DIR (or a checkpoint file)")
     check_backbone_weights(cfg, model_cfg, args.recipe)
-    out = Path(args.out)
-    run_file = out / "run.json"
-    data_specs, val_specs = args.data, args.val
-    if args.resume:
-        if not (out / "config.yaml").is_file():
-            raise ConfigError(f"--resume: {out} is not a pmmd-train run folder (no config.yaml)")
-        saved = load_recipe(out / "config.yaml")
-        diff = _first_difference(cfg, saved)
-        if diff:
-            raise ConfigError(f"--resume: the config differs from the run's at {diff}")
-        if run_file.is_file() and not data_specs:
-            run = json.loads(run_file.read_text())
-            data_specs = [f"{k}={v}" for k, v in run["data"].items()]
-            val_specs = val_specs or [f"{k}={v}" for k, v in run["val"].items()]
+    data_specs = args.data or [f"{k}={v}" for k, v in run.get("data", {}).items()]
+    val_specs = args.val or [f"{k}={v}" for k, v in run.get("val", {}).items()]
     if not args.resume and (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
         raise ConfigError(f"{out} already holds checkpoints; use --resume or a new --out")
     if not data_specs:
@@ -110,12 +127,15 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
         if name in into:
             raise ConfigError(f"data set '{name}' given twice")
         into[name] = path
+    if args.resume:
+        check_resume(cfg, out, run, sets, val)
     check_body_model(model_cfg, smpl_dir)
     missing = [n for n in sets if n not in cfg["data"]["mixing"]]
     if missing:
         raise ConfigError(f"no mixing probability for data set '{missing[0]}'; add data.mixing.{missing[0]}=P "
                           f"(known: {', '.join(sorted(cfg['data']['mixing']))})")
-    return cfg, sets, val
+    run_json = {"recipe": str(args.recipe), "overrides": overrides}
+    return cfg, sets, val, run_json
 
 
 def run(args: argparse.Namespace) -> int:
@@ -129,14 +149,14 @@ def run(args: argparse.Namespace) -> int:
     smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the model's, the data sets' and validation's SMPL folder
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out {args.out} is a file, not a run folder")
-    cfg, sets, val = prepare(args, smpl_dir)
+    cfg, sets, val, run_json = prepare(args, smpl_dir)
     info = D.init_distributed()
     try:
         out = Path(args.out)
         if info.is_main:
             out.mkdir(parents=True, exist_ok=True)
             save_recipe(cfg, out / "config.yaml")
-            write_json(out / "run.json", {"data": {k: str(v.resolve()) for k, v in sets.items()},
+            write_json(out / "run.json", {**run_json, "data": {k: str(v.resolve()) for k, v in sets.items()},
                                           "val": {k: str(v.resolve()) for k, v in val.items()}}, indent=1)
         model, mcfg = build(cfg, smpl_dir)
         report = getattr(model, "backbone_report", None)

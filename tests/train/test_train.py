@@ -250,7 +250,7 @@ def _run(args, **kw):
 @pytest.mark.slow
 def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sample, pw3d_sample):
     recipe = write_recipe(tmp_path / "r.yaml", epochs=2, data={"epoch_samples": 20, "num_workers": 1})
-    args = [str(recipe), *data_args(agora_sample, pw3d_sample)]
+    args = [str(recipe), *data_args(agora_sample, pw3d_sample), "optim.lr=2e-3"]
     full = _run([*args, "--out", str(tmp_path / "full")])
     assert full.wait(timeout=120) == 0, full.stderr.read()
 
@@ -269,7 +269,7 @@ def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sampl
     assert "finished" not in log.read_text(), "the run ended before it was killed"
     before = H.losses_by_step(killed)
 
-    res = _run(["--resume", str(recipe), "--out", str(killed)])  # shard folders come from run.json
+    res = _run(["--resume", str(recipe), "--out", str(killed)])  # shard folders and overrides from run.json
     assert res.wait(timeout=120) == 0, res.stderr.read()
     events = [json.loads(s) for s in log.read_text().splitlines() if "event" in s]
     resumed_at = next(e["step"] for e in events if e["event"] == "resume")
@@ -284,12 +284,39 @@ def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sampl
 def test_resume_refuses_a_changed_config(tmp_path, capsys, agora_sample, pw3d_sample):
     recipe = write_recipe(tmp_path / "r.yaml", max_steps=2)
     out = tmp_path / "run"
-    assert main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(out), "--no-progress"]) == 0
-    rc = main([str(recipe), "optim.lr=0.5", "--out", str(out), "--resume"])
+    assert main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(out), "--no-progress",
+                 "optim.weight_decay=0.01"]) == 0
+    rc = main([str(recipe), "optim.lr=0.5", "micro_batch=4", "epochs=9", "--out", str(out), "--resume"])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "differs from the run's at optim.lr" in err
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "differs from the run's at micro_batch (2 in the run, 4 now); optim.lr (0.001 in the run, 0.5 now); " \
+           "only epochs and max_steps may change" in err and "weight_decay" not in err  # the run's override kept
+    rc = main([str(recipe), "--data", f"agora={agora_sample}", "--out", str(out), "--resume"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--resume: --data differs from the run's" in err and len(err.splitlines()) == 1, err
     rc = main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(out)])
     assert rc == 2 and "already holds checkpoints" in capsys.readouterr().err
+
+
+def test_resume_extends_a_finished_run_as_if_it_had_been_longer(tmp_path, capsys, agora_sample, pw3d_sample):
+    recipe = write_recipe(tmp_path / "r.yaml", epochs=1)
+    over = ["optim.lr=2e-3", "seed=5"]  # the command's overrides: --resume restores them from run.json
+    data = data_args(agora_sample, pw3d_sample)
+    assert main([str(recipe), *data, *over, "epochs=2", "--out", str(tmp_path / "full"), "--no-progress"]) == 0
+    short = tmp_path / "short"
+    assert main([str(recipe), *data, *over, "--out", str(short), "--no-progress"]) == 0
+    assert max(H.losses_by_step(short)) == 4
+    capsys.readouterr()
+    assert main([str(recipe), "--resume", "--out", str(short), "--no-progress"]) == 0  # finished: nothing to do
+    assert max(H.losses_by_step(short)) == 4 and "4 steps" in capsys.readouterr().out
+    assert main([str(recipe), "--resume", "--out", str(short), "epochs=2", "--no-progress"]) == 0
+    run = json.loads((short / "run.json").read_text())
+    assert run["overrides"] == [*over, "epochs=2"] and load_recipe(short / "config.yaml")["epochs"] == 2
+    want, got = H.losses_by_step(tmp_path / "full"), H.losses_by_step(short)
+    assert sorted(want) == list(range(1, 9)) and got == want  # bitwise
+    a = torch.load(tmp_path / "full" / "checkpoints" / "final.pt", weights_only=False)["model"]
+    b = torch.load(short / "checkpoints" / "final.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_step1_to_step2_chaining_starts_from_step1_weights(tmp_path, agora_sample, pw3d_sample):
