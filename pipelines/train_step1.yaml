@@ -49,6 +49,7 @@ optim:
   clip_grad_norm: 35.0             # CRMH: gradient clip max-norm 35
 checkpoint:
   every_steps: 1000                # plus one at every epoch end
+  every_minutes: 30                # also one when 30 min passed since the last (Slurm time limits, preemption)
   keep_last: 3                     # step checkpoints kept (best.pt and final.pt are extra)
 validation:
   every_epochs: 1

@@ -39,6 +39,7 @@ optim:
   clip_grad_norm: 35.0
 checkpoint:
   every_steps: 8
+  every_minutes: null              # no time-based checkpoints in a smoke run
   keep_last: 2
 validation:
   every_epochs: 1

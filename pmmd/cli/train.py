@@ -176,11 +176,14 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     from pmmd.body import BodyModelError
-    from pmmd.train.loop import NonFiniteError
+    from pmmd.train.loop import PREEMPTED_EXIT, NonFiniteError, Preempted
 
     args = parse_args(argv)
     try:
         return run(args)
+    except Preempted as e:  # SIGTERM / SIGUSR1: checkpointed; the sbatch script requeues on this status
+        print(f"pmmd-train: {e}", file=sys.stderr)
+        return PREEMPTED_EXIT
     except (ConfigError, BodyModelError, NonFiniteError) as e:
         print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 1 if isinstance(e, NonFiniteError) else 2

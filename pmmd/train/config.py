@@ -57,7 +57,7 @@ DEFAULTS: dict[str, Any] = {
         "warmup_start": 1.0 / 3.0,
         "clip_grad_norm": 35.0,
     },
-    "checkpoint": {"every_steps": 1000, "keep_last": 3},
+    "checkpoint": {"every_steps": 1000, "every_minutes": None, "keep_last": 3},
     "validation": {"every_epochs": 1, "max_samples": 256, "micro_batch": 8, "images": 4},
     "log": {"every_steps": 10, "progress": True, "tensorboard": True},
 }
@@ -148,6 +148,9 @@ def _validate(cfg: dict) -> None:
     for key in ("batch_size", "micro_batch", "epochs"):
         if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
             raise ConfigError(f"config key '{key}' must be a positive integer, got {cfg[key]!r}")
+    minutes = cfg["checkpoint"]["every_minutes"]
+    if minutes is not None and (not isinstance(minutes, (int, float)) or isinstance(minutes, bool) or minutes <= 0):
+        raise ConfigError(f"config key 'checkpoint.every_minutes' must be a number > 0 or null, got {minutes!r}")
     for name, p in cfg["data"]["mixing"].items():
         if not isinstance(p, (int, float)) or p < 0:
             raise ConfigError(f"data.mixing.{name} must be a probability >= 0, got {p!r}")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -26,6 +28,36 @@ from .validate import Validator
 
 class NonFiniteError(RuntimeError):
     """A loss term (or the gradient norm) was NaN or infinite; the message names the step and the term."""
+
+
+#: signals that make the trainer checkpoint at the next step boundary and stop (Slurm: ``--signal``, preemption)
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1)
+#: pmmd-train's exit status after such a stop (EX_TEMPFAIL of sysexits.h: "try again"); the sbatch script requeues
+PREEMPTED_EXIT = 75
+
+
+class Preempted(RuntimeError):
+    """The run stopped on a :data:`STOP_SIGNALS` signal after writing a checkpoint (the message names both)."""
+
+
+@contextlib.contextmanager
+def catch_stop_signals():
+    """Within: a :data:`STOP_SIGNALS` signal only records its number in the yielded list (main thread only; the
+    previous handlers come back after)."""
+    caught = [0]
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+
+    def handler(signum, frame):
+        caught[0] = signum
+
+    old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield caught
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def set_determinism(on: bool, cuda: bool = False) -> None:
@@ -90,6 +122,8 @@ class Trainer:
         self.show_progress = cfg["log"]["progress"] if progress is None else progress
         self.log: RunLogger | None = None
         self._saved = -1
+        self.clock = time.monotonic  # seconds, for checkpoint.every_minutes
+        self._saved_at = self.clock()
         torch.manual_seed(int(cfg["seed"]) * 1009 + self.dist.rank)  # dropout etc. differ per rank
 
     # ---- state -------------------------------------------------------------------------------------
@@ -121,7 +155,7 @@ class Trainer:
     def save(self) -> Path | None:
         if self._saved == self.global_step:  # e.g. max_steps on a checkpoint step that is also an epoch end
             return self.ckpt.folder / f"step-{self.global_step:08d}.pt" if self.dist.is_main else None
-        self._saved = self.global_step
+        self._saved, self._saved_at = self.global_step, self.clock()
         state = self.state()  # every rank takes part (RNG gather)
         path = self.ckpt.save(state, self.global_step) if self.dist.is_main else None
         if path and self.log:
@@ -202,31 +236,17 @@ class Trainer:
         spe = self.data.sampler.steps_per_epoch
         samples_per_step = int(self.cfg["batch_size"])
         try:
-            while self.epoch < int(self.cfg["epochs"]) and self.global_step < self.total_steps:
-                batches = iter(self.data.loader(self.epoch, self.step_in_epoch, self.device.type == "cuda"))
-                while self.step_in_epoch < spe and self.global_step < self.total_steps:
-                    t0 = time.perf_counter()
-                    rec = self.train_step(batches)
-                    self.step_in_epoch += 1
-                    self.global_step += 1
-                    dt = time.perf_counter() - t0
-                    rec.update(samples_per_s=samples_per_step / dt, data_wait_share=rec.pop("data_wait_s") / dt,
-                               epoch=self.epoch)
-                    if self.global_step % every == 0 or self.global_step == self.total_steps:
-                        log.scalars(self.global_step, self._mean_over_ranks(rec))
-                    log.progress(1, loss=rec["loss"], samples_s=rec["samples_per_s"], epoch=self.epoch)
-                    if ck_every and self.global_step % ck_every == 0 and self.step_in_epoch < spe:
-                        self.save()
-                del batches
-                if self.step_in_epoch >= spe:
-                    self._end_epoch()
-                else:  # max_steps reached inside an epoch
-                    self.save()
+            with catch_stop_signals() as caught:
+                self._steps(caught, every, ck_every, spe, samples_per_step)
         except NonFiniteError as e:
             latest = self.ckpt.latest()
             log.event("stopped", reason=str(e), last_good_checkpoint=str(latest) if latest else None)
             log.close()
             raise NonFiniteError(f"{e}; last good checkpoint: {latest or 'none yet'}") from None
+        except Preempted as e:
+            log.event("preempted", reason=str(e), step=self.global_step)
+            log.close()
+            raise
         final = self.ckpt.folder / "final.pt"
         if self.dist.is_main:
             latest = self.ckpt.latest()
@@ -236,6 +256,52 @@ class Trainer:
         log.close()
         D.barrier()
         return final
+
+    def _boundary(self, caught: list[int]) -> tuple[int, bool]:
+        """At a step boundary, agreed by every rank (one all-reduce): the stop signal any rank caught (0: none)
+        and whether ``checkpoint.every_minutes`` has passed since the last checkpoint on any rank."""
+        minutes = self.cfg["checkpoint"]["every_minutes"]
+        due = bool(minutes) and self.clock() - self._saved_at >= 60.0 * float(minutes)
+        flags = D.all_reduce(torch.tensor([caught[0], int(due)], dtype=torch.int64, device=self.device), "max")
+        return int(flags[0]), bool(flags[1])
+
+    def _stop_if_signalled(self, caught: list[int]) -> bool:
+        """Checkpoint and raise :class:`Preempted` when a rank caught a stop signal; True when a time-based
+        checkpoint is due."""
+        sig, due = self._boundary(caught)
+        if sig:
+            path = self.save() or self.ckpt.latest()
+            raise Preempted(f"stopped by {signal.Signals(sig).name} at step {self.global_step}; checkpoint "
+                            f"{path}; continue with --resume")
+        return due
+
+    def _steps(self, caught: list[int], every: int, ck_every: int, spe: int, samples_per_step: int) -> None:
+        """The epochs and steps of the run, from the current position; checkpoints, validation, stop signals."""
+        log = self.log
+        while self.epoch < int(self.cfg["epochs"]) and self.global_step < self.total_steps:
+            batches = iter(self.data.loader(self.epoch, self.step_in_epoch, self.device.type == "cuda"))
+            while self.step_in_epoch < spe and self.global_step < self.total_steps:
+                t0 = time.perf_counter()
+                rec = self.train_step(batches)
+                self.step_in_epoch += 1
+                self.global_step += 1
+                dt = time.perf_counter() - t0
+                rec.update(samples_per_s=samples_per_step / dt, data_wait_share=rec.pop("data_wait_s") / dt,
+                           epoch=self.epoch)
+                if self.global_step % every == 0 or self.global_step == self.total_steps:
+                    log.scalars(self.global_step, self._mean_over_ranks(rec))
+                log.progress(1, loss=rec["loss"], samples_s=rec["samples_per_s"], epoch=self.epoch)
+                if self.step_in_epoch < spe and self.global_step < self.total_steps:  # else: epoch end / run end
+                    due = self._stop_if_signalled(caught)
+                    if due or ck_every and self.global_step % ck_every == 0:
+                        self.save()
+            del batches
+            if self.step_in_epoch >= spe:
+                self._end_epoch()
+                if self.global_step < self.total_steps and self.epoch < int(self.cfg["epochs"]):
+                    self._stop_if_signalled(caught)  # e.g. a signal during validation
+            else:  # max_steps reached inside an epoch
+                self.save()
 
     def _mean_over_ranks(self, rec: dict[str, float]) -> dict[str, float]:
         """Loss terms averaged over ranks (what the optimiser saw); timings are rank 0's."""

@@ -234,6 +234,51 @@ def test_nan_in_a_batch_stops_naming_step_and_term(tmp_path, agora_sample, pw3d_
     assert stop["event"] == "stopped" and "loss_betas" in stop["reason"]
 
 
+def test_sigusr1_checkpoints_at_the_next_step_boundary_and_stops(tmp_path, agora_sample, pw3d_sample):
+    import os
+
+    from pmmd.train.loop import Preempted
+
+    tr = _trainer(tmp_path, agora_sample, pw3d_sample, checkpoint={"every_steps": 0})
+    real = tr.data.loader
+
+    def loader(*a, **kw):
+        for k, batch in enumerate(real(*a, **kw)):
+            if k == 5:  # the second micro-batch of step 3: the step ends, then the run stops
+                os.kill(os.getpid(), signal.SIGUSR1)
+            yield batch
+
+    tr.data.loader = loader
+    before = signal.getsignal(signal.SIGUSR1)
+    with pytest.raises(Preempted, match=r"stopped by SIGUSR1 at step 3; checkpoint .*step-00000003.pt"):
+        tr.fit()
+    assert signal.getsignal(signal.SIGUSR1) is before  # the trainer's handlers are gone again
+    ck = tmp_path / "run" / "checkpoints"
+    assert sorted(p.name for p in ck.iterdir()) == ["step-00000003.pt"]
+    assert torch.load(ck / "step-00000003.pt", weights_only=True)["step"] == 3
+    events = [json.loads(s) for s in (tmp_path / "run" / "log.jsonl").read_text().splitlines() if "event" in s]
+    assert events[-1]["event"] == "preempted" and events[-1]["step"] == 3
+
+
+def test_time_based_checkpoints(tmp_path, agora_sample, pw3d_sample):
+    tr = _trainer(tmp_path, agora_sample, pw3d_sample, max_steps=5,
+                  checkpoint={"every_steps": 0, "every_minutes": 1, "keep_last": 5})
+    now = [0.0]
+
+    def clock():  # 40 s per call: one at each step boundary, one at each checkpoint
+        now[0] += 40.0
+        return now[0]
+
+    tr.clock = clock
+    tr._saved_at = 0.0
+    tr.fit()
+    names = sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir())
+    # step 1: 40 s; step 2: 80 s, due -> checkpoint (at 120 s); step 3: 160 s, not due; 4: the epoch end's; 5: the end
+    assert names == ["final.pt", "step-00000002.pt", "step-00000004.pt", "step-00000005.pt"], names
+    with pytest.raises(ConfigError, match="'checkpoint.every_minutes' must be a number > 0 or null"):
+        load_recipe(H.recipe(), ["checkpoint.every_minutes=0"])
+
+
 def test_cli_nonfinite_exit_code(tmp_path, capsys, agora_sample, pw3d_sample):
     recipe = write_recipe(tmp_path / "r.yaml", optim={"lr": 1e6, "warmup_steps": 0, "clip_grad_norm": None},
                           epochs=6)
@@ -248,7 +293,10 @@ def _run(args, **kw):
 
 
 @pytest.mark.slow
-def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sample, pw3d_sample):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_kill_9_or_sigterm_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sample, pw3d_sample, sig):
+    """SIGKILL: the run resumes from its last periodic checkpoint. SIGTERM (Slurm's preemption): it checkpoints at
+    the next step boundary, exits with status 75 and resumes from exactly there."""
     recipe = write_recipe(tmp_path / "r.yaml", epochs=2, data={"epoch_samples": 20, "num_workers": 1})
     args = [str(recipe), *data_args(agora_sample, pw3d_sample), "optim.lr=2e-3"]
     full = _run([*args, "--out", str(tmp_path / "full")])
@@ -263,17 +311,24 @@ def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sampl
         if steps and max(steps) >= 3:
             break
         time.sleep(0.005)
-    p.send_signal(signal.SIGKILL)
-    p.wait()
-    assert p.returncode == -signal.SIGKILL
+    p.send_signal(sig)
+    p.wait(timeout=120)
     assert "finished" not in log.read_text(), "the run ended before it was killed"
     before = H.losses_by_step(killed)
+    if sig == signal.SIGKILL:
+        assert p.returncode == -signal.SIGKILL
+    else:
+        err = p.stderr.read().strip().splitlines()[-1]
+        assert p.returncode == 75 and f"stopped by SIGTERM at step {max(before)}; checkpoint" in err, err
+        assert (killed / "checkpoints" / f"step-{max(before):08d}.pt").is_file()
 
     res = _run(["--resume", str(recipe), "--out", str(killed)])  # shard folders and overrides from run.json
     assert res.wait(timeout=120) == 0, res.stderr.read()
     events = [json.loads(s) for s in log.read_text().splitlines() if "event" in s]
     resumed_at = next(e["step"] for e in events if e["event"] == "resume")
     assert 2 <= resumed_at <= max(before) and max(before) < 10
+    if sig == signal.SIGTERM:
+        assert resumed_at == max(before)  # nothing lost
     want, got = H.losses_by_step(tmp_path / "full"), H.losses_by_step(killed)
     assert sorted(want) == list(range(1, 11)) and got == want  # bitwise: JSON floats round-trip exactly
     a = torch.load(tmp_path / "full" / "checkpoints" / "final.pt", weights_only=False)["model"]
@@ -391,3 +446,42 @@ def test_a_broken_recipe_file_is_one_line(tmp_path, capsys, agora_sample):
         rc = main([str(recipe), "--data", f"agora={agora_sample}", "--out", str(tmp_path / "run")])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and message in err and len(err.splitlines()) == 1, err
+
+
+# ---- the Slurm script --------------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_the_sbatch_script_checkpoints_on_usr1_requeues_and_resumes(tmp_path, agora_sample, pw3d_sample):
+    """docs/slurm/train.sbatch under stand-ins for srun (one task) and scontrol: USR1 to the script (what
+    --signal=B:USR1@120 sends) -> checkpoint, status 75, `scontrol requeue`; the requeued job resumes to the end."""
+    script = ROOT / "docs" / "slurm" / "train.sbatch"
+    text = script.read_text()
+    assert "#SBATCH --signal=B:USR1@120" in text and "#SBATCH --requeue" in text
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "srun").write_text('#!/bin/bash\nSLURM_PROCID=0 SLURM_NTASKS=1 SLURM_LOCALID=0 exec "$@"\n')
+    (bin_dir / "scontrol").write_text(f'#!/bin/bash\n[ "$1" = show ] && echo localhost || echo "$@" >> '
+                                      f'{tmp_path / "scontrol.log"}\n')
+    for f in bin_dir.iterdir():
+        f.chmod(0o755)
+    env = {**ENV, "PATH": f"{bin_dir}:{ENV['PATH']}", "PMMD_PYTHON": sys.executable, "SLURM_JOB_ID": "42",
+           "SLURM_JOB_NODELIST": "node1"}
+    recipe = write_recipe(tmp_path / "r.yaml", data={"num_workers": 1})
+    run = tmp_path / "run"
+    argv = ["bash", str(script), str(run), str(recipe), *data_args(agora_sample, pw3d_sample)]
+    job = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = run / "log.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (log.exists() and max(
+            [json.loads(s).get("step", 0) for s in log.read_text().splitlines()] + [0]) >= 2):
+        time.sleep(0.005)
+    job.send_signal(signal.SIGUSR1)
+    assert job.wait(timeout=120) == 75, job.stderr.read()
+    assert (tmp_path / "scontrol.log").read_text() == "requeue 42\n"
+    stopped = max(H.losses_by_step(run))
+    assert stopped < 8 and (run / "checkpoints" / f"step-{stopped:08d}.pt").is_file()
+    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=180)  # the requeued job
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "scontrol.log").read_text() == "requeue 42\n"  # not requeued again
+    events = [json.loads(s)["event"] for s in log.read_text().splitlines() if "event" in s]
+    assert events.count("preempted") == 1 and events[-1] == "finished" and max(H.losses_by_step(run)) == 8
