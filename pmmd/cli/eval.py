@@ -62,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--data", required=True, nargs="+", help="GT shard folder(s) or files")
     ap.add_argument("--predictions", nargs="+", default=[], metavar="PRED_DIR",
                     help="folder(s) of pmmd prediction files (pmmd.predictions; what pmmd-predict writes)")
-    ap.add_argument("--checkpoint", help="model checkpoint, run through pmmd.model.load_checkpoint(...).predict")
+    ap.add_argument("--checkpoint", help="model checkpoint, or a pmmd-train run folder (its best.pt, else its "
+                    "final.pt), run through pmmd.model.load_checkpoint(...).predict")
     ap.add_argument("--baseline", nargs="+", default=[], choices=BASELINES, help="reference baselines")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--protocol", choices=PROTOCOLS, help="default: agora for AGORA shards, 3dpw for 3DPW, else generic")
@@ -190,8 +191,12 @@ def evaluate(args: argparse.Namespace) -> int:
         sources.append((Path(d).name or d, f"predictions {d}", lambda docs=docs, d=d: _with_predictions(records, docs, d)))
     if args.checkpoint:
         from pmmd.evaluate.checkpoint import load_predictor
+        from pmmd.model.checkpoint import run_checkpoint
 
-        predictor = load_predictor(args.checkpoint, device=args.device, score_thresh=args.score_thresh,
+        checkpoint, note = run_checkpoint(args.checkpoint)
+        if note:
+            print(f"pmmd-eval: {note}", file=sys.stderr)
+        predictor = load_predictor(checkpoint, device=args.device, score_thresh=args.score_thresh,
                                    smpl_dir=smpl_dir)
         full = ShardDataset(args.data, maps=False)
         sources.append((Path(args.checkpoint).stem, f"checkpoint {args.checkpoint}",

@@ -106,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("input", nargs="?", help="an image or a folder of images")
     ap.add_argument("--data", nargs="+", metavar="SHARDS",
                     help="prepared shard folders instead of images: each image with its stored K and source")
-    ap.add_argument("--checkpoint", required=True, help="model checkpoint (pmmd.model.save_checkpoint)")
+    ap.add_argument("--checkpoint", required=True,
+                    help="model checkpoint, or a pmmd-train run folder (its best.pt, else its final.pt)")
     cam = ap.add_mutually_exclusive_group()
     cam.add_argument("--focal", type=float, help="focal length in pixels of the original images")
     cam.add_argument("--fov", type=float, help=f"horizontal field of view in degrees (default {DEFAULT_FOV:g})")
@@ -129,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--focal / --fov do not apply to --data: each shard image has its own stored K")
     from pmmd.body import BodyModelError
     from pmmd.model import CheckpointError, load_checkpoint
+    from pmmd.model.checkpoint import run_checkpoint
     from pmmd.predictions import write_predictions
 
     try:
@@ -143,7 +145,10 @@ def main(argv: list[str] | None = None) -> int:
 
         from pmmd.body.files import smpl_dir_or_env
 
-        model = load_checkpoint(args.checkpoint, map_location="cpu", smpl_dir=smpl_dir_or_env(args.smpl_dir))
+        checkpoint, note = run_checkpoint(args.checkpoint)
+        if note:
+            print(f"pmmd-predict: {note}", file=sys.stderr)
+        model = load_checkpoint(checkpoint, map_location="cpu", smpl_dir=smpl_dir_or_env(args.smpl_dir))
         model = model.to(torch.device(args.device))
         if args.smpl_dir:  # the folder given, before the checkpoint's
             from pmmd.model.bodies import ModelBodies
@@ -165,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             persons = model.predict([image], [K], vertices=not args.no_render, score_thresh=args.score_thresh)[0]
             out = write_predictions(args.out, source, K, image.shape[:2],
                                     [{k: v for k, v in p.items() if k != "vertices"} for p in persons],
-                                    dataset=dataset, model={"checkpoint": str(Path(args.checkpoint).resolve())})
+                                    dataset=dataset, model={"checkpoint": str(checkpoint.resolve())})
             if not args.no_render:
                 png = picture(image, persons, faces, K)
                 if not cv2.imwrite(str(out.with_suffix(".png")), np.ascontiguousarray(png[..., ::-1])):

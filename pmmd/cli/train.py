@@ -19,7 +19,9 @@ from pmmd.train.config import ConfigError, load_recipe, save_recipe
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="pmmd-train", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="pmmd-train", description=__doc__.split("\n\n")[0],
+                                epilog="pmmd-train export RUN_DIR --out WEIGHTS.pt writes a run's best (else final) "
+                                "weights and its model config alone")
     p.add_argument("recipe", help="training recipe: a YAML path or a name in pipelines/ (train_step1, ...)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=3e-5")
     p.add_argument("--data", action="append", default=[], metavar="NAME=SHARDS_DIR",
@@ -166,15 +168,44 @@ def run(args: argparse.Namespace) -> int:
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,
                           progress=cfg["log"]["progress"] and not args.no_progress)
-        final = trainer.fit(resume=args.resume)
+        trainer.fit(resume=args.resume)
         if info.is_main:
-            print(f"pmmd-train: {trainer.global_step} steps; checkpoint {final}")
+            from pmmd.train.logging import run_summary
+
+            for line in run_summary(out):
+                print(f"pmmd-train: {line}")
         return 0
     finally:
         D.shutdown()
 
 
+def export(argv: list[str]) -> int:
+    """``pmmd-train export RUN_DIR_OR_CHECKPOINT --out WEIGHTS.pt``: the weights and the model config alone."""
+    p = argparse.ArgumentParser(prog="pmmd-train export", description="write a run's best (else final) weights "
+                                "and its model config alone, for pmmd-predict / pmmd-eval --checkpoint")
+    p.add_argument("run", help="a pmmd-train run folder (its best.pt, else final.pt) or a checkpoint file")
+    p.add_argument("--out", required=True, help="the weights file to write (e.g. pmmd_step2.pt)")
+    args = p.parse_args(argv)
+    from pmmd.model.checkpoint import CheckpointError, export_weights, run_checkpoint
+
+    try:
+        source, note = run_checkpoint(args.run)
+        if note:
+            print(f"pmmd-train: {note}", file=sys.stderr)
+        path, ckpt = export_weights(source, args.out)
+    except (CheckpointError, OSError) as e:
+        print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
+    step = f" (step {ckpt['step']})" if "step" in ckpt else ""
+    print(f"pmmd-train: exported {source}{step} -> {path} ({path.stat().st_size / 1e6:.1f} MB: weights and model "
+          f"config)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["export"]:
+        return export(argv[1:])
     from pmmd.body import BodyModelError
     from pmmd.train.loop import PREEMPTED_EXIT, NonFiniteError, Preempted
 

@@ -78,6 +78,20 @@ class RunLogger:
                                      refresh=False)
             self.bar.update(n)
 
+    def status(self, text: str | None) -> None:
+        """What the run does between steps (``validation 3/32``) in front of the bar; None clears it."""
+        if self.bar:
+            self.bar.set_description_str(text or "", refresh=True)
+
+    def note(self, line: str) -> None:
+        """One ``pmmd-train: ...`` line on the terminal (above the bar, or alone without one); main rank only."""
+        if not self.enabled:
+            return
+        if self.bar:
+            self.bar.write(f"pmmd-train: {line}", file=sys.stderr)
+        else:
+            print(f"pmmd-train: {line}", file=sys.stderr, flush=True)
+
     def close(self) -> None:
         if self.bar:
             self.bar.close()
@@ -86,3 +100,33 @@ class RunLogger:
         if self.jsonl:
             self.jsonl.close()
         self.bar = self.writer = self.jsonl = None
+
+
+def _number(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)  # log.jsonl holds non-finite values as text
+
+
+def run_summary(out_dir: str | os.PathLike) -> list[str]:
+    """The end-of-run lines of a run folder, from its ``log.jsonl`` (a resumed run's included): the steps, the best
+    step with its validation metrics (``val/loss`` and the evaluation metrics, not each loss term), and where
+    ``best.pt`` / ``final.pt`` are."""
+    out = Path(out_dir)
+    recs = [json.loads(s) for s in (out / "log.jsonl").read_text().splitlines() if s.strip()]
+    events = [r for r in recs if "event" in r]
+    steps = next((e["step"] for e in reversed(events) if e["event"] == "finished"), None)
+    best = next((e for e in reversed(events) if e["event"] == "best"), None)
+    lines = [f"finished after {steps} steps"]
+    ck = out / "checkpoints"
+    if best is None:
+        lines.append("no validation chose a best checkpoint (give --val NAME=SHARDS_DIR)")
+        where = f"weights: {ck / 'final.pt'} (step {steps})"
+    else:
+        val = {}
+        for r in recs:
+            if r.get("step") == best["step"] and "event" not in r:
+                val.update({k[4:]: v for k, v in r.items() if k.startswith("val/") and not k.startswith("val/loss_")})
+        shown = ", ".join(f"{k} {_number(v)}" for k, v in val.items())
+        lines.append(f"best step {best['step']} ({best['metric']} {_number(best['value'])}): {shown}")
+        where = f"weights: {ck / 'best.pt'} (step {best['step']}), {ck / 'final.pt'} (step {steps})"
+    lines.append(f"{where}; `pmmd-train export {out} --out WEIGHTS.pt` writes the best (else final) weights alone")
+    return lines

@@ -5,6 +5,7 @@ that module provides them (:func:`evaluation_metrics`, GPVE selects the best che
 from __future__ import annotations
 
 import contextlib
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -59,12 +60,15 @@ class Validator:
         self.device = device
         self.prepare = prepare  # e.g. pmmd.augment.deferred.DeferredMaps: draws maps: deferred samples' maps
 
-    def losses(self, model: torch.nn.Module) -> dict[str, float]:
+    def losses(self, model: torch.nn.Module, progress=None) -> dict[str, float]:
+        """The mean loss terms over the validation samples; ``progress(done, total)`` after each micro-batch."""
         sums: dict[str, float] = {}
         n = 0
         loader = torch.utils.data.DataLoader(self.subset, batch_size=self.micro, collate_fn=collate)
         with loss_mode(model):
-            for images, targets in loader:
+            for b, (images, targets) in enumerate(loader):
+                if progress is not None:
+                    progress(b, len(loader))
                 images, targets = to_device(images, targets, self.device)
                 if self.prepare is not None:
                     self.prepare(images, targets, self.device)
@@ -77,13 +81,23 @@ class Validator:
         return out
 
     def run(self, model: torch.nn.Module, log, step: int) -> dict[str, float]:
-        metrics = self.losses(model)
+        """Losses, evaluation metrics and images at ``step``; the bar shows how far it is, and one line says what
+        came out (:meth:`pmmd.train.logging.RunLogger.note`)."""
+        t0 = time.perf_counter()
+        metrics = self.losses(model, lambda done, total: log.status(f"validation {done}/{total}"))
+        log.status("validation metrics")
         extra = evaluation_metrics(model, self.subset, self.device)
         if extra:
             metrics.update(extra)
         log.scalars(step, metrics, prefix="val")
         if log.writer is not None and hasattr(model, "predict") and self.n_images:
+            log.status("validation images")
             self.images(model, log, step)
+        log.status(None)
+        key, value = self.selection(metrics)
+        shown = f"loss {metrics['loss']:.4g}" + (f", {key} {value:.4g}" if key != "loss" else "")
+        log.note(f"validation at step {step}: {shown} ({len(self.indices)} samples, "
+                 f"{time.perf_counter() - t0:.1f} s)")
         return metrics
 
     @staticmethod

@@ -106,3 +106,46 @@ def test_pmmd_resume_is_exact(tmp_path, agora_sample, pw3d_sample):
     sa = torch.load(a / "checkpoints" / "final.pt", weights_only=True)["model"]
     sb = torch.load(b / "checkpoints" / "final.pt", weights_only=True)["model"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_validation_line_summary_export_and_run_folder_checkpoints(tmp_path, capsys, agora_sample, pw3d_sample):
+    from pmmd.cli.eval import main as eval_main
+    from pmmd.cli.predict import main as predict_main
+    from pmmd.model.checkpoint import load_checkpoint
+
+    run = tmp_path / "run"
+    assert main(["train_tiny", *SMALL, "epochs=1", "data.epoch_samples=2", "validation.max_samples=2",
+                 "validation.micro_batch=1", "validation.images=0", "--data", f"agora={agora_sample}",
+                 "--data", f"3dpw={pw3d_sample}", "--val", f"agora={agora_sample}", "--out", str(run),
+                 "--no-progress"]) == 0
+    cap = capsys.readouterr()
+    assert len([s for s in cap.err.splitlines() if s.startswith("pmmd-train: validation at step 2: loss ")]) == 1
+    lines = [s for s in cap.out.splitlines() if s.startswith("pmmd-train: ")]
+    ck = run / "checkpoints"
+    assert lines[-3] == "pmmd-train: finished after 2 steps", lines
+    assert lines[-2].startswith("pmmd-train: best step 2 (gpve ") and ": loss " in lines[-2] and "recall" in lines[-2]
+    assert f"weights: {ck / 'best.pt'} (step 2), {ck / 'final.pt'} (step 2)" in lines[-1]
+
+    assert main(["export", str(run), "--out", str(tmp_path / "w.pt")]) == 0
+    cap = capsys.readouterr()
+    assert f"using {ck / 'best.pt'} (the best validation checkpoint)" in cap.err and "(step 2)" in cap.out
+    weights = torch.load(tmp_path / "w.pt", weights_only=True)
+    assert set(weights) == {"model", "config", "format"}
+    full = torch.load(ck / "best.pt", weights_only=True)
+    assert weights["config"] == full["config"] and all(torch.equal(v, full["model"][k])
+                                                       for k, v in weights["model"].items())
+    assert load_checkpoint(tmp_path / "w.pt").config == full["config"]
+
+    assert predict_main(["--data", str(agora_sample), "--checkpoint", str(run), "--out", str(tmp_path / "pred"),
+                         "--no-render"]) == 0
+    assert f"pmmd-predict: {run}: using {ck / 'best.pt'}" in capsys.readouterr().err
+    (ck / "best.pt").unlink()
+    assert eval_main(["--data", str(agora_sample), "--checkpoint", str(run), "--out", str(tmp_path / "eval")]) == 0
+    assert f"pmmd-eval: {run}: using {ck / 'final.pt'} (the run's last one)" in capsys.readouterr().err
+    for p in ck.iterdir():
+        p.unlink()
+    assert main(["export", str(run), "--out", str(tmp_path / "w2.pt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "without checkpoints/best.pt or checkpoints/final.pt" in err, err
+    assert predict_main(["--data", str(agora_sample), "--checkpoint", str(run), "--out", str(tmp_path / "p2")]) == 2
+    assert "without checkpoints/best.pt" in capsys.readouterr().err

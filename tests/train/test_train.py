@@ -485,3 +485,20 @@ def test_the_sbatch_script_checkpoints_on_usr1_requeues_and_resumes(tmp_path, ag
     assert (tmp_path / "scontrol.log").read_text() == "requeue 42\n"  # not requeued again
     events = [json.loads(s)["event"] for s in log.read_text().splitlines() if "event" in s]
     assert events.count("preempted") == 1 and events[-1] == "finished" and max(H.losses_by_step(run)) == 8
+
+
+def test_logger_status_keeps_the_bar_moving_and_notes_are_lines(tmp_path, capsys):
+    from pmmd.train.logging import RunLogger
+
+    log = RunLogger(tmp_path, tensorboard=False, progress=True, total_steps=2)
+    log.status("validation 1/4")
+    assert log.bar.desc == "validation 1/4"
+    log.note("validation at step 1: loss 2")
+    log.status(None)
+    assert log.bar.desc == ""
+    log.close()
+    quiet = RunLogger(tmp_path / "q", tensorboard=False, progress=False)
+    quiet.status("validation 1/4")  # no bar: nothing
+    quiet.note("validation at step 1: loss 2")
+    quiet.close()
+    assert capsys.readouterr().err.count("pmmd-train: validation at step 1: loss 2\n") == 2
