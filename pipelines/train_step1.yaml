@@ -11,8 +11,10 @@ losses:                            # weights over the model config's; 0 turns a 
   loss_depth: 0.0
   loss_trans: 0.0
   loss_vert_global: 0.0
-init: null                         # from scratch (backbone weights, if any, come from the model config)
+init: null                         # the first step: no earlier run to start from
 require_init: false
+require_backbone_weights: true     # CRMH / PMMD start from an ImageNet ResNet-50: --backbone-weights FILE (or
+                                   # --from-scratch); torchvision's detection practice then (docs/model.md)
 epochs: 10                         # paper §4.2: "10 epochs Step-1"
 max_steps: null
 batch_size: 256                    # paper: batch 256 in Step 1 (global: all GPUs x accumulation)
@@ -47,6 +49,7 @@ optim:
   clip_grad_norm: 35.0             # CRMH: gradient clip max-norm 35
 checkpoint:
   every_steps: 1000                # plus one at every epoch end
+  every_minutes: 30                # also one when 30 min passed since the last (Slurm time limits, preemption)
   keep_last: 3                     # step checkpoints kept (best.pt and final.pt are extra)
 validation:
   every_epochs: 1

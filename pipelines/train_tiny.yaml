@@ -9,6 +9,7 @@ model_builder: pmmd                # PMMD (pmmd.train.build.BUILDERS: a name, ne
 losses: {}                         # every term on
 init: null
 require_init: false                # a smoke run starts from scratch
+require_backbone_weights: false    # a smoke run: --backbone-weights is optional
 epochs: 8                          # 32 steps: enough for the validation loss to fall clearly (docs/training.md)
 max_steps: null
 batch_size: 4                      # small enough for 2 CPU cores
@@ -44,6 +45,7 @@ optim:
   clip_grad_norm: 35.0
 checkpoint:
   every_steps: 8
+  every_minutes: null              # no time-based checkpoints in a smoke run
   keep_last: 2
 validation:
   every_epochs: 1

@@ -1,8 +1,10 @@
-"""``pmmd-train RECIPE --data NAME=SHARDS_DIR ... --out RUN_DIR [--val NAME=DIR ...] [--resume] [key=value ...]``
+"""``pmmd-train RECIPE --data NAME=SHARDS_DIR ... --out RUN_DIR [--val NAME=DIR ...] [--backbone-weights PATH]
+[--resume] [key=value ...]``
 
 Runs in one process, or on every rank of a ``torchrun`` launch (docs/training.md). The effective config is
-written to ``RUN_DIR/config.yaml`` and the shard folders to ``RUN_DIR/run.json``; ``--resume`` continues the
-run from its latest checkpoint with the same config.
+written to ``RUN_DIR/config.yaml``, the recipe, overrides and shard folders to ``RUN_DIR/run.json``;
+``RECIPE --resume --out RUN_DIR`` continues the run from its latest checkpoint with all of them (a longer
+``epochs`` / ``max_steps`` extends it; any other change is refused).
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from pmmd.train.config import ConfigError, load_recipe, save_recipe
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = OneLineParser(prog="pmmd-train", description=plain(__doc__), formatter_class=HelpFormatter)
+    p = OneLineParser(prog="pmmd-train", description=plain(__doc__), formatter_class=HelpFormatter,
+                      epilog="pmmd-train export RUN_DIR --out WEIGHTS.pt writes a run's best (else final) weights "
+                             "and its model config alone")
     p.add_argument("recipe", help="training recipe: a YAML path or a name in pipelines/ (train_step1, ...)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=3e-5")
     p.add_argument("--data", action="append", default=[], metavar="NAME=SHARDS_DIR",
@@ -28,19 +32,49 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--out", required=True, help="run folder (config, logs, checkpoints)")
     p.add_argument("--init", help="start from this checkpoint or run folder's weights (sets init=)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--backbone-weights", metavar="PATH",
+                       help="a torchvision ImageNet ResNet state dict to start the trunk from (model.backbone.weights)")
+    start.add_argument("--from-scratch", action="store_true",
+                       help="start a recipe that asks for --backbone-weights (train_step1) without them")
     p.add_argument("--smpl-dir", help="folder of the SMPL model files (real-SMPL shards; default $PMMD_SMPL_DIR)")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_intermixed_args(argv)
 
 
-def _first_difference(a, b, prefix: str = "") -> str | None:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b), key=str):
-            d = _first_difference(a.get(k), b.get(k), f"{prefix}{k}.")
-            if d:
-                return d
-        return None
-    return None if a == b else f"{prefix.rstrip('.')} ({b!r} in the run, {a!r} now)"
+#: recipe keys that ``--resume`` may change: a longer schedule extends the run from its latest checkpoint
+SCHEDULE_KEYS = ("epochs", "max_steps")
+
+
+def differences(now, run, prefix: str = "") -> list[tuple[str, object, object]]:
+    """(dotted key, value in the run, value now) of every key whose value differs between two configs."""
+    if isinstance(now, dict) and isinstance(run, dict):
+        out = []
+        for k in sorted(set(now) | set(run), key=str):
+            out += differences(now.get(k), run.get(k), f"{prefix}{k}.")
+        return out
+    return [] if now == run else [(prefix.rstrip("."), run, now)]
+
+
+def resumed_run(args: argparse.Namespace, out: Path) -> dict:
+    """The run folder's ``run.json`` for ``--resume`` (recipe, overrides, shard folders; ``{}`` when absent)."""
+    if not (out / "config.yaml").is_file():
+        raise ConfigError(f"--resume: {out} is not a pmmd-train run folder (no config.yaml)")
+    run_file = out / "run.json"
+    return json.loads(run_file.read_text()) if run_file.is_file() else {}
+
+
+def check_resume(cfg: dict, out: Path, run: dict, sets: dict, val: dict) -> None:
+    """``--resume`` continues the run's config: only :data:`SCHEDULE_KEYS` may differ, and the shard folders."""
+    diff = [d for d in differences(cfg, load_recipe(out / "config.yaml")) if d[0] not in SCHEDULE_KEYS]
+    if diff:
+        shown = "; ".join(f"{k} ({a!r} in the run, {b!r} now)" for k, a, b in diff)
+        raise ConfigError(f"--resume: the config differs from the run's at {shown}; only "
+                          f"{' and '.join(SCHEDULE_KEYS)} may change (other changes: a new --out with --init {out})")
+    for what, given in (("data", sets), ("val", val)):
+        given = {k: str(v.resolve()) for k, v in given.items()}
+        if what in run and given != run[what]:
+            raise ConfigError(f"--resume: --{what} differs from the run's ({run[what]} in the run, {given} now)")
 
 
 def check_body_model(model_cfg: dict, smpl_dir: str | None) -> None:
@@ -52,31 +86,41 @@ def check_body_model(model_cfg: dict, smpl_dir: str | None) -> None:
         find_model_file(body.get("smpl_dir") or smpl_dir, "neutral")
 
 
-def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict]:
-    """Effective config and the training / validation shard sets; every check that needs no model or data
-    (``smpl_dir``: the SMPL folder the command line resolved)."""
+def check_backbone_weights(cfg: dict, model_cfg: dict, recipe: str) -> None:
+    """The backbone weights a recipe asks for (``require_backbone_weights``) are given, and the file exists."""
+    from pmmd.model.imagenet import weights_hint
+
+    backbone = model_cfg.get("backbone") if isinstance(model_cfg.get("backbone"), dict) else {}
+    name, weights = backbone.get("name", "resnet50"), backbone.get("weights")
+    if cfg["require_backbone_weights"] and not weights:
+        raise ConfigError(f"{recipe} starts from ImageNet weights: give --backbone-weights FILE, torchvision's "
+                          f"{weights_hint(name)} (or --from-scratch)")
+    if weights and not Path(weights).is_file():
+        raise ConfigError(f"--backbone-weights {weights}: no such file (pmmd never downloads; torchvision "
+                          f"publishes {name} as {weights_hint(name)})")
+
+
+def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict, dict, dict, dict]:
+    """Effective config, the training / validation shard sets and what ``run.json`` records of the command (recipe,
+    every override); every check that needs no model or data (``smpl_dir``: the SMPL folder the command line
+    resolved). ``--resume`` starts from the run's ``run.json``: its overrides, then this command's."""
     from pmmd.train.build import model_config
     from pmmd.train.sets import parse_data_spec
 
-    overrides = list(args.overrides) + ([f"init={args.init}"] if args.init else [])
+    out = Path(args.out)
+    run = resumed_run(args, out) if args.resume else {}
+    overrides = list(run.get("overrides", [])) + list(args.overrides) + ([f"init={args.init}"] if args.init else [])
+    if args.backbone_weights:
+        overrides.append(f"model.backbone.weights={json.dumps(str(Path(args.backbone_weights).resolve()))}")
+    if args.from_scratch:
+        overrides.append("require_backbone_weights=false")
     cfg = load_recipe(args.recipe, overrides)
     model_cfg = model_config(cfg)  # every model key checked, every loss weight a term of the model
     if cfg["require_init"] and not cfg["init"]:
         raise ConfigError(f"{args.recipe} continues an earlier step: give --init RUN_DIR (or a checkpoint file)")
-    out = Path(args.out)
-    run_file = out / "run.json"
-    data_specs, val_specs = args.data, args.val
-    if args.resume:
-        if not (out / "config.yaml").is_file():
-            raise ConfigError(f"--resume: {out} is not a pmmd-train run folder (no config.yaml)")
-        saved = load_recipe(out / "config.yaml")
-        diff = _first_difference(cfg, saved)
-        if diff:
-            raise ConfigError(f"--resume: the config differs from the run's at {diff}")
-        if run_file.is_file() and not data_specs:
-            run = json.loads(run_file.read_text())
-            data_specs = [f"{k}={v}" for k, v in run["data"].items()]
-            val_specs = val_specs or [f"{k}={v}" for k, v in run["val"].items()]
+    check_backbone_weights(cfg, model_cfg, args.recipe)
+    data_specs = args.data or [f"{k}={v}" for k, v in run.get("data", {}).items()]
+    val_specs = args.val or [f"{k}={v}" for k, v in run.get("val", {}).items()]
     if not args.resume and (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
         raise ConfigError(f"{out} already holds checkpoints; use --resume or a new --out")
     if not data_specs:
@@ -87,8 +131,11 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
         if name in into:
             raise ConfigError(f"data set '{name}' given twice")
         into[name] = path
+    if args.resume:
+        check_resume(cfg, out, run, sets, val)
     check_body_model(model_cfg, smpl_dir)
-    return cfg, sets, val
+    run_json = {"recipe": str(args.recipe), "overrides": overrides}
+    return cfg, sets, val, run_json
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,12 +144,12 @@ def run(args: argparse.Namespace) -> int:
     smpl_dir = smpl_dir_or_env(args.smpl_dir)  # the model's, the data sets' and validation's SMPL folder
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out {args.out} is a file, not a run folder")
-    cfg, sets, val = prepare(args, smpl_dir)
+    cfg, sets, val, run_json = prepare(args, smpl_dir)
 
     from pmmd.train import distributed as D  # torch, the model and the loaders: only once every check passed
     from pmmd.train.build import build
     from pmmd.train.data import build_datasets
-    from pmmd.train.loop import NonFiniteError, Trainer
+    from pmmd.train.loop import PREEMPTED_EXIT, NonFiniteError, Preempted, Trainer
 
     info = D.init_distributed()
     try:
@@ -110,28 +157,63 @@ def run(args: argparse.Namespace) -> int:
         if info.is_main:
             out.mkdir(parents=True, exist_ok=True)
             save_recipe(cfg, out / "config.yaml")
-            write_json(out / "run.json", {"data": {k: str(v.resolve()) for k, v in sets.items()},
+            write_json(out / "run.json", {**run_json, "data": {k: str(v.resolve()) for k, v in sets.items()},
                                           "val": {k: str(v.resolve()) for k, v in val.items()}}, indent=1)
         model, mcfg = build(cfg, smpl_dir)
+        report = getattr(model, "backbone_report", None)
+        if report is not None and info.is_main:
+            print(f"pmmd-train: {report.summary()}")
         datasets = build_datasets(cfg, sets, smpl_dir=smpl_dir)
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,
                           progress=cfg["log"]["progress"] and not args.no_progress)
         try:
-            final = trainer.fit(resume=args.resume)
+            trainer.fit(resume=args.resume)
         except NonFiniteError as e:
             print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
             return 1
+        except Preempted as e:  # SIGTERM / SIGUSR1: checkpointed; the sbatch script requeues on this status
+            print(f"pmmd-train: {e}", file=sys.stderr)
+            return PREEMPTED_EXIT
         if info.is_main:
-            print(f"pmmd-train: {trainer.global_step} steps; checkpoint {final}")
+            from pmmd.train.logging import run_summary
+
+            for line in run_summary(out):
+                print(f"pmmd-train: {line}")
         return 0
     finally:
         D.shutdown()
 
 
+def export(argv: list[str]) -> int:
+    """``pmmd-train export RUN_DIR_OR_CHECKPOINT --out WEIGHTS.pt``: the weights and the model config alone."""
+    p = argparse.ArgumentParser(prog="pmmd-train export", description="write a run's best (else final) weights "
+                                "and its model config alone, for pmmd-predict / pmmd-eval --checkpoint")
+    p.add_argument("run", help="a pmmd-train run folder (its best.pt, else final.pt) or a checkpoint file")
+    p.add_argument("--out", required=True, help="the weights file to write (e.g. pmmd_step2.pt)")
+    args = p.parse_args(argv)
+    from pmmd.model.checkpoint import CheckpointError, export_weights, run_checkpoint
+
+    try:
+        source, note = run_checkpoint(args.run)
+        if note:
+            print(f"pmmd-train: {note}", file=sys.stderr)
+        path, ckpt = export_weights(source, args.out)
+    except (CheckpointError, OSError) as e:
+        print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
+    step = f" (step {ckpt['step']})" if "step" in ckpt else ""
+    print(f"pmmd-train: exported {source}{step} -> {path} ({path.stat().st_size / 1e6:.1f} MB: weights and model "
+          f"config)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Exit status 2 for a command-line, recipe or data mistake (checked before torch is imported), 1 for a
-    non-finite loss."""
+    non-finite loss, 75 (``PREEMPTED_EXIT``) for a run stopped by SIGTERM / SIGUSR1 after its checkpoint."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["export"]:
+        return export(argv[1:])
     from pmmd.body import BodyModelError
 
     args = parse_args(argv)

@@ -128,9 +128,27 @@ def test_missing_or_empty_shard_folder_fails_before_training(tmp_path, capsys, a
     assert not (tmp_path / "run").exists()
 
 
+def test_step1_asks_for_backbone_weights_unless_from_scratch(tmp_path, capsys, agora_sample):
+    out = ["--data", f"agora={agora_sample}", "--out", str(tmp_path / "run")]
+    rc = main(["train_step1", *out])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "train_step1 starts from ImageNet weights: give --backbone-weights FILE" in err
+    assert "resnet50-0676ba61.pth (IMAGENET1K_V1, https://download.pytorch.org/models/resnet50-0676ba61.pth)" in err
+    assert "resnet50-11ad3fa6.pth" in err and "(or --from-scratch)" in err
+    rc = main(["train_step1", *out, "--backbone-weights", str(tmp_path / "resnet50-0676ba61.pth")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "resnet50-0676ba61.pth: no such file" in err, err
+    assert "pmmd never downloads" in err and "https://download.pytorch.org/models/resnet50-0676ba61.pth" in err
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(SystemExit):
+        main(["train_step1", *out, "--from-scratch", "--backbone-weights", "x.pth"])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
 def test_full_model_without_smpl_files_fails_before_training(tmp_path, capsys, monkeypatch, agora_sample):
     monkeypatch.delenv("PMMD_SMPL_DIR", raising=False)
-    rc = main(["train_step1", "--data", f"agora={agora_sample}", "--out", str(tmp_path / "run")])
+    rc = main(["train_step1", "--data", f"agora={agora_sample}", "--out", str(tmp_path / "run"), "--from-scratch"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "no SMPL model folder given" in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "run").exists()
@@ -216,6 +234,51 @@ def test_nan_in_a_batch_stops_naming_step_and_term(tmp_path, agora_sample, pw3d_
     assert stop["event"] == "stopped" and "loss_betas" in stop["reason"]
 
 
+def test_sigusr1_checkpoints_at_the_next_step_boundary_and_stops(tmp_path, agora_sample, pw3d_sample):
+    import os
+
+    from pmmd.train.loop import Preempted
+
+    tr = _trainer(tmp_path, agora_sample, pw3d_sample, checkpoint={"every_steps": 0})
+    real = tr.data.loader
+
+    def loader(*a, **kw):
+        for k, batch in enumerate(real(*a, **kw)):
+            if k == 5:  # the second micro-batch of step 3: the step ends, then the run stops
+                os.kill(os.getpid(), signal.SIGUSR1)
+            yield batch
+
+    tr.data.loader = loader
+    before = signal.getsignal(signal.SIGUSR1)
+    with pytest.raises(Preempted, match=r"stopped by SIGUSR1 at step 3; checkpoint .*step-00000003.pt"):
+        tr.fit()
+    assert signal.getsignal(signal.SIGUSR1) is before  # the trainer's handlers are gone again
+    ck = tmp_path / "run" / "checkpoints"
+    assert sorted(p.name for p in ck.iterdir()) == ["step-00000003.pt"]
+    assert torch.load(ck / "step-00000003.pt", weights_only=True)["step"] == 3
+    events = [json.loads(s) for s in (tmp_path / "run" / "log.jsonl").read_text().splitlines() if "event" in s]
+    assert events[-1]["event"] == "preempted" and events[-1]["step"] == 3
+
+
+def test_time_based_checkpoints(tmp_path, agora_sample, pw3d_sample):
+    tr = _trainer(tmp_path, agora_sample, pw3d_sample, max_steps=5,
+                  checkpoint={"every_steps": 0, "every_minutes": 1, "keep_last": 5})
+    now = [0.0]
+
+    def clock():  # 40 s per call: one at each step boundary, one at each checkpoint
+        now[0] += 40.0
+        return now[0]
+
+    tr.clock = clock
+    tr._saved_at = 0.0
+    tr.fit()
+    names = sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir())
+    # step 1: 40 s; step 2: 80 s, due -> checkpoint (at 120 s); step 3: 160 s, not due; 4: the epoch end's; 5: the end
+    assert names == ["final.pt", "step-00000002.pt", "step-00000004.pt", "step-00000005.pt"], names
+    with pytest.raises(ConfigError, match="'checkpoint.every_minutes' must be a number > 0 or null"):
+        load_recipe(H.recipe(), ["checkpoint.every_minutes=0"])
+
+
 def test_cli_nonfinite_exit_code(tmp_path, capsys, agora_sample, pw3d_sample):
     recipe = write_recipe(tmp_path / "r.yaml", optim={"lr": 1e6, "warmup_steps": 0, "clip_grad_norm": None},
                           epochs=6)
@@ -230,9 +293,12 @@ def _run(args, **kw):
 
 
 @pytest.mark.slow
-def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sample, pw3d_sample):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_kill_9_or_sigterm_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sample, pw3d_sample, sig):
+    """SIGKILL: the run resumes from its last periodic checkpoint. SIGTERM (Slurm's preemption): it checkpoints at
+    the next step boundary, exits with status 75 and resumes from exactly there."""
     recipe = write_recipe(tmp_path / "r.yaml", epochs=2, data={"epoch_samples": 20, "num_workers": 1})
-    args = [str(recipe), *data_args(agora_sample, pw3d_sample)]
+    args = [str(recipe), *data_args(agora_sample, pw3d_sample), "optim.lr=2e-3"]
     full = _run([*args, "--out", str(tmp_path / "full")])
     assert full.wait(timeout=120) == 0, full.stderr.read()
 
@@ -245,17 +311,24 @@ def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sampl
         if steps and max(steps) >= 3:
             break
         time.sleep(0.005)
-    p.send_signal(signal.SIGKILL)
-    p.wait()
-    assert p.returncode == -signal.SIGKILL
+    p.send_signal(sig)
+    p.wait(timeout=120)
     assert "finished" not in log.read_text(), "the run ended before it was killed"
     before = H.losses_by_step(killed)
+    if sig == signal.SIGKILL:
+        assert p.returncode == -signal.SIGKILL
+    else:
+        err = p.stderr.read().strip().splitlines()[-1]
+        assert p.returncode == 75 and f"stopped by SIGTERM at step {max(before)}; checkpoint" in err, err
+        assert (killed / "checkpoints" / f"step-{max(before):08d}.pt").is_file()
 
-    res = _run(["--resume", str(recipe), "--out", str(killed)])  # shard folders come from run.json
+    res = _run(["--resume", str(recipe), "--out", str(killed)])  # shard folders and overrides from run.json
     assert res.wait(timeout=120) == 0, res.stderr.read()
     events = [json.loads(s) for s in log.read_text().splitlines() if "event" in s]
     resumed_at = next(e["step"] for e in events if e["event"] == "resume")
     assert 2 <= resumed_at <= max(before) and max(before) < 10
+    if sig == signal.SIGTERM:
+        assert resumed_at == max(before)  # nothing lost
     want, got = H.losses_by_step(tmp_path / "full"), H.losses_by_step(killed)
     assert sorted(want) == list(range(1, 11)) and got == want  # bitwise: JSON floats round-trip exactly
     a = torch.load(tmp_path / "full" / "checkpoints" / "final.pt", weights_only=False)["model"]
@@ -266,12 +339,39 @@ def test_kill_9_then_resume_reproduces_the_loss_trajectory(tmp_path, agora_sampl
 def test_resume_refuses_a_changed_config(tmp_path, capsys, agora_sample, pw3d_sample):
     recipe = write_recipe(tmp_path / "r.yaml", max_steps=2)
     out = tmp_path / "run"
-    assert main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(out), "--no-progress"]) == 0
-    rc = main([str(recipe), "optim.lr=0.5", "--out", str(out), "--resume"])
+    assert main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(out), "--no-progress",
+                 "optim.weight_decay=0.01"]) == 0
+    rc = main([str(recipe), "optim.lr=0.5", "micro_batch=4", "epochs=9", "--out", str(out), "--resume"])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "differs from the run's at optim.lr" in err
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "differs from the run's at micro_batch (2 in the run, 4 now); optim.lr (0.001 in the run, 0.5 now); " \
+           "only epochs and max_steps may change" in err and "weight_decay" not in err  # the run's override kept
+    rc = main([str(recipe), "--data", f"agora={agora_sample}", "--out", str(out), "--resume"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--resume: --data differs from the run's" in err and len(err.splitlines()) == 1, err
     rc = main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(out)])
     assert rc == 2 and "already holds checkpoints" in capsys.readouterr().err
+
+
+def test_resume_extends_a_finished_run_as_if_it_had_been_longer(tmp_path, capsys, agora_sample, pw3d_sample):
+    recipe = write_recipe(tmp_path / "r.yaml", epochs=1)
+    over = ["optim.lr=2e-3", "seed=5"]  # the command's overrides: --resume restores them from run.json
+    data = data_args(agora_sample, pw3d_sample)
+    assert main([str(recipe), *data, *over, "epochs=2", "--out", str(tmp_path / "full"), "--no-progress"]) == 0
+    short = tmp_path / "short"
+    assert main([str(recipe), *data, *over, "--out", str(short), "--no-progress"]) == 0
+    assert max(H.losses_by_step(short)) == 4
+    capsys.readouterr()
+    assert main([str(recipe), "--resume", "--out", str(short), "--no-progress"]) == 0  # finished: nothing to do
+    assert max(H.losses_by_step(short)) == 4 and "4 steps" in capsys.readouterr().out
+    assert main([str(recipe), "--resume", "--out", str(short), "epochs=2", "--no-progress"]) == 0
+    run = json.loads((short / "run.json").read_text())
+    assert run["overrides"] == [*over, "epochs=2"] and load_recipe(short / "config.yaml")["epochs"] == 2
+    want, got = H.losses_by_step(tmp_path / "full"), H.losses_by_step(short)
+    assert sorted(want) == list(range(1, 9)) and got == want  # bitwise
+    a = torch.load(tmp_path / "full" / "checkpoints" / "final.pt", weights_only=False)["model"]
+    b = torch.load(short / "checkpoints" / "final.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_step1_to_step2_chaining_starts_from_step1_weights(tmp_path, agora_sample, pw3d_sample):
@@ -346,3 +446,59 @@ def test_a_broken_recipe_file_is_one_line(tmp_path, capsys, agora_sample):
         rc = main([str(recipe), "--data", f"agora={agora_sample}", "--out", str(tmp_path / "run")])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and message in err and len(err.splitlines()) == 1, err
+
+
+# ---- the Slurm script --------------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_the_sbatch_script_checkpoints_on_usr1_requeues_and_resumes(tmp_path, agora_sample, pw3d_sample):
+    """docs/slurm/train.sbatch under stand-ins for srun (one task) and scontrol: USR1 to the script (what
+    --signal=B:USR1@120 sends) -> checkpoint, status 75, `scontrol requeue`; the requeued job resumes to the end."""
+    script = ROOT / "docs" / "slurm" / "train.sbatch"
+    text = script.read_text()
+    assert "#SBATCH --signal=B:USR1@120" in text and "#SBATCH --requeue" in text
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "srun").write_text('#!/bin/bash\nSLURM_PROCID=0 SLURM_NTASKS=1 SLURM_LOCALID=0 exec "$@"\n')
+    (bin_dir / "scontrol").write_text(f'#!/bin/bash\n[ "$1" = show ] && echo localhost || echo "$@" >> '
+                                      f'{tmp_path / "scontrol.log"}\n')
+    for f in bin_dir.iterdir():
+        f.chmod(0o755)
+    env = {**ENV, "PATH": f"{bin_dir}:{ENV['PATH']}", "PMMD_PYTHON": sys.executable, "SLURM_JOB_ID": "42",
+           "SLURM_JOB_NODELIST": "node1"}
+    recipe = write_recipe(tmp_path / "r.yaml", data={"num_workers": 1})
+    run = tmp_path / "run"
+    argv = ["bash", str(script), str(run), str(recipe), *data_args(agora_sample, pw3d_sample)]
+    job = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = run / "log.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (log.exists() and max(
+            [json.loads(s).get("step", 0) for s in log.read_text().splitlines()] + [0]) >= 2):
+        time.sleep(0.005)
+    job.send_signal(signal.SIGUSR1)
+    assert job.wait(timeout=120) == 75, job.stderr.read()
+    assert (tmp_path / "scontrol.log").read_text() == "requeue 42\n"
+    stopped = max(H.losses_by_step(run))
+    assert stopped < 8 and (run / "checkpoints" / f"step-{stopped:08d}.pt").is_file()
+    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=180)  # the requeued job
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "scontrol.log").read_text() == "requeue 42\n"  # not requeued again
+    events = [json.loads(s)["event"] for s in log.read_text().splitlines() if "event" in s]
+    assert events.count("preempted") == 1 and events[-1] == "finished" and max(H.losses_by_step(run)) == 8
+
+
+def test_logger_status_keeps_the_bar_moving_and_notes_are_lines(tmp_path, capsys):
+    from pmmd.train.logging import RunLogger
+
+    log = RunLogger(tmp_path, tensorboard=False, progress=True, total_steps=2)
+    log.status("validation 1/4")
+    assert log.bar.desc == "validation 1/4"
+    log.note("validation at step 1: loss 2")
+    log.status(None)
+    assert log.bar.desc == ""
+    log.close()
+    quiet = RunLogger(tmp_path / "q", tensorboard=False, progress=False)
+    quiet.status("validation 1/4")  # no bar: nothing
+    quiet.note("validation at step 1: loss 2")
+    quiet.close()
+    assert capsys.readouterr().err.count("pmmd-train: validation at step 1: loss 2\n") == 2
