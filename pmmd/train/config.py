@@ -9,6 +9,7 @@ the model config; ``model.KEY=VALUE`` overrides are merged into it and checked b
 from __future__ import annotations
 
 import copy
+import math
 import os
 from typing import Any, Iterable
 
@@ -67,6 +68,40 @@ DEFAULTS: dict[str, Any] = {
 OPEN_KEYS = {"losses", "data.mixing", "data.augment_overrides"}
 CHOICES = {"amp": ("bf16", "fp16", "off"), "data.dataset": ("step1", "step2"),
            "optim.name": ("adam", "adamw", "radam")}
+
+
+#: numeric recipe keys: (kind, lowest, highest, null allowed); a NaN, an infinity or a value outside is refused
+RANGES: dict[str, tuple[type, float, float, bool]] = {
+    "seed": (int, 0, 2 ** 63 - 1, False),
+    "max_steps": (int, 1, float("inf"), True),
+    "data.epoch_samples": (int, 1, float("inf"), True),
+    "data.num_workers": (int, 0, 1024, False),
+    "data.prefetch_factor": (int, 1, 1024, False),
+    "optim.lr": (float, 0.0, 10.0, False),
+    "optim.weight_decay": (float, 0.0, 10.0, False),
+    "optim.eps": (float, 1e-30, 1.0, False),
+    "optim.warmup_steps": (int, 0, float("inf"), False),
+    "optim.warmup_start": (float, 1e-12, 1.0, False),
+    "optim.clip_grad_norm": (float, 1e-12, float("inf"), True),
+    "checkpoint.every_steps": (int, 0, float("inf"), False),
+    "checkpoint.keep_last": (int, 1, 10 ** 6, False),
+    "validation.every_epochs": (int, 0, float("inf"), True),
+    "validation.max_samples": (int, 1, float("inf"), False),
+    "validation.micro_batch": (int, 1, 10 ** 6, False),
+    "validation.images": (int, 0, 10 ** 4, False),
+    "log.every_steps": (int, 1, float("inf"), False),
+}
+
+
+def _check_range(key: str, value: Any, kind: type, lo: float, hi: float, nullable: bool) -> None:
+    if value is None and nullable:
+        return
+    ok = not isinstance(value, bool) and (isinstance(value, int) if kind is int else isinstance(value, (int, float)))
+    if not ok or not math.isfinite(value) or not lo <= value <= hi:
+        what = "an integer" if kind is int else "a finite number"
+        bounds = f">= {lo}" if hi == float("inf") else f"in [{lo}, {hi}]"
+        raise ConfigError(f"config key '{key}' must be {what} {bounds}{' or null' if nullable else ''}, "
+                          f"got {value!r}")
 
 
 class ConfigError(ValueError):
@@ -153,12 +188,23 @@ def _validate(cfg: dict) -> None:
     minutes = cfg["checkpoint"]["every_minutes"]
     if minutes is not None and (not isinstance(minutes, (int, float)) or isinstance(minutes, bool) or minutes <= 0):
         raise ConfigError(f"config key 'checkpoint.every_minutes' must be a number > 0 or null, got {minutes!r}")
+    for key, rule in RANGES.items():
+        node = cfg
+        for p in key.split("."):
+            node = node[p]
+        _check_range(key, node, *rule)
+    betas = cfg["optim"]["betas"]
+    if not isinstance(betas, list) or len(betas) != 2:
+        raise ConfigError(f"config key 'optim.betas' must be two numbers in [0, 1), got {betas!r}")
+    for b in betas:
+        _check_range("optim.betas", b, float, 0.0, 1.0 - 1e-12, False)
     for name, p in cfg["data"]["mixing"].items():
-        if not isinstance(p, (int, float)) or p < 0:
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p) or p < 0:
             raise ConfigError(f"data.mixing.{name} must be a probability >= 0, got {p!r}")
     for name, w in cfg["losses"].items():
-        if not str(name).startswith("loss_") or not isinstance(w, (int, float)):
-            raise ConfigError(f"losses.{name}: loss weights are loss_* = number, got {name}={w!r}")
+        if not str(name).startswith("loss_") or isinstance(w, bool) or not isinstance(w, (int, float)) \
+                or not math.isfinite(w) or w < 0:
+            raise ConfigError(f"losses.{name}: loss weights are loss_* = a finite number >= 0, got {name}={w!r}")
 
 
 def load_recipe(recipe: str | os.PathLike | dict | None, overrides: Iterable[str] = ()) -> dict[str, Any]:

@@ -94,6 +94,13 @@ def test_model_overrides_merge_into_the_named_model_config():
     (["model.backbone.nmae=resnet34"], "unknown model config key 'backbone.nmae' (nearest known: backbone.name"),
     (["model.losses.loss_betas=1"], "unknown model config key 'losses.loss_betas' (nearest known: losses.betas"),
     (["model.smpl_head=3"], "model config key 'smpl_head' must be a mapping"),
+    (["optim.lr=.nan"], "'optim.lr' must be a finite number in [0.0, 10.0], got nan"),
+    (["optim.lr=-1"], "'optim.lr' must be a finite number in [0.0, 10.0], got -1"),
+    (["data.num_workers=-1"], "'data.num_workers' must be an integer in [0, 1024], got -1"),
+    (["optim.betas=[0.9, 1.5]"], "'optim.betas' must be a finite number in [0.0, "),
+    (["data.mixing.agora=.nan"], "data.mixing.agora must be a probability >= 0, got nan"),
+    (["losses.loss_j2d=-1"], "loss weights are loss_* = a finite number >= 0"),
+    (["max_steps=0"], "'max_steps' must be an integer >= 1 or null"),
 ])
 def test_bad_config_fails_before_training(tmp_path, capsys, agora_sample, pw3d_sample, bad, message):
     out = tmp_path / "run"
