@@ -469,9 +469,13 @@ def test_the_sbatch_script_checkpoints_on_usr1_requeues_and_resumes(tmp_path, ag
     (bin_dir / "srun").write_text('#!/bin/bash\nSLURM_PROCID=0 SLURM_NTASKS=1 SLURM_LOCALID=0 exec "$@"\n')
     (bin_dir / "scontrol").write_text(f'#!/bin/bash\n[ "$1" = show ] && echo localhost || echo "$@" >> '
                                       f'{tmp_path / "scontrol.log"}\n')
+    # the interpreter the script runs: pmmd-train with the tests' 'tiny' builder registered (tests.helpers.train_cli)
+    py = sys.executable
+    (bin_dir / "python").write_text(f'#!/bin/bash\n[ "$1 $2" = "-m pmmd.cli.train" ] && shift 2 && '
+                                    f'exec {py} -m tests.helpers.train_cli "$@"\nexec {py} "$@"\n')
     for f in bin_dir.iterdir():
         f.chmod(0o755)
-    env = {**ENV, "PATH": f"{bin_dir}:{ENV['PATH']}", "PMMD_PYTHON": sys.executable, "SLURM_JOB_ID": "42",
+    env = {**ENV, "PATH": f"{bin_dir}:{ENV['PATH']}", "PMMD_PYTHON": str(bin_dir / "python"), "SLURM_JOB_ID": "42",
            "SLURM_JOB_NODELIST": "node1"}
     recipe = write_recipe(tmp_path / "r.yaml", data={"num_workers": 1})
     run = tmp_path / "run"
