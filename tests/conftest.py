@@ -19,29 +19,6 @@ def standin_model():
 
 
 @pytest.fixture(scope="session")
-def agora_sample(tmp_path_factory):
-    """Shard folder of the converted built-in AGORA sample (``pmmd-prepare agora --sample``), made once per session.
-
-    The AGORA-format source data it was converted from is in ``<folder>/agora_sample_data``.
-    """
-    from pmmd.cli.prepare import main
-
-    out = tmp_path_factory.mktemp("agora_sample")
-    assert main(["agora", "--sample", "--out", str(out), "--no-progress"]) == 0
-    return out
-
-
-@pytest.fixture(scope="session")
-def pw3d_sample(tmp_path_factory):
-    """Shard folder of the converted built-in 3DPW sample (``pmmd-prepare 3dpw --sample``), made once per session."""
-    from pmmd.cli.prepare import main
-
-    out = tmp_path_factory.mktemp("pw3d_sample")
-    assert main(["3dpw", "--sample", "--out", str(out), "--no-progress"]) == 0
-    return out
-
-
-@pytest.fixture(scope="session")
 def sample_shards(tmp_path_factory):
     """``sample_shards(name)``: shard folder of the converted built-in sample of converter ``name``
     (``pmmd-prepare NAME --sample``), made once per session on first use."""
@@ -57,6 +34,21 @@ def sample_shards(tmp_path_factory):
         return made[name]
 
     return convert
+
+
+@pytest.fixture(scope="session")
+def agora_sample(sample_shards):
+    """Shard folder of the converted built-in AGORA sample (``pmmd-prepare agora --sample``), made once per session.
+
+    The AGORA-format source data it was converted from is in ``<folder>/agora_sample_data``.
+    """
+    return sample_shards("agora")
+
+
+@pytest.fixture(scope="session")
+def pw3d_sample(sample_shards):
+    """Shard folder of the converted built-in 3DPW sample (``pmmd-prepare 3dpw --sample``), made once per session."""
+    return sample_shards("3dpw")
 
 
 @pytest.fixture(scope="session")

@@ -8,22 +8,12 @@ import json
 
 import pytest
 
-from pmmd.cli.prepare import main as prepare
 from pmmd.cli.train import main as train
 
 pytestmark = [pytest.mark.usefixtures("one_thread"), pytest.mark.slow]
 
 WILD = ("coco", "mpii", "lsp", "lspet")
 QUICK = ["data.num_workers=0", "log.tensorboard=false", "checkpoint.every_steps=0", "max_steps=1"]
-
-
-@pytest.fixture(scope="module")
-def wild(tmp_path_factory) -> dict:
-    out = {}
-    for name in WILD:
-        out[name] = tmp_path_factory.mktemp(name)
-        assert prepare([name, "--sample", "--out", str(out[name]), "--no-progress"]) == 0
-    return out
 
 
 def _has_unfitted_person(folder) -> bool:
@@ -34,18 +24,18 @@ def _has_unfitted_person(folder) -> bool:
 
 
 @pytest.mark.parametrize("name", WILD)
-def test_one_step_on_a_2d_only_sample_alone(name, wild, tmp_path, capsys):
-    assert _has_unfitted_person(wild[name])  # the case that made every gradient NaN
+def test_one_step_on_a_2d_only_sample_alone(name, sample_shards, tmp_path, capsys):
+    assert _has_unfitted_person(sample_shards(name))  # the case that made every gradient NaN
     run = tmp_path / "run"
-    rc = train(["train_tiny", *QUICK, f"data.mixing.{name}=1.0", "--data", f"{name}={wild[name]}",
+    rc = train(["train_tiny", *QUICK, f"data.mixing.{name}=1.0", "--data", f"{name}={sample_shards(name)}",
                 "--out", str(run), "--no-progress"])
     assert rc == 0, capsys.readouterr().err
     logged = [json.loads(s) for s in (run / "log.jsonl").read_text().splitlines()]
     assert any("train/loss" in r for r in logged)
 
 
-def test_one_step_on_the_2d_only_samples_mixed_with_agora(wild, agora_sample, tmp_path, capsys):
-    data = [a for n in WILD for a in ("--data", f"{n}={wild[n]}")]
+def test_one_step_on_the_2d_only_samples_mixed_with_agora(sample_shards, agora_sample, tmp_path, capsys):
+    data = [a for n in WILD for a in ("--data", f"{n}={sample_shards(n)}")]
     mixing = [f"data.mixing.{n}=0.125" for n in WILD]
     rc = train(["train_tiny", *QUICK, "data.mixing.agora=0.5", *mixing, "--data", f"agora={agora_sample}", *data,
                 "--out", str(tmp_path / "run"), "--no-progress"])
