@@ -73,20 +73,20 @@ def _resolve(entry: Callable[[dict], "torch.nn.Module"] | str) -> Callable[[dict
     return entry
 
 
-def _entry_points() -> list:
+def _entry_points() -> dict[str, Any]:
+    """The installed plug-ins' builders by name (entry points of group :data:`ENTRY_POINTS`), not yet loaded."""
     from importlib.metadata import entry_points
 
-    return list(entry_points(group=ENTRY_POINTS))
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINTS)}
 
 
 def check_builder_name(cfg: Mapping[str, Any]) -> None:
     """ConfigError unless the recipe's ``model_builder`` is a registered name (nothing is imported to check it)."""
-    name = builder_name(cfg)
-    if name not in BUILDERS and name not in {ep.name for ep in _entry_points()}:
-        known = sorted(set(BUILDERS) | {ep.name for ep in _entry_points()})
-        raise ConfigError(f"model_builder {name!r} is not a registered model builder (known: {', '.join(known)}); "
-                          f"builders are registered by code or by an installed package's {ENTRY_POINTS!r} entry "
-                          "point, never imported from a recipe")
+    name, plugins = builder_name(cfg), _entry_points()
+    if name not in BUILDERS and name not in plugins:
+        raise ConfigError(f"model_builder {name!r} is not a registered model builder (known: "
+                          f"{', '.join(sorted(set(BUILDERS) | set(plugins)))}); builders are registered by code or by "
+                          f"an installed package's {ENTRY_POINTS!r} entry point, never imported from a recipe")
 
 
 def model_builder(cfg: Mapping[str, Any]) -> Callable[[dict], "torch.nn.Module"]:
@@ -96,7 +96,7 @@ def model_builder(cfg: Mapping[str, Any]) -> Callable[[dict], "torch.nn.Module"]
     name = builder_name(cfg)
     if name in BUILDERS:
         return _resolve(BUILDERS[name])
-    ep = next(ep for ep in _entry_points() if ep.name == name)
+    ep = _entry_points()[name]
     try:
         return ep.load()
     except Exception as e:  # an installed plug-in that is broken

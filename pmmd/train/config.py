@@ -173,13 +173,18 @@ def parse_override(text: str) -> dict[str, Any]:
     return out
 
 
+def _at(cfg: dict, key: str) -> Any:
+    """The value of the dotted ``key`` (``optim.lr``) in ``cfg``."""
+    for part in key.split("."):
+        cfg = cfg[part]
+    return cfg
+
+
 def _validate(cfg: dict) -> None:
     if cfg["amp"] is False:  # YAML 1.1 reads a bare `off` as false
         cfg["amp"] = "off"
     for key, allowed in CHOICES.items():
-        node = cfg
-        for p in key.split("."):
-            node = node[p]
+        node = _at(cfg, key)
         if node not in allowed:
             raise ConfigError(f"config key '{key}' is {node!r}; allowed: {', '.join(allowed)}")
     for key in ("batch_size", "micro_batch", "epochs"):
@@ -189,10 +194,7 @@ def _validate(cfg: dict) -> None:
     if minutes is not None and (not isinstance(minutes, (int, float)) or isinstance(minutes, bool) or minutes <= 0):
         raise ConfigError(f"config key 'checkpoint.every_minutes' must be a number > 0 or null, got {minutes!r}")
     for key, rule in RANGES.items():
-        node = cfg
-        for p in key.split("."):
-            node = node[p]
-        _check_range(key, node, *rule)
+        _check_range(key, _at(cfg, key), *rule)
     betas = cfg["optim"]["betas"]
     if not isinstance(betas, list) or len(betas) != 2:
         raise ConfigError(f"config key 'optim.betas' must be two numbers in [0, 1), got {betas!r}")
