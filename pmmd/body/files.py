@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.sparse
 
 from pmmd.io import atomic_open, sha256_file
 from pmmd.record import GENDERS
@@ -121,6 +120,8 @@ def read_kid_template(path: str | os.PathLike, num_verts: int | None = None) -> 
 
 
 def _dense(value: Any) -> np.ndarray:
+    import scipy.sparse  # here: a command's --help imports this module (BodyModelError)
+
     if scipy.sparse.issparse(value):
         return np.asarray(value.toarray())
     return np.asarray(value)

@@ -4,8 +4,8 @@ A pickle names the callables that rebuild its objects (``module.name`` globals);
 or ``builtins.eval``, which plain ``pickle`` / ``pandas.read_pickle`` would call. ``RestrictedUnpickler`` resolves
 only the globals of one :class:`AllowList` and refuses any other *before anything runs*. The kinds:
 
-- :data:`MODEL` SMPL model ``.pkl`` (Python 2, chumpy): numpy arrays, scipy.sparse matrices (old and new module
-  paths), every ``chumpy.*`` class mapped to :class:`ChumpyStub` (chumpy does not import on Python 3.11 /
+- :func:`model_allow_list` SMPL model ``.pkl`` (Python 2, chumpy): numpy arrays, scipy.sparse matrices (old and new
+  module paths), every ``chumpy.*`` class mapped to :class:`ChumpyStub` (chumpy does not import on Python 3.11 /
   numpy >= 1.24; the array is taken from the pickled state, key ``x``).
 - :data:`SEQUENCE` 3DPW sequence files: numpy arrays only.
 - :func:`dataframe_allow_list` AGORA dataframes: numpy arrays plus pandas' DataFrame / Index / BlockManager
@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-import scipy.sparse
 
 try:  # numpy >= 2
     from numpy._core import multiarray as _multiarray
@@ -144,6 +143,8 @@ def _numpy_globals() -> dict[tuple[str, str], Any]:
 
 
 def _sparse_globals() -> dict[tuple[str, str], type]:
+    import scipy.sparse
+
     out: dict[tuple[str, str], type] = {}
     for kind in ("csc", "csr", "coo"):
         cls = getattr(scipy.sparse, f"{kind}_matrix")
@@ -156,8 +157,13 @@ NUMPY = AllowList("numpy pickle", "numpy arrays", _numpy_globals())
 SEQUENCE = NUMPY.extend("3DPW sequence pickle", "numpy arrays", {})
 KID_TEMPLATE = NUMPY.extend("kid template pickle", "a numpy array", {})
 MOSH = NUMPY.extend("Human3.6M MoSh pickle", "numpy arrays", {})
-MODEL = AllowList("SMPL model pickle", "numpy arrays, scipy.sparse matrices and chumpy arrays",
-                  {**_numpy_globals(), **_sparse_globals()}, {"chumpy": ChumpyStub})
+
+
+@functools.cache
+def model_allow_list() -> AllowList:
+    """SMPL model pickles: numpy, scipy.sparse matrices (imported here, on first use) and chumpy arrays."""
+    return AllowList("SMPL model pickle", "numpy arrays, scipy.sparse matrices and chumpy arrays",
+                     {**_numpy_globals(), **_sparse_globals()}, {"chumpy": ChumpyStub})
 
 
 @functools.cache
@@ -336,7 +342,7 @@ def _to_plain(value: Any) -> Any:
 
 def load_model_pickle(data: bytes) -> dict[str, Any]:
     """Decode an SMPL-style model pickle (Python 2 or 3) into a dict of plain numpy / scipy values."""
-    obj = restricted_load(data, MODEL)
+    obj = restricted_load(data, model_allow_list())
     if not isinstance(obj, dict):
         raise pickle.UnpicklingError(f"model pickle holds a {type(obj).__name__}, expected a dict")
     return {str(k): _to_plain(v) for k, v in obj.items()}

@@ -1,17 +1,23 @@
-"""Axis-angle <-> rotation matrix (numpy, batched), robust near angle pi."""
+"""Axis-angle <-> rotation matrix (numpy, batched), robust near angle pi.
+
+scipy's ``Rotation`` is imported on first use: the converters' readers use the elementary rotations only, and a
+command's ``--help`` imports those readers."""
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 def axis_angle_to_matrix(aa: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
     aa = np.asarray(aa, float)
     return Rotation.from_rotvec(aa.reshape(-1, 3)).as_matrix().reshape(aa.shape[:-1] + (3, 3))
 
 
 def matrix_to_axis_angle(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
     R = np.asarray(R, float)
     return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
 
