@@ -108,6 +108,7 @@ def compare_workers(convert: Callable[[int, int, str], object], items_of_unit: C
     import time
 
     from pmmd.shards import runner as R
+    from pmmd.shards.arguments import DEFAULT_MP_CONTEXT
 
     res: dict[str, dict[str, list]] = {name: {} for name, _, _ in WORKER_CONFIGS}
     bound, startups, warmups = [], [], []
@@ -116,7 +117,7 @@ def compare_workers(convert: Callable[[int, int, str], object], items_of_unit: C
         bound.append(decode_ms())
         for name, workers, threads in WORKER_CONFIGS:
             t0, c0 = time.perf_counter(), time.process_time()
-            convert(workers, threads, R.DEFAULT_MP_CONTEXT)
+            convert(workers, threads, DEFAULT_MP_CONTEXT)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             ct = conversion_times(R.RUN_TIMES, items_of_unit)
             for k, v in (("steady", ct["steady_per_s"]), ("wall", wall), ("cpu", cpu)):

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..threads import default_threads
-from .common import RenderResult
+
+if TYPE_CHECKING:
+    from .common import RenderResult
 
 RENDERERS = ("zbuffer", "raycast")
 DEFAULT_RENDERER = "zbuffer"

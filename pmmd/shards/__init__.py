@@ -1,18 +1,18 @@
 """HDF5 shards of pmmd records: writer, reader, resumable conversion runner, manifest and reject ledger.
 
-See docs/shard-format.md.
+See docs/shard-format.md. Names are imported on first use (PEP 562), so the runner's command-line options
+(:mod:`.arguments`) and the format constants (:mod:`.schema`) load neither h5py nor OpenCV.
 """
 
-from pmmd.shards.ledger import Reject, read_ledger
-from pmmd.shards.manifest import merge, read_manifest
-from pmmd.shards.outdir import OutputFolderError, describe_sources
-from pmmd.shards.reader import ShardDataset, ShardError, shard_files
-from pmmd.shards.runner import add_runner_arguments, parse_part, run_conversion
-from pmmd.shards.schema import SCHEMA_VERSION, ShardSpec
-from pmmd.shards.writer import ShardWriter
+from __future__ import annotations
 
-__all__ = [
-    "SCHEMA_VERSION", "OutputFolderError", "Reject", "ShardDataset", "ShardError", "ShardSpec", "ShardWriter",
-    "add_runner_arguments", "describe_sources", "merge", "parse_part", "read_ledger", "read_manifest",
-    "run_conversion", "shard_files",
-]
+from pmmd.lazy import lazy_namespace
+
+_WHERE = {
+    "Reject": "ledger", "read_ledger": "ledger", "merge": "manifest", "read_manifest": "manifest",
+    "OutputFolderError": "outdir", "describe_sources": "outdir", "ShardDataset": "reader", "ShardError": "reader",
+    "shard_files": "reader", "add_runner_arguments": "arguments", "parse_part": "arguments",
+    "run_conversion": "runner", "SCHEMA_VERSION": "schema", "ShardSpec": "schema", "ShardWriter": "writer",
+}
+__all__ = sorted(_WHERE)
+__getattr__, __dir__ = lazy_namespace(__name__, _WHERE)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import h5py
+import hdf5plugin  # noqa: F401  (registers the HDF5 codecs of the shards' maps)
 import numpy as np
 
 from pmmd.record import PERSON_FIELD, PERSON_FIELD_NAMES

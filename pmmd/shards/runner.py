@@ -16,7 +16,6 @@ created and when each unit ran (benchmarks separate start-up from steady-state t
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import multiprocessing as mp
@@ -31,6 +30,7 @@ from typing import Any, Callable, Iterable, Sequence
 from tqdm import tqdm
 
 from pmmd.shards import schema as S
+from pmmd.shards.arguments import DEFAULT_MP_CONTEXT, parse_part
 from pmmd.shards import writer as W
 from pmmd.shards.files import is_disk_full, shard_temps
 from pmmd.shards.ledger import Reject, input_folders, relative_message
@@ -42,7 +42,6 @@ from pmmd.shards.writer import ShardWriter
 from pmmd.threads import WORKER_THREADS, process_threads, set_process_threads
 
 ProcessUnit = Callable[[Any], Iterable["dict[str, Any] | Reject"]]
-DEFAULT_MP_CONTEXT = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 # Imported once by the forkserver (with the module of the run's process_unit): what every converter worker needs.
 PRELOAD = ("pmmd.converters.preload",)
 RUN_TIMES: dict[str, Any] = {}  # the last run in this process: pool_created (time.time()), units [(index, pid, t0, t1)]
@@ -57,62 +56,6 @@ def unit_label(unit: Any, limit: int = 300) -> str:
 def units_fingerprint(units: Sequence[Any]) -> str:
     """sha256 over the units' labels: shards of one conversion must come from the same ordered unit list."""
     return hashlib.sha256(json.dumps([unit_label(u, 10**6) for u in units]).encode()).hexdigest()
-
-
-def parse_part(text: str | None) -> tuple[int, int] | None:
-    """'i/N' -> (i, N) with 0 <= i < N; 'auto' -> this Slurm array task's part (:mod:`pmmd.shards.slurm`); None
-    stays None."""
-    if text is None:
-        return None
-    if str(text).strip() == "auto":
-        from pmmd.shards.slurm import slurm_array_part
-
-        return slurm_array_part()
-    try:
-        i, n = (int(v) for v in str(text).split("/"))
-    except ValueError:
-        raise ValueError(f"--part must look like i/N, got {text!r}") from None
-    if not (n >= 1 and 0 <= i < n):
-        hint = f" (e.g. --part {n - 1}/{n} for the last one)" if n >= 1 and i == n else ""
-        raise ValueError(f"--part {text}: parts are numbered 0..N-1, so i must be in 0..{max(n, 1) - 1}{hint}")
-    return i, n
-
-
-def _argparse_type(fn: Callable[[str], Any]) -> Callable[[str], Any]:
-    """``fn`` with its ValueError shown by argparse (argparse hides a type function's ValueError text)."""
-    def wrapped(text: str) -> Any:
-        try:
-            return fn(text)
-        except ValueError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
-    wrapped.__name__ = fn.__name__
-    return wrapped
-
-
-def _workers(text: str) -> int:
-    n = int(text)
-    if n < 1:
-        raise ValueError(f"must be >= 1, got {n}")
-    return n
-
-
-def add_runner_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--workers``, ``--part``, ``--mp-context`` and ``--renderer`` to a converter's command line."""
-    parser.add_argument("--workers", type=_argparse_type(_workers), default=1,
-                        help="worker processes (default 1: in-process)")
-    parser.add_argument("--part", type=_argparse_type(parse_part), default=None, metavar="i/N|auto",
-                        help="convert only units with index %% N == i; 'auto': this Slurm array task's part "
-                             "(docs/slurm/prepare_array.sbatch)")
-    parser.add_argument("--threads", type=_argparse_type(_workers), default=WORKER_THREADS,
-                        help="threads of each worker process (default %(default)s: --workers is the parallelism)")
-    parser.add_argument("--mp-context", default=DEFAULT_MP_CONTEXT, choices=("spawn", "forkserver", "fork"),
-                        help="start method of the worker processes (default %(default)s, with the converter "
-                             "preloaded)")
-    from pmmd.render import DEFAULT_RENDERER, RENDERERS
-
-    parser.add_argument("--renderer", choices=RENDERERS, default=DEFAULT_RENDERER,
-                        help="depth / instance / visibility renderer: the exact z-buffer or open3d ray casting "
-                             "(docs/rendering.md; recorded in the manifest's options; default %(default)s)")
 
 
 def _check_finished(path: Path, spec: S.ShardSpec, index: int, n: int, fingerprint: str) -> None:

@@ -10,7 +10,6 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import hdf5plugin  # noqa: F401  (registers the codecs; every reader needs it)
 import numpy as np
 
 from pmmd.record import PERSON_FIELDS
@@ -69,6 +68,8 @@ SELFCHECK_STATS = ("count", "mean", "median", "p90", "max")
 
 def map_filter(codec: str) -> dict[str, Any]:
     """h5py ``create_dataset`` keyword arguments for a per-pixel map codec."""
+    import hdf5plugin
+
     if codec == "zstd":
         return dict(hdf5plugin.Zstd(clevel=3))
     if codec == "lz4":

@@ -10,6 +10,7 @@ from typing import Any
 
 import cv2
 import h5py
+import hdf5plugin  # noqa: F401  (registers the HDF5 codecs of the shards' maps)
 import numpy as np
 
 import pmmd
