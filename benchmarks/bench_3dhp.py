@@ -81,11 +81,12 @@ def main() -> None:
                                             "--workers", str(w), "--no-progress", *x),
                             n, startup, args.reps, "frames", decode_fps)
 
+    from pmmd.converters.mpi_inf_3dhp.arguments import add_arguments
     from pmmd.converters.mpi_inf_3dhp import command as M
     from pmmd.converters.timers import TIMES
 
     ap2 = argparse.ArgumentParser()
-    M.add_arguments(ap2)
+    add_arguments(ap2)
     a = ap2.parse_args(["--root", str(root), "--split", "train", "--out", str(tmp / "inproc"), "--smpl-dir",
                         str(standin_dir()), "--smpl-fits", str(fits), "--no-progress"])
     TIMES.clear()

@@ -28,8 +28,9 @@ import cv2  # noqa: E402
 from timing import compare_workers, time_shard_writer  # noqa: E402  (benchmarks/timing.py)
 
 from pmmd.body import standin_dir  # noqa: E402
-from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
+from pmmd.converters.arguments import DEFAULT_MAX_LONG_SIDE
 from pmmd.converters.timers import TIMES
+from pmmd.converters.pw3d.arguments import add_arguments
 from pmmd.converters.pw3d import command as pw3d  # noqa: E402
 from pmmd.converters.pw3d.sample import SampleSequence, write_sample  # noqa: E402
 
@@ -60,7 +61,7 @@ def main() -> None:
 
     def args(workers: int, threads: int, context: str) -> argparse.Namespace:
         p = argparse.ArgumentParser()
-        pw3d.add_arguments(p)
+        add_arguments(p)
         return p.parse_args(["--root", str(root), "--split", "train", "--out", str(tmp / "out"), "--smpl-dir",
                              str(standin_dir()), "--workers", str(workers), "--threads", str(threads),
                              "--frames-per-unit", str(a.frames_per_unit), "--no-progress", "--mp-context", context])

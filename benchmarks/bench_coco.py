@@ -74,11 +74,12 @@ def main() -> None:
             str(paths["eft"]), "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()), "--workers", str(w),
             "--images-per-unit", str(max(1, n // 4)), "--no-progress"), n, startup, args.reps, "images", decode)
 
+    from pmmd.converters.coco.arguments import add_arguments
     from pmmd.converters.coco import command as coco
     from pmmd.converters.timers import TIMES
 
     ap2 = argparse.ArgumentParser()
-    coco.add_arguments(ap2)
+    add_arguments(ap2)
     a = ap2.parse_args(["--root", str(root), "--split", "train2014", "--out", str(tmp / "inproc"), "--eft",
                         str(paths["eft"]), "--cliff", str(paths["cliff"]), "--smpl-dir", str(standin_dir()),
                         "--images-per-unit", str(n), "--no-progress"])

@@ -43,6 +43,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from pmmd.body import standin_dir
+    from pmmd.converters.h36m.arguments import DEFAULT_FRAME_STEP, add_arguments
     from pmmd.converters.h36m import command as h36m
     from pmmd.converters.h36m import reader as F
     from pmmd.converters.timers import TIMES
@@ -54,7 +55,7 @@ def main() -> None:
     t0 = time.perf_counter()
     root = write_sample(tmp / "data", sequences=seqs, scale=args.scale)
     videos = sorted((root / "S1" / "Videos").glob("*.mp4"))
-    wanted = list(range(0, args.poses, h36m.DEFAULT_FRAME_STEP))
+    wanted = list(range(0, args.poses, DEFAULT_FRAME_STEP))
     n = len(videos) * len(wanted)
     h, w = frame_size(F.CAMERAS[0], args.scale)
     print(f"synthetic set: {len(videos)} videos x {args.poses} frames ({len(wanted)} converted each, {n} in all), "
@@ -78,7 +79,7 @@ def main() -> None:
             decode_fps)
 
     ap2 = argparse.ArgumentParser()
-    h36m.add_arguments(ap2)
+    add_arguments(ap2)
     a = ap2.parse_args(["--root", str(root), "--split", "train", "--out", str(tmp / "inproc"), "--smpl-dir",
                         str(standin_dir()), "--no-progress", *fit_args])
     TIMES.clear()

@@ -14,7 +14,7 @@ from typing import Any
 from pmmd import runtime
 from pmmd.body.files import BodyModelError
 from pmmd.cli import EXIT_FAILED, EXIT_USAGE, HelpFormatter, OneLineParser, fail, interruptible, plain
-from pmmd.converters import CONVERTERS, converter_help, load_converter
+from pmmd.converters import CONVERTERS, converter_doc, load_arguments, load_converter
 
 
 def read_config(path: str, converter: str, parser: argparse.ArgumentParser) -> dict[str, Any]:
@@ -37,17 +37,18 @@ def read_config(path: str, converter: str, parser: argparse.ArgumentParser) -> d
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    """The parser. Given the command line ``argv``, only the converter it names is imported (its options), so
-    ``--help`` stays fast; without ``argv``, every converter's options are there."""
+    """The parser. Given the command line ``argv``, only the options of the converter it names are built; without
+    ``argv``, every converter's. Options come from the light ``arguments`` modules, so neither ``--help`` nor a
+    usage error imports a converter."""
     chosen = None if argv is None else next((a for a in argv if not a.startswith("-")), "")
     ap = OneLineParser(prog="pmmd-prepare", description=plain(__doc__), formatter_class=HelpFormatter)
     sub = ap.add_subparsers(dest="dataset", required=True, metavar="DATASET")
     for name in CONVERTERS:
+        mod = load_arguments(name)
         if chosen is not None and name != chosen:
-            sub.add_parser(name, help=converter_help(name))
+            sub.add_parser(name, help=mod.HELP)
             continue
-        mod = load_converter(name)
-        p = sub.add_parser(name, help=converter_help(name), description=plain(mod.__doc__),
+        p = sub.add_parser(name, help=mod.HELP, description=plain(converter_doc(name)),
                            formatter_class=HelpFormatter)
         p.add_argument("--config", help="YAML with option defaults (a file, or a shipped config such as "
                                         "pipelines/prepare_<dataset>.yaml)")

@@ -10,10 +10,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pmmd.converters.arguments import DEFAULT_MAX_LONG_SIDE
 from pmmd.converters.resize import area_resize
 from pmmd.converters.timers import Timer
-
-DEFAULT_MAX_LONG_SIDE = 1280
 
 
 class ImageError(Exception):

@@ -1,17 +1,11 @@
-"""The command-line options every converter shares (``add_output_arguments``) and the checks of option values
-that no run can use, each a one-line ValueError (``pmmd-prepare`` exits 2)."""
+"""The checks of converter option values that no run can use, each a one-line ValueError (``pmmd-prepare`` exits
+2); the options themselves are declared in :mod:`pmmd.converters.arguments`."""
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 from typing import Any
-
-from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
-from pmmd.converters.rejected import add_label_arguments
-from pmmd.shards import add_runner_arguments
-from pmmd.shards.schema import DEFAULT_JPEG_QUALITY
 
 
 def check_options(args: Any, counts: tuple[str, ...]) -> None:
@@ -42,19 +36,3 @@ def require_smpl_dir(args: Any, fits_option: str | None) -> None:
     if fits_option and not getattr(args, "smpl_dir", None) and not os.environ.get(ENV_VAR):
         raise ValueError(f"{fits_option} needs --smpl-dir: the SMPL folder with the neutral model the fits are posed "
                          f"with (or set {ENV_VAR})")
-
-
-def add_output_arguments(p: argparse.ArgumentParser, sample_format: str, converts: str = "it") -> None:
-    """The options every converter shares: stored long side, JPEG quality, ``--sample`` (pmmd's sample in
-    ``sample_format``, then converting ``converts``), ``--no-progress``, ``--rejected-persons`` and the runner's
-    (workers, threads, part, start method, renderer)."""
-    sample_help = (f"write pmmd's {sample_format}-format sample (stand-in bodies, NOT SMPL) under --out and convert "
-                   f"{converts}")
-    p.add_argument("--max-long-side", type=int, default=DEFAULT_MAX_LONG_SIDE,
-                   help="stored long side; larger images are downscaled (default %(default)s)")
-    p.add_argument("--jpeg-quality", type=int, default=DEFAULT_JPEG_QUALITY,
-                   help="JPEG quality of re-encoded images (default %(default)s: docs/shard-format.md)")
-    p.add_argument("--sample", action="store_true", help=sample_help)
-    p.add_argument("--no-progress", action="store_true")
-    add_label_arguments(p)
-    add_runner_arguments(p)

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import cv2
 import numpy as np
 
+from pmmd.converters.arguments import JOINTS_BOX_MARGIN
 from pmmd.converters.posing import POSE_PARAMS, PosePrefetch, as_stored, by_model, flipped_boxes, pose_selected
 from pmmd.converters.rejected import apply_marks, mark_unlabelled, marked_reject, union_box
 from pmmd.converters.timers import Timer
@@ -253,14 +254,6 @@ def build_record(image: np.ndarray, K: np.ndarray, bodies: Bodies, model: "BodyM
 
 
 # ------------------------------------------------------------------------------------------ joints-only persons
-# Whole-body box from 2D joints: the tight box of the confident joints grown by this share of its width (height)
-# on the left and right (top and bottom), i.e. 1.2x the tight box, SPIN's crop scale. Joints sit inside the body
-# (ankles above the soles, wrists before the finger tips, head top on the skin), so the tight joint box is smaller
-# than the mesh box. Measured on the stand-in H36M sample (24 frames): with 0.1 the joint box has 0.96x the mesh
-# box's area on average (0.74-1.09), IoU 0.88 (datasets/h36m.md, "Boxes without a mesh").
-JOINTS_BOX_MARGIN = 0.1
-
-
 def box_from_joints2d(joints2d: np.ndarray, margin: float = JOINTS_BOX_MARGIN) -> np.ndarray:
     """float32 box xyxy of the confident joints (confidence > 0 and finite x, y) of ``joints2d`` (J, 3) or
     (P, J, 3), grown by ``margin`` x the box's width / height on each side; NaN where no joint is confident.

@@ -11,26 +11,16 @@ writes the marks into the record, :func:`finish_image` makes what a converter yi
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from pmmd.converters.arguments import DEFAULT_REJECTED_PERSONS
 from pmmd.geometry.projection import on_canvas
 from pmmd.record import INSTANCE_UNLABELLED, ignore_boxes, num_persons
 from pmmd.shards import Reject
 from pmmd.shards.ledger import REJECTED_PERSONS
-
-DEFAULT_REJECTED_PERSONS = "ignore"  # of pmmd.shards.ledger.REJECTED_PERSONS
-
-
-def add_label_arguments(p: argparse.ArgumentParser) -> None:
-    """``--rejected-persons``: what a converter does with an image holding a person it cannot label."""
-    p.add_argument("--rejected-persons", choices=REJECTED_PERSONS, default=DEFAULT_REJECTED_PERSONS,
-                   help="a person that is in an image but cannot be labelled exactly: 'ignore' writes the image with "
-                        "the person as an ignore region and unlabelled pixels, 'drop-image' rejects the image "
-                        "(default %(default)s; recorded in the manifest)")
 
 
 def label_options(policy: str) -> dict[str, Any]:

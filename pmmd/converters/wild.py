@@ -19,13 +19,13 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from pmmd.converters import pseudo_gt
+from pmmd.converters.arguments import DEFAULT_REJECTED_PERSONS
 from pmmd.converters.files import clean_relative
 from pmmd.converters.images import ImageError, load_image
 from pmmd.converters.options import check_options, require_smpl_dir
 from pmmd.converters.posing import cached_body_model
 from pmmd.converters.records import Bodies, Posed, build_record
-from pmmd.converters.rejected import (DEFAULT_REJECTED_PERSONS, apply_marks, finish_image, label_options,
-                                     mark_unlabelled, marked_reject)
+from pmmd.converters.rejected import apply_marks, finish_image, label_options, mark_unlabelled, marked_reject
 from pmmd.geometry import project, scale_K
 from pmmd.geometry.projection import box_outside_share
 from pmmd.record import BOX_SOURCES, NUM_BETAS, PERSON_FIELD_NAMES, PSEUDO_GT, empty_persons

@@ -8,11 +8,12 @@ import sys
 
 import pytest
 
+from pmmd.converters import CONVERTERS
+
 
 HELPS = {  # entry point, argv
     "prepare": ("pmmd.cli.prepare", ["--help"]),
-    "prepare 3dpw": ("pmmd.cli.prepare", ["3dpw", "--help"]),
-    "prepare agora": ("pmmd.cli.prepare", ["agora", "--help"]),
+    **{f"prepare {name}": ("pmmd.cli.prepare", [name, "--help"]) for name in CONVERTERS},
     "augment": ("pmmd.cli.augment", ["--help"]),
     "augment preview": ("pmmd.cli.augment", ["preview", "--help"]),
     "inspect": ("pmmd.cli.inspect", ["--help"]),
@@ -25,6 +26,13 @@ HELPS = {  # entry point, argv
 }
 USAGE_ERRORS = {  # entry point, argv ({tmp}: the test's tmp folder), what the one line says
     "prepare without a dataset": ("pmmd.cli.prepare", [], "required: DATASET"),
+    "prepare an unknown dataset": ("pmmd.cli.prepare", ["nope"], "invalid choice: 'nope'"),
+    "prepare with a bad --workers": ("pmmd.cli.prepare", ["3dpw", "--out", "{tmp}/o", "--workers", "0"],
+                                     "must be >= 1"),
+    "prepare with a bad choice": ("pmmd.cli.prepare", ["agora", "--out", "{tmp}/o", "--image-res", "5x5"],
+                                  "invalid choice: '5x5'"),
+    "prepare with a bad camera": ("pmmd.cli.prepare", ["mpi-inf-3dhp", "--out", "{tmp}/o", "--cameras", "99"],
+                                  "cameras 0..13"),
     "augment preview without shards": ("pmmd.cli.augment", ["preview"], "required: shards"),
     "inspect without a path": ("pmmd.cli.inspect", [], "required: paths"),
     "train without --out": ("pmmd.cli.train", ["train_tiny", "--data", "agora=x"], "required: --out"),
@@ -40,10 +48,10 @@ USAGE_ERRORS = {  # entry point, argv ({tmp}: the test's tmp folder), what the o
     "smpl without a command": ("pmmd.cli.smpl", [], "required: cmd"),
     "smpl standin without --out": ("pmmd.cli.smpl", ["standin"], "required: --out"),
 }
-#: what a command must not import before its arguments are checked (torch alone takes seconds to import)
-HEAVY = ("torch", "torchvision", "open3d", "smplx", "pyrender", "cv2", "h5py", "pmmd.model.pmmd")
-#: the converters import OpenCV and h5py at module level: `pmmd-prepare DATASET --help` loads the one converter
-CONVERTER_MODULES = ("cv2", "h5py")
+#: what a command must not import before its arguments are checked (torch alone takes seconds to import; the
+#: converters' command modules, which import OpenCV, h5py, pandas and scipy, are loaded only to run)
+HEAVY = ("torch", "torchvision", "open3d", "smplx", "pyrender", "cv2", "h5py", "hdf5plugin", "pandas", "scipy",
+         "numba", "pmmd.model.pmmd", *(f"{package}.command" for package in CONVERTERS.values()))
 PROBE = """
 import contextlib, io, json, sys
 from {module} import main
@@ -72,8 +80,7 @@ def probe(module: str, argv: list[str]) -> dict:
 def test_help_is_plain_shows_defaults_and_imports_no_heavy_module(name):
     module, argv = HELPS[name]
     r = probe(module, argv)
-    allowed = CONVERTER_MODULES if name.startswith("prepare ") else ()
-    assert [m for m in r["heavy"] if m not in allowed] == [], f"{name} --help imports {r['heavy']}"
+    assert r["heavy"] == [], f"{name} --help imports {r['heavy']}"
     text = r["out"]
     assert "usage:" in text and r["code"] == 0
     for markup in ("``", ":class:", ":func:", ":mod:"):

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pmmd.converters import load_converter
+from pmmd.converters import load_arguments, load_converter
+from pmmd.converters.pw3d.arguments import add_arguments
 from pmmd.converters.pw3d import command as pw3d
 from pmmd.converters.pw3d.reader import Pw3dFormatError
 from pmmd.converters.pw3d.sample import BAD_SEQUENCE, SEQUENCES, write_sample
@@ -91,7 +92,7 @@ def test_sample_male_and_female_templates_differ():
 
 
 def test_registry_and_help():
-    assert load_converter("3dpw") is pw3d and pw3d.HELP
+    assert load_converter("3dpw") is pw3d and load_arguments("3dpw").HELP
 
 
 # ------------------------------------------------------------------------------------------- conversion
@@ -138,7 +139,7 @@ def test_manual_merge_after_parts_reproduces_the_selfcheck(sample, official, tmp
     from pmmd.shards import merge
 
     ap = argparse.ArgumentParser()
-    pw3d.add_arguments(ap)
+    add_arguments(ap)
     runs = []
     for part in ("0/2", "1/2"):
         args = ap.parse_args(["--root", str(sample), "--out", str(tmp_path), "--split", "train", "--no-progress",
@@ -209,7 +210,7 @@ def test_pipeline_yaml_equals_cli_defaults():
     cfg = yaml.safe_load((Path(__file__).resolve().parents[2] / "pipelines" / "prepare_3dpw.yaml").read_text())
     assert cfg["converter"] == "3dpw"
     ap = argparse.ArgumentParser()
-    pw3d.add_arguments(ap)
+    add_arguments(ap)
     defaults = vars(ap.parse_args(["--out", "x"]))
     assert cfg["options"] == {k: defaults[k] for k in cfg["options"]}
     assert defaults["split"] is None  # no silent default split

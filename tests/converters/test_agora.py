@@ -16,6 +16,7 @@ import yaml
 from pmmd.body import load_body_model
 from pmmd.body.standin import standin_dir
 from pmmd.cli.prepare import build_parser, parse_args
+from pmmd.converters.agora import arguments as agora_arguments
 from pmmd.converters.agora import command as agora
 from pmmd.converters.posing import cached_body_model
 from pmmd.converters.agora import reader as F
@@ -438,7 +439,7 @@ def test_pipeline_yaml_matches_cli_defaults(tmp_path):
     defaults = {a.dest: a.default for a in sub.choices["agora"]._actions}
     for k, v in cfg["options"].items():
         assert defaults[k] == v, k
-    assert {k: agora.DEFAULTS[k] for k in cfg["options"]} == cfg["options"]
+    assert {k: agora_arguments.DEFAULTS[k] for k in cfg["options"]} == cfg["options"]
     (tmp_path / "c.yaml").write_text(yaml.safe_dump({"converter": "agora", "options": {"reproj_threshold": 0.5}}))
     args = parse_args(["agora", "--config", str(tmp_path / "c.yaml"), "--out", "x"])
     assert args.reproj_threshold == 0.5

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from pmmd.body import standin_dir
+from pmmd.converters.pw3d.arguments import add_arguments
 from pmmd.converters.pw3d import command as pw3d
 from pmmd.converters.pw3d.sample import SEQUENCES, write_sample
 
@@ -24,7 +25,7 @@ def _convert_3dpw(root: Path, out: Path, workers: int) -> dict[str, bytes]:
     # torch afresh (the start method does not change what they compute: each sets its thread count and converts)
     mp.set_forkserver_preload(["pmmd.converters.pw3d.command"])
     ap = argparse.ArgumentParser()
-    pw3d.add_arguments(ap)
+    add_arguments(ap)
     args = ap.parse_args(["--root", str(root), "--split", "validation", "--smpl-dir", str(standin_dir()), "--out",
                           str(out), "--workers", str(workers), "--frames-per-unit", "1", "--no-progress",
                           "--mp-context", "forkserver"])

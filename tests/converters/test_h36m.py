@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model, standin_dir
 from pmmd.converters.records import box_from_joints2d
+from pmmd.converters.h36m.arguments import add_arguments
 from pmmd.converters.h36m import command as h36m
 from pmmd.converters.h36m import reader as F
 from pmmd.converters.h36m.sample import write_sample
@@ -37,7 +38,7 @@ def sample(tmp_path_factory) -> Path:
 
 def convert(root: Path, out: Path, *argv: str, fits: str = "neuralannot") -> dict:
     ap = argparse.ArgumentParser()
-    h36m.add_arguments(ap)
+    add_arguments(ap)
     extra = ["--smpl-fits-dir", str(root / "fits" / fits)] if fits != "none" else []
     args = ap.parse_args(["--root", str(root), "--out", str(out), "--no-progress", "--smpl-fits", fits,
                           "--smpl-dir", str(standin_dir()), *extra, *argv])

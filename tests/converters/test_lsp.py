@@ -10,6 +10,7 @@ import pytest
 import scipy.io
 
 from pmmd.body import standin_dir
+from pmmd.converters import load_arguments
 from pmmd.converters.lsp import command as lsp
 from pmmd.converters.lsp import reader as lsp_reader
 from pmmd.converters.lsp.sample import write_sample
@@ -19,7 +20,7 @@ from pmmd.shards import ShardDataset, read_manifest
 
 def convert(module, paths, out):
     ap = argparse.ArgumentParser()
-    module.add_arguments(ap)
+    load_arguments(module.__name__.split('.')[-2]).add_arguments(ap)
     argv = ["--root", str(paths["root"]), "--split", "train", "--out", str(out), "--no-progress"]
     args = ap.parse_args(argv + (["--eft", str(paths["eft"])] if paths["eft"] else []))
     args.smpl_dir = str(standin_dir())

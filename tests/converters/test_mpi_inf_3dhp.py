@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 import scipy.io
 
-from pmmd.converters import load_converter
+from pmmd.converters import load_arguments, load_converter
 from pmmd.converters.records import box_from_joints2d, build_joints_record
 from pmmd.converters.rejected import mark_unlabelled
+from pmmd.converters.mpi_inf_3dhp.arguments import add_arguments
 from pmmd.converters.mpi_inf_3dhp import command as M
 from pmmd.converters.mpi_inf_3dhp.sample import TEST, TRAIN, read_frame_code, write_sample
 from pmmd.record import BOX_SOURCES, INSTANCE_UNLABELLED, PSEUDO_GT
@@ -114,7 +115,7 @@ def test_sample_is_in_the_release_format(sample):
 
 
 def test_registry_and_help():
-    assert load_converter("mpi-inf-3dhp") is M and M.HELP
+    assert load_converter("mpi-inf-3dhp") is M and load_arguments("mpi-inf-3dhp").HELP
 
 
 def test_box_from_joints2d():
@@ -355,7 +356,7 @@ def test_parts_then_merge_equal_one_run(sample, test_split, tmp_path):
     from pmmd.shards import merge
 
     ap = argparse.ArgumentParser()
-    M.add_arguments(ap)
+    add_arguments(ap)
     for part in ("0/2", "1/2"):
         args = ap.parse_args(["--root", str(sample), "--out", str(tmp_path), "--split", "test", "--no-progress",
                               "--part", part, "--frames-per-unit", "5"])
@@ -371,7 +372,7 @@ def test_pipeline_yaml_equals_cli_defaults():
     cfg = yaml.safe_load((Path(__file__).resolve().parents[2] / "pipelines" / "prepare_mpi_inf_3dhp.yaml").read_text())
     assert cfg["converter"] == "mpi-inf-3dhp"
     ap = argparse.ArgumentParser()
-    M.add_arguments(ap)
+    add_arguments(ap)
     defaults = vars(ap.parse_args(["--out", "x"]))
     assert cfg["options"] == {k: defaults[k] for k in cfg["options"]}
     assert defaults["split"] is None and defaults["cameras"] == (0, 1, 2, 4, 5, 6, 7, 8)

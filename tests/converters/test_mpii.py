@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from pmmd.body import standin_body_model, standin_dir
+from pmmd.converters.mpii.arguments import add_arguments
 from pmmd.converters.mpii import command as mpii
 from pmmd.converters.mpii import reader as F
 from pmmd.converters.mpii.sample import write_sample
@@ -25,7 +26,7 @@ SMPL_LIMBS = [8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20]  # written out independe
 
 def convert(paths, out, *argv):
     ap = argparse.ArgumentParser()
-    mpii.add_arguments(ap)
+    add_arguments(ap)
     args = ap.parse_args(["--root", str(paths["root"]), "--split", "train", "--out", str(out), "--no-progress",
                           "--eft", str(paths["eft"]), "--cliff", str(paths["cliff"]), *argv])
     args.smpl_dir = str(standin_dir())

@@ -11,6 +11,7 @@ import pytest
 
 from pmmd.body import standin_dir
 from pmmd.converters import posing
+from pmmd.converters.pw3d.arguments import add_arguments
 from pmmd.converters.pw3d import command as pw3d
 from pmmd.converters.pw3d.sample import write_sample
 from pmmd.shards import read_manifest
@@ -66,7 +67,7 @@ def bad_sample(tmp_path_factory):
 
 def _convert(root, out, *argv: str) -> dict:
     ap = argparse.ArgumentParser()
-    pw3d.add_arguments(ap)
+    add_arguments(ap)
     args = ap.parse_args(["--root", str(root), "--out", str(out), "--split", "train", "--no-progress",
                           "--smpl-dir", str(standin_dir()), *argv])
     assert pw3d.run(args) == 0

@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pmmd.converters.pw3d.arguments import add_arguments
 from pmmd.converters.pw3d import command as pw3d
 from pmmd.shards import read_manifest
 
 
 def convert(root: Path, out: Path, *argv: str) -> dict:
     ap = argparse.ArgumentParser()
-    pw3d.add_arguments(ap)
+    add_arguments(ap)
     args = ap.parse_args(["--root", str(root), "--out", str(out), "--no-progress", *argv])
     if "--smpl-dir" not in argv:
         from pmmd.body import standin_dir

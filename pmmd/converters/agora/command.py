@@ -27,22 +27,20 @@ import pandas as pd
 
 from pmmd.body.safe_pickle import dataframe_allow_list, load_file
 from pmmd.converters.agora import reader
+from pmmd.converters.arguments import DEFAULT_REJECTED_PERSONS
 from pmmd.converters.files import clean_relative, input_folder, relative_inside
-from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE, ImageError, load_image
+from pmmd.converters.images import ImageError, load_image
 from pmmd.converters.options import check_options
 from pmmd.converters.posing import cached_body_model, rest_pelvis
 from pmmd.converters.records import Bodies, Posed, build_record
-from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, add_label_arguments, finish_image, label_options
+from pmmd.converters.rejected import finish_image, label_options
 from pmmd.converters.summary import print_summary
 from pmmd.converters.timers import Timer
 from pmmd.geometry import project, resize_K, rigid_transform_smpl
 from pmmd.record import GENDERS, NUM_BETAS
-from pmmd.shards import Reject, ShardSpec, add_runner_arguments, describe_sources, run_conversion
-from pmmd.shards.schema import DEFAULT_JPEG_QUALITY
+from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
-HELP = "AGORA (SMPL camera dataframes, SMPL fits, 1280x720 or 3840x2160 PNGs); --sample for the built-in sample"
 DATASET = "agora"
-SPLITS = ("train", "validation")
 DUPLICATE_SOURCE = "duplicate_rows"  # ledger sources of repeated rows: duplicate_rows/<dataframe>/row_<i>
 DATAFRAME_DIRS = ("camera_dataframe_smpl", "{split}_SMPL/SMPL", "{split}_SMPL", "SMPL", "Cam_smpl", "Cam/SMPL",
                   "gt_dataframe_smpl", "dataframe_smpl", ".")
@@ -51,13 +49,6 @@ IMAGE_DIRS = ("images/{split}", "images", "images_{res}/{split}", "images_{res}"
 FIT_DIRS = (".", "GT_fits")
 KID_TEMPLATE = "smpl_kid_template.npy"
 KID_TEMPLATE_DIRS = (".", "utils", "smpl_gt")
-
-DEFAULTS: dict[str, Any] = dict(  # documented in datasets/agora.md and pipelines/prepare_agora.yaml
-    split="train", image_res="1280x720", max_long_side=DEFAULT_MAX_LONG_SIDE, jpeg_quality=DEFAULT_JPEG_QUALITY,
-    images_per_unit=64, reproj_threshold=2.0, require_valid=True, min_occlusion=0.0, max_occlusion=90.0,
-    min_joints_in_image=8, count_joints=25, workers=1,
-)
-
 
 @dataclass(frozen=True)
 class Job:
@@ -403,44 +394,6 @@ def _reprojection_check(posed: Posed, bodies: Bodies, *, K: np.ndarray, threshol
 
 
 # ------------------------------------------------------------------------------------------------------ CLI
-def add_arguments(ap: argparse.ArgumentParser) -> None:
-    d = DEFAULTS
-    ap.add_argument("--root", help="AGORA folder (layout: datasets/agora.md)")
-    ap.add_argument("--split", choices=SPLITS, default=d["split"])
-    ap.add_argument("--smpl-dir", help="folder with SMPL_NEUTRAL.pkl (default $PMMD_SMPL_DIR)")
-    ap.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
-    ap.add_argument("--image-res", choices=tuple(reader.IMAGE_RES), default=d["image_res"],
-                    help="which release images to read (default %(default)s)")
-    ap.add_argument("--max-long-side", type=int, default=d["max_long_side"],
-                    help="stored long side; larger images are downscaled (default %(default)s)")
-    ap.add_argument("--jpeg-quality", type=int, default=d["jpeg_quality"],
-                    help="JPEG quality of the stored images (docs/shard-format.md, 'JPEG quality')")
-    ap.add_argument("--images-per-unit", type=int, default=d["images_per_unit"],
-                    help="images per shard / work unit (default %(default)s)")
-    ap.add_argument("--reproj-threshold", type=float, default=d["reproj_threshold"],
-                    help="self-check: reject persons whose joints are farther than this from gt_joints_2d, in pixels "
-                         "at 1280x720, scaled with the stored width (default %(default)s)")
-    ap.add_argument("--require-valid", action=argparse.BooleanOptionalAction, default=d["require_valid"],
-                    help="reject persons with isValid False (default: yes)")
-    ap.add_argument("--min-occlusion", type=float, default=d["min_occlusion"], help="percent (default %(default)s)")
-    ap.add_argument("--max-occlusion", type=float, default=d["max_occlusion"],
-                    help="reject persons whose dataframe occlusion exceeds this, percent (default %(default)s)")
-    ap.add_argument("--min-joints-in-image", type=int, default=d["min_joints_in_image"],
-                    help="reject persons with fewer of the first --count-joints projected joints inside the image "
-                         "(default %(default)s, the official training value)")
-    ap.add_argument("--count-joints", type=int, default=d["count_joints"], help="(default %(default)s)")
-    ap.add_argument("--dataframe-dir", help="folder of the {split}_*_withjv.pkl files (default: searched)")
-    ap.add_argument("--image-dir", help="folder holding the images, searched recursively (default: searched)")
-    ap.add_argument("--fits-dir", help="folder the gt_path_smpl paths are relative to (default: --root)")
-    ap.add_argument("--kid-template", help="smpl_kid_template.npy (default: searched in --root and --smpl-dir)")
-    ap.add_argument("--sample", action="store_true",
-                    help="write the built-in sample (stand-in bodies, NOT SMPL) under --out and convert it")
-    ap.add_argument("--sample-images", type=int, default=None, help=argparse.SUPPRESS)
-    ap.add_argument("--no-progress", action="store_true")
-    add_label_arguments(ap)
-    add_runner_arguments(ap)
-
-
 def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]:
     """Job, dataframe-derived notes (unknown columns), and the options recorded in the manifest."""
     root = Path(input_folder(args.root))

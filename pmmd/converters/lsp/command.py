@@ -17,16 +17,14 @@ import numpy as np
 
 from pmmd.body import standin_dir
 from pmmd.converters import wild
+from pmmd.converters.arguments import DEFAULT_MAX_LONG_SIDE, DEFAULT_REJECTED_PERSONS
 from pmmd.converters.files import input_folder
-from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
 from pmmd.converters.lsp import reader
-from pmmd.converters.options import add_output_arguments, require_root_and_split
+from pmmd.converters.options import require_root_and_split
 from pmmd.converters.pseudo_gt import Persons, choose_fits
-from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS
 from pmmd.converters.summary import print_summary
 from pmmd.shards import Reject, ShardSpec
 
-HELP = "Leeds Sports Pose (images + joints.mat, 1000 / 1000 split, + EFT fits) -> shards"
 DATASET = "lsp"
 LAYOUT = reader.LSP
 
@@ -109,21 +107,6 @@ def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardS
         "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % (box_source joints2d), its "
                     "background pixels 255 in the instance map",
     })
-
-
-def add_arguments(p: argparse.ArgumentParser, layout: reader.Layout = LAYOUT) -> None:
-    name = layout.name
-    p.add_argument("--root", help=f"{name.upper()} folder holding joints.mat and the images")
-    p.add_argument("--split", choices=[k for k, _, _ in layout.splits],
-                   help="split: " + ", ".join(f"{k} = images {a + 1}..{b if b else 'last'}"
-                                              for k, a, b in layout.splits))
-    p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON", help="EFT fits (e.g. LSPet_train_ver10.json)")
-    p.add_argument("--smpl-dir", help="folder of the neutral SMPL model (default $PMMD_SMPL_DIR)")
-    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
-    p.add_argument("--max-reproj-box", type=float, default=0.08,
-                   help="reject a fit whose mean joint residual exceeds this share of the box's long side")
-    p.add_argument("--images-per-unit", type=int, default=1000)
-    add_output_arguments(p, name.upper())
 
 
 def convert(args: argparse.Namespace, layout: reader.Layout = LAYOUT) -> dict[str, Any] | None:

@@ -8,12 +8,6 @@ import argparse
 from pmmd.converters.lsp import command as lsp
 from pmmd.converters.lsp.reader import LSPET
 
-HELP = "HR-LSPET (PNG images + joints.mat (14, 3, 10000), + EFT LSPet fits) -> shards"
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    lsp.add_arguments(p, LSPET)
-
 
 def run(args: argparse.Namespace) -> int:
     return lsp.run(args, LSPET)

@@ -18,19 +18,17 @@ import numpy as np
 
 from pmmd.body import standin_dir
 from pmmd.converters import wild
+from pmmd.converters.arguments import DEFAULT_MAX_LONG_SIDE, DEFAULT_REJECTED_PERSONS
 from pmmd.converters.files import input_folder
-from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE
 from pmmd.converters.mpii import reader
-from pmmd.converters.options import add_output_arguments, require_root_and_split
+from pmmd.converters.mpii.arguments import DEFAULT_MIN_KEYPOINTS
+from pmmd.converters.options import require_root_and_split
 from pmmd.converters.pseudo_gt import Persons, choose_fits
-from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, union_box
+from pmmd.converters.rejected import union_box
 from pmmd.converters.summary import print_summary
 from pmmd.shards import Reject, ShardSpec
 
-HELP = "MPII Human Pose (images + train.h5, + EFT / CLIFF pseudo-GT) -> shards, every annotated person"
 DATASET = "mpii"
-DEFAULT_IMAGES_PER_UNIT = 1000
-DEFAULT_MIN_KEYPOINTS = 6
 
 
 @dataclass(frozen=True)
@@ -137,22 +135,6 @@ def make_spec(opts: Options, args: argparse.Namespace, prep: Prepared) -> ShardS
         "unmeshed": "2D-only persons: bbox_body = the joints' box grown by 10 % of its long side (box_source "
                     "joints2d); their and the ignore regions' background pixels are 255 in the instance map",
     })
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--root", help="MPII folder holding images/ (and annot/<split>.h5)")
-    p.add_argument("--split", choices=reader.SPLITS, help="pose-hg-train's split (train.h5 / valid.h5)")
-    p.add_argument("--annot", help="the split's h5 (default ROOT/annot/SPLIT.h5)")
-    p.add_argument("--eft", nargs="+", default=[], metavar="EFT_JSON", help="EFT fits, e.g. MPII_ver01.json")
-    p.add_argument("--cliff", metavar="CLIFF_NPZ", help="CLIFF pseudo-GT, cliffGT_v1/mpii_cliffGT.npz")
-    p.add_argument("--smpl-dir", help="folder of the neutral SMPL model (default $PMMD_SMPL_DIR)")
-    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
-    p.add_argument("--min-keypoints", type=int, default=DEFAULT_MIN_KEYPOINTS,
-                   help="annotated joints a person without a fit needs to be a 2D-only person (default %(default)s)")
-    p.add_argument("--max-reproj-box", type=float, default=0.08,
-                   help="reject a fit whose mean joint residual exceeds this share of the box's long side")
-    p.add_argument("--images-per-unit", type=int, default=DEFAULT_IMAGES_PER_UNIT)
-    add_output_arguments(p, "MPII")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:

@@ -19,23 +19,21 @@ from typing import Any, Iterator
 import numpy as np
 
 from pmmd.body import BodyModelError, standin_dir
+from pmmd.converters.arguments import DEFAULT_MAX_LONG_SIDE, DEFAULT_REJECTED_PERSONS
 from pmmd.converters.files import clean_relative, input_folder
-from pmmd.converters.images import DEFAULT_MAX_LONG_SIDE, ImageError, load_image
-from pmmd.converters.options import add_output_arguments, check_options, require_root_and_split
+from pmmd.converters.images import ImageError, load_image
+from pmmd.converters.options import check_options, require_root_and_split
 from pmmd.converters.posing import PosePrefetch, cached_body_model, rest_pelvis
 from pmmd.converters.pw3d import reader
+from pmmd.converters.pw3d.arguments import DEFAULT_FRAMES_PER_UNIT
 from pmmd.converters.records import Bodies, Posed, build_record
-from pmmd.converters.rejected import DEFAULT_REJECTED_PERSONS, finish_image, label_options
+from pmmd.converters.rejected import finish_image, label_options
 from pmmd.converters.summary import print_summary
 from pmmd.geometry import project, scale_K
 from pmmd.record import GENDERS, NUM_BETAS
 from pmmd.shards import Reject, ShardSpec, describe_sources, run_conversion
 
-HELP = "3DPW (sequenceFiles/*.pkl + imageFiles) -> shards, camera-frame SMPL with translation"
 DATASET = "3dpw"
-MODELS = ("gendered", "neutral")
-VALIDITY = ("official", "campose", "all")
-DEFAULT_FRAMES_PER_UNIT = 500
 PREFETCH_FRAMES = 32  # frames whose bodies are posed in one batch per actor (PosePrefetch)
 
 
@@ -283,25 +281,6 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list) -> ShardSpec
             "images": "frame k = imageFiles/<sequence>/image_{k:05d}.jpg (not img_frame_ids, which count 60 Hz)",
         },
     )
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--root", help="3DPW folder holding sequenceFiles/ and imageFiles/")
-    p.add_argument("--split", choices=reader.SPLITS, help="release split (folder name; 'validation', not 'val')")
-    p.add_argument("--smpl-dir", help="SMPL folder (male + female for --model gendered, neutral for --model "
-                                      "neutral; default $PMMD_SMPL_DIR)")
-    p.add_argument("--out", required=True, help="output folder for shards, manifest.json and rejects.jsonl")
-    p.add_argument("--model", choices=MODELS, default="gendered",
-                   help="body model of the ground truth: each actor's gendered SMPL (default; the official evaluation "
-                        "and jointPositions use it) or neutral (J0 and joints then differ from jointPositions)")
-    p.add_argument("--validity", choices=VALIDITY, default="official",
-                   help="official (default, 3dpw-eval): write only person-frames with campose_valid and non-zero "
-                        "poses2d, rejecting the others as 'campose_invalid' / 'no_poses2d'; campose (SPIN's test "
-                        "set): reject only campose_invalid; all: write every person-frame. is_valid always holds "
-                        "the official flag")
-    p.add_argument("--frames-per-unit", type=int, default=DEFAULT_FRAMES_PER_UNIT,
-                   help="frames per shard / work unit (default %(default)s)")
-    add_output_arguments(p, "3DPW")
 
 
 def convert(args: argparse.Namespace) -> dict[str, Any] | None:
