@@ -193,7 +193,7 @@ def evaluate(args: argparse.Namespace) -> int:
         sources.append((Path(d).name or d, f"predictions {d}", lambda docs=docs, d=d: _with_predictions(records, docs, d)))
     if args.checkpoint:
         from pmmd.evaluate.checkpoint import load_predictor
-        from pmmd.model.checkpoint import run_checkpoint
+        from pmmd.train.checkpoint import run_checkpoint
 
         checkpoint, note = run_checkpoint(args.checkpoint)
         if note:

@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from pmmd.body.files import smpl_dir_or_env
         from pmmd.model import load_checkpoint
-        from pmmd.model.checkpoint import run_checkpoint
+        from pmmd.train.checkpoint import run_checkpoint
 
         checkpoint, note = run_checkpoint(args.checkpoint)
         if note:

@@ -192,7 +192,8 @@ def export(argv: list[str]) -> int:
     p.add_argument("run", help="a pmmd-train run folder (its best.pt, else final.pt) or a checkpoint file")
     p.add_argument("--out", required=True, help="the weights file to write (e.g. pmmd_step2.pt)")
     args = p.parse_args(argv)
-    from pmmd.model.checkpoint import CheckpointError, export_weights, run_checkpoint
+    from pmmd.model.checkpoint import CheckpointError, export_weights
+    from pmmd.train.checkpoint import run_checkpoint
 
     try:
         source, note = run_checkpoint(args.run)

@@ -32,21 +32,6 @@ def save_checkpoint(path: str | os.PathLike, model, **extra: Any) -> Path:
     return torch_save(checkpoint_dict(model, **extra), path)
 
 
-def run_checkpoint(path: str | os.PathLike) -> tuple[Path, str | None]:
-    """The checkpoint a ``--checkpoint`` argument names: a file as it is, or for a pmmd-train run folder its
-    ``checkpoints/best.pt`` (the best validation), else ``checkpoints/final.pt``; with the sentence saying which
-    (None for a file)."""
-    p = Path(path)
-    if p.is_dir():
-        for folder in (p / "checkpoints", p):
-            for name, why in (("best.pt", "the best validation checkpoint"), ("final.pt", "the run's last one")):
-                if (folder / name).is_file():
-                    return folder / name, f"{path}: using {folder / name} ({why})"
-        raise CheckpointError(f"{path}: a folder without checkpoints/best.pt or checkpoints/final.pt (a pmmd-train "
-                              f"run that has not finished an epoch: give one of its checkpoints/step-*.pt)")
-    return p, None
-
-
 def export_weights(path: str | os.PathLike, out: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
     """Write the weights and the model config of a checkpoint (:func:`read_checkpoint`) alone to ``out``, without
     a training run's optimiser, RNG and recipe; (the file written, the source checkpoint)."""

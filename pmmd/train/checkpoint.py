@@ -72,6 +72,21 @@ class CheckpointManager:
         return found[-1] if found else None
 
 
+def run_checkpoint(path: str | os.PathLike) -> tuple[Path, str | None]:
+    """The checkpoint a ``--checkpoint`` argument names: a file as it is, or for a pmmd-train run folder its
+    ``checkpoints/best.pt`` (the best validation), else ``checkpoints/final.pt``; with the sentence saying which
+    (None for a file)."""
+    p = Path(path)
+    if p.is_dir():
+        for folder in (p / "checkpoints", p):
+            for name, why in (("best.pt", "the best validation checkpoint"), ("final.pt", "the run's last one")):
+                if (folder / name).is_file():
+                    return folder / name, f"{path}: using {folder / name} ({why})"
+        raise FileNotFoundError(f"{path}: a folder without checkpoints/best.pt or checkpoints/final.pt (a pmmd-train "
+                                f"run that has not finished an epoch: give one of its checkpoints/step-*.pt)")
+    return p, None
+
+
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
     """A checkpoint file, or the one a run folder ends with (``final.pt``, else its latest ``step-*.pt``)."""
     p = Path(path)
