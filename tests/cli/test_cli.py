@@ -18,11 +18,14 @@ HELPS = {  # entry point, argv
     "augment preview": ("pmmd.cli.augment", ["preview", "--help"]),
     "inspect": ("pmmd.cli.inspect", ["--help"]),
     "train": ("pmmd.cli.train", ["--help"]),
+    "train export": ("pmmd.cli.train", ["export", "--help"]),
     "eval": ("pmmd.cli.eval", ["--help"]),
     "eval agora-submission": ("pmmd.cli.eval", ["agora-submission", "--help"]),
     "predict": ("pmmd.cli.predict", ["--help"]),
     "smpl": ("pmmd.cli.smpl", ["--help"]),
     "smpl check": ("pmmd.cli.smpl", ["check", "--help"]),
+    "smpl convert": ("pmmd.cli.smpl", ["convert", "--help"]),
+    "smpl standin": ("pmmd.cli.smpl", ["standin", "--help"]),
 }
 USAGE_ERRORS = {  # entry point, argv ({tmp}: the test's tmp folder), what the one line says
     "prepare without a dataset": ("pmmd.cli.prepare", [], "required: DATASET"),
