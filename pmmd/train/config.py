@@ -73,7 +73,7 @@ CHOICES = {"amp": ("bf16", "fp16", "off"), "data.dataset": ("step1", "step2"),
 #: numeric recipe keys: (kind, lowest, highest, null allowed); a NaN, an infinity or a value outside is refused
 RANGES: dict[str, tuple[type, float, float, bool]] = {
     "seed": (int, 0, 2 ** 63 - 1, False),
-    "max_steps": (int, 1, float("inf"), True),
+    "max_steps": (int, 0, float("inf"), True),
     "data.epoch_samples": (int, 1, float("inf"), True),
     "data.num_workers": (int, 0, 1024, False),
     "data.prefetch_factor": (int, 1, 1024, False),

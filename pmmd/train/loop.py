@@ -118,7 +118,7 @@ class Trainer:
         self.epoch = self.step_in_epoch = self.global_step = 0
         self.best: float | None = None
         steps = self.data.sampler.steps_per_epoch * int(cfg["epochs"])
-        self.total_steps = min(steps, int(cfg["max_steps"])) if cfg["max_steps"] else steps
+        self.total_steps = min(steps, int(cfg["max_steps"])) if cfg["max_steps"] is not None else steps
         self.show_progress = cfg["log"]["progress"] if progress is None else progress
         self.log: RunLogger | None = None
         self._saved = -1
@@ -247,6 +247,8 @@ class Trainer:
             log.event("preempted", reason=str(e), step=self.global_step)
             log.close()
             raise
+        if self.global_step == 0:  # max_steps=0: the untrained model (every rank: the save gathers RNG states)
+            self.save()
         final = self.ckpt.folder / "final.pt"
         if self.dist.is_main:
             latest = self.ckpt.latest()

@@ -100,7 +100,7 @@ def test_model_overrides_merge_into_the_named_model_config():
     (["optim.betas=[0.9, 1.5]"], "'optim.betas' must be a finite number in [0.0, "),
     (["data.mixing.agora=.nan"], "data.mixing.agora must be a probability >= 0, got nan"),
     (["losses.loss_j2d=-1"], "loss weights are loss_* = a finite number >= 0"),
-    (["max_steps=0"], "'max_steps' must be an integer >= 1 or null"),
+    (["max_steps=-1"], "'max_steps' must be an integer >= 0 or null"),
 ])
 def test_bad_config_fails_before_training(tmp_path, capsys, agora_sample, pw3d_sample, bad, message):
     out = tmp_path / "run"
@@ -214,6 +214,16 @@ def _trainer(tmp_path, agora, pw3d, **over):
     model, mcfg = build(cfg)
     sets = build_datasets(cfg, {"agora": agora, "3dpw": pw3d})
     return Trainer(cfg, model, mcfg, sets, tmp_path / "run", progress=False)
+
+
+def test_max_steps_0_writes_the_untrained_model(tmp_path, agora_sample, pw3d_sample):
+    import torch
+
+    tr = _trainer(tmp_path, agora_sample, pw3d_sample, max_steps=0)
+    start = {k: v.clone() for k, v in tr.raw.state_dict().items()}
+    final = tr.fit()
+    ckpt = torch.load(final, map_location="cpu", weights_only=True)
+    assert ckpt["step"] == 0 and all(torch.equal(ckpt["model"][k], v) for k, v in start.items())
 
 
 def test_nan_in_a_batch_stops_naming_step_and_term(tmp_path, agora_sample, pw3d_sample):
