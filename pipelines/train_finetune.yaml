@@ -16,6 +16,7 @@ micro_batch: 8                     # per GPU per forward; accumulation = 64 / (G
 amp: bf16                          # CUDA only; CPU runs fp32
 deterministic: false               # true: torch.use_deterministic_algorithms (bitwise resume, slower)
 find_unused_parameters: null       # DDP: null = true when `losses` turns a term off (its head gets no gradient)
+threads: null                      # torch threads per process; null: the cores left beside the loader workers
 data:
   dataset: step2
   augment: augment_step2           # pipelines/augment_step2.yaml: 3D padding p = 0.5, scale 0.8-1.2 (paper), flip 0.5

@@ -22,6 +22,7 @@ micro_batch: 32                    # per GPU per forward; accumulation = 256 / (
 amp: bf16                          # CUDA only; CPU runs fp32
 deterministic: false               # true: torch.use_deterministic_algorithms (bitwise resume, slower)
 find_unused_parameters: null       # DDP: null = true when `losses` turns a term off (its head gets no gradient)
+threads: null                      # torch threads per process; null: the cores left beside the loader workers
 data:
   dataset: step1
   augment: augment_step1           # pipelines/augment_step1.yaml (flip 0.5, square crop x1.2, colour jitter 0.8)

@@ -34,6 +34,16 @@ def default_threads() -> int:
 WORKER_THREADS = 1  # threads of each conversion worker by default (module docstring)
 
 
+def training_threads(threads: int | None, loader_workers: int, processes: int = 1) -> int:
+    """Torch intra-op threads of one training process: ``threads`` if given, else the cores this process may use
+    shared by the ``processes`` training processes of the machine (torchrun's ``LOCAL_WORLD_SIZE``), less the
+    process's ``loader_workers`` (each a process of its own that keeps a core busy), at least 1: every core for
+    torch beside a busy loader worker makes the two wait on each other (docs/training.md, "Torch threads")."""
+    if threads:
+        return int(threads)
+    return max(1, available_cores() // max(1, int(processes)) - max(0, int(loader_workers)))
+
+
 def threads_per_worker(workers: int) -> int:
     """Threads for each of ``workers`` processes sharing this machine's cores evenly."""
     return max(1, available_cores() // max(1, int(workers)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -146,14 +147,24 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--out {args.out} is a file, not a run folder")
     cfg, sets, val, run_json = prepare(args, smpl_dir)
 
-    from pmmd.train import distributed as D  # torch, the model and the loaders: only once every check passed
+    import torch  # torch, the model and the loaders: only once every check passed
+
+    from pmmd.threads import training_threads
+    from pmmd.train import distributed as D
     from pmmd.train.build import build
     from pmmd.train.data import build_datasets
     from pmmd.train.loop import PREEMPTED_EXIT, NonFiniteError, Preempted, Trainer
 
     info = D.init_distributed()
+    threads_before = torch.get_num_threads()  # main() may run inside another program (the tests)
     try:
+        threads = training_threads(cfg["threads"], cfg["data"]["num_workers"],
+                                   int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+        torch.set_num_threads(threads)
         out = Path(args.out)
+        if info.is_main:
+            print(f"pmmd-train: {threads} torch thread(s) per training process"
+                  f"{'' if cfg['threads'] else ' (threads: null, the cores left beside the loader workers)'}")
         if info.is_main:
             out.mkdir(parents=True, exist_ok=True)
             save_recipe(cfg, out / "config.yaml")
@@ -182,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"pmmd-train: {line}")
         return 0
     finally:
+        torch.set_num_threads(threads_before)
         D.shutdown()
 
 

@@ -41,6 +41,7 @@ DEFAULTS: dict[str, Any] = {
     "amp": "bf16",
     "deterministic": False,
     "find_unused_parameters": None,
+    "threads": None,
     "data": {
         "dataset": "step2",
         "augment": None,
@@ -74,6 +75,7 @@ CHOICES = {"amp": ("bf16", "fp16", "off"), "data.dataset": ("step1", "step2"),
 RANGES: dict[str, tuple[type, float, float, bool]] = {
     "seed": (int, 0, 2 ** 63 - 1, False),
     "max_steps": (int, 0, float("inf"), True),
+    "threads": (int, 1, 1024, True),
     "data.epoch_samples": (int, 1, float("inf"), True),
     "data.num_workers": (int, 0, 1024, False),
     "data.prefetch_factor": (int, 1, 1024, False),
