@@ -3,7 +3,8 @@
 # this file (or over its `base:`, a config name or path), key by key; a key not named here is an error.
 # "paper" = PMMD section 3/4; "CRMH" = JiangWenPL/multiperson configs/smpl/tune.py + smpl_head.py + smpl_loss.py;
 # "tv" = torchvision 0.29 Faster / Mask R-CNN defaults; "pmmd" = our choice where both are silent (docs/model.md).
-canonical_focal: 1000.0        # f0 (px) of the canonical camera, principal point at the canvas centre (paper, CRMH)
+canonical_focal: 1000.0        # f0 (px) of the canonical camera, principal point at the canvas centre (paper, CRMH);
+                               # pmmd-train sets it from the recipe's canvas (1000 x min(H/512, W/832))
 body_model:                    # predicted body: neutral adult (10 betas); GT bodies: record's gender + kid template
   standin: false               # true: pmmd's stand-in model (tests); false: SMPL from smpl_dir or PMMD_SMPL_DIR
   smpl_dir: null               # SMPL folder; null (or a folder missing here): the command's --smpl-dir
@@ -95,5 +96,6 @@ discriminator:                 # HMR / CRMH pose + shape discriminator; off by d
     embed: 32                  # per-joint rotation embedding width
     hidden: 1024               # full-pose critic width
 predict:                       # PMMD.predict / pmmd-predict
-  canvas: [512, 832]           # CRMH / paper Step-2 canvas (H, W): images are letterboxed into it
+  canvas: [512, 832]           # CRMH / paper Step-2 canvas (H, W): images are letterboxed into it; pmmd-train
+                               # writes the recipe's training canvas here
   score_thresh: 0.5            # CRMH demo.py

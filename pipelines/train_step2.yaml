@@ -16,6 +16,7 @@ micro_batch: 8                     # per GPU per forward; accumulation = 64 / (G
 amp: bf16                          # CUDA only; CPU runs fp32
 deterministic: false               # true: torch.use_deterministic_algorithms (bitwise resume, slower)
 find_unused_parameters: null       # DDP: null = true when `losses` turns a term off (its head gets no gradient)
+canvas: null                       # [H, W] network canvas; null: the augment config's Padding3D size (512 x 832)
 threads: null                      # torch threads per process; null: the cores left beside the loader workers
 data:
   dataset: step2

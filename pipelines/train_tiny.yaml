@@ -17,6 +17,7 @@ micro_batch: 2                     # exercises gradient accumulation (2 micro-ba
 amp: bf16                          # no effect on CPU
 deterministic: false
 find_unused_parameters: null       # DDP: null = true when `losses` turns a term off (its head gets no gradient)
+canvas: null                       # [H, W] network canvas; null: the augment config's Padding3D size (512 x 832)
 threads: null                      # torch threads per process; null: the cores left beside the loader workers
 data:
   dataset: step2

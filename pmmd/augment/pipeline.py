@@ -44,12 +44,17 @@ class Pipeline:
         if not isinstance(ops, list) or not all(isinstance(o, dict) and "type" in o for o in ops):
             raise ValueError("an augmentation config's 'ops' is a list of mappings, each with a 'type' "
                              f"(pipelines/augment_step2.yaml); got {ops!r}")
+        self.f0 = float(self.config.get("canonical_focal", CANONICAL_FOCAL))
         for spec in ops:
             spec = dict(spec)
             name = spec.pop("type")
             cls = OPS.get(name)
             if cls is None:
                 raise ValueError(f"unknown op {name!r}; known: {sorted(OPS)}")
+            if cls is Padding3D:  # its depth range is in the canonical camera of the targets
+                if float(spec.setdefault("f0", self.f0)) != self.f0:
+                    raise ValueError(f"op Padding3D: f0 {spec['f0']} differs from the config's canonical_focal "
+                                     f"{self.f0:g} (the depth range is in the targets' canonical camera)")
             try:
                 op = cls(**spec)
             except TypeError as e:  # an option the op does not have
@@ -60,7 +65,6 @@ class Pipeline:
             raise ValueError(f"maps must be one of {', '.join(MAPS)}, got {self.config.get('maps')!r}")
         if maps == "deferred":
             self._check_deferred()
-        self.f0 = float(self.config.get("canonical_focal", CANONICAL_FOCAL))
         pad = self.config.get("pad_value", 0)
         self.pad_value = tuple(pad) if isinstance(pad, (list, tuple)) else pad
         self.finish_kw = dict(truncation_samples=int(self.config.get("truncation_samples", 64)),

@@ -17,6 +17,10 @@ the pelvis, moved rigidly with it, then projects to
 instead of u: a relative error of dZ (1 - f/f0) / (Z + dZ f/f0) in its offset from the principal
 point. Example: f = 1778 px (AGORA 50 mm at 1280 px), Z = 10 m, dZ = 0.15 m gives -1.1 %, i.e. 2.3 px
 for a vertex 200 px from the centre. tests/geometry/test_geometry.py checks this formula to 1e-8 px.
+
+On a canvas other than the paper's 512 x 832, f0 scales with it (:func:`canonical_focal_for`): an image fitted into
+a canvas half as large is scaled by half, so with f0 = 500 every body keeps the canonical depth it has on the
+paper's canvas at f0 = 1000, and depth ranges, translation targets and their losses mean the same on every canvas.
 """
 
 from __future__ import annotations
@@ -25,6 +29,13 @@ import numpy as np
 
 CANONICAL_FOCAL = 1000.0
 CANVAS_SIZE = (512, 832)  # the paper's Step-2 network canvas, H x W
+
+
+def canonical_focal_for(canvas_size: tuple[int, int]) -> float:
+    """f0 of the canonical camera of an (H, W) canvas: :data:`CANONICAL_FOCAL` times the scale an image fitted into
+    :data:`CANVAS_SIZE` gets when it is fitted into ``canvas_size`` instead (1000 on 512 x 832, 500 on 256 x 416)."""
+    hc, wc = (float(v) for v in canvas_size)
+    return CANONICAL_FOCAL * min(hc / CANVAS_SIZE[0], wc / CANVAS_SIZE[1])
 
 
 def fit_to_canvas(image_size: tuple[int, int], canvas_size: tuple[int, int] = CANVAS_SIZE) -> tuple[float, float, float]:

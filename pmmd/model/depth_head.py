@@ -115,10 +115,10 @@ def depth_loss(pred: Tensor, gt_depth_canvas: Tensor, K_canvas: Tensor | np.ndar
     return diff.sum() / body.sum().clamp(min=1)
 
 
-def depth_head_loss(depth: Tensor, targets: Sequence[dict]) -> Tensor:
+def depth_head_loss(depth: Tensor, targets: Sequence[dict], f0: float = CANONICAL_FOCAL) -> Tensor:
     """The depth head's term: :func:`depth_loss` of ``depth`` (B, 1, h, w) over the images whose target has a
-    ``depth`` map (with its ``K``; its unlabelled pixels left out, :func:`pmmd.model.losses.unlabelled_pixels`);
-    0 with a graph when none has."""
+    ``depth`` map (with its ``K``; its unlabelled pixels left out, :func:`pmmd.model.losses.unlabelled_pixels`) in
+    the canonical camera of focal ``f0`` (the model's ``canonical_focal``); 0 with a graph when none has."""
     have = [i for i, t in enumerate(targets) if "depth" in t]
     if not have:
         return depth.sum() * 0.0
@@ -126,4 +126,4 @@ def depth_head_loss(depth: Tensor, targets: Sequence[dict]) -> Tensor:
     gt = torch.stack([targets[i]["depth"].to(dev, torch.float32) for i in have])
     K = torch.stack([targets[i]["K"].to(dev, torch.float32) for i in have])
     unlabelled = torch.stack([unlabelled_pixels(targets[i], tuple(gt.shape[-2:]), dev) for i in have])
-    return depth_loss(depth[have], gt, K, unlabelled=unlabelled)
+    return depth_loss(depth[have], gt, K, f0, unlabelled=unlabelled)

@@ -187,7 +187,7 @@ class PMMD(nn.Module):
                  "box_reg": reg}
         rois, person = sample_rois(pos, [k[m] for k, m in zip(keep, matched)], self.rois_per_image)
         if depth is not None and self.weights["depth"]:
-            terms["depth"] = depth_head_loss(depth, targets)
+            terms["depth"] = depth_head_loss(depth, targets, self.f0)
         if sum(len(r) for r in rois) == 0:
             zero = sum(p.sum() for p in self.parameters() if p.requires_grad) * 0.0
             return {**terms, **dict.fromkeys(PERSON_TERMS, zero)}

@@ -41,6 +41,7 @@ DEFAULTS: dict[str, Any] = {
     "amp": "bf16",
     "deterministic": False,
     "find_unused_parameters": None,
+    "canvas": None,
     "threads": None,
     "data": {
         "dataset": "step2",
@@ -202,6 +203,15 @@ def _validate(cfg: dict) -> None:
         raise ConfigError(f"config key 'optim.betas' must be two numbers in [0, 1), got {betas!r}")
     for b in betas:
         _check_range("optim.betas", b, float, 0.0, 1.0 - 1e-12, False)
+    canvas = cfg["canvas"]
+    if canvas is not None:
+        if not (isinstance(canvas, list) and len(canvas) == 2
+                and all(isinstance(v, int) and not isinstance(v, bool) and 32 <= v <= 8192 for v in canvas)):
+            raise ConfigError(f"config key 'canvas' must be [H, W], two integers in [32, 8192], or null, "
+                              f"got {canvas!r}")
+        if cfg["data"]["dataset"] != "step2":
+            raise ConfigError("config key 'canvas' is the Step-2 canvas (data.dataset: step2); Step-1 crops are sized "
+                              "by the augment config's SquareCrop")
     for name, p in cfg["data"]["mixing"].items():
         if isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p) or p < 0:
             raise ConfigError(f"data.mixing.{name} must be a probability >= 0, got {p!r}")
@@ -234,3 +244,60 @@ def load_recipe(recipe: str | os.PathLike | dict | None, overrides: Iterable[str
 def save_recipe(cfg: dict, path: str | os.PathLike) -> None:
     """Write the effective config atomically (loadable again by :func:`load_recipe`)."""
     write_text(path, yaml.safe_dump(cfg, sort_keys=False))
+
+
+def _augment(cfg: dict) -> dict[str, Any]:
+    """``data.augment`` (a shipped name, a file or a mapping) updated with ``data.augment_overrides``."""
+    from pmmd.configs import load_config
+
+    step = 1 if cfg["data"]["dataset"] == "step1" else 2
+    try:
+        aug = copy.deepcopy(load_config(cfg["data"]["augment"], f"augment_step{step}"))
+    except (FileNotFoundError, ValueError) as e:
+        raise ConfigError(f"data.augment: {str(e).splitlines()[0]}") from None
+    aug.update(copy.deepcopy(cfg["data"]["augment_overrides"]))
+    return aug
+
+
+def _canvas_of(cfg: dict, aug: dict) -> tuple[int, int] | None:
+    from pmmd.geometry.canonical import CANVAS_SIZE
+
+    if cfg["data"]["dataset"] != "step2":
+        return None
+    ops = aug.get("ops")
+    if not isinstance(ops, list) or not all(isinstance(op, dict) for op in ops):
+        raise ConfigError(f"the augment config's ops must be a list of mappings, got {ops!r}")
+    pad = [op for op in ops if op.get("type") == "Padding3D"]
+    if len(pad) != 1:
+        raise ConfigError(f"a Step-2 augment config needs one Padding3D op (it fits each image into the canvas), "
+                          f"found {len(pad)}")
+    size = cfg["canvas"] if cfg["canvas"] is not None else pad[0].get("size", CANVAS_SIZE)
+    return int(size[0]), int(size[1])
+
+
+def recipe_canvas(cfg: dict) -> tuple[int, int] | None:
+    """The (H, W) canvas a Step-2 recipe trains, validates and (through its model config's ``predict.canvas``, which
+    travels in every checkpoint) predicts at: the recipe's ``canvas`` key, else its augment config's Padding3D
+    ``size``; None for Step 1 (person crops)."""
+    return _canvas_of(cfg, _augment(cfg))
+
+
+def augment_config(cfg: dict, evaluation: bool = False) -> dict[str, Any]:
+    """The recipe's augmentation config (:func:`_augment`) with its :func:`recipe_canvas` applied: Padding3D's
+    ``size`` and the ``canonical_focal`` of the targets (:func:`pmmd.geometry.canonical_focal_for`);
+    ``evaluation``: every random op off (Padding3D fits and centres)."""
+    from pmmd.geometry.canonical import CANONICAL_FOCAL, canonical_focal_for
+
+    aug = _augment(cfg)
+    size = _canvas_of(cfg, aug)
+    if size is not None:
+        f0 = float(aug.get("canonical_focal", CANONICAL_FOCAL))
+        if f0 != CANONICAL_FOCAL:
+            raise ConfigError(f"the augment config's canonical_focal is {f0:g}: on a Step-2 canvas it follows the "
+                              f"canvas ({canonical_focal_for(size):g} on {size[0]} x {size[1]}); set the recipe's "
+                              f"canvas instead")
+        aug["canonical_focal"] = canonical_focal_for(size)
+        aug["ops"] = [{**op, "size": list(size)} if op.get("type") == "Padding3D" else op for op in aug["ops"]]
+    if evaluation:
+        aug["ops"] = [{**op, "p": 0.0} if "p" in op else dict(op) for op in aug.get("ops", [])]
+    return aug

@@ -2,30 +2,18 @@
 
 from __future__ import annotations
 
-import copy
 import os
 from typing import Any, Mapping
 
 import torch
 
-from pmmd.augment import load_config
 from pmmd.data import Step1CropDataset, Step2Dataset, collate, worker_init
 from pmmd.data import to_device as move_targets
 
-from .config import ConfigError
+from .config import ConfigError, augment_config
 from .mixing import MixingSampler, mixing_probabilities
 
 DATASETS = {"step1": Step1CropDataset, "step2": Step2Dataset}
-
-
-def augment_config(cfg: Mapping[str, Any], evaluation: bool = False) -> dict[str, Any]:
-    """The recipe's augmentation config; ``evaluation``: every random op off (Padding3D fits and centres)."""
-    step = 1 if cfg["data"]["dataset"] == "step1" else 2
-    aug = copy.deepcopy(load_config(cfg["data"]["augment"], step))
-    aug.update(copy.deepcopy(cfg["data"]["augment_overrides"]))
-    if evaluation:
-        aug["ops"] = [{**op, "p": 0.0} if "p" in op else dict(op) for op in aug.get("ops", [])]
-    return aug
 
 
 def build_datasets(cfg: Mapping[str, Any], sets: Mapping[str, os.PathLike], evaluation: bool = False,

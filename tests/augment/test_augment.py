@@ -330,3 +330,39 @@ def test_bad_augmentation_configs_fail_at_construction():
                       ({"ops": [], "maps": "bogus"}, "maps must be one of render, warp, deferred")):
         with pytest.raises(ValueError, match=text):
             Pipeline(cfg)
+
+
+def test_canonical_depth_is_the_same_on_every_canvas(ds, bodies):
+    """A canvas half as large with f0 = canonical_focal_for(canvas) = 500 gives every body the canonical pelvis it
+    has on 512 x 832 at f0 = 1000 (so depth ranges and translation losses mean the same on every canvas)."""
+    from pmmd.geometry import canonical_focal_for
+
+    def fitted(size):
+        f0 = canonical_focal_for(size)
+        return Pipeline({"canonical_focal": f0, "ops": [{"type": "Padding3D", "p": 0.0, "size": list(size)}]}, bodies)
+
+    big, small = fitted((512, 832)), fitted((256, 416))
+    assert canonical_focal_for((256, 416)) == 500.0 and canonical_focal_for((512, 832)) == 1000.0
+    for i in range(len(ds)):
+        a, b = big(ds[i], sample_rng(0, 0, i)), small(ds[i], sample_rng(0, 0, i))
+        assert b["image"].shape[:2] == (256, 416) and np.array_equal(a["person_id"], b["person_id"])
+        np.testing.assert_allclose(b["pelvis_canonical"], a["pelvis_canonical"], rtol=1e-5, atol=1e-5)
+
+
+def test_padding3d_depth_range_is_in_the_targets_canonical_camera(ds, bodies):
+    """Padding3D's depth range is read in the pipeline's canonical camera: at f0 = 500 a range that every body of
+    the 256 x 416 canvas meets is met, as it is at f0 = 1000 on 512 x 832; an op f0 of its own is refused."""
+    from pmmd.geometry import canonical_focal_for
+
+    rec = ds[0]
+    zs = []
+    for size in ((512, 832), (256, 416)):
+        cfg = {"canonical_focal": canonical_focal_for(size), "ops": [{"type": "Padding3D", "p": 0.0, "size": list(size)}]}
+        zs.append(Pipeline(cfg, bodies)(rec, sample_rng(0, 0, 0))["pelvis_canonical"][:, 2])
+    lo, hi = float(min(zs[0])) * 0.99, float(max(zs[0])) * 1.01
+    cfg = {"canonical_focal": 500.0, "ops": [{"type": "Padding3D", "p": 1.0, "size": [256, 416],
+                                             "scale": [1.0, 1.0], "depth_range": [lo, hi]}]}
+    out = Pipeline(cfg, bodies)(rec, sample_rng(0, 0, 0))
+    assert not out["augment"]["ops"][0]["fallback"]  # with f0 = 1000 here, every depth would be twice the range
+    with pytest.raises(ValueError, match="differs from the config's canonical_focal"):
+        Pipeline({"canonical_focal": 500.0, "ops": [{"type": "Padding3D", "f0": 1000.0}]}, bodies)

@@ -42,7 +42,7 @@ def data_args(agora, pw3d):
 @pytest.mark.parametrize("name", ["train_step1", "train_step2", "train_finetune", "train_tiny"])
 def test_shipped_recipes_load(name):
     from pmmd.train.build import model_config
-    from pmmd.train.data import augment_config
+    from pmmd.train.config import augment_config
 
     cfg = load_recipe(name)
     assert cfg["batch_size"] % cfg["micro_batch"] == 0
