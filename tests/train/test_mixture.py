@@ -15,7 +15,7 @@ from tests.helpers import train as H
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
-@pytest.mark.parametrize("recipe", ["train_step1", "train_step2", "train_finetune", "train_tiny"])
+@pytest.mark.parametrize("recipe", ["train_step1", "train_step2", "train_finetune", "train_tiny", "train_cpu"])
 def test_every_recipe_mixes_exactly_the_converted_datasets(recipe):
     assert set(load_recipe(recipe)["data"]["mixing"]) == set(CONVERTERS)
     assert set(DEFAULTS["data"]["mixing"]) == set(CONVERTERS)

@@ -39,7 +39,7 @@ def data_args(agora, pw3d):
 
 # ---- recipes and errors before training ---------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["train_step1", "train_step2", "train_finetune", "train_tiny"])
+@pytest.mark.parametrize("name", ["train_step1", "train_step2", "train_finetune", "train_tiny", "train_cpu"])
 def test_shipped_recipes_load(name):
     from pmmd.train.build import model_config
     from pmmd.train.config import augment_config
@@ -63,6 +63,9 @@ def test_shipped_recipes_load(name):
         assert cfg["epochs"] == 19
     if name == "train_tiny":
         assert cfg["model"] == "model_small" and mcfg["backbone"]["name"] == "resnet18"
+    if name == "train_cpu":  # the learning benchmark's recipe: the canvas travels into the model and the f0
+        assert cfg["model"] == "model_small" and not cfg["require_init"] and ops["Padding3D"]["size"] == [256, 416]
+        assert mcfg["predict"]["canvas"] == [256, 416] and mcfg["canonical_focal"] == 500.0
 
 
 def test_overrides_merge_and_parse():
