@@ -387,6 +387,21 @@ def test_fit_writer_matches_the_release_format(tmp_path):
     assert d["betas"].shape == (1, 11) and d["body_pose"].shape == (1, 69)
 
 
+def test_fit_writer_gives_the_same_bytes_in_another_process(tmp_path):
+    """torch pickles a storage under its memory address; the writer names it '0', so equal fits are equal files."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, sys; from pmmd.converters.agora import reader as F; "
+            "F.write_fit(sys.argv[1], np.arange(3.0), np.ones(69), np.arange(11.0), np.ones(3), requires_grad=True)")
+    F.write_fit(tmp_path / "here.pkl", np.arange(3.0), np.ones(69), np.arange(11.0), np.ones(3), requires_grad=True)
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "there.pkl")], check=True, timeout=120)
+    assert (tmp_path / "here.pkl").read_bytes() == (tmp_path / "there.pkl").read_bytes()
+    with open(tmp_path / "there.pkl", "rb") as f:
+        d = pickle.load(f)  # as the official code reads it
+    assert d["betas"].requires_grad and torch.equal(d["betas"].detach(), torch.arange(11.0).reshape(1, 11))
+
+
 def test_fit_pickle_with_foreign_globals_is_refused(tmp_path):
     class Evil:
         def __reduce__(self):

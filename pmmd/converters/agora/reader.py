@@ -162,10 +162,29 @@ def load_fit(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
+class _StableKeyPickler(pickle.Pickler):
+    """``pickle.Pickler`` writing torch tensors as ``pickle.dump`` does, except that the key naming each storage
+    inside its legacy ``torch.save`` bytes (torch writes the storage's memory address) is ``'0'``: equal tensors
+    give equal bytes. Each storage is its own ``torch.save`` stream, so one key per stream loses nothing."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        import torch
+
+        if not isinstance(obj, torch.storage.TypedStorage):
+            return NotImplemented
+        load, (data,) = obj.__reduce__()
+        key = str(obj._cdata).encode("ascii")
+        pickled = b"X" + len(key).to_bytes(4, "little") + key  # BINUNICODE, as the legacy format's protocol 2
+        if data.count(pickled) != 2:  # the storage's persistent id and the list of keys; anything else: as torch
+            return NotImplemented
+        return load, (data.replace(pickled, b"X\x01\x00\x00\x000"),)
+
+
 def write_fit(path: str | Path, global_orient: np.ndarray, body_pose: np.ndarray, betas: np.ndarray,
               transl: np.ndarray, *, requires_grad: bool = False) -> None:
     """Write a fit pickle as the release stores it: ``pickle.dump`` of a dict of float32 torch tensors with keys
-    ``root_pose`` (1, 3), ``body_pose`` (1, 69), ``betas`` (1, n), ``translation`` (1, 3)."""
+    ``root_pose`` (1, 3), ``body_pose`` (1, 69), ``betas`` (1, n), ``translation`` (1, 3); the same values give
+    the same bytes (:class:`_StableKeyPickler`)."""
     import torch
 
     def t(x: np.ndarray, shape: tuple) -> torch.Tensor:
@@ -176,4 +195,4 @@ def write_fit(path: str | Path, global_orient: np.ndarray, body_pose: np.ndarray
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     with open(p, "wb") as f:
-        pickle.dump(d, f)
+        _StableKeyPickler(f).dump(d)
