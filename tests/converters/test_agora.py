@@ -99,6 +99,47 @@ def test_sample_converts_with_every_camera_and_near_zero_residual(agora_sample):
     assert dist.min() < 2.5 and dist.max() > 20
 
 
+# What the built-in sample (pmmd-prepare agora --sample, no --images / --seed) holds, recorded from its writer before
+# generated sets existed: a sha256 of its file names and one of every value drawn straight from its random generator
+# (names, camera values, yaws, kid and gender flags, isValid, the fits' pose and betas: exact on any machine), and
+# per image values derived through the body model and the renderers, to a tolerance that absorbs floating-point
+# differences between machines: mean gt_joints_3d (x, y, z) m, mean placement (X, Y, Z) cm, mean pixel (R, G, B).
+SAMPLE_FILES_SHA256 = "dac902bef18a536394e5ed671db752261fd05853296c2f97ff004ff75f2b5e5f"
+SAMPLE_VALUES_SHA256 = "50e4d6e25fae4b15102562ef18ed1bbc74d4e2ef671ab56957428bd866726765"
+SAMPLE_MEANS = np.array([
+    [0.6498, 0.9051, 14.2651, 1423.5852, 63.9681, 0.0, 136.4684, 162.9096, 172.4142],
+    [-1.7031, -1.6678, 6.6095, 55.1702, 307.69, 0.0, 116.6369, 138.9751, 107.8636],
+    [1.3331, -2.2411, 7.5003, -43.2708, -405.3124, 0.0, 118.8982, 140.4682, 107.5876],
+    [-0.1975, -1.5891, 6.4506, -53.8141, -297.0194, 0.0, 117.5812, 139.829, 106.7005],
+    [-0.742, -3.1231, 8.9996, 224.0563, 331.1803, 0.0, 115.9363, 138.6611, 107.4683],
+    [1.4345, -2.0163, 11.03, 1116.3847, 145.2463, 0.0, 115.6093, 151.5595, 128.6761],
+    [-0.111, 1.1715, 8.8999, 324.7032, -835.9931, 0.0, 130.1805, 159.5975, 166.5636],
+    [0.5518, 0.9878, 8.2424, -726.8494, 126.4371, 0.0, 128.3701, 161.0172, 165.3984]])
+
+
+def test_the_built_in_sample_is_what_it_was(agora_sample):
+    import hashlib
+
+    root = _data(agora_sample)
+    files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+    assert hashlib.sha256("\n".join(files).encode()).hexdigest() == SAMPLE_FILES_SHA256
+    assert (root / "README.txt").read_text().startswith("pmmd's built-in AGORA sample")
+    h, means = hashlib.sha256(), []
+    for df in _frames(root).values():
+        for _, r in df.iterrows():
+            h.update(repr((r["imgPath"], r["camX"], r["camY"], r["camZ"], r["camYaw"], list(r["Yaw"]), list(r["kid"]),
+                           list(r["gender"]), list(r["gt_path_smpl"]), list(r["isValid"]))).encode())
+            for g in r["gt_path_smpl"]:
+                fit = F.load_fit(root / g.replace(".obj", ".pkl"))
+                for k in ("global_orient", "body_pose", "betas"):
+                    h.update(fit[k].tobytes())
+            image = cv2.imread(str(root / "images" / "train" / r["imgPath"].replace(".png", F.SUFFIX_720)))
+            means.append([*np.mean(np.stack(r["gt_joints_3d"]), (0, 1)), *np.mean([r["X"], r["Y"], r["Z"]], 1),
+                          *image.mean((0, 1))[::-1]])
+    assert h.hexdigest() == SAMPLE_VALUES_SHA256
+    np.testing.assert_allclose(np.array(means), SAMPLE_MEANS, atol=2e-3)
+
+
 def test_pelvis_equals_official_chain_of_world_pelvis(agora_sample):
     root = _data(agora_sample)
     rows = _rows(root)

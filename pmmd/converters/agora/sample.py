@@ -24,14 +24,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import open3d as o3d
-import open3d.core as o3c
 import pandas as pd
 
 from pmmd.body import load_body_model
 from pmmd.body.standin import KID_TEMPLATE_NAME, standin_dir
 from pmmd.converters.agora import reader
 from pmmd.render import render_bodies
+from pmmd.render.common import RenderResult
 from pmmd.render.rays import rays_from_points
 
 SPLIT = "train"
@@ -49,6 +48,8 @@ SCENES = (
 # Depth range (m) of the persons per camera kind, chosen so that most bodies are in view.
 DEPTHS = {"hdri": (8.0, 27.0), "ag2": (1.8, 22.0), "dataframe": (3.0, 27.0)}
 DEPTH_CAM0 = (2.5, 16.0)
+README = ("pmmd's built-in AGORA sample (pmmd.converters.agora.sample): AGORA's release layout with stand-in bodies\n"
+          "(pmmd's stand-in body model, NOT SMPL). Not AGORA data; for trying pmmd out and for tests.\n")
 COLUMNS = ("X", "Y", "Z", "Yaw", "imgPath", "camYaw", "camZ", "camY", "camX", "gender", "gt_path_smpl",
            "gt_path_smplx", "kid", "occlusion", "isValid", "age", "ethnicity", "gt_joints_2d", "gt_joints_3d",
            "gt_verts")
@@ -135,6 +136,9 @@ def _persons(rng: np.random.Generator, img: int, kind: str, K: np.ndarray) -> li
 def _shade(image_size, K, cam: reader.Camera, verts: list[np.ndarray], faces: np.ndarray, colors: np.ndarray,
            rng: np.random.Generator) -> np.ndarray:
     """RGB uint8: ground plane (checker) and sky gradient, bodies Lambert-shaded from ray-cast normals."""
+    import open3d as o3d
+    import open3d.core as o3c
+
     h, w = image_size
     vv, uu = np.mgrid[0:h, 0:w]
     rays = rays_from_points(K, uu + 0.5, vv + 0.5)
@@ -196,54 +200,66 @@ def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), image
     for img in range(num_images):
         stem = f"{SCENES[img % len(SCENES)]}_{img:05d}"
         cam_vals, cam = _camera_rows(rng, stem)
-        K720, K4k = reader.intrinsics(cam, reader.SIZE_720), reader.intrinsics(cam, reader.SIZE_4K)
+        K720 = reader.intrinsics(cam, reader.SIZE_720)
         people = _persons(rng, img, cam.kind if not cam.kind.startswith("cam0") else "cam0", K720)
-        cols = {c: [] for c in COLUMNS if c not in ("imgPath", "camX", "camY", "camZ", "camYaw")}
-        params = []
-        for pp in people:
-            go, bp = _pose(rng)
-            betas = rng.normal(0, 0.8, 11 if (pp["kid"] or pp["betas11"]) else 10)
-            if pp["kid"]:
-                betas[10] = rng.uniform(0.5, 1.0)
-            elif pp["betas11"]:
-                betas[10] = 0.4  # an adult fit with an 11th beta: the official code drops it
-            params.append((go, bp, betas))
-        v_fit, j_fit = _fit_frame_bodies(people, params, adult, kid_model)
-        verts_cam = []
-        for k, pp in enumerate(people):
-            go, bp, betas = params[k]
-            # Fit frame: y up, feet on the ground y = 0, small horizontal offset.
-            transl = np.array([rng.normal(0, 0.05), -float(v_fit[k][:, 1].min()), rng.normal(0, 0.05)])
-            yaw = float(rng.uniform(0, 360))
-            placement = _place(cam, pp["depth"], pp["u"], K720, rng)
-            v_cam = official_chain(v_fit[k] + transl, cam, yaw, placement)
-            j_cam = official_chain(j_fit[k] + transl, cam, yaw, placement)
-            group = "kids" if pp["kid"] else "adults"
-            name = f"pmmd_{img:04d}_{k:02d}_{pp['role']}_0_0"
-            rel = f"smpl_gt/trainset_pmmd_{group}_bfh/{name}.obj"
-            reader.write_fit(root / rel.replace(".obj", ".pkl"), go, bp, betas, transl, requires_grad=(k % 2 == 0))
-            verts_cam.append(v_cam)
-            for c, v in (("X", placement[0]), ("Y", placement[1]), ("Z", placement[2]), ("Yaw", yaw),
-                         ("gender", "female" if rng.random() < 0.5 else "male"), ("gt_path_smpl", rel),
-                         ("gt_path_smplx", rel.replace("smpl_gt", "smplx_gt")), ("kid", pp["kid"]),
-                         ("age", "kid" if pp["kid"] else "31-50"), ("ethnicity", "unknown"),
-                         ("gt_joints_2d", _project(j_cam, K4k)), ("gt_joints_3d", j_cam),
-                         ("gt_verts", v_cam.astype(np.float32))):
-                cols[c].append(v)
-        # The dataframe's occlusion (percent) and isValid (occlusion in 0-90) from a render of all bodies.
-        r = render_bodies(verts_cam, adult.faces, K720, reader.SIZE_720)
-        occ = np.where(r.alone_pixels > 0, np.nan_to_num(r.occlusion, nan=1.0), 1.0) * 100.0
-        cols["occlusion"] = [float(round(o, 2)) for o in occ]
-        cols["isValid"] = [bool(0 <= o <= 90) for o in occ]
+        cols, verts_cam, _ = _image_bodies(root, img, cam, people, rng, adult, kid_model)
         colors = rng.uniform(60, 230, (len(people), 3))
         image = _shade(reader.SIZE_720, K720, cam, verts_cam, adult.faces, colors, rng)
         cv2.imwrite(str(root / "images" / SPLIT / (stem + reader.SUFFIX_720)), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
         rows.append(dict(imgPath=stem + ".png", **cam_vals, **cols))
     for d in range(0, num_images, images_per_dataframe):
-        chunk = rows[d:d + images_per_dataframe]
-        df = pd.DataFrame({c: [r[c] for r in chunk] for c in COLUMNS})
-        df.to_pickle(root / "camera_dataframe_smpl" / f"{SPLIT}_{d // images_per_dataframe}_withjv.pkl")
-    (root / "README.txt").write_text(
-        "pmmd's built-in AGORA sample (pmmd.converters.agora.sample): AGORA's release layout with stand-in bodies\n"
-        "(pmmd's stand-in body model, NOT SMPL). Not AGORA data; for trying pmmd out and for tests.\n")
+        _write_dataframe(root, d // images_per_dataframe, rows[d:d + images_per_dataframe])
+    (root / "README.txt").write_text(README)
     return root
+
+
+def _image_bodies(root: Path, img: int, cam: reader.Camera, people: list[dict], rng: np.random.Generator, adult,
+                  kid_model) -> tuple[dict[str, list], list[np.ndarray], RenderResult]:
+    """Fits, dataframe columns and the render of the persons of image ``img``: writes each person's fit pickle
+    under ``root``; returns the per-person columns (every column but the camera's and ``imgPath``), the
+    camera-frame vertices (V, 3) per person and the z-buffer render of all of them at 1280x720."""
+    K720, K4k = reader.intrinsics(cam, reader.SIZE_720), reader.intrinsics(cam, reader.SIZE_4K)
+    cols: dict[str, list] = {c: [] for c in COLUMNS if c not in ("imgPath", "camX", "camY", "camZ", "camYaw")}
+    params = []
+    for pp in people:
+        go, bp = _pose(rng)
+        betas = rng.normal(0, 0.8, 11 if (pp["kid"] or pp["betas11"]) else 10)
+        if pp["kid"]:
+            betas[10] = rng.uniform(0.5, 1.0)
+        elif pp["betas11"]:
+            betas[10] = 0.4  # an adult fit with an 11th beta: the official code drops it
+        params.append((go, bp, betas))
+    v_fit, j_fit = _fit_frame_bodies(people, params, adult, kid_model)
+    verts_cam = []
+    for k, pp in enumerate(people):
+        go, bp, betas = params[k]
+        # Fit frame: y up, feet on the ground y = 0, small horizontal offset.
+        transl = np.array([rng.normal(0, 0.05), -float(v_fit[k][:, 1].min()), rng.normal(0, 0.05)])
+        yaw = float(rng.uniform(0, 360))
+        placement = _place(cam, pp["depth"], pp["u"], K720, rng)
+        v_cam = official_chain(v_fit[k] + transl, cam, yaw, placement)
+        j_cam = official_chain(j_fit[k] + transl, cam, yaw, placement)
+        group = "kids" if pp["kid"] else "adults"
+        name = f"pmmd_{img:04d}_{k:02d}_{pp['role']}_0_0"
+        rel = f"smpl_gt/trainset_pmmd_{group}_bfh/{name}.obj"
+        reader.write_fit(root / rel.replace(".obj", ".pkl"), go, bp, betas, transl, requires_grad=(k % 2 == 0))
+        verts_cam.append(v_cam)
+        for c, v in (("X", placement[0]), ("Y", placement[1]), ("Z", placement[2]), ("Yaw", yaw),
+                     ("gender", "female" if rng.random() < 0.5 else "male"), ("gt_path_smpl", rel),
+                     ("gt_path_smplx", rel.replace("smpl_gt", "smplx_gt")), ("kid", pp["kid"]),
+                     ("age", "kid" if pp["kid"] else "31-50"), ("ethnicity", "unknown"),
+                     ("gt_joints_2d", _project(j_cam, K4k)), ("gt_joints_3d", j_cam),
+                     ("gt_verts", v_cam.astype(np.float32))):
+            cols[c].append(v)
+    # The dataframe's occlusion (percent) and isValid (occlusion in 0-90) from a render of all bodies.
+    r = render_bodies(verts_cam, adult.faces, K720, reader.SIZE_720)
+    occ = np.where(r.alone_pixels > 0, np.nan_to_num(r.occlusion, nan=1.0), 1.0) * 100.0
+    cols["occlusion"] = [float(round(o, 2)) for o in occ]
+    cols["isValid"] = [bool(0 <= o <= 90) for o in occ]
+    return cols, verts_cam, r
+
+
+def _write_dataframe(root: Path, index: int, rows: list[dict]) -> None:
+    """``camera_dataframe_smpl/train_<index>_withjv.pkl``: one DataFrame row per image, AGORA's column order."""
+    df = pd.DataFrame({c: [r[c] for r in rows] for c in COLUMNS})
+    df.to_pickle(root / "camera_dataframe_smpl" / f"{SPLIT}_{index}_withjv.pkl")
