@@ -443,6 +443,8 @@ def build_job(args: argparse.Namespace) -> tuple[Job, list[str], dict[str, Any]]
         joints2d="gt_joints_2d (4K pixels) scaled by stored W/3840, H/2160; confidence 1",
         **label_options(job.rejected_persons),
     )
+    if generated_sample(args) is not None:
+        options["generated_sample"] = generated_sample(args)
     return job, list(extra), options
 
 
@@ -463,19 +465,42 @@ def check_filters(args: argparse.Namespace) -> None:
         raise ValueError(f"--count-joints must be in 1..{reader.NUM_JOINTS}, got {n}")
     if n is not None and k is not None and not 0 <= k <= n:
         raise ValueError(f"--min-joints-in-image must be in 0..--count-joints ({n}), got {k}")
-    if getattr(args, "sample_images", None) is not None and args.sample_images < 1:
-        raise ValueError(f"--sample-images must be >= 1, got {args.sample_images}")
+
+
+def check_sample_options(args: argparse.Namespace) -> None:
+    """ValueError (one line) for ``--images`` / ``--seed`` without ``--sample``, and ``--seed`` without
+    ``--images`` (their ranges are checked while parsing)."""
+    images, seed = getattr(args, "images", None), getattr(args, "seed", None)
+    if (images is not None or seed is not None) and not getattr(args, "sample", False):
+        raise ValueError("--images and --seed generate a sample: give them with --sample")
+    if seed is not None and images is None:
+        raise ValueError("--seed needs --images N (the number of images to generate)")
+
+
+def generated_sample(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The manifest's record of a generated sample (``--sample --images N [--seed S]``), else None."""
+    if not getattr(args, "sample", False) or getattr(args, "images", None) is None:
+        return None
+    return dict(images=args.images, seed=0 if args.seed is None else args.seed,
+                writer="pmmd.converters.agora.scenes.write_scenes")
 
 
 def run(args: argparse.Namespace) -> int:
     check_options(args, ("images_per_unit",))
     check_filters(args)
+    check_sample_options(args)
     if args.sample:
         from pmmd.body.standin import standin_dir
         from pmmd.converters.agora.sample import write_sample
 
         data = Path(args.out) / "agora_sample_data"
-        write_sample(data, **({"num_images": args.sample_images} if args.sample_images is not None else {}))
+        generated = generated_sample(args)
+        if generated is None:
+            write_sample(data)
+        else:
+            from pmmd.converters.agora.scenes import write_scenes
+
+            write_scenes(data, generated["images"], generated["seed"])
         args.root, args.split = str(data), "train"
         args.smpl_dir = args.smpl_dir or str(standin_dir())
     if not args.root:

@@ -9,6 +9,8 @@
 
 with every camera type (hdri, cam00-cam03, ag2, and dataframe cameras), adults and kids, an adult fit carrying an
 11th beta, persons 1.8-27 m away, an occluded kid (isValid False), a truncated and a fully outside person.
+Sets of any size, with scenes drawn from a seed, are :mod:`pmmd.converters.agora.scenes`'s (they share this
+module's bodies, fits and dataframe columns: :func:`_image_bodies`).
 
 ``gt_joints_2d`` / ``gt_joints_3d`` / ``gt_verts`` are computed on an independent path: the body model evaluated on
 the *fit-frame* parameters (10-beta adult model, 11-beta kid model, as the official code), then the official chain
