@@ -146,3 +146,25 @@ def mark_meshes(ax, vertices, every: int = 20) -> None:
     for v, c in zip(vertices, body_colours(None, len(vertices))):
         v = np.asarray(v)[::every]
         ax.scatter(v[:, 0], v[:, 2], s=1, color=c)
+
+
+# ------------------------------------------------------------------------------------------------------ charts
+def line_chart(series: dict[str, list[tuple[float, float]]], path, xlabel: str, ylabel: str, title: str = "",
+               log_y: bool = True) -> None:
+    """One line per ``series`` entry (label -> (x, y) points, in order) written as a PNG to ``path``; the y axis
+    logarithmic unless ``log_y`` is false (training losses span decades)."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=100)
+    for k, (label, pts) in enumerate(series.items()):
+        if pts:
+            x, y = zip(*pts)
+            ax.plot(x, y, lw=1.2, label=label, color=PALETTE[k % len(PALETTE)] * 0.8)
+    if log_y:
+        ax.set_yscale("log")
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.grid(alpha=0.3)
+    if series:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(str(path))
+    plt.close(fig)
