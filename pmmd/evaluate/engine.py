@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 import numpy as np
 
 from pmmd.geometry import CANVAS_SIZE, canvas_K, project, to_canonical_focal, whole_body_box
+from pmmd.predictions import MAX_PERSONS
 from pmmd.record import GENDERS, ignore_boxes
 
 from . import ignore as I
@@ -287,16 +288,19 @@ def _empty(n: int) -> dict[str, np.ndarray]:
 
 
 def run(items: Iterable[tuple[dict[str, Any], Sequence[dict[str, Any]] | None]], evaluator: Evaluator,
-        progress: Callable[[int], None] | None = None, batch: int = 16) -> Collected:
-    """Evaluate every (record, persons) item, ``batch`` images per body-model forward."""
+        progress: Callable[[int], None] | None = None, batch: int = 16, max_persons: int = MAX_PERSONS) -> Collected:
+    """Evaluate every (record, persons) item, ``batch`` images per body-model forward, fewer where their predicted
+    persons reach ``max_persons`` (a forward holds about 1 MB per person: this bounds its memory)."""
     chunk: list = []
+    persons = 0
     for item in items:
         chunk.append(item)
-        if len(chunk) == batch:
+        persons += len(item[1] or ())
+        if len(chunk) == batch or persons >= max_persons:
             evaluator.add_batch(chunk)
             if progress:
                 progress(len(chunk))
-            chunk = []
+            chunk, persons = [], 0
     if chunk:
         evaluator.add_batch(chunk)
         if progress:

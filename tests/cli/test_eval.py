@@ -307,3 +307,29 @@ def test_a_report_that_cannot_be_written_after_scoring_is_a_failed_run(pw3d_samp
                  "--no-plots"]) == 1  # it ran and failed (1), not a wrong command line (2)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "could not be written" in err[0] and "No space left" in err[0]
+
+
+def test_malformed_and_duplicate_prediction_files_are_one_line_errors(agora_sample, tmp_path, capsys):
+    """persons: 5, a NaN translation (else 'SVD did not converge'), a second file of one source: exit 2, one line
+    naming the file (both files for the duplicate), nothing written."""
+    pred = tmp_path / "pred"
+    gt_predictions(agora_sample, pred)
+    first = sorted(pred.glob("*.json"))[0]
+    good = json.loads(first.read_text())
+    out = tmp_path / "o"
+    nan = dict(good, persons=[dict(good["persons"][0], transl=[float("nan"), 0.0, 5.0])] + good["persons"][1:])
+    for doc, says in ((dict(good, persons=5), f"{first}: 'persons' must be a list"),
+                      (nan, f"{first}: person 0 'transl' must be 3 numbers")):
+        first.write_text(json.dumps(doc))
+        capsys.readouterr()
+        assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(out), "--no-progress",
+                     "--no-plots"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"pmmd-eval: {says}") and err.count("\n") == 1, err
+    first.write_text(json.dumps(good))
+    (pred / "zz_copy.json").write_text(json.dumps(good))
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(out), "--no-progress",
+                 "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"{first.name} and zz_copy.json both hold predictions for source" in err and err.count("\n") == 1
+    assert not out.exists()
