@@ -116,6 +116,32 @@ def _prediction_sources(pred_dir: str) -> dict[str, dict[str, Any]]:
     return docs
 
 
+UNIT_RATIO = 10.0  # predicted / GT median depth beyond which (or below whose inverse) files are in another unit
+
+
+def _unit_note(records, docs: dict[str, dict[str, Any]], name: str) -> str | None:
+    """A line when the files' median pelvis depth is :data:`UNIT_RATIO` times the GT's or more (or less than its
+    inverse): predictions in millimetres or centimetres match nobody and score F1 0; None otherwise."""
+    gt, pred = [], []
+    for rec in records:
+        doc = docs.get(rec["source"])
+        if doc is None:
+            continue
+        has = np.asarray(rec["has_transl"], bool)
+        gt.extend(np.abs(np.asarray(rec["transl"], np.float64)[has, 2]).tolist())
+        pred.extend(abs(float(p["pelvis"][2])) for p in doc["persons"])
+    if not gt or not pred or not np.median(gt) > 0 or not np.median(pred) > 0:
+        return None
+    g, p = float(np.median(gt)), float(np.median(pred))
+    ratio = p / g
+    if 1.0 / UNIT_RATIO < ratio < UNIT_RATIO:
+        return None
+    unit = next((u for u, f in (("millimetres", 1000.0), ("centimetres", 100.0)) if f / 3 <= ratio <= f * 3), None)
+    return (f"{name}: the predicted pelvis depths are {ratio:.3g} x the GT's (median {p:.4g} vs {g:.4g} m)"
+            + (f": they look like {unit}" if unit else "") + "; prediction files are in metres "
+            "(docs/predictions-format.md)")
+
+
 def _with_predictions(records, docs: dict[str, dict[str, Any]], name: str) -> Iterator[tuple[dict, Any]]:
     for rec in records:
         doc = docs.get(rec["source"])
@@ -190,6 +216,9 @@ def evaluate(args: argparse.Namespace) -> int:
         if extra:
             print(f"pmmd-eval: warning: {len(extra)} prediction file(s) in {d} match no GT image "
                   f"(first: {extra[0]}); they are not scored", file=sys.stderr)
+        unit = _unit_note(records, docs, d)
+        if unit:
+            print(f"pmmd-eval: warning: {unit}", file=sys.stderr)
         sources.append((Path(d).name or d, f"predictions {d}", lambda docs=docs, d=d: _with_predictions(records, docs, d)))
     if args.checkpoint:
         from pmmd.evaluate.checkpoint import load_predictor

@@ -333,3 +333,22 @@ def test_malformed_and_duplicate_prediction_files_are_one_line_errors(agora_samp
     err = capsys.readouterr().err
     assert f"{first.name} and zz_copy.json both hold predictions for source" in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_predictions_in_millimetres_get_a_one_line_warning(agora_sample, tmp_path, capsys):
+    pred = tmp_path / "pred"
+    gt_predictions(agora_sample, pred)
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(tmp_path / "m"),
+                 "--no-progress", "--no-plots"]) == 0
+    assert "metres" not in capsys.readouterr().err  # files in metres: no warning
+    for f in pred.glob("*.json"):
+        doc = json.loads(f.read_text())
+        for p in doc["persons"]:
+            p["transl"], p["pelvis"] = (np.asarray(p["transl"]) * 1000).tolist(), (np.asarray(p["pelvis"]) * 1000).tolist()
+        f.write_text(json.dumps(doc))
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(tmp_path / "mm"),
+                 "--no-progress", "--no-plots"]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "metres" in line]
+    assert len(lines) == 1 and lines[0].startswith(f"pmmd-eval: warning: {pred}: the predicted pelvis depths are ")
+    assert "x the GT's" in lines[0] and "they look like millimetres" in lines[0]
+    assert _metrics(tmp_path / "mm")["methods"][0]["matchers"]["agora"]["tp"] == 0
