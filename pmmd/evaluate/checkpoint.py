@@ -58,5 +58,7 @@ def _person(p: dict[str, Any], source: str) -> dict[str, Any]:
         v = np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v, np.float64)
         if shape is not None and v.shape != shape or shape is None and v.shape not in ((10,), (11,)):
             raise EvalError(f"model.predict person for {source}: {key!r} has shape {v.shape}")
+        if not np.isfinite(v).all():
+            raise EvalError(f"model.predict person for {source}: {key!r} is not finite ({v.ravel()[:4].tolist()})")
         out[key] = v if v.ndim else float(v)
     return out

@@ -352,3 +352,21 @@ def test_predictions_in_millimetres_get_a_one_line_warning(agora_sample, tmp_pat
     assert len(lines) == 1 and lines[0].startswith(f"pmmd-eval: warning: {pred}: the predicted pelvis depths are ")
     assert "x the GT's" in lines[0] and "they look like millimetres" in lines[0]
     assert _metrics(tmp_path / "mm")["methods"][0]["matchers"]["agora"]["tp"] == 0
+
+
+def test_non_finite_checkpoint_predictions_are_one_line(agora_sample, tmp_path, monkeypatch, capsys):
+    class Model:
+        def predict(self, images, K):
+            return [[{"bbox": np.zeros(4), "score": 0.9, "global_orient": np.zeros(3), "body_pose": np.zeros(69),
+                      "betas": np.zeros(10), "transl": np.array([np.nan, 0, 5.0]), "pelvis": np.zeros(3)}]
+                    for _ in images]
+
+    mod = types.ModuleType("pmmd.model")
+    mod.load_checkpoint = lambda path, map_location="cpu", smpl_dir=None: Model()
+    monkeypatch.setitem(sys.modules, "pmmd.model", mod)
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"x")
+    assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"),
+                 "--no-progress", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "'transl' is not finite" in err and err.count("\n") == 1
