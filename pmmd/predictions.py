@@ -38,7 +38,7 @@ VERSION = 1
 PERSON_KEYS = {"bbox": (4,), "score": (), "global_orient": (3,), "body_pose": (69,), "transl": (3,), "pelvis": (3,)}
 # Limits (the one place they are set): what one file may hold before it is refused, so that reading and scoring a
 # file needs a bounded amount of memory (scoring poses every person's mesh: about 1 MB each). MAX_PERSONS is ten
-# times the model's default box_head.detections_per_img.
+# times the model's default box_head.detections_per_img, which pmmd.model.config bounds by it too.
 # MAX_VALUE bounds every number (pixels, metres, radians), so that float32 body posing stays finite.
 MAX_FILE_BYTES = 64 * 2 ** 20
 MAX_PERSONS = 1000

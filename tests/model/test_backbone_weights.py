@@ -56,7 +56,7 @@ def test_trainable_layers_and_norm_are_keys(tmp_path):
     m = build_model({"base": "model_small", "backbone": {"trainable_layers": 0}}, backbone_weights=tmp_path /
                     "resnet18.pth")
     assert not any(p.requires_grad for p in m.backbone.body.parameters())
-    with pytest.raises(ValueError, match="trainable_layers must be an integer in 0..5"):
+    with pytest.raises(ValueError, match=r"trainable_layers' must be an integer in \[0, 5\]"):
         build_model({"base": "model_small", "backbone": {"trainable_layers": 6}})
 
 

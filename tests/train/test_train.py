@@ -94,6 +94,8 @@ def test_model_overrides_merge_into_the_named_model_config():
     (["model.backbone.nmae=resnet34"], "unknown model config key 'backbone.nmae' (nearest known: backbone.name"),
     (["model.losses.loss_betas=1"], "unknown model config key 'losses.loss_betas' (nearest known: losses.betas"),
     (["model.smpl_head=3"], "model config key 'smpl_head' must be a mapping"),
+    (["model.losses.j2d=-1"], "model config key 'losses.j2d' must be a number in [0.0, 1000000.0], got -1"),
+    (["model.smpl_head.hidden=100000000"], "model config key 'smpl_head.hidden' must be an integer in [1, 16384]"),
     (["optim.lr=.nan"], "'optim.lr' must be a finite number >= 0.0, got nan"),
     (["optim.lr=-1"], "'optim.lr' must be a finite number >= 0.0, got -1"),
     (["data.num_workers=-1"], "'data.num_workers' must be an integer in [0, 1024], got -1"),
