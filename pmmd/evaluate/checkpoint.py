@@ -28,7 +28,8 @@ def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: f
     try:
         model = load_checkpoint(path, map_location="cpu", smpl_dir=smpl_dir)
     except (OSError, RuntimeError, ValueError, KeyError) as e:  # unreadable or foreign file: one line
-        raise EvalError(f"cannot load checkpoint {path}: {e}") from None
+        named = str(path) in str(e)  # a CheckpointError names the file itself
+        raise EvalError(str(e) if named else f"cannot load checkpoint {path}: {e}") from None
 
     if device != "cpu":
         import torch

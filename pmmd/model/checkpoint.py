@@ -1,9 +1,16 @@
-"""Checkpoints: a torch file dict with at least ``model`` (state dict) and ``config`` (the full model config)."""
+"""Checkpoints: a torch file dict with at least ``model`` (state dict) and ``config`` (the full model config).
+
+A checkpoint is read with ``torch.load(weights_only=True)``: tensors and plain values only, nothing in the file is
+imported or called. Its ``config`` is a mapping merged over the schema like any model config, so every key and
+value is checked (:func:`pmmd.model.config.load_model_config`); it never names another file to read (``base:``),
+and its ``backbone.weights`` is never read again (the checkpoint's own weights replace the ImageNet start).
+"""
 
 from __future__ import annotations
 
 import copy
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -36,45 +43,74 @@ def export_weights(path: str | os.PathLike, out: str | os.PathLike) -> tuple[Pat
     """Write the weights and the model config of a checkpoint (:func:`read_checkpoint`) alone to ``out``, without
     a training run's optimiser, RNG and recipe; (the file written, the source checkpoint)."""
     ckpt = read_checkpoint(path)
-    sd = ckpt["model"]
-    if sd and all(k.startswith("module.") for k in sd):
-        sd = {k[len("module."):]: v for k, v in sd.items()}
+    sd = _unwrapped(ckpt["model"])
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     return torch_save({"model": sd, "config": ckpt["config"], "format": "pmmd-model"}, out), ckpt
 
 
+def _unwrapped(sd: dict[str, Any]) -> dict[str, Any]:
+    """A state dict without the ``module.`` prefix of a DistributedDataParallel wrapper."""
+    if sd and all(k.startswith("module.") for k in sd):
+        return {k[len("module."):]: v for k, v in sd.items()}
+    return sd
+
+
+def _load_error(path: Path, e: Exception) -> CheckpointError:
+    """One line for what ``torch.load`` raised: a refused pickle names the global it asked for (torch's own text
+    suggests loading the file with ``weights_only=False``, which would run it)."""
+    text = str(e)
+    refused = re.search(r"GLOBAL ([\w.]+)", text)
+    if refused or "Weights only load failed" in text:
+        what = f"names {refused.group(1)}" if refused else "holds something"
+        return CheckpointError(f"{path}: refused: its pickle {what}, which is not a tensor or a plain value (pmmd "
+                               f"loads checkpoints without running anything from them)")
+    first = re.sub(r"\x1b\[[0-9;]*m", "", text).strip().splitlines()
+    return CheckpointError(f"{path}: cannot read checkpoint ({type(e).__name__}: {first[0] if first else ''})")
+
+
 def read_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:
+    """A checkpoint's dict, checked: a mapping with a ``model`` state dict (names to tensors) and a ``config``
+    mapping that names no ``base:``; anything else is a :class:`CheckpointError` naming the file."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # torch raises many kinds for a corrupt or foreign file
-        raise CheckpointError(f"{path}: cannot read checkpoint ({type(e).__name__}: {e})") from None
+    except Exception as e:  # torch raises many kinds for a corrupt, foreign or hostile file
+        raise _load_error(path, e) from None
     if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
         raise CheckpointError(f"{path}: not a pmmd model checkpoint (needs 'model' and 'config')")
+    sd = ckpt["model"]
+    if not isinstance(sd, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in sd.items()):
+        raise CheckpointError(f"{path}: 'model' is not a state dict (a mapping of names to tensors)")
+    config = ckpt["config"]
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{path}: 'config' is {type(config).__name__}, not a mapping: a checkpoint holds its "
+                              f"whole model config")
+    if "base" in config:
+        raise CheckpointError(f"{path}: 'config' names base {str(config['base'])[:60]!r}: a checkpoint holds its "
+                              f"whole model config and names no other file")
     return ckpt
 
 
 def load_checkpoint(path: str | os.PathLike, map_location="cpu", smpl_dir: str | os.PathLike | None = None):
-    """The :class:`pmmd.model.PMMD` of a checkpoint, in eval mode (a GPU-made checkpoint loads on CPU);
-    ``smpl_dir``: the SMPL folder where the checkpoint's config names none that exists here."""
+    """The :class:`pmmd.model.PMMD` of a checkpoint (:func:`read_checkpoint`), in eval mode (a GPU-made checkpoint
+    loads on CPU); ``smpl_dir``: the SMPL folder where the checkpoint's config names none that exists here."""
     from .pmmd import build_model
 
     ckpt = read_checkpoint(path, map_location)
     config = copy.deepcopy(ckpt["config"])
-    if isinstance(config, dict) and isinstance(config.get("backbone"), dict):
+    if isinstance(config.get("backbone"), dict):
         config["backbone"]["weights"] = None  # the checkpoint's own weights replace the ImageNet start
     try:
         model = build_model(config, smpl_dir=smpl_dir)
-    except ModelConfigError as e:  # a config this code's schema does not have
+    except ModelConfigError as e:  # a config this code's schema does not have, or a value out of its range
         raise CheckpointError(f"{path}: {e}") from None
-    sd = ckpt["model"]
-    if sd and all(k.startswith("module.") for k in sd):  # saved from a DistributedDataParallel wrapper
-        sd = {k[len("module."):]: v for k, v in sd.items()}
+    except (ValueError, TypeError) as e:  # a value the schema allows that a module refuses
+        raise CheckpointError(f"{path}: its config builds no model ({str(e).splitlines()[0]})") from None
     try:
-        model.load_state_dict(sd)
+        model.load_state_dict(_unwrapped(ckpt["model"]))
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit its config ({str(e).splitlines()[0]})") from None
     return model.to(map_location if isinstance(map_location, (str, torch.device)) else "cpu").eval()
