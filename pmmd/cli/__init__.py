@@ -17,10 +17,12 @@ Exit status, the same for every pmmd command (docs/reliability.md):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import re
 import sys
-from typing import NoReturn
+import warnings
+from typing import Iterator, NoReturn
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -65,6 +67,24 @@ def fail(prog: str, error: BaseException | str, status: int = EXIT_USAGE) -> int
     text = " ".join(str(error).split("\n")).strip() or type(error).__name__
     print(f"{prog}: {text}", file=sys.stderr)
     return status
+
+
+@contextlib.contextmanager
+def warnings_as_lines(prog: str, category: type[Warning]) -> Iterator[None]:
+    """Inside the block every warning of ``category`` is one line on stderr, ``prog: warning: MESSAGE`` (Python's
+    own format adds the source file and line); other warnings show as they would."""
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, cat, filename, lineno, file=None, line=None):
+            if issubclass(cat, category):
+                print(f"{prog}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+            else:
+                shown(message, cat, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        warnings.simplefilter("always", category)
+        yield
 
 
 _ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|obj|exc):`~?([^`]+)`")

@@ -20,7 +20,7 @@ import numpy as np
 
 from pmmd.body import BodyModelError
 from pmmd.body.files import smpl_dir_or_env
-from pmmd.cli import EXIT_FAILED, HelpFormatter, OneLineParser, fail, interruptible, plain
+from pmmd.cli import EXIT_FAILED, HelpFormatter, OneLineParser, fail, interruptible, plain, warnings_as_lines
 from pmmd.predictions import PredictionFormatError
 
 DEFAULT_PROTOCOL = {"agora": "agora", "3dpw": "3dpw"}
@@ -221,14 +221,15 @@ def evaluate(args: argparse.Namespace) -> int:
             print(f"pmmd-eval: warning: {unit}", file=sys.stderr)
         sources.append((Path(d).name or d, f"predictions {d}", lambda docs=docs, d=d: _with_predictions(records, docs, d)))
     if args.checkpoint:
-        from pmmd.evaluate.checkpoint import load_predictor
+        from pmmd.evaluate.checkpoint import checkpoint_warning, load_predictor
         from pmmd.train.checkpoint import run_checkpoint
 
         checkpoint, note = run_checkpoint(args.checkpoint)
         if note:
             print(f"pmmd-eval: {note}", file=sys.stderr)
-        predictor = load_predictor(checkpoint, device=args.device, score_thresh=args.score_thresh,
-                                   smpl_dir=smpl_dir)
+        with warnings_as_lines("pmmd-eval", checkpoint_warning()):
+            predictor = load_predictor(checkpoint, device=args.device, score_thresh=args.score_thresh,
+                                       smpl_dir=smpl_dir)
         full = ShardDataset(args.data, maps=False)
         sources.append((Path(args.checkpoint).stem, f"checkpoint {args.checkpoint}",
                         lambda: _checkpoint_items(records, predictor, max(1, args.batch), args.save_predictions, full)))

@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from pmmd import runtime
-from pmmd.cli import HelpFormatter, OneLineParser, interruptible, plain
+from pmmd.cli import HelpFormatter, OneLineParser, interruptible, plain, warnings_as_lines
 
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp")
 DEFAULT_FOV = 60.0
@@ -151,12 +151,14 @@ def main(argv: list[str] | None = None) -> int:
 
         from pmmd.body.files import smpl_dir_or_env
         from pmmd.model import load_checkpoint
+        from pmmd.model.checkpoint import CheckpointWarning
         from pmmd.train.checkpoint import run_checkpoint
 
         checkpoint, note = run_checkpoint(args.checkpoint)
         if note:
             print(f"pmmd-predict: {note}", file=sys.stderr)
-        model = load_checkpoint(checkpoint, map_location="cpu", smpl_dir=smpl_dir_or_env(args.smpl_dir))
+        with warnings_as_lines("pmmd-predict", CheckpointWarning):
+            model = load_checkpoint(checkpoint, map_location="cpu", smpl_dir=smpl_dir_or_env(args.smpl_dir))
         model = model.to(torch.device(args.device))
         if args.smpl_dir:  # the folder given, before the checkpoint's
             from pmmd.model.bodies import ModelBodies

@@ -14,6 +14,16 @@ class EvalError(ValueError):
     """A user-facing evaluation error (one line)."""
 
 
+def checkpoint_warning() -> type[Warning]:
+    """The category of a checkpoint that loads unverified (``pmmd.model.checkpoint.CheckpointWarning``;
+    ``UserWarning`` where pmmd.model cannot be imported, which :func:`load_predictor` then reports)."""
+    try:
+        from pmmd.model.checkpoint import CheckpointWarning
+    except ImportError:
+        return UserWarning
+    return CheckpointWarning
+
+
 def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: float | None = None,
                    smpl_dir: str | os.PathLike | None = None
                    ) -> Callable[[Sequence[dict[str, Any]]], list[list[dict[str, Any]]]]:

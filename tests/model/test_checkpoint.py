@@ -1,10 +1,13 @@
-"""Checkpoint files (pmmd.model.checkpoint): hostile pickles, configs that are no mapping, name other files or hold
-values out of range; each a one-line CheckpointError naming the file, in the library and in pmmd-predict /
-pmmd-eval."""
+"""Checkpoint files (pmmd.model.checkpoint): the content checksum, hostile pickles, configs that are no mapping,
+name other files or hold values out of range; each a one-line CheckpointError naming the file, in the library and
+in pmmd-predict / pmmd-eval."""
 
 import os
+import struct
 import subprocess
 import sys
+import warnings
+import zipfile
 
 import cv2
 import numpy as np
@@ -12,7 +15,7 @@ import pytest
 import torch
 
 from pmmd.model import CheckpointError, load_checkpoint, save_checkpoint
-from pmmd.model.checkpoint import read_checkpoint
+from pmmd.model.checkpoint import CheckpointWarning, content_sha256, export_weights, read_checkpoint, with_sha256
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -24,13 +27,63 @@ def saved(model, tmp_path_factory):
     return path, torch.load(path, weights_only=True)
 
 
-def _edited(saved, tmp_path, name, edit):
-    """A copy of the saved checkpoint changed by ``edit(ckpt, tmp_path)``."""
+def _edited(saved, tmp_path, name, edit, seal=True):
+    """A copy of the saved checkpoint changed by ``edit(ckpt, tmp_path)``, with a matching sha256 if ``seal``."""
     ckpt = {k: v for k, v in saved[1].items()}
     ckpt["config"] = {k: (dict(v) if isinstance(v, dict) else v) for k, v in ckpt["config"].items()}
     edit(ckpt, tmp_path)
-    torch.save(ckpt, tmp_path / name)
+    torch.save(with_sha256(ckpt) if seal else ckpt, tmp_path / name)
     return tmp_path / name
+
+
+def _data_span(path, entry):
+    """(first byte, size) of a stored zip entry's data in the file."""
+    raw = path.read_bytes()
+    n, m = struct.unpack("<HH", raw[entry.header_offset + 26:entry.header_offset + 30])
+    return entry.header_offset + 30 + n + m, entry.file_size
+
+
+def test_a_flipped_byte_anywhere_is_refused_or_changes_nothing(saved, tmp_path):
+    path, original = saved
+    assert original["sha256"] == content_sha256(original)
+    with zipfile.ZipFile(path) as z:
+        largest = max((i for i in z.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
+    start, size = _data_span(path, largest)
+    raw = path.read_bytes()
+    inside_a_tensor = start + size // 2
+    offsets = [inside_a_tensor, *np.linspace(0, len(raw) - 1, 24).astype(int).tolist()]
+    refused = 0
+    for k, at in enumerate(offsets):
+        bad = bytearray(raw)
+        bad[at] ^= 0x10
+        flipped = tmp_path / f"flip{k}.pt"
+        flipped.write_bytes(bytes(bad))
+        try:
+            ckpt = read_checkpoint(flipped)
+        except CheckpointError as e:
+            assert str(e).startswith(str(flipped)) and "\n" not in str(e)
+            refused += 1
+            continue
+        assert ckpt["sha256"] == original["sha256"] == content_sha256(ckpt), at  # loaded: the same content
+    assert refused >= 1
+    bad = bytearray(raw)
+    bad[inside_a_tensor] ^= 0x10
+    (tmp_path / "weights.pt").write_bytes(bytes(bad))
+    with pytest.raises(CheckpointError, match=r"weights\.pt: its content does not match the 'sha256'"):
+        load_checkpoint(tmp_path / "weights.pt")
+
+
+def test_a_checkpoint_without_a_checksum_loads_with_a_warning_and_export_adds_one(saved, tmp_path):
+    old = _edited(saved, tmp_path, "old.pt", lambda c, _: c.pop("sha256"), seal=False)
+    with pytest.warns(CheckpointWarning, match=r"old\.pt: no 'sha256'"):
+        model = load_checkpoint(old)
+    assert not model.training
+    with pytest.warns(CheckpointWarning):
+        out, _ = export_weights(old, tmp_path / "w.pt")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ckpt = read_checkpoint(out)
+    assert ckpt["sha256"] == content_sha256(ckpt) and set(ckpt) == {"model", "config", "format", "sha256"}
 
 
 class _System:
@@ -137,3 +190,9 @@ def test_pmmd_predict_and_pmmd_eval_refuse_bad_checkpoints_in_one_line(saved, ag
                           "--no-progress", "--no-plots"]) == 2
         err = capsys.readouterr().err.splitlines()
         assert [line.split(": ")[:2] for line in err] == [["pmmd-predict", str(path)], ["pmmd-eval", str(path)]], err
+    old = _edited(saved, tmp_path, "old.pt", lambda c, _: c.pop("sha256"), seal=False)
+    assert predict_main([str(tmp_path / "a.png"), "--checkpoint", str(old), "--out", str(tmp_path / "o"),
+                         "--no-render"]) == 0
+    err = capsys.readouterr().err
+    assert err == f"pmmd-predict: warning: {old}: no 'sha256' of its content, so a damaged byte would go unnoticed " \
+                  f"(write it again with pmmd-train export to add one)\n"

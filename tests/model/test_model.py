@@ -17,6 +17,7 @@ from pmmd.model import (CheckpointError, build_model, decode_translation, encode
                         save_checkpoint)
 from pmmd.model import losses as L
 from pmmd.model.bodies import ModelBodies
+from pmmd.model.checkpoint import with_sha256
 from pmmd.model.predict import letterbox, to_true_camera
 from pmmd.model.rotation import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 from pmmd.model.translation import project_to_canvas
@@ -210,7 +211,7 @@ def test_checkpoint_round_trip(model, step1_batch, tmp_path):
             assert torch.equal(x[k], y[k]), k
     foreign = torch.load(path, weights_only=True)
     foreign["config"]["smpl_head"]["layers"] = 3
-    torch.save(foreign, tmp_path / "foreign.pt")
+    torch.save(with_sha256(foreign), tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="foreign.pt: unknown model config key 'smpl_head.layers'"):
         load_checkpoint(tmp_path / "foreign.pt")
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")

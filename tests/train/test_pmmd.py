@@ -130,7 +130,7 @@ def test_validation_line_summary_export_and_run_folder_checkpoints(tmp_path, cap
     cap = capsys.readouterr()
     assert f"using {ck / 'best.pt'} (the best validation checkpoint)" in cap.err and "(step 2)" in cap.out
     weights = torch.load(tmp_path / "w.pt", weights_only=True)
-    assert set(weights) == {"model", "config", "format"}
+    assert set(weights) == {"model", "config", "format", "sha256"}
     full = torch.load(ck / "best.pt", weights_only=True)
     assert weights["config"] == full["config"] and all(torch.equal(v, full["model"][k])
                                                        for k, v in weights["model"].items())
