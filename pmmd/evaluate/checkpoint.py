@@ -14,6 +14,16 @@ class EvalError(ValueError):
     """A user-facing evaluation error (one line)."""
 
 
+def checkpoint_warning() -> type[Warning]:
+    """The category of a checkpoint that loads unverified (``pmmd.model.checkpoint.CheckpointWarning``;
+    ``UserWarning`` where pmmd.model cannot be imported, which :func:`load_predictor` then reports)."""
+    try:
+        from pmmd.model.checkpoint import CheckpointWarning
+    except ImportError:
+        return UserWarning
+    return CheckpointWarning
+
+
 def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: float | None = None,
                    smpl_dir: str | os.PathLike | None = None
                    ) -> Callable[[Sequence[dict[str, Any]]], list[list[dict[str, Any]]]]:
@@ -28,7 +38,8 @@ def load_predictor(path: str | os.PathLike, device: str = "cpu", score_thresh: f
     try:
         model = load_checkpoint(path, map_location="cpu", smpl_dir=smpl_dir)
     except (OSError, RuntimeError, ValueError, KeyError) as e:  # unreadable or foreign file: one line
-        raise EvalError(f"cannot load checkpoint {path}: {e}") from None
+        named = str(path) in str(e)  # a CheckpointError names the file itself
+        raise EvalError(str(e) if named else f"cannot load checkpoint {path}: {e}") from None
 
     if device != "cpu":
         import torch
@@ -58,5 +69,7 @@ def _person(p: dict[str, Any], source: str) -> dict[str, Any]:
         v = np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v, np.float64)
         if shape is not None and v.shape != shape or shape is None and v.shape not in ((10,), (11,)):
             raise EvalError(f"model.predict person for {source}: {key!r} has shape {v.shape}")
+        if not np.isfinite(v).all():
+            raise EvalError(f"model.predict person for {source}: {key!r} is not finite ({v.ravel()[:4].tolist()})")
         out[key] = v if v.ndim else float(v)
     return out

@@ -307,3 +307,66 @@ def test_a_report_that_cannot_be_written_after_scoring_is_a_failed_run(pw3d_samp
                  "--no-plots"]) == 1  # it ran and failed (1), not a wrong command line (2)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "could not be written" in err[0] and "No space left" in err[0]
+
+
+def test_malformed_and_duplicate_prediction_files_are_one_line_errors(agora_sample, tmp_path, capsys):
+    """persons: 5, a NaN translation (else 'SVD did not converge'), a second file of one source: exit 2, one line
+    naming the file (both files for the duplicate), nothing written."""
+    pred = tmp_path / "pred"
+    gt_predictions(agora_sample, pred)
+    first = sorted(pred.glob("*.json"))[0]
+    good = json.loads(first.read_text())
+    out = tmp_path / "o"
+    nan = dict(good, persons=[dict(good["persons"][0], transl=[float("nan"), 0.0, 5.0])] + good["persons"][1:])
+    for doc, says in ((dict(good, persons=5), f"{first}: 'persons' must be a list"),
+                      (nan, f"{first}: person 0 'transl' must be 3 numbers")):
+        first.write_text(json.dumps(doc))
+        capsys.readouterr()
+        assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(out), "--no-progress",
+                     "--no-plots"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"pmmd-eval: {says}") and err.count("\n") == 1, err
+    first.write_text(json.dumps(good))
+    (pred / "zz_copy.json").write_text(json.dumps(good))
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(out), "--no-progress",
+                 "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"{first.name} and zz_copy.json both hold predictions for source" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_predictions_in_millimetres_get_a_one_line_warning(agora_sample, tmp_path, capsys):
+    pred = tmp_path / "pred"
+    gt_predictions(agora_sample, pred)
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(tmp_path / "m"),
+                 "--no-progress", "--no-plots"]) == 0
+    assert "metres" not in capsys.readouterr().err  # files in metres: no warning
+    for f in pred.glob("*.json"):
+        doc = json.loads(f.read_text())
+        for p in doc["persons"]:
+            p["transl"], p["pelvis"] = (np.asarray(p["transl"]) * 1000).tolist(), (np.asarray(p["pelvis"]) * 1000).tolist()
+        f.write_text(json.dumps(doc))
+    assert main(["--data", str(agora_sample), "--predictions", str(pred), "--out", str(tmp_path / "mm"),
+                 "--no-progress", "--no-plots"]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "metres" in line]
+    assert len(lines) == 1 and lines[0].startswith(f"pmmd-eval: warning: {pred}: the predicted pelvis depths are ")
+    assert "x the GT's" in lines[0] and "they look like millimetres" in lines[0]
+    assert _metrics(tmp_path / "mm")["methods"][0]["matchers"]["agora"]["tp"] == 0
+
+
+def test_non_finite_checkpoint_predictions_are_one_line(agora_sample, tmp_path, monkeypatch, capsys):
+    class Model:
+        def predict(self, images, K):
+            return [[{"bbox": np.zeros(4), "score": 0.9, "global_orient": np.zeros(3), "body_pose": np.zeros(69),
+                      "betas": np.zeros(10), "transl": np.array([np.nan, 0, 5.0]), "pelvis": np.zeros(3)}]
+                    for _ in images]
+
+    mod = types.ModuleType("pmmd.model")
+    mod.load_checkpoint = lambda path, map_location="cpu", smpl_dir=None: Model()
+    monkeypatch.setitem(sys.modules, "pmmd.model", mod)
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(b"x")
+    assert main(["--data", str(agora_sample), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"),
+                 "--no-progress", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "'transl' is not finite" in err and err.count("\n") == 1
