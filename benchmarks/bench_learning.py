@@ -114,7 +114,7 @@ def fmt(m: float, se: float, digits: int) -> str:
 def step_seconds(work: Path, recipe: str, data: Path, steps: int) -> float:
     """Seconds per training step of ``recipe``: a short run's wall time between its first and last logged step."""
     run = train(work, "calibrate", recipe, data, [f"max_steps={steps}", "validation.every_epochs=null",
-                                                  "epochs=1000"])
+                                                  "epochs=1000", "log.every_steps=1"])
     times = [json.loads(line)["time"] for line in (run / "log.jsonl").read_text().splitlines()
              if '"train/loss"' in line and '"time"' in line]
     if len(times) < 2:
