@@ -12,8 +12,8 @@ alike; pmmd never relies on a rename across folders. Two ways to publish:
 
 Writers: :func:`write_bytes`, :func:`write_text`, :func:`write_json`, :func:`torch_save`, :func:`atomic_open` (a
 file object), :func:`atomic_path` (a temporary path for a library that opens the file itself), :func:`atomic_folder`
-(a whole folder) and :func:`publish_link` (another name of an existing file). Checksums: :func:`sha256_file`,
-:func:`sha256_cached`.
+(a whole folder) and :func:`publish_link` (another name of an existing file); :func:`move_aside` takes a file
+away under a temporary name (a stale lock's takeover). Checksums: :func:`sha256_file`, :func:`sha256_cached`.
 
 Only the standard library is imported here (torch inside :func:`torch_save`), so command-line tools that write
 files still start fast.
@@ -118,6 +118,17 @@ def publish_new(tmp: Path, final: Path) -> None:
             raise FileExistsError(errno.EEXIST, "a file of that name appeared while it was written", str(final))
         os.unlink(tmp)
     fsync_path(Path(final).parent)
+
+
+def move_aside(path: str | os.PathLike) -> Path | None:
+    """Rename ``path`` to a :func:`temp_path` beside it (one atomic rename within its folder, so of two processes
+    doing this at once one gets the file): the new path, or None where ``path`` does not exist."""
+    aside = temp_path(path)
+    try:
+        os.rename(path, aside)
+    except FileNotFoundError:
+        return None
+    return aside
 
 
 def _publish(tmp: Path, final: Path, replace: bool) -> None:

@@ -14,9 +14,10 @@ from tqdm import tqdm
 
 import pmmd
 from pmmd.io import TEMP_SUFFIX, atomic_path, sha256_file, temp_pid, write_text
+from pmmd.locks import pid_alive
 from pmmd.shards import schema as S
 from pmmd.shards.ledger import ledger_line, write_ledger
-from pmmd.shards.outdir import check_shard_names, pid_alive, shard_index, verify_checksums
+from pmmd.shards.outdir import check_shard_names, shard_index, verify_checksums
 from pmmd.shards.reader import open_shard, shard_attrs
 
 COUNT_KEYS = (

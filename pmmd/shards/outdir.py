@@ -6,14 +6,12 @@ from __future__ import annotations
 import json
 import os
 import re
-import socket
-import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from pmmd.io import fsync_path, link_new, sha256_cached, sha256_file, temp_path, write_json
+from pmmd.io import sha256_cached, sha256_file, write_json
+from pmmd.locks import LockFile, describe_owner, read_lock
 from pmmd.shards import schema as S
 from pmmd.shards.files import read_checksum
 from pmmd.threads import available_cores
@@ -114,95 +112,20 @@ def record_sources(out: Path, sources: dict[str, Any] | None) -> None:
 
 
 # --------------------------------------------------------------------------------------------------- lock
-def _process_start(pid: int) -> str | None:
-    """Start time of ``pid`` (clock ticks since boot, from /proc), to tell a live owner from a reused pid."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
-        return None
-
-
-def pid_alive(pid: int) -> bool:
-    """True if ``pid`` runs on this host (zombies count as gone)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return True
-
-
-def machine() -> dict[str, Any]:
-    """Where this process runs, as far as a pid means anything: host name, boot (a pid of an earlier boot is gone)
-    and pid namespace (containers sharing a host name number their processes apart)."""
-    def read(path: str) -> str | None:
-        try:
-            return Path(path).read_text().strip() if not path.startswith("ns:") else str(os.stat(path[3:]).st_ino)
-        except OSError:
-            return None
-
-    return dict(host=socket.gethostname(), boot=read("/proc/sys/kernel/random/boot_id"),
-                pid_ns=read("ns:/proc/self/ns/pid"))
-
-
-def slurm_job() -> dict[str, Any] | None:
-    """This process's Slurm job (id, cluster, restart count: a requeued job keeps its id and counts up), if any."""
-    job = os.environ.get("SLURM_JOB_ID", "").strip()
-    if not job:
-        return None
-    try:
-        restart = int(os.environ.get("SLURM_RESTART_COUNT") or 0)
-    except ValueError:
-        restart = 0
-    return dict(job=job, cluster=os.environ.get("SLURM_CLUSTER_NAME"), restart=restart)
-
-
-def owner_gone(info: Mapping[str, Any], here: Mapping[str, Any], job: Mapping[str, Any] | None) -> str | None:
-    """Why the process that wrote lock ``info`` is known to be gone (a short phrase), or None while it may live.
-
-    A pid is checked only on the machine that wrote it (same host name, boot and pid namespace). A lock of another
-    host is never judged by a pid here: only a later run of the same Slurm job (requeued after a node failure:
-    Slurm ends a job before it starts it again) or a reboot of that host name proves its owner gone.
-    """
-    pid = info.get("pid")
-    if info.get("host") != here["host"]:
-        theirs = info.get("slurm")
-        if job and isinstance(theirs, Mapping) and (theirs.get("job"), theirs.get("cluster")) == (
-                job["job"], job["cluster"]) and isinstance(theirs.get("restart"), int) and \
-                theirs["restart"] < job["restart"]:
-            return f"Slurm job {job['job']} on {info['host']} before its requeue (restart {theirs['restart']})"
-        return None
-    if info.get("boot") and here["boot"] and info["boot"] != here["boot"]:
-        return f"pid {pid} of an earlier boot of this host"
-    if info.get("pid_ns") and here["pid_ns"] and info["pid_ns"] != here["pid_ns"]:
-        return None  # another container with this host name: its pids are not ours to check
-    if isinstance(pid, int) and (not pid_alive(pid) or _process_start(pid) != info.get("start")):
-        return f"pid {pid}, no longer running"
-    return None
-
-
-class OutputLock:
+class OutputLock(LockFile):
     """``with OutputLock(out, part, num_units):`` -- at most one converter per unit of an output folder.
 
-    The lock file (``.pmmd-lock.all`` or ``.pmmd-lock.part-i-of-N``) holds the owner's machine (host, boot,
-    pid namespace), pid, start time and Slurm job. Parts of one conversion whose units are disjoint run side by
-    side; a run whose units overlap a live owner's is refused; a lock whose owner is known to be gone
-    (:func:`owner_gone`) is taken over with a message. The lock file is created whole by a hard link of a written
-    temporary file (atomic on NFS too, where O_EXCL is not reliable everywhere); never by a rename, which replaces.
+    The lock file (``.pmmd-lock.all`` or ``.pmmd-lock.part-i-of-N``) is a :class:`pmmd.locks.LockFile`: the owner's
+    machine (host, boot, pid namespace), pid, start time and Slurm job, and its part. Parts of one conversion whose
+    units are disjoint run side by side; a run whose units overlap a live owner's is refused; a lock whose owner is
+    known to be gone (:func:`pmmd.locks.owner_gone`) is taken over with a message.
     """
 
     def __init__(self, out: Path, part: tuple[int, int] | None, num_units: int) -> None:
         self.out, self.part, self.n = out, part, num_units
-        self.path = out / (f"{S.LOCK_PREFIX}.all" if part is None else f"{S.LOCK_PREFIX}.part-{part[0]}-of-{part[1]}")
-        self.here, self.job = machine(), slurm_job()
-        self.host = self.here["host"]
-        self.info = dict(**self.here, pid=os.getpid(), start=_process_start(os.getpid()),
-                         part=list(part) if part else None, num_units=num_units, slurm=self.job,
-                         since=time.strftime("%Y-%m-%d %H:%M:%S"))
+        super().__init__(out / (f"{S.LOCK_PREFIX}.all" if part is None else
+                                f"{S.LOCK_PREFIX}.part-{part[0]}-of-{part[1]}"),
+                         part=list(part) if part else None, num_units=num_units)
 
     def _overlaps(self, other: dict[str, Any]) -> bool:
         a, b = self.part, other.get("part")
@@ -213,65 +136,30 @@ class OutputLock:
     def _live_conflicts(self) -> list[tuple[Path, dict[str, Any]]]:
         found = []
         for p in sorted(self.out.glob(f"{S.LOCK_PREFIX}.*")):
-            try:
-                info = json.loads(p.read_text(encoding="utf-8"))
-            except FileNotFoundError:
+            info = read_lock(p)
+            if info is None or info == self.info or not self._overlaps(info):
                 continue
-            except (OSError, ValueError):
-                info = {}  # damaged (lock files are created whole): treat as held
-            info = info if isinstance(info, dict) else {}
-            if info == self.info or not self._overlaps(info):
+            gone = self.gone(info)
+            if gone and self.take_over(p, info, gone, str(self.out)):
                 continue
-            gone = owner_gone(info, self.here, self.job)
-            if gone:
-                print(f"{self.out}: taking over the stale lock {p.name} ({gone})", file=sys.stderr)
-                p.unlink(missing_ok=True)
-                continue
+            if gone:  # another run took it over first: judge the lock it holds now
+                info = read_lock(p)
+                if info is None or not self._overlaps(info):
+                    continue
             found.append((p, info))
         return found
 
     def _refuse(self, conflicts: list[tuple[Path, dict[str, Any]]]) -> OutputFolderError:
         p, info = conflicts[0]
-        who = f"pid {info.get('pid', '?')} on {info.get('host', '?')} since {info.get('since', '?')}"
-        job = info.get("slurm") if isinstance(info.get("slurm"), dict) else None
-        if job:
-            who += f", Slurm job {job.get('job')}"
-        return OutputFolderError(f"{self.out} is being written by another converter ({who}, lock file {p.name}); "
-                                 f"wait for it to finish, or delete {p} if that run is dead")
-
-    def _create(self) -> bool:
-        """Create the lock file with our info: True, or False if it exists."""
-        tmp = temp_path(self.path)
-        try:
-            with open(tmp, "w", encoding="utf-8") as f:
-                json.dump(self.info, f)
-            fsync_path(tmp)
-            try:
-                return link_new(tmp, self.path)
-            except FileExistsError:
-                return False
-            except OSError:  # no hard links here: an exclusive create, then the content
-                pass
-            try:
-                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-            except FileExistsError:
-                return False
-            try:
-                with os.fdopen(fd, "w", encoding="utf-8") as f:
-                    json.dump(self.info, f)
-            except BaseException:
-                self.path.unlink(missing_ok=True)
-                raise
-            return True
-        finally:
-            tmp.unlink(missing_ok=True)
+        return OutputFolderError(f"{self.out} is being written by another converter ({describe_owner(info)}, lock "
+                                 f"file {p.name}); wait for it to finish, or delete {p} if that run is dead")
 
     def __enter__(self) -> "OutputLock":
         conflicts = self._live_conflicts()
         if conflicts:
             raise self._refuse(conflicts)
         try:
-            created = self._create()
+            created = self.create()
         except OSError as e:  # e.g. a full disk: no lock (and no temporary file) is left behind
             raise OutputFolderError(f"cannot write the lock file {self.path}: {e.strerror or e}") from None
         if not created:
@@ -283,11 +171,7 @@ class OutputLock:
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        try:
-            if json.loads(self.path.read_text(encoding="utf-8")) == self.info:
-                self.path.unlink()
-        except (OSError, ValueError):
-            pass
+        self.release()
 
 
 # -------------------------------------------------------------------------------------------- checksums

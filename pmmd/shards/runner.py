@@ -29,6 +29,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from tqdm import tqdm
 
+from pmmd.locks import pid_alive
 from pmmd.shards import schema as S
 from pmmd.shards.arguments import DEFAULT_MP_CONTEXT, parse_part
 from pmmd.shards import writer as W
@@ -36,7 +37,7 @@ from pmmd.shards.files import is_disk_full, shard_temps
 from pmmd.shards.ledger import Reject, input_folders, relative_message
 from pmmd.shards.manifest import merge
 from pmmd.shards.outdir import (OutputFolderError, OutputLock, WriteFailed, check_shard_names, check_sources,
-                                pid_alive, record_sources, shard_name, verify_checksums)
+                                record_sources, shard_name, verify_checksums)
 from pmmd.shards.reader import open_shard, shard_attrs
 from pmmd.shards.writer import ShardWriter
 from pmmd.threads import WORKER_THREADS, process_threads, set_process_threads

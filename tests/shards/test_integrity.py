@@ -206,7 +206,7 @@ def test_a_complete_read_only_output_is_a_no_op(folder, capsys):
 
 
 def _alive(pid: int) -> bool:
-    from pmmd.shards.outdir import pid_alive
+    from pmmd.locks import pid_alive
 
     return pid_alive(pid)
 

@@ -17,7 +17,8 @@ import pytest
 from pmmd.shards import OutputFolderError, ShardDataset, ShardError, read_manifest, run_conversion
 from pmmd.shards import files as F
 from pmmd.shards.__main__ import main as shards_main
-from pmmd.shards.outdir import machine, record_sources
+from pmmd.locks import machine
+from pmmd.shards.outdir import record_sources
 
 from tests.helpers import shards as H
 
