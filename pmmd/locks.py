@@ -8,8 +8,8 @@ never by a rename, which replaces. A pid is judged only on the machine that wrot
 lock is taken over by a rename within its folder (:meth:`LockFile.take_over`), so of two processes taking over the
 same stale lock at once neither removes the lock the other has just made.
 
-Users: the converters' output folders (:class:`pmmd.shards.outdir.OutputLock`, one lock per part). Only the
-standard library is imported here.
+Users: the converters' output folders (:class:`pmmd.shards.outdir.OutputLock`, one lock per part) and pmmd-train's
+run folders (:class:`RunLock`, one per folder). Only the standard library is imported here.
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from pmmd.io import fsync_path, link_new, move_aside, temp_path
+
+
+class LockHeld(ValueError):
+    """A live (or not provably dead) process holds the lock; the message names it, its lock file and the way out."""
 
 
 def process_start(pid: int) -> str | None:
@@ -188,3 +192,35 @@ class LockFile:
                 self.path.unlink()
             except OSError:
                 pass
+
+
+class RunLock(LockFile):
+    """``with RunLock(folder, what):`` -- at most one process writes ``folder`` (pmmd-train's run folder): the lock
+    file ``folder/.pmmd-lock.<what>`` while it runs.
+
+    A lock of a live owner, or of one not proven gone (:func:`owner_gone`), is :class:`LockHeld`; one whose owner
+    is gone (this host's pid no longer running, an earlier boot, the same Slurm job before its requeue) is taken
+    over with a message.
+    """
+
+    def __init__(self, folder: str | os.PathLike, what: str, command: str) -> None:
+        self.folder, self.command = Path(folder), command
+        super().__init__(self.folder / f".pmmd-lock.{what}")
+
+    def __enter__(self) -> "RunLock":
+        for _ in range(5):  # each round: create, else judge the owner; a takeover race costs a round
+            if self.create():  # OSError (a full disk, a read-only folder): to the caller
+                return self
+            info = read_lock(self.path)
+            if info is None:  # released meanwhile
+                continue
+            why = self.gone(info)
+            if why is None:
+                break
+            self.take_over(self.path, info, why, f"{self.command}: {self.folder}")
+        owner = describe_owner(read_lock(self.path) or {})
+        raise LockHeld(f"{self.folder} is in use by another {self.command} ({owner}, lock file {self.path.name}); "
+                       f"wait for it to finish, or delete {self.path} if that run is dead")
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()

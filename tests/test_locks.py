@@ -1,5 +1,5 @@
-"""pmmd.locks: a stale lock is taken over only while it still holds the owner judged gone (the converters' use:
-tests/shards/test_nfs.py)."""
+"""pmmd.locks: a stale lock is taken over only while it still holds the owner judged gone (the converters' and
+pmmd-train's uses: tests/shards/test_nfs.py, tests/train/test_run_folder.py)."""
 
 from __future__ import annotations
 

@@ -1,15 +1,17 @@
 """``pmmd-train RECIPE --data NAME=SHARDS_DIR ... --out RUN_DIR [--val NAME=DIR ...] [--backbone-weights PATH]
 [--resume] [key=value ...]``
 
-Runs in one process, or on every rank of a ``torchrun`` launch (docs/training.md). The effective config is
-written to ``RUN_DIR/config.yaml``, the recipe, overrides and shard folders to ``RUN_DIR/run.json``;
-``RECIPE --resume --out RUN_DIR`` continues the run from its latest checkpoint with all of them (a longer
-``epochs`` / ``max_steps`` extends it; any other change is refused).
+Runs in one process, or on every rank of a ``torchrun`` launch (docs/training.md). One run at a time holds
+``RUN_DIR`` (its lock file ``.pmmd-lock.train``). The effective config is written to ``RUN_DIR/config.yaml``, the
+recipe, overrides and shard folders to ``RUN_DIR/run.json``; ``RECIPE --resume --out RUN_DIR`` continues the run
+from its latest checkpoint with all of them (a longer ``epochs`` / ``max_steps`` extends it; any other change is
+refused).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from pmmd.cli import HelpFormatter, OneLineParser, plain
 from pmmd.io import write_json
+from pmmd.locks import LockHeld, RunLock
 from pmmd.train.config import ConfigError, load_recipe, save_recipe
 
 
@@ -139,6 +142,20 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
     return cfg, sets, val, run_json
 
 
+def start_run(out: Path, cfg: dict, run_json: dict, stack: contextlib.ExitStack) -> tuple[int, str] | None:
+    """Rank 0: take the run folder's lock (held until ``stack`` closes), then write ``config.yaml`` and
+    ``run.json``; None, or (exit status 2, the one line) when another run holds the folder."""
+    lock = RunLock(out, "train", "pmmd-train")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(lock)
+    except LockHeld as e:
+        return 2, str(e)
+    save_recipe(cfg, out / "config.yaml")
+    write_json(out / "run.json", run_json, indent=1)
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from pmmd.body.files import smpl_dir_or_env
 
@@ -157,19 +174,22 @@ def run(args: argparse.Namespace) -> int:
 
     info = D.init_distributed()
     threads_before = torch.get_num_threads()  # main() may run inside another program (the tests)
+    stack = contextlib.ExitStack()
     try:
         threads = training_threads(cfg["threads"], cfg["data"]["num_workers"],
                                    int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
         torch.set_num_threads(threads)
         out = Path(args.out)
+        run_json = {**run_json, "data": {k: str(v.resolve()) for k, v in sets.items()},
+                    "val": {k: str(v.resolve()) for k, v in val.items()}}
+        refused = D.gather_objects(start_run(out, cfg, run_json, stack) if info.is_main else None)[0]
+        if refused:  # every rank stops; rank 0 says why
+            if info.is_main:
+                print(f"pmmd-train: error: {refused[1]}", file=sys.stderr)
+            return refused[0]
         if info.is_main:
             print(f"pmmd-train: {threads} torch thread(s) per training process"
                   f"{'' if cfg['threads'] else ' (threads: null, the cores left beside the loader workers)'}")
-        if info.is_main:
-            out.mkdir(parents=True, exist_ok=True)
-            save_recipe(cfg, out / "config.yaml")
-            write_json(out / "run.json", {**run_json, "data": {k: str(v.resolve()) for k, v in sets.items()},
-                                          "val": {k: str(v.resolve()) for k, v in val.items()}}, indent=1)
         model, mcfg = build(cfg, smpl_dir)
         report = getattr(model, "backbone_report", None)
         if report is not None and info.is_main:
@@ -193,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"pmmd-train: {line}")
         return 0
     finally:
+        stack.close()
         torch.set_num_threads(threads_before)
         D.shutdown()
 
@@ -222,8 +243,9 @@ def export(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Exit status 2 for a command-line, recipe or data mistake (checked before torch is imported), 1 for a
-    non-finite loss, 75 (``PREEMPTED_EXIT``) for a run stopped by SIGTERM / SIGUSR1 after its checkpoint."""
+    """Exit status 2 for a command-line, recipe or data mistake (checked before torch is imported) or a run folder
+    another run holds, 1 for a non-finite loss, 75 (``PREEMPTED_EXIT``) for a run stopped by SIGTERM / SIGUSR1
+    after its checkpoint."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["export"]:
         return export(argv[1:])

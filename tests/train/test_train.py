@@ -346,6 +346,8 @@ def test_kill_9_or_sigterm_then_resume_reproduces_the_loss_trajectory(tmp_path, 
 
     res = _run(["--resume", str(recipe), "--out", str(killed)])  # shard folders and overrides from run.json
     assert res.wait(timeout=120) == 0, res.stderr.read()
+    taken = f"taking over the stale lock .pmmd-lock.train (pid {p.pid}, no longer running)"
+    assert (taken in res.stderr.read()) == (sig == signal.SIGKILL)  # a stopped run released its lock
     events = [json.loads(s) for s in log.read_text().splitlines() if "event" in s]
     resumed_at = next(e["step"] for e in events if e["event"] == "resume")
     assert 2 <= resumed_at <= max(before) and max(before) < 10

@@ -1,0 +1,123 @@
+"""pmmd-train's run folder under faults: a second run into it, a stale lock.
+
+The model is tests.helpers.train.TinyRegressor, as in tests/train/test_train.py.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pmmd.cli.train import main
+from pmmd.locks import machine
+
+from tests.helpers import train as H
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+LOCK = ".pmmd-lock.train"
+
+
+def write_recipe(path: Path, **over) -> Path:
+    path.write_text(yaml.safe_dump(H.recipe(**over)))
+    return path
+
+
+def data_args(agora, pw3d):
+    return ["--data", f"agora={agora}", "--data", f"3dpw={pw3d}"]
+
+
+def events(run: Path) -> list[dict]:
+    """The events of a run's log.jsonl."""
+    return [rec for rec in map(json.loads, (run / "log.jsonl").read_text().splitlines()) if "event" in rec]
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# ---- one run at a time ---------------------------------------------------------------------------------------
+
+def _files(run: Path) -> dict[Path, bytes]:
+    return {p.relative_to(run): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_a_second_run_into_a_folder_another_run_holds_is_refused(tmp_path, capsys, monkeypatch, agora_sample,
+                                                                 pw3d_sample):
+    """While a run trains (between its steps 2 and 3, before its first checkpoint), the same command again is one
+    line, exit 2, and touches none of the run's files; the run ends alone. A lock left by a dead process of this
+    host is taken over by --resume with a message."""
+    from pmmd.train.loop import Trainer
+
+    recipe = write_recipe(tmp_path / "r.yaml", max_steps=4, checkpoint={"every_steps": 0})
+    run = tmp_path / "run"
+    args = [str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(run), "--no-progress"]
+    real, second = Trainer.train_step, {}
+
+    def train_step(self, batches):
+        if self.global_step == 2 and not second:
+            second["rc"] = None
+            assert not (run / "checkpoints").exists()  # so nothing refuses the second run but the lock
+            before = _files(run)
+            second["rc"] = main(args)
+            second["err"], second["untouched"] = capsys.readouterr().err, _files(run) == before
+        return real(self, batches)
+
+    monkeypatch.setattr(Trainer, "train_step", train_step)
+    assert main(args) == 0
+    line = one_line(second["err"])
+    assert second["rc"] == 2 and f"{run} is in use by another pmmd-train (pid {os.getpid()} on " in line, line
+    assert f"lock file {LOCK}); wait for it to finish, or delete {run / LOCK} if that run is dead" in line
+    assert second["untouched"] and [e["event"] for e in events(run)] == ["start", "checkpoint", "finished"]
+    assert not (run / LOCK).exists()
+
+    monkeypatch.undo()
+    pid = _dead_pid()
+    (run / LOCK).write_text(json.dumps(dict(machine(), pid=pid, start="1", slurm=None, since="2026-01-01 00:00:00")))
+    capsys.readouterr()
+    assert main([str(recipe), "--resume", "--out", str(run), "--no-progress"]) == 0  # finished: nothing to do
+    err = capsys.readouterr().err
+    assert f"pmmd-train: {run}: taking over the stale lock {LOCK} (pid {pid}, no longer running)" in err, err
+    assert not (run / LOCK).exists()
+
+
+@pytest.mark.parametrize("owner", ["the same Slurm job before its requeue, on another node",
+                                   "the same Slurm job before its requeue, in another container here",
+                                   "another Slurm job on another node", "another node, no Slurm"])
+def test_a_lock_is_taken_over_only_from_an_owner_proven_gone(tmp_path, capsys, monkeypatch, agora_sample,
+                                                             pw3d_sample, owner):
+    monkeypatch.setenv("SLURM_JOB_ID", "4242")
+    monkeypatch.setenv("SLURM_CLUSTER_NAME", "c1")
+    monkeypatch.setenv("SLURM_RESTART_COUNT", "1")
+    here = machine()
+    node = dict(host="node-3", boot="b", pid_ns="1") if "here" not in owner else dict(here, pid_ns="999")
+    slurm = None if "no Slurm" in owner else dict(job="4242" if "same" in owner else "4243", cluster="c1", restart=0)
+    run = tmp_path / "run"
+    run.mkdir()
+    lock = run / LOCK
+    lock.write_text(json.dumps(dict(**node, pid=7, start="1", slurm=slurm, since="2026-01-01 00:00:00")))
+    before = lock.read_bytes()
+    recipe = write_recipe(tmp_path / "r.yaml", max_steps=1)
+    rc = main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(run), "--no-progress"])
+    err = capsys.readouterr().err
+    if "same" in owner:
+        assert rc == 0, err
+        assert f"taking over the stale lock {LOCK} (Slurm job 4242 on {node['host']} before its requeue (restart 0))" \
+            in err
+        assert not lock.exists()
+    else:
+        line = one_line(err)
+        assert rc == 2 and "in use by another pmmd-train (pid 7 on node-3 since 2026-01-01 00:00:00" in line, line
+        assert lock.read_bytes() == before and not (run / "config.yaml").exists()
