@@ -3,9 +3,9 @@
 
 Runs in one process, or on every rank of a ``torchrun`` launch (docs/training.md). One run at a time holds
 ``RUN_DIR`` (its lock file ``.pmmd-lock.train``). The effective config is written to ``RUN_DIR/config.yaml``, the
-recipe, overrides and shard folders to ``RUN_DIR/run.json``; ``RECIPE --resume --out RUN_DIR`` continues the run
-from its latest checkpoint with all of them (a longer ``epochs`` / ``max_steps`` extends it; any other change is
-refused).
+run's id, recipe, overrides and shard folders to ``RUN_DIR/run.json``; ``RECIPE --resume --out RUN_DIR`` continues
+the run from its newest checkpoint that loads and is the run's with all of them (a longer ``epochs`` /
+``max_steps`` extends it; any other change is refused).
 """
 
 from __future__ import annotations
@@ -14,13 +14,15 @@ import argparse
 import contextlib
 import json
 import os
+import secrets
 import sys
+import time
 from pathlib import Path
 
 from pmmd.cli import HelpFormatter, OneLineParser, plain
 from pmmd.io import write_json
 from pmmd.locks import LockHeld, RunLock
-from pmmd.train.config import ConfigError, load_recipe, save_recipe
+from pmmd.train.config import SCHEDULE_KEYS, ConfigError, load_recipe, save_recipe
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -44,10 +46,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--smpl-dir", help="folder of the SMPL model files (real-SMPL shards; default $PMMD_SMPL_DIR)")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_intermixed_args(argv)
-
-
-#: recipe keys that ``--resume`` may change: a longer schedule extends the run from its latest checkpoint
-SCHEDULE_KEYS = ("epochs", "max_steps")
 
 
 def differences(now, run, prefix: str = "") -> list[tuple[str, object, object]]:
@@ -138,8 +136,15 @@ def prepare(args: argparse.Namespace, smpl_dir: str | None = None) -> tuple[dict
     if args.resume:
         check_resume(cfg, out, run, sets, val)
     check_body_model(model_cfg, smpl_dir)
-    run_json = {"recipe": str(args.recipe), "overrides": overrides}
+    run_json = {"run_id": run.get("run_id") if args.resume else new_run_id(), "recipe": str(args.recipe),
+                "overrides": overrides}
     return cfg, sets, val, run_json
+
+
+def new_run_id() -> str:
+    """A new run's id, recorded in ``run.json`` and every checkpoint: its start time and 8 random hex digits
+    (``20260101-120000-1a2b3c4d``)."""
+    return time.strftime("%Y%m%d-%H%M%S-") + secrets.token_hex(4)
 
 
 def start_run(out: Path, cfg: dict, run_json: dict, stack: contextlib.ExitStack) -> tuple[int, str] | None:
@@ -197,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
         datasets = build_datasets(cfg, sets, smpl_dir=smpl_dir)
         val_sets = build_datasets(cfg, val, evaluation=True, smpl_dir=smpl_dir) if val else None
         trainer = Trainer(cfg, model, mcfg, datasets, out, val_datasets=val_sets, dist=info,
-                          progress=cfg["log"]["progress"] and not args.no_progress)
+                          progress=cfg["log"]["progress"] and not args.no_progress, run_id=run_json["run_id"])
         try:
             trainer.fit(resume=args.resume)
         except NonFiniteError as e:

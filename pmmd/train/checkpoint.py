@@ -3,12 +3,15 @@ kept plus ``best.pt``; ``final.pt`` at the end of a run.
 
 A file holds what ``pmmd.model.load_checkpoint`` needs ("model" state_dict, "config" model config) and the
 training state for an exact resume: optimiser, AMP scaler, RNG states of every rank, epoch, step within the
-epoch (the sampler position), global step, best metric and the recipe.
+epoch (the sampler position), global step, best metric, the recipe, the run's id (``run.json``) and the sha256 of
+its config (:func:`pmmd.train.config.config_sha256`). A resume uses the newest step checkpoint that
+:func:`read_step_checkpoint` accepts: one that loads without running code and is this run's.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import random
 import re
 from pathlib import Path
@@ -19,7 +22,11 @@ import torch
 
 from pmmd.io import torch_save
 
+from .config import config_sha256
+
 STEP_RE = re.compile(r"^step-(\d{8})\.pt$")
+#: what a step checkpoint holds besides the model for an exact resume
+TRAINING_KEYS = ("optimizer", "scaler", "rng", "epoch", "step_in_epoch", "step", "best")
 
 
 def rng_state() -> dict[str, Any]:
@@ -49,17 +56,71 @@ def step_checkpoints(folder: str | os.PathLike) -> list[Path]:
     return sorted(p for p in folder.iterdir() if STEP_RE.match(p.name))
 
 
+def _load_error(e: Exception) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in a few words."""
+    text = str(e)
+    if isinstance(e, pickle.UnpicklingError):
+        found = re.search(r"GLOBAL (\S+)", text)
+        if found:  # a global outside torch's allow-list: code it would have run
+            return f"refused: unpickling it would call {found.group(1)}"
+        found = re.search(r"WeightsUnpickler error:\s*([^\n]+)", text)  # not a pickle (a damaged or foreign file)
+        first = found.group(1).strip() if found else "not a weights-only pickle"
+    else:
+        first = next((line for line in text.splitlines() if line.strip()), "").split(". ")[0]
+    return f"cannot be read ({type(e).__name__}: {first[:160]})"
+
+
+def read_step_checkpoint(path: Path, run_id: str | None, config: str) -> tuple[dict[str, Any] | None, str]:
+    """``(state, "")`` for a step checkpoint a resume of the run ``run_id`` (None: a run without an id) with config
+    sha256 ``config`` may use; ``(None, why not)`` for any other file: one that does not load with
+    ``torch.load(weights_only=True)`` (damaged, truncated, or a pickle that would run code: never run), lacks the
+    training state, holds another step than its name says, or is another run's or another config's."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many kinds for a damaged or foreign file
+        return None, _load_error(e)
+    missing = [k for k in ("model", *TRAINING_KEYS) if not isinstance(state, dict) or k not in state]
+    if missing:
+        return None, f"not a training checkpoint (no {', '.join(missing)})"
+    m = STEP_RE.match(path.name)
+    if m is not None and state["step"] != int(m.group(1)):
+        return None, f"stale: it holds step {state['step']}, its name says step {int(m.group(1))}"
+    if state.get("run_id") != run_id:
+        return None, f"another run's (run id {state.get('run_id')}, this run's {run_id})"
+    theirs = state.get("config_sha256")
+    if theirs is None and isinstance(state.get("recipe"), dict):  # written before checkpoints recorded it
+        theirs = config_sha256(state["recipe"])
+    if theirs != config:
+        return None, f"made with another config (config sha256 {str(theirs)[:12]}, this run's {config[:12]})"
+    return state, ""
+
+
 class CheckpointManager:
-    """Writes ``step-<global step>.pt`` (keeping the last ``keep_last``), ``best.pt`` and ``final.pt``."""
+    """Writes ``step-<global step>.pt`` (keeping the last ``keep_last``), ``best.pt`` and ``final.pt``.
+
+    Step files a resume skipped (:meth:`ignore`: damaged, another run's) are neither the latest checkpoint nor
+    counted or removed by the rotation; the run replaces such a file when it writes that step itself.
+    """
 
     def __init__(self, folder: str | os.PathLike, keep_last: int = 3) -> None:
         self.folder = Path(folder)
         self.keep_last = max(1, int(keep_last))
+        self.ignored: set[str] = set()
+
+    def own(self) -> list[Path]:
+        """The step checkpoints of this run, oldest first (:func:`step_checkpoints` less the ignored ones)."""
+        return [p for p in step_checkpoints(self.folder) if p.name not in self.ignored]
+
+    def ignore(self, path: Path) -> None:
+        self.ignored.add(Path(path).name)
 
     def save(self, state: dict[str, Any], step: int) -> Path:
+        """Write ``step-<step>.pt``, then remove the oldest beyond ``keep_last``. OSError (a full disk) leaves every
+        earlier file as it was."""
         self.folder.mkdir(parents=True, exist_ok=True)
         path = torch_save(state, self.folder / f"step-{step:08d}.pt")
-        for old in step_checkpoints(self.folder)[:-self.keep_last]:
+        self.ignored.discard(path.name)
+        for old in self.own()[:-self.keep_last]:
             old.unlink()
         return path
 
@@ -68,7 +129,7 @@ class CheckpointManager:
         return torch_save(state, self.folder / f"{name}.pt")
 
     def latest(self) -> Path | None:
-        found = step_checkpoints(self.folder)
+        found = self.own()
         return found[-1] if found else None
 
 

@@ -9,9 +9,11 @@ the model config; ``model.KEY=VALUE`` overrides are merged into it and checked b
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import math
 import os
-from typing import Any, Iterable
+from typing import Any, Iterable, Mapping
 
 import yaml
 
@@ -66,6 +68,9 @@ DEFAULTS: dict[str, Any] = {
     "validation": {"every_epochs": 1, "max_samples": 256, "micro_batch": 8, "images": 4},
     "log": {"every_steps": 10, "progress": True, "tensorboard": True},
 }
+
+#: recipe keys that ``--resume`` may change: a longer schedule extends the run from its latest checkpoint
+SCHEDULE_KEYS = ("epochs", "max_steps")
 
 OPEN_KEYS = {"losses", "data.mixing", "data.augment_overrides"}
 CHOICES = {"amp": ("bf16", "fp16", "off"), "data.dataset": ("step1", "step2"),
@@ -301,3 +306,11 @@ def augment_config(cfg: dict, evaluation: bool = False) -> dict[str, Any]:
     if evaluation:
         aug["ops"] = [{**op, "p": 0.0} if "p" in op else dict(op) for op in aug.get("ops", [])]
     return aug
+
+
+def config_sha256(cfg: Mapping[str, Any]) -> str:
+    """Hex sha256 of an effective config without its :data:`SCHEDULE_KEYS` (which ``--resume`` may change): every
+    training checkpoint records it, and a resume uses only checkpoints whose value is the run's."""
+    rest = {k: v for k, v in cfg.items() if k not in SCHEDULE_KEYS}
+    text = json.dumps(rest, sort_keys=True, separators=(",", ":"), default=repr)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -7,6 +7,7 @@ import contextlib
 import math
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -19,7 +20,8 @@ from pmmd.io import publish_link
 from pmmd.model.checkpoint import checkpoint_dict
 
 from . import distributed as D
-from .checkpoint import CheckpointManager, rng_state, set_rng_state
+from .checkpoint import CheckpointManager, read_step_checkpoint, rng_state, set_rng_state, step_checkpoints
+from .config import ConfigError, config_sha256
 from .data import EpochData, to_device
 from .logging import RunLogger
 from .targets import maps_for
@@ -96,8 +98,9 @@ class Trainer:
     def __init__(self, cfg: Mapping[str, Any], model: torch.nn.Module, model_cfg: dict[str, Any],
                  datasets: Mapping[str, torch.utils.data.Dataset], out_dir: str | os.PathLike, *,
                  val_datasets: Mapping[str, torch.utils.data.Dataset] | None = None,
-                 dist: D.DistInfo | None = None, progress: bool | None = None) -> None:
+                 dist: D.DistInfo | None = None, progress: bool | None = None, run_id: str | None = None) -> None:
         self.cfg, self.model_cfg = cfg, model_cfg
+        self.run_id, self.config_sha256 = run_id, config_sha256(cfg)  # what every checkpoint of the run records
         self.dist = dist or D.DistInfo()
         self.out = Path(out_dir)
         set_determinism(bool(cfg["deterministic"]), self.dist.device.type == "cuda")
@@ -121,6 +124,7 @@ class Trainer:
         self.total_steps = min(steps, int(cfg["max_steps"])) if cfg["max_steps"] is not None else steps
         self.show_progress = cfg["log"]["progress"] if progress is None else progress
         self.log: RunLogger | None = None
+        self.skipped: list[tuple[Path, str]] = []  # the step checkpoints a resume did not use, and why
         self._saved = -1
         self.clock = time.monotonic  # seconds, for checkpoint.every_minutes
         self._saved_at = self.clock()
@@ -132,7 +136,8 @@ class Trainer:
         return checkpoint_dict(self.raw, getattr(self.raw, "config", self.model_cfg), recipe=dict(self.cfg),
                                optimizer=self.optimizer.state_dict(), scaler=self.scaler.state_dict(), rng=rngs,
                                world=self.dist.world, epoch=self.epoch, step_in_epoch=self.step_in_epoch,
-                               step=self.global_step, best=self.best)
+                               step=self.global_step, best=self.best, run_id=self.run_id,
+                               config_sha256=self.config_sha256)
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.raw.load_state_dict(state["model"])
@@ -145,12 +150,40 @@ class Trainer:
             set_rng_state(rngs[self.dist.rank])
 
     def resume(self) -> Path | None:
-        """Continue from the run folder's latest step checkpoint (None when it has none)."""
-        path = self.ckpt.latest()
-        if path is None:
-            return None
-        self.load_state(torch.load(path, map_location="cpu", weights_only=True))
+        """Continue from the newest step checkpoint of the run folder that is this run's and loads (None when the
+        folder has no step checkpoint). Rank 0 chooses and every rank loads its choice.
+
+        Newer files are skipped, each named on stderr with the reason (:func:`read_step_checkpoint`: damaged, a
+        pickle that would run code, another run's or config's, a step other than its name; or a state that does
+        not load into the model and optimiser), listed in :attr:`skipped` and left in place. A folder whose every
+        step checkpoint is skipped is a :class:`ConfigError`."""
+        found = self._choose_checkpoint() if self.dist.is_main else None
+        path, self.skipped = D.gather_objects(found)[0]
+        if path is None and self.skipped:
+            shown = "; ".join(f"{p.name}: {why}" for p, why in self.skipped[:3])
+            raise ConfigError(f"--resume: no step checkpoint in {self.ckpt.folder} is this run's and loads ({shown}"
+                              f"{' ...' if len(self.skipped) > 3 else ''}); move them away to start the run again")
+        if path is not None and not self.dist.is_main:
+            self.load_state(torch.load(path, map_location="cpu", weights_only=True))
         return path
+
+    def _choose_checkpoint(self) -> tuple[Path | None, list[tuple[Path, str]]]:
+        """(the newest step checkpoint that loads and is this run's, loaded; the newer ones skipped, with why)."""
+        skipped = []
+        for path in reversed(step_checkpoints(self.ckpt.folder)):
+            state, why = read_step_checkpoint(path, self.run_id, self.config_sha256)
+            if state is not None:
+                try:  # every part is replaced by an older checkpoint's load if this one fails part-way
+                    self.load_state(state)
+                except Exception as e:  # a state of another shape than this model, optimiser or scaler
+                    first = (str(e).strip().splitlines() or [""])[0][:160]
+                    why = f"does not load into this run ({type(e).__name__}: {first})"
+                else:
+                    return path, skipped
+            print(f"pmmd-train: --resume: skipped {path}: {why}", file=sys.stderr, flush=True)
+            skipped.append((path, why))
+            self.ckpt.ignore(path)
+        return None, skipped
 
     def save(self) -> Path | None:
         if self._saved == self.global_step:  # e.g. max_steps on a checkpoint step that is also an epoch end
@@ -222,7 +255,8 @@ class Trainer:
                              initial_step=self.global_step)
         log = self.log
         if resumed:
-            log.event("resume", step=self.global_step, path=str(resumed))
+            log.event("resume", step=self.global_step, path=str(resumed),
+                      skipped=[{"path": str(p), "reason": why} for p, why in self.skipped])
         else:
             report = getattr(self.raw, "backbone_report", None)
             log.event("start", world=self.dist.world, mixing=self.data.probs, steps=self.total_steps,

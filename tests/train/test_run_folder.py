@@ -1,19 +1,23 @@
-"""pmmd-train's run folder under faults: a second run into it, a stale lock.
+"""pmmd-train's run folder under faults: a second run into it, a stale lock, resume over damaged, hostile or
+foreign checkpoints.
 
 The model is tests.helpers.train.TinyRegressor, as in tests/train/test_train.py.
 """
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from pmmd.cli.train import main
 from pmmd.locks import machine
+from pmmd.train.config import config_sha256, load_recipe
 
 from tests.helpers import train as H
 
@@ -121,3 +125,66 @@ def test_a_lock_is_taken_over_only_from_an_owner_proven_gone(tmp_path, capsys, m
         line = one_line(err)
         assert rc == 2 and "in use by another pmmd-train (pid 7 on node-3 since 2026-01-01 00:00:00" in line, line
         assert lock.read_bytes() == before and not (run / "config.yaml").exists()
+
+
+# ---- resume ------------------------------------------------------------------------------------------------
+
+def test_resume_skips_broken_hostile_foreign_and_stale_checkpoints_and_stays_exact(tmp_path, capsys, agora_sample,
+                                                                                   pw3d_sample):
+    """The newest checkpoints of a run: truncated, a pickle that would run code, another run's, another config's, a
+    file whose name says another step than it holds. --resume names each with its reason, resumes from the newest
+    good one (step 2), and ends where an uninterrupted run ends, bit for bit; the skipped files stay as they were
+    until the run writes that step itself."""
+    recipe = write_recipe(tmp_path / "r.yaml", max_steps=6, checkpoint={"every_steps": 2, "keep_last": 3})
+    data = data_args(agora_sample, pw3d_sample)
+    full, run = tmp_path / "full", tmp_path / "run"
+    assert main([str(recipe), *data, "--out", str(full), "--no-progress"]) == 0
+    assert main([str(recipe), *data, "--out", str(run), "--no-progress", "max_steps=4"]) == 0
+    ck = run / "checkpoints"
+    good = (ck / "step-00000002.pt").read_bytes()
+    own = torch.load(ck / "step-00000002.pt", weights_only=True)
+    assert own["run_id"] == json.loads((run / "run.json").read_text())["run_id"] != \
+        torch.load(full / "checkpoints" / "final.pt", weights_only=True)["run_id"]
+    assert own["config_sha256"] == config_sha256(load_recipe(run / "config.yaml"))
+
+    class Hostile:
+        def __reduce__(self):
+            return os.mkdir, (str(tmp_path / "ran"),)
+
+    (ck / "step-00000004.pt").unlink()  # final.pt is a hard link of it: write a new file, keep final.pt
+    (ck / "step-00000004.pt").write_bytes((ck / "final.pt").read_bytes()[:5000])
+    shutil.copyfile(full / "checkpoints" / "step-00000006.pt", ck / "step-00000006.pt")  # another run's
+    torch.save({**own, "model": Hostile()}, ck / "step-00000008.pt")
+    torch.save({**own, "step": 10, "config_sha256": config_sha256(load_recipe(H.recipe(seed=4)))},
+               ck / "step-00000010.pt")
+    (ck / "step-00000012.pt").write_bytes(good)  # holds step 2
+    kept = {n: (ck / n).read_bytes() for n in ("step-00000008.pt", "step-00000010.pt", "step-00000012.pt")}
+    capsys.readouterr()
+
+    assert main([str(recipe), "--resume", "--out", str(run), "--no-progress", "max_steps=6"]) == 0
+    err = capsys.readouterr().err
+    for name, why in [("step-00000012.pt", "stale: it holds step 2, its name says step 12"),
+                      ("step-00000010.pt", "made with another config (config sha256 "),
+                      ("step-00000008.pt", "refused: unpickling it would call posix.mkdir"),
+                      ("step-00000006.pt", "another run's (run id "),
+                      ("step-00000004.pt", "cannot be read (")]:
+        assert f"pmmd-train: --resume: skipped {ck / name}: {why}" in err, (name, err)
+    assert not (tmp_path / "ran").exists()
+    resume = next(e for e in events(run) if e["event"] == "resume")
+    assert resume["step"] == 2 and len(resume["skipped"]) == 5
+    want, got = H.losses_by_step(full), H.losses_by_step(run)
+    assert sorted(want) == list(range(1, 7)) and got == want  # bitwise
+    a = torch.load(full / "checkpoints" / "final.pt", weights_only=True)["model"]
+    b = torch.load(ck / "final.pt", weights_only=True)
+    assert b["step"] == 6 and all(torch.equal(a[k], b["model"][k]) for k in a)
+    assert {n: (ck / n).read_bytes() for n in kept} == kept  # skipped, not deleted nor counted by the rotation
+    assert {p.name for p in ck.glob("step-0000000[246].pt")} == {"step-00000002.pt", "step-00000004.pt",
+                                                                  "step-00000006.pt"}
+
+    for name in ("step-00000002.pt", "step-00000004.pt", "step-00000006.pt"):  # the uninterrupted run: none usable
+        (full / "checkpoints" / name).unlink()
+        (full / "checkpoints" / name).write_bytes(b"not a checkpoint")
+    assert main([str(recipe), "--resume", "--out", str(full), "--no-progress", "max_steps=8"]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith(f"pmmd-train: error: --resume: no step checkpoint in {full / 'checkpoints'} is this "
+                           f"run's and loads (step-00000006.pt: cannot be read (") and "move them away" in line, line
