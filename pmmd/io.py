@@ -184,12 +184,30 @@ def write_json(path: str | os.PathLike, obj: Any, *, end: str = "\n", replace: b
 
 
 def torch_save(obj: Any, path: str | os.PathLike, *, replace: bool = True) -> Path:
-    """``torch.save(obj)`` to ``path`` atomically; returns ``path``."""
+    """``torch.save(obj)`` to ``path`` atomically; returns ``path``. A failed write (a full disk) is the OSError of
+    the file, not the RuntimeError torch makes of it."""
     import torch
 
-    with atomic_open(path, "wb", replace=replace) as f:
-        torch.save(obj, f)
+    try:
+        with atomic_open(path, "wb", replace=replace) as f:
+            torch.save(obj, f)
+    except RuntimeError as e:  # torch's zip writer reports an exception of the file object's write() this way
+        cause = os_error(e)
+        if cause is None:
+            raise
+        raise cause from None
     return Path(path)
+
+
+def os_error(e: BaseException) -> OSError | None:
+    """The OSError that caused ``e`` (``e`` itself, or in its chain of causes and contexts), if any."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, OSError):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def publish_link(src: str | os.PathLike, final: str | os.PathLike) -> Path:

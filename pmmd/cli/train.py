@@ -149,15 +149,23 @@ def new_run_id() -> str:
 
 def start_run(out: Path, cfg: dict, run_json: dict, stack: contextlib.ExitStack) -> tuple[int, str] | None:
     """Rank 0: take the run folder's lock (held until ``stack`` closes), then write ``config.yaml`` and
-    ``run.json``; None, or (exit status 2, the one line) when another run holds the folder."""
+    ``run.json``; None, or (exit status, the one line) when another run holds the folder (2) or a write failed
+    (1)."""
+    from pmmd.train.loop import write_error
+
     lock = RunLock(out, "train", "pmmd-train")
+    path = lock.path
     try:
         out.mkdir(parents=True, exist_ok=True)
         stack.enter_context(lock)
+        path = out / "config.yaml"
+        save_recipe(cfg, path)
+        path = out / "run.json"
+        write_json(path, run_json, indent=1)
     except LockHeld as e:
         return 2, str(e)
-    save_recipe(cfg, out / "config.yaml")
-    write_json(out / "run.json", run_json, indent=1)
+    except OSError as e:
+        return 1, f"{write_error(path, e)}; nothing was trained"
     return None
 
 
@@ -175,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     from pmmd.train import distributed as D
     from pmmd.train.build import build
     from pmmd.train.data import build_datasets
-    from pmmd.train.loop import PREEMPTED_EXIT, NonFiniteError, Preempted, Trainer
+    from pmmd.train.loop import PREEMPTED_EXIT, NonFiniteError, Preempted, Trainer, WriteFailed
 
     info = D.init_distributed()
     threads_before = torch.get_num_threads()  # main() may run inside another program (the tests)
@@ -207,6 +215,10 @@ def run(args: argparse.Namespace) -> int:
             trainer.fit(resume=args.resume)
         except NonFiniteError as e:
             print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
+            return 1
+        except WriteFailed as e:  # a full disk: the last good checkpoint is kept, --resume continues from it
+            if info.is_main:
+                print(f"pmmd-train: error: {str(e).splitlines()[0]}", file=sys.stderr)
             return 1
         except Preempted as e:  # SIGTERM / SIGUSR1: checkpointed; the sbatch script requeues on this status
             print(f"pmmd-train: {e}", file=sys.stderr)
@@ -249,8 +261,8 @@ def export(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Exit status 2 for a command-line, recipe or data mistake (checked before torch is imported) or a run folder
-    another run holds, 1 for a non-finite loss, 75 (``PREEMPTED_EXIT``) for a run stopped by SIGTERM / SIGUSR1
-    after its checkpoint."""
+    another run holds, 1 for a non-finite loss or a failed checkpoint / log write (a full disk), 75
+    (``PREEMPTED_EXIT``) for a run stopped by SIGTERM / SIGUSR1 after its checkpoint."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["export"]:
         return export(argv[1:])

@@ -22,8 +22,19 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
+def _ends_a_line(path: Path) -> bool:
+    with open(path, "rb") as f:
+        f.seek(-1, os.SEEK_END)
+        return f.read(1) == b"\n"
+
+
 class RunLogger:
-    """Scalars to ``log.jsonl`` (+ TensorBoard), images to TensorBoard, progress to the terminal (main rank only)."""
+    """Scalars to ``log.jsonl`` (+ TensorBoard), images to TensorBoard, progress to the terminal (main rank only).
+
+    A write that fails (a full disk, an I/O error) raises nothing here: the first such error is kept in
+    :attr:`failed` (the file and the OSError) and nothing more is written; the trainer stops on it at the next step
+    boundary, every rank together.
+    """
 
     def __init__(self, out_dir: str | os.PathLike, *, enabled: bool = True, tensorboard: bool = True,
                  progress: bool = True, total_steps: int = 0, initial_step: int = 0) -> None:
@@ -32,10 +43,17 @@ class RunLogger:
         self.jsonl = None
         self.writer = None
         self.bar = None
+        self.failed: tuple[Path, OSError] | None = None
         if not enabled:
             return
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.jsonl = open(self.out_dir / "log.jsonl", "a", buffering=1)
+        path = self.out_dir / "log.jsonl"
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self.jsonl = open(path, "a", buffering=1)
+            if self.jsonl.tell() and not _ends_a_line(path):  # a line cut short by a failed write stays apart
+                self.jsonl.write("\n")
+        except OSError as e:
+            self.failed = (path, e)
         if tensorboard:
             try:
                 from torch.utils.tensorboard import SummaryWriter
@@ -49,27 +67,39 @@ class RunLogger:
             self.bar = tqdm(total=total_steps, initial=initial_step, unit="step", dynamic_ncols=True,
                             file=sys.stderr)
 
+    def _line(self, rec: dict[str, Any]) -> None:
+        """One record to ``log.jsonl`` (line-buffered: written through at once), unless a write failed before."""
+        if self.jsonl and not self.failed:
+            try:
+                self.jsonl.write(json.dumps(rec) + "\n")
+            except OSError as e:
+                self.failed = (self.out_dir / "log.jsonl", e)
+
+    def _tensorboard(self, fn, *args: Any, **kw: Any) -> None:
+        if self.writer and not self.failed:
+            try:
+                fn(*args, **kw)
+            except OSError as e:
+                self.failed = (self.out_dir / "tensorboard", e)
+
     def event(self, kind: str, **fields: Any) -> None:
         """A non-scalar record (start, resume, checkpoint, stop reason) in the JSON-lines log."""
-        if self.jsonl:
-            self.jsonl.write(json.dumps({"event": kind, "time": time.time(),
-                                         **{k: _jsonable(v) for k, v in fields.items()}}) + "\n")
+        self._line({"event": kind, "time": time.time(), **{k: _jsonable(v) for k, v in fields.items()}})
 
     def scalars(self, step: int, values: dict[str, Any], prefix: str = "train") -> None:
         if not self.enabled:
             return
-        rec = {"step": step, "time": time.time(), **{f"{prefix}/{k}": _jsonable(v) for k, v in values.items()}}
-        self.jsonl.write(json.dumps(rec) + "\n")
+        self._line({"step": step, "time": time.time(), **{f"{prefix}/{k}": _jsonable(v) for k, v in values.items()}})
         if self.writer:
             for k, v in values.items():
                 v = _jsonable(v)
                 if isinstance(v, (int, float)):
-                    self.writer.add_scalar(f"{prefix}/{k}", v, step)
+                    self._tensorboard(self.writer.add_scalar, f"{prefix}/{k}", v, step)
 
     def image(self, tag: str, image: np.ndarray, step: int) -> None:
         """(H, W, 3) uint8 image to TensorBoard (nothing without it)."""
         if self.writer:
-            self.writer.add_image(tag, np.ascontiguousarray(image), step, dataformats="HWC")
+            self._tensorboard(self.writer.add_image, tag, np.ascontiguousarray(image), step, dataformats="HWC")
 
     def progress(self, n: int = 1, **postfix: Any) -> None:
         if self.bar:
@@ -95,10 +125,12 @@ class RunLogger:
     def close(self) -> None:
         if self.bar:
             self.bar.close()
-        if self.writer:
-            self.writer.close()
-        if self.jsonl:
-            self.jsonl.close()
+        for f, name in ((self.writer, "tensorboard"), (self.jsonl, "log.jsonl")):
+            if f:
+                try:
+                    f.close()
+                except OSError as e:
+                    self.failed = self.failed or (self.out_dir / name, e)
         self.bar = self.writer = self.jsonl = None
 
 
@@ -109,9 +141,14 @@ def _number(v: Any) -> str:
 def run_summary(out_dir: str | os.PathLike) -> list[str]:
     """The end-of-run lines of a run folder, from its ``log.jsonl`` (a resumed run's included): the steps, the best
     step with its validation metrics (``val/loss`` and the evaluation metrics, not each loss term), and where
-    ``best.pt`` / ``final.pt`` are."""
+    ``best.pt`` / ``final.pt`` are. A line cut short (by a full disk) is passed over."""
     out = Path(out_dir)
-    recs = [json.loads(s) for s in (out / "log.jsonl").read_text().splitlines() if s.strip()]
+    recs = []
+    for s in (out / "log.jsonl").read_text().splitlines():
+        try:
+            recs.append(json.loads(s))
+        except ValueError:
+            continue
     events = [r for r in recs if "event" in r]
     steps = next((e["step"] for e in reversed(events) if e["event"] == "finished"), None)
     best = next((e for e in reversed(events) if e["event"] == "best"), None)

@@ -16,7 +16,7 @@ from typing import Any, Mapping
 import torch
 
 from pmmd import runtime
-from pmmd.io import publish_link
+from pmmd.io import is_disk_full, publish_link
 from pmmd.model.checkpoint import checkpoint_dict
 
 from . import distributed as D
@@ -40,6 +40,17 @@ PREEMPTED_EXIT = 75
 
 class Preempted(RuntimeError):
     """The run stopped on a :data:`STOP_SIGNALS` signal after writing a checkpoint (the message names both)."""
+
+
+class WriteFailed(RuntimeError):
+    """A checkpoint or log write failed (a full disk, an I/O error): the run stopped, every rank at the same step,
+    and the checkpoints written before are kept; the message is one line naming the file and the last good
+    checkpoint."""
+
+
+def write_error(path: Path, e: OSError) -> str:
+    """``disk full writing PATH (reason)`` or ``cannot write PATH (reason)``."""
+    return f"{'disk full writing' if is_disk_full(e) else 'cannot write'} {path} ({e.strerror or e})"
 
 
 @contextlib.contextmanager
@@ -125,6 +136,7 @@ class Trainer:
         self.show_progress = cfg["log"]["progress"] if progress is None else progress
         self.log: RunLogger | None = None
         self.skipped: list[tuple[Path, str]] = []  # the step checkpoints a resume did not use, and why
+        self._write_failed: str | None = None  # a failed publish of best.pt / final.pt (main rank)
         self._saved = -1
         self.clock = time.monotonic  # seconds, for checkpoint.every_minutes
         self._saved_at = self.clock()
@@ -185,15 +197,42 @@ class Trainer:
             self.ckpt.ignore(path)
         return None, skipped
 
+    def _write_error(self) -> str | None:
+        """This rank's failed write so far (the log's, a checkpoint link's), as :func:`write_error` says it."""
+        failed = self.log.failed if self.log else None
+        return self._write_failed or (write_error(*failed) if failed else None)
+
+    def _agree_on_write(self, error: str | None) -> None:
+        """Raise :class:`WriteFailed` on every rank when a write failed on any (one all-reduce)."""
+        flag = D.all_reduce(torch.tensor([int(error is not None)], dtype=torch.int64, device=self.device), "max")
+        if int(flag.item()):
+            raise WriteFailed(error or "a write failed on rank 0")
+
+    def _publish(self, path: Path, name: str) -> None:
+        """``best.pt`` / ``final.pt`` as another name of ``path`` (main rank); a failure is kept for the next
+        agreement of the ranks (:meth:`_write_error`)."""
+        try:
+            publish_link(path, self.ckpt.folder / name)
+        except OSError as e:
+            self._write_failed = self._write_failed or write_error(self.ckpt.folder / name, e)
+
     def save(self) -> Path | None:
+        """Write the step checkpoint of this step (rank 0; every rank takes part); :class:`WriteFailed` on every
+        rank, with nothing written, when this or an earlier write failed."""
         if self._saved == self.global_step:  # e.g. max_steps on a checkpoint step that is also an epoch end
             return self.ckpt.folder / f"step-{self.global_step:08d}.pt" if self.dist.is_main else None
         self._saved, self._saved_at = self.global_step, self.clock()
         state = self.state()  # every rank takes part (RNG gather)
-        path = self.ckpt.save(state, self.global_step) if self.dist.is_main else None
-        if path and self.log:
-            self.log.event("checkpoint", step=self.global_step, path=str(path))
-        D.barrier()
+        error, path = self._write_error(), None
+        if self.dist.is_main and error is None:
+            try:
+                path = self.ckpt.save(state, self.global_step)
+            except OSError as e:  # the file is not published; the earlier checkpoints are untouched
+                error = write_error(self.ckpt.folder / f"step-{self.global_step:08d}.pt", e)
+            else:
+                if self.log:
+                    self.log.event("checkpoint", step=self.global_step, path=str(path))
+        self._agree_on_write(error)
         return path
 
     # ---- one optimiser step ------------------------------------------------------------------------
@@ -269,9 +308,21 @@ class Trainer:
         ck_every = int(self.cfg["checkpoint"]["every_steps"] or 0)
         spe = self.data.sampler.steps_per_epoch
         samples_per_step = int(self.cfg["batch_size"])
+        final = self.ckpt.folder / "final.pt"
         try:
             with catch_stop_signals() as caught:
                 self._steps(caught, every, ck_every, spe, samples_per_step)
+            if self.global_step == 0:  # max_steps=0: the untrained model (every rank: the save gathers RNG states)
+                self.save()
+            self._agree_on_write(self._write_error())  # e.g. the log of the last step
+            if self.dist.is_main:
+                latest = self.ckpt.latest()
+                if latest is not None:
+                    self._publish(latest, "final.pt")
+                if self._write_error() is None:
+                    log.event("finished", step=self.global_step, path=str(final))
+                    log.close()
+            self._agree_on_write(self._write_error())
         except NonFiniteError as e:
             latest = self.ckpt.latest()
             log.event("stopped", reason=str(e), last_good_checkpoint=str(latest) if latest else None)
@@ -281,30 +332,32 @@ class Trainer:
             log.event("preempted", reason=str(e), step=self.global_step)
             log.close()
             raise
-        if self.global_step == 0:  # max_steps=0: the untrained model (every rank: the save gathers RNG states)
-            self.save()
-        final = self.ckpt.folder / "final.pt"
-        if self.dist.is_main:
+        except WriteFailed as e:
             latest = self.ckpt.latest()
-            if latest is not None:
-                publish_link(latest, final)
-            log.event("finished", step=self.global_step, path=str(final))
+            log.event("stopped", reason=str(e), last_good_checkpoint=str(latest) if latest else None)
+            log.close()
+            fix = "free space and continue" if str(e).startswith("disk full") else "continue"
+            raise WriteFailed(f"{e}; last good checkpoint: {latest or 'none yet'}; {fix} with --resume") from None
         log.close()
-        D.barrier()
         return final
 
     def _boundary(self, caught: list[int]) -> tuple[int, bool]:
         """At a step boundary, agreed by every rank (one all-reduce): the stop signal any rank caught (0: none)
-        and whether ``checkpoint.every_minutes`` has passed since the last checkpoint on any rank."""
+        and whether ``checkpoint.every_minutes`` has passed since the last checkpoint on any rank;
+        :class:`WriteFailed` when a write (the log's) failed on any rank."""
         minutes = self.cfg["checkpoint"]["every_minutes"]
         due = bool(minutes) and self.clock() - self._saved_at >= 60.0 * float(minutes)
-        flags = D.all_reduce(torch.tensor([caught[0], int(due)], dtype=torch.int64, device=self.device), "max")
+        error = self._write_error()
+        flags = D.all_reduce(torch.tensor([caught[0], int(due), int(error is not None)], dtype=torch.int64,
+                                          device=self.device), "max")
+        if int(flags[2]):
+            raise WriteFailed(error or "a write failed on rank 0")
         return int(flags[0]), bool(flags[1])
 
     def _stop_if_signalled(self, caught: list[int]) -> bool:
         """Checkpoint and raise :class:`Preempted` when a rank caught a stop signal; True when a time-based
         checkpoint is due."""
-        sig, due = self._boundary(caught)
+        sig, due = self._boundary(caught)  # WriteFailed when a write failed on any rank
         if sig:
             path = self.save() or self.ckpt.latest()
             raise Preempted(f"stopped by {signal.Signals(sig).name} at step {self.global_step}; checkpoint "
@@ -366,5 +419,6 @@ class Trainer:
             improved = False
         path = self.save()
         if improved and self.dist.is_main:
-            publish_link(path, self.ckpt.folder / "best.pt")
-            self.log.event("best", step=self.global_step, metric=key, value=value)
+            self._publish(path, "best.pt")
+            if self._write_failed is None:  # else the run stops at the next boundary
+                self.log.event("best", step=self.global_step, metric=key, value=value)

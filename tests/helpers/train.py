@@ -89,10 +89,14 @@ def recipe(**over) -> dict:
 
 
 def losses_by_step(run: Path) -> dict[int, dict[str, float]]:
-    """The last record of every step in a run's log.jsonl (a resumed run re-logs the steps after its checkpoint)."""
+    """The last record of every step in a run's log.jsonl (a resumed run re-logs the steps after its checkpoint; a
+    line cut short by a full disk is passed over, as pmmd.train.logging.run_summary does)."""
     out = {}
     for line in (Path(run) / "log.jsonl").read_text().splitlines():
-        rec = json.loads(line)
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
         if "step" in rec and "train/loss" in rec:
             out[rec["step"]] = {k: v for k, v in rec.items() if k.startswith("train/loss")}
     return out

@@ -1,9 +1,11 @@
 """pmmd-train's run folder under faults: a second run into it, a stale lock, resume over damaged, hostile or
-foreign checkpoints.
+foreign checkpoints, and a disk that fills up while the run writes checkpoints and its log.
 
 The model is tests.helpers.train.TinyRegressor, as in tests/train/test_train.py.
 """
 
+import builtins
+import errno
 import json
 import os
 import shutil
@@ -36,8 +38,16 @@ def data_args(agora, pw3d):
 
 
 def events(run: Path) -> list[dict]:
-    """The events of a run's log.jsonl."""
-    return [rec for rec in map(json.loads, (run / "log.jsonl").read_text().splitlines()) if "event" in rec]
+    """The events of a run's log.jsonl (a line cut short by a full disk passed over)."""
+    out = []
+    for line in (run / "log.jsonl").read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
+        if "event" in rec:
+            out.append(rec)
+    return out
 
 
 def one_line(err: str) -> str:
@@ -188,3 +198,88 @@ def test_resume_skips_broken_hostile_foreign_and_stale_checkpoints_and_stays_exa
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith(f"pmmd-train: error: --resume: no step checkpoint in {full / 'checkpoints'} is this "
                            f"run's and loads (step-00000006.pt: cannot be read (") and "move them away" in line, line
+
+
+# ---- a full disk -------------------------------------------------------------------------------------------
+
+class FullDisk:
+    """The files pmmd's writers open (``open`` of pmmd.io and pmmd.train.logging, monkeypatched): once
+    ``fills(path, data)`` is true for a write, that write stores half its data and raises ENOSPC, and so does
+    every later one -- write(2) on a file system that has filled up."""
+
+    def __init__(self, fills) -> None:
+        self.fills, self.full = fills, False
+
+    def open(self, file, mode="r", *a, **kw):
+        f = builtins.open(file, mode, *a, **kw)
+        return f if mode in ("r", "rb") else _OnDisk(f, Path(file), self)
+
+
+class _OnDisk:
+    def __init__(self, f, path: Path, disk: FullDisk) -> None:
+        self._f, self._path, self._disk = f, path, disk
+
+    def write(self, data):
+        if self._disk.full or self._disk.fills(self._path, data):
+            self._disk.full = True
+            self._f.write(data[: len(data) // 2])
+            self._f.flush()
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self._f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return self._f.__exit__(*exc)
+
+
+@pytest.mark.parametrize("fills", ["checkpoint", "log"])
+def test_a_full_disk_stops_with_one_line_and_keeps_the_last_good_checkpoint(tmp_path, capsys, monkeypatch,
+                                                                            agora_sample, pw3d_sample, fills):
+    """The disk fills while the step-4 checkpoint is written, or the log line of step 3: exit 1, one line naming
+    the file and the last good checkpoint (step 2, intact); --resume continues once there is space."""
+    import pmmd.io
+    import pmmd.train.logging
+
+    if fills == "checkpoint":
+        disk = FullDisk(lambda path, data: path.name.startswith(".step-00000004.pt."))
+        where = "checkpoints/step-00000004.pt"
+    else:
+        disk = FullDisk(lambda path, data: path.name == "log.jsonl" and '"step": 3,' in data)
+        where = "log.jsonl"
+    monkeypatch.setattr(pmmd.io, "open", disk.open, raising=False)
+    monkeypatch.setattr(pmmd.train.logging, "open", disk.open, raising=False)
+    recipe = write_recipe(tmp_path / "r.yaml", max_steps=6, checkpoint={"every_steps": 2})
+    run = tmp_path / "run"
+    rc = main([str(recipe), *data_args(agora_sample, pw3d_sample), "--out", str(run), "--no-progress"])
+    line = one_line(capsys.readouterr().err)
+    ck = run / "checkpoints"
+    assert rc == 1 and line == (f"pmmd-train: error: disk full writing {run / where} (No space left on device); "
+                                f"last good checkpoint: {ck / 'step-00000002.pt'}; free space and continue with "
+                                f"--resume"), line
+    assert sorted(p.name for p in ck.iterdir()) == ["step-00000002.pt"]  # no temporary file left behind
+    assert torch.load(ck / "step-00000002.pt", weights_only=True)["step"] == 2
+    assert not (run / LOCK).exists()
+
+    monkeypatch.undo()  # space again
+    assert main([str(recipe), "--resume", "--out", str(run), "--no-progress"]) == 0
+    assert "finished after 6 steps" in capsys.readouterr().out
+    assert next(e for e in events(run) if e["event"] == "resume")["step"] == 2
+    assert sorted(H.losses_by_step(run)) == list(range(1, 7))
+
+
+def test_a_full_disk_before_the_first_step_is_one_line(tmp_path, capsys, monkeypatch, agora_sample, pw3d_sample):
+    import pmmd.io
+
+    monkeypatch.setattr(pmmd.io, "open", FullDisk(lambda path, data: path.name.startswith(".run.json.")).open,
+                        raising=False)
+    run = tmp_path / "run"
+    rc = main([str(write_recipe(tmp_path / "r.yaml")), *data_args(agora_sample, pw3d_sample), "--out", str(run)])
+    line = one_line(capsys.readouterr().err)
+    assert rc == 1 and line == (f"pmmd-train: error: disk full writing {run / 'run.json'} (No space left on device); "
+                                f"nothing was trained"), line
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml"]  # no lock, no temporary file left
