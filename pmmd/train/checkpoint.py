@@ -4,16 +4,18 @@ kept plus ``best.pt``; ``final.pt`` at the end of a run.
 A file holds what ``pmmd.model.load_checkpoint`` needs ("model" state_dict, "config" model config) and the
 training state for an exact resume: optimiser, AMP scaler, RNG states of every rank, epoch, step within the
 epoch (the sampler position), global step, best metric, the recipe, the run's id (``run.json``) and the sha256 of
-its config (:func:`pmmd.train.config.config_sha256`). A resume uses the newest step checkpoint that
-:func:`read_step_checkpoint` accepts: one that loads without running code and is this run's.
+its config (:func:`pmmd.train.config.config_sha256`), and the ``sha256`` of all of it
+(:func:`pmmd.model.checkpoint.checkpoint_dict`). A resume uses the newest step checkpoint that
+:func:`read_step_checkpoint` accepts: one that :func:`pmmd.model.checkpoint.read_checkpoint` reads (without
+running code, its content matching its ``sha256``) and that is this run's.
 """
 
 from __future__ import annotations
 
 import os
-import pickle
 import random
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +23,7 @@ import numpy as np
 import torch
 
 from pmmd.io import torch_save
+from pmmd.model.checkpoint import CheckpointError, CheckpointWarning, read_checkpoint
 
 from .config import config_sha256
 
@@ -56,30 +59,20 @@ def step_checkpoints(folder: str | os.PathLike) -> list[Path]:
     return sorted(p for p in folder.iterdir() if STEP_RE.match(p.name))
 
 
-def _load_error(e: Exception) -> str:
-    """Why ``torch.load(weights_only=True)`` refused a file, in a few words."""
-    text = str(e)
-    if isinstance(e, pickle.UnpicklingError):
-        found = re.search(r"GLOBAL (\S+)", text)
-        if found:  # a global outside torch's allow-list: code it would have run
-            return f"refused: unpickling it would call {found.group(1)}"
-        found = re.search(r"WeightsUnpickler error:\s*([^\n]+)", text)  # not a pickle (a damaged or foreign file)
-        first = found.group(1).strip() if found else "not a weights-only pickle"
-    else:
-        first = next((line for line in text.splitlines() if line.strip()), "").split(". ")[0]
-    return f"cannot be read ({type(e).__name__}: {first[:160]})"
-
-
 def read_step_checkpoint(path: Path, run_id: str | None, config: str) -> tuple[dict[str, Any] | None, str]:
     """``(state, "")`` for a step checkpoint a resume of the run ``run_id`` (None: a run without an id) with config
-    sha256 ``config`` may use; ``(None, why not)`` for any other file: one that does not load with
-    ``torch.load(weights_only=True)`` (damaged, truncated, or a pickle that would run code: never run), lacks the
-    training state, holds another step than its name says, or is another run's or another config's."""
+    sha256 ``config`` may use; ``(None, why not)`` for any other file: one that
+    :func:`pmmd.model.checkpoint.read_checkpoint` refuses (truncated, a byte changed since it was written, a pickle
+    that would run code, which never runs), lacks the training state, holds another step than its name says, or is
+    another run's or another config's."""
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many kinds for a damaged or foreign file
-        return None, _load_error(e)
-    missing = [k for k in ("model", *TRAINING_KEYS) if not isinstance(state, dict) or k not in state]
+        with warnings.catch_warnings():  # a file of a run older than content checksums: the checks below remain
+            warnings.simplefilter("ignore", CheckpointWarning)
+            state = read_checkpoint(path)
+    except CheckpointError as e:  # its message names the file first
+        text = str(e)
+        return None, text[len(f"{path}: "):] if text.startswith(f"{path}: ") else text
+    missing = [k for k in TRAINING_KEYS if k not in state]
     if missing:
         return None, f"not a training checkpoint (no {', '.join(missing)})"
     m = STEP_RE.match(path.name)

@@ -141,10 +141,12 @@ def test_a_lock_is_taken_over_only_from_an_owner_proven_gone(tmp_path, capsys, m
 
 def test_resume_skips_broken_hostile_foreign_and_stale_checkpoints_and_stays_exact(tmp_path, capsys, agora_sample,
                                                                                    pw3d_sample):
-    """The newest checkpoints of a run: truncated, a pickle that would run code, another run's, another config's, a
-    file whose name says another step than it holds. --resume names each with its reason, resumes from the newest
-    good one (step 2), and ends where an uninterrupted run ends, bit for bit; the skipped files stay as they were
-    until the run writes that step itself."""
+    """The newest checkpoints of a run: a byte changed since it was written, another run's, a pickle that would run
+    code, another config's, a file whose name says another step than it holds, a truncated one. --resume names each
+    with its reason, resumes from the newest good one (step 2), and ends where an uninterrupted run ends, bit for
+    bit; the skipped files stay as they were until the run writes that step itself."""
+    from pmmd.model.checkpoint import with_sha256
+
     recipe = write_recipe(tmp_path / "r.yaml", max_steps=6, checkpoint={"every_steps": 2, "keep_last": 3})
     data = data_args(agora_sample, pw3d_sample)
     full, run = tmp_path / "full", tmp_path / "run"
@@ -161,27 +163,32 @@ def test_resume_skips_broken_hostile_foreign_and_stale_checkpoints_and_stays_exa
         def __reduce__(self):
             return os.mkdir, (str(tmp_path / "ran"),)
 
+    changed = torch.load(ck / "step-00000004.pt", weights_only=True)
+    next(iter(changed["model"].values())).view(-1)[0] += 1.0  # one weight, its sha256 kept
     (ck / "step-00000004.pt").unlink()  # final.pt is a hard link of it: write a new file, keep final.pt
-    (ck / "step-00000004.pt").write_bytes((ck / "final.pt").read_bytes()[:5000])
+    torch.save(changed, ck / "step-00000004.pt")
     shutil.copyfile(full / "checkpoints" / "step-00000006.pt", ck / "step-00000006.pt")  # another run's
     torch.save({**own, "model": Hostile()}, ck / "step-00000008.pt")
-    torch.save({**own, "step": 10, "config_sha256": config_sha256(load_recipe(H.recipe(seed=4)))},
+    torch.save(with_sha256({**own, "step": 10, "config_sha256": config_sha256(load_recipe(H.recipe(seed=4)))}),
                ck / "step-00000010.pt")
     (ck / "step-00000012.pt").write_bytes(good)  # holds step 2
-    kept = {n: (ck / n).read_bytes() for n in ("step-00000008.pt", "step-00000010.pt", "step-00000012.pt")}
+    (ck / "step-00000014.pt").write_bytes(good[:5000])
+    kept = {n: (ck / n).read_bytes() for n in ("step-00000008.pt", "step-00000010.pt", "step-00000012.pt",
+                                                "step-00000014.pt")}
     capsys.readouterr()
 
     assert main([str(recipe), "--resume", "--out", str(run), "--no-progress", "max_steps=6"]) == 0
     err = capsys.readouterr().err
-    for name, why in [("step-00000012.pt", "stale: it holds step 2, its name says step 12"),
+    for name, why in [("step-00000014.pt", "cannot read checkpoint ("),
+                      ("step-00000012.pt", "stale: it holds step 2, its name says step 12"),
                       ("step-00000010.pt", "made with another config (config sha256 "),
-                      ("step-00000008.pt", "refused: unpickling it would call posix.mkdir"),
+                      ("step-00000008.pt", "refused: its pickle names posix.mkdir"),
                       ("step-00000006.pt", "another run's (run id "),
-                      ("step-00000004.pt", "cannot be read (")]:
+                      ("step-00000004.pt", "its content does not match the 'sha256' written with it")]:
         assert f"pmmd-train: --resume: skipped {ck / name}: {why}" in err, (name, err)
     assert not (tmp_path / "ran").exists()
     resume = next(e for e in events(run) if e["event"] == "resume")
-    assert resume["step"] == 2 and len(resume["skipped"]) == 5
+    assert resume["step"] == 2 and len(resume["skipped"]) == 6
     want, got = H.losses_by_step(full), H.losses_by_step(run)
     assert sorted(want) == list(range(1, 7)) and got == want  # bitwise
     a = torch.load(full / "checkpoints" / "final.pt", weights_only=True)["model"]
@@ -192,12 +199,13 @@ def test_resume_skips_broken_hostile_foreign_and_stale_checkpoints_and_stays_exa
                                                                   "step-00000006.pt"}
 
     for name in ("step-00000002.pt", "step-00000004.pt", "step-00000006.pt"):  # the uninterrupted run: none usable
+        data = (full / "checkpoints" / name).read_bytes()
         (full / "checkpoints" / name).unlink()
-        (full / "checkpoints" / name).write_bytes(b"not a checkpoint")
+        (full / "checkpoints" / name).write_bytes(data[:5000])
     assert main([str(recipe), "--resume", "--out", str(full), "--no-progress", "max_steps=8"]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith(f"pmmd-train: error: --resume: no step checkpoint in {full / 'checkpoints'} is this "
-                           f"run's and loads (step-00000006.pt: cannot be read (") and "move them away" in line, line
+                           f"run's and loads (step-00000006.pt: cannot read checkpoint (") and "move them away" in line
 
 
 # ---- a full disk -------------------------------------------------------------------------------------------
