@@ -36,6 +36,7 @@ from pmmd.shards import writer as W
 from pmmd.shards.files import is_disk_full, shard_temps
 from pmmd.shards.ledger import Reject, input_folders, relative_message
 from pmmd.shards.manifest import merge
+from pmmd.shards.orphans import die_with_parent, orphaned
 from pmmd.shards.outdir import (OutputFolderError, OutputLock, WriteFailed, check_shard_names, check_sources,
                                 record_sources, shard_name, verify_checksums)
 from pmmd.shards.reader import open_shard, shard_attrs
@@ -45,6 +46,7 @@ from pmmd.threads import WORKER_THREADS, process_threads, set_process_threads
 ProcessUnit = Callable[[Any], Iterable["dict[str, Any] | Reject"]]
 # Imported once by the forkserver (with the module of the run's process_unit): what every converter worker needs.
 PRELOAD = ("pmmd.converters.preload",)
+ORPHANS = "pmmd.shards.orphans"  # preloaded first: the server dies with the converting process (kernel signal)
 RUN_TIMES: dict[str, Any] = {}  # the last run in this process: pool_created (time.time()), units [(index, pid, t0, t1)]
 
 
@@ -119,7 +121,7 @@ def run_conversion(
     ``process_unit(unit)`` (a picklable top-level callable) yields records and ``Reject``s. Finished units are
     skipped after checking them against their recorded checksums. ``part=(i, N)`` converts only units with
     ``index % N == i``. ``workers > 1`` uses a process pool with the ``mp_context`` start method; every worker (this
-    process when ``workers=1``, restored after) runs ``threads`` threads; workers exit when this process dies.
+    process when ``workers=1``, restored after) runs ``threads`` threads; workers die with this process.
     ``sources`` (:func:`pmmd.shards.outdir.describe_sources`: root, folders, annotation checksums) is recorded in
     ``sources.json`` and must be the same for every run into ``out_dir``; the rejects' messages name paths below its
     root and folders relative to them (the ledger reads the same wherever the dataset lies). When every unit's
@@ -236,7 +238,8 @@ def _unit_failed(index: int, unit: Any, error: Exception, out: Path) -> Exceptio
 def _watch_parent(parent: int, interval: float = 0.2) -> None:
     """Pool worker: when the converting process ``parent`` is gone (killed), drop this worker's temporary files
     and exit at once instead of converting on as an orphan. (Not the OS parent: a forkserver's workers are its
-    children, and it outlives a killed converter as long as they run.)"""
+    children.) A Python thread: it runs only when the worker's main thread lets go of the GIL, so a worker inside a
+    long C call that keeps the GIL is stopped by the kernel instead (:func:`_init_worker`)."""
     while pid_alive(parent):
         time.sleep(interval)
     for tmp in list(W.ACTIVE_TEMPS):
@@ -244,9 +247,26 @@ def _watch_parent(parent: int, interval: float = 0.2) -> None:
     os._exit(1)
 
 
-def _init_worker(threads: int, parent: int) -> None:
+def _init_worker(threads: int, parent: int, os_parent: int | None) -> None:
+    """Pool initializer: the kernel kills this worker with its OS parent (``os_parent``: the converting process, or
+    under the forkserver the server, which dies with it: :mod:`pmmd.shards.orphans`); exits at once if that parent is
+    already gone; then the thread watching the converting process ``parent`` (for systems without the signal, and
+    to remove the temporary files where it gets the GIL first)."""
+    if die_with_parent() and orphaned(os_parent):
+        os._exit(1)
     set_process_threads(threads)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="pmmd-parent-watch").start()
+
+
+def _os_parent(name: str) -> int | None:
+    """The pid the pool's workers will have as OS parent: this process, or under the forkserver the server (started
+    now if it is not running; None if its pid cannot be read)."""
+    if name != "forkserver":
+        return os.getpid()
+    from multiprocessing import forkserver
+
+    forkserver.ensure_running()
+    return getattr(forkserver._forkserver, "_forkserver_pid", None)
 
 
 def _context(name: str, process_unit: ProcessUnit):
@@ -256,7 +276,7 @@ def _context(name: str, process_unit: ProcessUnit):
     if name == "forkserver":
         fn = getattr(process_unit, "func", process_unit)  # functools.partial
         mod = getattr(fn, "__module__", None) or type(fn).__module__
-        ctx.set_forkserver_preload(["__main__", *PRELOAD, *([mod] if mod and mod != "__main__" else [])])
+        ctx.set_forkserver_preload([ORPHANS, "__main__", *PRELOAD, *([mod] if mod and mod != "__main__" else [])])
     return ctx
 
 
@@ -264,8 +284,9 @@ def _run_pool(todo: list[int], args, workers: int, threads: int, mp_context: str
               bar: tqdm, out: Path) -> None:
     n = min(workers, len(todo))
     RUN_TIMES["pool_created"] = time.time()
-    with ProcessPoolExecutor(max_workers=n, mp_context=_context(mp_context, args(todo[0])[2]),
-                             initializer=_init_worker, initargs=(threads, os.getpid())) as pool:
+    ctx = _context(mp_context, args(todo[0])[2])
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
+                             initargs=(threads, os.getpid(), _os_parent(mp_context))) as pool:
         pending = {pool.submit(_timed_unit, *args(i)): i for i in todo}
         try:
             while pending:

@@ -89,6 +89,18 @@ def slow_process_unit(unit: str) -> Iterator[dict[str, Any] | Reject]:
         yield item
 
 
+def gil_holding_process_unit(unit: str) -> Iterator[dict[str, Any] | Reject]:
+    """:func:`slow_process_unit` whose wait is one C call that keeps the GIL (libc ``usleep`` through
+    ``ctypes.PyDLL``), as a big ``json.loads`` or unpickling does: no other thread of the worker runs meanwhile."""
+    import ctypes
+
+    usleep = ctypes.PyDLL(None).usleep
+    delay = float(os.environ.get("PMMD_TEST_DELAY", "0.15"))
+    for item in unit_items(unit):
+        usleep(int(delay * 1e6))
+        yield item
+
+
 def failing_process_unit(unit: str) -> Iterator[dict[str, Any] | Reject]:
     if unit.startswith("unit-03"):
         raise KeyError("boom in unit 3")

@@ -251,6 +251,43 @@ def test_second_converter_refuses_and_workers_of_a_killed_parent_exit(reference,
     assert not list(out.glob(".shard-*")) and not list(out.glob(".pmmd-lock*"))
 
 
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start_method", ["forkserver", "fork"])
+def test_workers_inside_a_c_call_that_keeps_the_gil_exit_with_their_killed_parent(reference, tmp_path, start_method):
+    """Workers whose main thread is in one C call that keeps the GIL for a minute cannot run their watcher thread;
+    the kernel's parent-death signal ends them with the killed converter all the same (under the forkserver: with
+    the server, which dies with the converter). Their temporary files are left; the next run removes them."""
+    out = tmp_path / "out"
+    code = ("from tests.helpers import shards as H\nfrom pmmd.shards import run_conversion\n"
+            f"run_conversion(H.make_units(4, 3), H.gil_holding_process_unit, {str(out)!r}, H.SPEC, workers=2, "
+            f"progress=False, mp_context={start_method!r})\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+           "PMMD_TEST_DELAY": "60"}
+    child = subprocess.Popen([sys.executable, "-c", code], env=env)
+    workers: list[int] = []
+    try:
+        H.wait_for(lambda: len(list(out.glob(".shard-*.h5.tmp"))) >= 2 or child.poll() is not None)
+        assert child.poll() is None
+        workers = [int(t.name.rsplit("-", 1)[1].split(".")[0]) for t in out.glob(".shard-*.h5.tmp")]
+        time.sleep(0.5)  # both workers are inside the call (it starts right after the temporary file)
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait()
+        t0 = time.monotonic()
+        while any(_alive(w) for w in workers) and time.monotonic() - t0 < 10:
+            time.sleep(0.05)
+        assert not any(_alive(w) for w in workers), "pool workers in a GIL-holding call outlived their killed parent"
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
+    manifest = run_conversion(UNITS, H.process_unit, out, H.SPEC, progress=False)
+    assert manifest["shards"] == read_manifest(reference)["shards"]
+    assert not list(out.glob(".shard-*")) and not list(out.glob(".pmmd-lock*"))
+
 # --------------------------------------------------------------------------------------------------- faults
 def _one_line_disk_full(e: OutputFolderError, out: Path) -> None:
     msg = str(e)
