@@ -16,7 +16,7 @@ from pmmd.augment.deferred import KEYS as DEFERRED_KEYS
 from pmmd.data.epochs import EpochCounter
 from pmmd.shards import ShardDataset
 from pmmd.shards import schema as S
-from pmmd.shards.reader import open_shard
+from pmmd.shards.reader import open_shard, read_dataset
 
 from .joints import COMMON_JOINTS_FORMAT, common_slots, to_common
 
@@ -285,9 +285,9 @@ class Step1CropDataset(_Base):
         min_side = float(self.config.get("min_box_pixels", 8.0))
         items = []
         for k, path in enumerate(self.shards.paths):
-            with open_shard(path) as f:
-                offs = f[S.D_PERSON_OFFSETS][()]
-                box = f[f"{S.G_PERSONS}/bbox_body"][()].astype(np.float64)
+            with open_shard(path) as f:  # checked against the recorded CRC-32 like every read of the dataset
+                offs = read_dataset(f, S.D_PERSON_OFFSETS)
+                box = read_dataset(f, f"{S.G_PERSONS}/bbox_body").astype(np.float64)
             side = np.maximum(box[:, 2] - box[:, 0], box[:, 3] - box[:, 1])
             ok = np.isfinite(side) & (side >= min_side)
             start = int(self.shards.starts[k])

@@ -17,7 +17,7 @@ from pmmd.shards.files import read_checksum, sha256_file, shard_temps
 from pmmd.shards.ledger import REJECTED_PERSONS, read_ledger, unmarked_persons
 from pmmd.shards.outdir import shard_index
 from pmmd.shards.reader import (  # noqa: F401  (find_shard_sets: API)
-    find_shard_sets, load_shard_index, open_shard, shard_attrs,
+    find_shard_sets, load_shard_index, open_shard, read_dataset, read_rejects, recorded_crcs, shard_attrs,
 )
 from pmmd.shards.writer import decode_jpeg
 
@@ -83,13 +83,14 @@ def collect(paths, *, progress: bool = True) -> dict[str, Any]:
         for p in files:
             with open_shard(p) as f:
                 a = shard_attrs(f)
-                rejects = json.loads(f[S.D_REJECTS].asstr()[()])
-                size = f[S.D_SIZE][()]
-                K = f[S.D_K][()]
-                off = f[S.D_PERSON_OFFSETS][()]
+                crcs = recorded_crcs(f)
+                rejects = read_rejects(f)
+                size = read_dataset(f, S.D_SIZE, crcs)
+                K = read_dataset(f, S.D_K, crcs)
+                off = read_dataset(f, S.D_PERSON_OFFSETS, crcs)
                 for k in ("pelvis", "has_transl", "bbox_body", "truncation", "occlusion", "reproj_error",
                           "joints3d_error", "is_kid", "has_smpl", "has_joints2d", "has_joints3d"):
-                    cols[k].append(f[f"{S.G_PERSONS}/{k}"][()])
+                    cols[k].append(read_dataset(f, f"{S.G_PERSONS}/{k}", crcs))
             g = groups[(a["dataset"], a["split"])]
             c = a["counts"]
             g["shards"] += 1
@@ -155,6 +156,8 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
         want[S.D_IGNORE_OFFSETS] = ((n + 1,), "int64")
     if version >= 6:
         want[S.D_UNLABELLED] = ((n,), "int64")
+    if version >= S.CRC_SINCE:
+        want[S.D_CRC] = ((n, 2), "uint32")
     for fld in PERSON_FIELDS:
         if version < S.PERSON_FIELD_SINCE.get(fld.name, 0):
             continue
@@ -182,7 +185,7 @@ def _check_schema(f, a: dict[str, Any]) -> list[str]:
     c = a["counts"]
     if c["images_written"] != n or c["persons_written"] != np_:
         errs.append("stored counts disagree with the content")
-    rejects = json.loads(f[S.D_REJECTS].asstr()[()])
+    rejects = read_rejects(f)
     img_rej = [r for r in rejects if r["person_id"] is None]
     if c["images_rejected"] != len(img_rej) or c["persons_rejected"] != len(rejects) - len(img_rej):
         errs.append("stored reject counts disagree with the stored rejects")
@@ -194,7 +197,7 @@ def _check_marks(f, s) -> list[str]:
     name in an image it wrote (``s``: its :func:`load_shard_index`) is an ignore region of that image or was not in
     the image."""
     boxes = {src: s.ignore_boxes[s.ignore_offsets[j]:s.ignore_offsets[j + 1]] for j, src in enumerate(s.source)}
-    bad = unmarked_persons(json.loads(f[S.D_REJECTS].asstr()[()]), boxes)
+    bad = unmarked_persons(read_rejects(f), boxes)
     if bad:
         return [f"{len(bad)} rejected person(s) of written images stand there unmarked (as background): "
                 f"{'; '.join(bad[:3])}"]

@@ -18,7 +18,7 @@ from pmmd.locks import pid_alive
 from pmmd.shards import schema as S
 from pmmd.shards.ledger import ledger_line, write_ledger
 from pmmd.shards.outdir import check_shard_names, shard_index, verify_checksums
-from pmmd.shards.reader import open_shard, shard_attrs
+from pmmd.shards.reader import open_shard, read_dataset, read_rejects, recorded_crcs, shard_attrs
 
 COUNT_KEYS = (
     "images_seen", "images_written", "images_rejected",
@@ -130,11 +130,12 @@ def merge(out_dir: str | os.PathLike, *, progress: bool = True) -> dict[str, Any
     for p in tqdm(files, desc="merge: reading shards", unit="shard", disable=not progress):
         with open_shard(p) as f:
             a = shard_attrs(f)
-            rejects = json.loads(f[S.D_REJECTS].asstr()[()])
+            crcs = recorded_crcs(f)
+            rejects = read_rejects(f)
             for key, name in S.SELFCHECK_FIELDS.items():
                 if f"{S.G_PERSONS}/{name}" in f:  # fields a shard's schema predates hold no figures
-                    figures[key].append(f[f"{S.G_PERSONS}/{name}"][()])
-            seen_sources.update(f[S.D_SOURCE].asstr()[()])
+                    figures[key].append(read_dataset(f, f"{S.G_PERSONS}/{name}", crcs))
+            seen_sources.update(read_dataset(f, S.D_SOURCE, crcs))
         seen_sources.update(r["source"] for r in rejects if r["person_id"] is None)
         key = dict(spec=a["spec"], num_units=a["unit"]["num_units"], units_sha256=a["unit"]["units_sha256"],
                    schema_version=a["schema_version"])

@@ -3,6 +3,11 @@
 Handles are opened lazily per process (re-opened after a fork, dropped on pickling), so one instance can be handed
 to DataLoader workers under fork or spawn. Each shard's index and person arrays are read once per process, on first
 touch; a sample then reads only its JPEG and the chunk(s) of its maps.
+
+Everything read is checked against what the writer recorded: in schema >= 7 shards the CRC-32 of the root
+attributes (at every open), of each dataset (when it is read) and of each image's JPEG and maps (at every read); a
+shard of an older schema is hashed once per process at construction and compared with its sha256 sidecar (or its
+manifest entry). A mismatch is a :class:`ShardError` naming the shard (docs/shard-format.md, "Checksums").
 """
 
 from __future__ import annotations
@@ -11,7 +16,9 @@ import contextlib
 import functools
 import json
 import os
+import zlib
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -20,8 +27,10 @@ import h5py
 import hdf5plugin  # noqa: F401  (registers the HDF5 codecs of the shards' maps)
 import numpy as np
 
+from pmmd.io import sha256_cached
 from pmmd.record import PERSON_FIELD, PERSON_FIELD_NAMES
 from pmmd.shards import schema as S
+from pmmd.shards.files import read_checksum
 from pmmd.shards.mapcodec import decode_maps
 from pmmd.shards.writer import decode_jpeg
 
@@ -130,7 +139,79 @@ def open_shard(path: str | os.PathLike) -> h5py.File:
         f.close()
         raise ShardError(f"{path}: schema version {v}, this reader reads {', '.join(map(str, S.READABLE_SCHEMAS))};"
                          " convert again")
+    if v >= S.CRC_SINCE:
+        try:
+            recorded = recorded_crcs(f)["attrs"]
+        except ShardError:
+            f.close()
+            raise
+        if S.attrs_crc32(f.attrs) != recorded:
+            f.close()
+            raise ShardError(f"{path}: root attributes: {_CHANGED}")
     return f
+
+
+_CHANGED = "CRC-32 differs from the one recorded when the shard was written (corrupted or modified)"
+
+
+def recorded_crcs(f: h5py.File) -> dict[str, int] | None:
+    """The CRC-32 per dataset path (and ``attrs``) recorded by the writer of a schema >= 7 shard; None for an older
+    shard. ShardError if the record is missing or not readable."""
+    if int(f.attrs["schema_version"]) < S.CRC_SINCE:
+        return None
+    try:
+        crcs = json.loads(f.attrs[S.A_CRC])
+        if not isinstance(crcs, dict) or not all(isinstance(v, int) for v in crcs.values()):
+            raise ValueError("not a JSON object of integers")
+    except KeyError:
+        raise ShardError(f"{f.filename}: lacks its {S.A_CRC} attribute (schema >= {S.CRC_SINCE})") from None
+    except (ValueError, TypeError) as e:
+        raise ShardError(f"{f.filename}: its {S.A_CRC} attribute does not read ({e}): corrupted?") from None
+    return crcs
+
+
+def read_dataset(f: h5py.File, name: str, crcs: dict[str, int] | None = None) -> Any:
+    """Dataset ``name`` whole: an array, or for string datasets a str (scalar) or list of str; checked against its
+    recorded CRC-32 (``crcs``, :func:`recorded_crcs`, read here when not given; schema >= 7). ShardError naming the
+    shard and the dataset on a mismatch."""
+    ds = f[name]
+    if h5py.check_string_dtype(ds.dtype):
+        value = ds.asstr()[()]
+        value = value if isinstance(value, str) else list(value)
+    else:
+        value = ds[()]
+    crcs = recorded_crcs(f) if crcs is None else crcs
+    if crcs is not None and (name not in crcs or S.crc32_of(value) != crcs[name]):
+        why = "no CRC-32 recorded for it" if name not in crcs else _CHANGED
+        raise ShardError(f"{f.filename}: {name}: {why}")
+    return value
+
+
+def read_rejects(f: h5py.File) -> list[dict[str, Any]]:
+    """A shard's rejects (``meta/rejects``), checked like :func:`read_dataset`."""
+    return json.loads(read_dataset(f, S.D_REJECTS))
+
+
+def check_sha256(paths: Sequence[Path], listing: dict[Path, dict[str, Any]] | None = None) -> None:
+    """Compare each shard's sha256 (hashed once per process per unchanged file, in threads) with its sidecar, else
+    its manifest entry in ``listing``; a shard with neither is not checked. ShardError naming the first bad one."""
+    def one(p: Path) -> str | None:
+        try:
+            want = read_checksum(p)
+        except ValueError as e:
+            return str(e)
+        want = want or (listing or {}).get(p, {}).get("sha256")
+        if want is not None and sha256_cached(p) != want:
+            return f"{p}: sha256 differs from the checksum recorded when it was written (corrupted or modified)"
+        return None
+
+    if not paths:
+        return
+    with ThreadPoolExecutor(max(1, min(8, len(paths), os.cpu_count() or 1))) as pool:
+        bad = [m for m in pool.map(one, paths) if m]
+    if bad:
+        more = f" (and {len(bad) - 1} more shard(s))" if len(bad) > 1 else ""
+        raise ShardError(bad[0] + more)
 
 
 def shard_attrs(f: h5py.File) -> dict[str, Any]:
@@ -159,6 +240,7 @@ class _Shard:
     ignore_offsets: np.ndarray
     ignore_boxes: np.ndarray
     unlabelled: np.ndarray  # (N,) instance pixels of id 255 per image; -1: unknown (schema < 6)
+    crc: np.ndarray | None = None  # (N, 2) uint32 CRC-32 of each image's JPEG and maps; None: schema < 7
     blobs: dict[str, h5py.Dataset] | None = None
 
     def datasets(self) -> dict[str, h5py.Dataset]:
@@ -168,11 +250,24 @@ class _Shard:
             self.blobs = {k: self.file[k] for k in (S.D_JPEG,) + maps}
         return self.blobs
 
+    def _check(self, j: int, what: str, col: int, *parts: np.ndarray) -> None:
+        """ShardError unless the CRC-32 of ``parts`` (bytes in order) is image ``j``'s recorded one (column ``col``
+        of :attr:`crc`); nothing to check without it."""
+        if self.crc is None:
+            return
+        crc = 0
+        for a in parts:
+            crc = zlib.crc32(a, crc)
+        if crc != int(self.crc[j, col]):
+            raise ShardError(f"{self.file.filename}: image {j}'s {what}: {_CHANGED}")
+
     def jpeg(self, j: int) -> np.ndarray:
-        """Image ``j``'s JPEG bytes (uint8)."""
+        """Image ``j``'s JPEG bytes (uint8), checked against its CRC-32 (schema >= 7)."""
         ds = self.datasets()[S.D_JPEG]
         if self.jpeg_offsets is None:
-            return np.asarray(ds[j], np.uint8)
+            blob = np.asarray(ds[j], np.uint8)
+            self._check(j, "JPEG", 0, blob)
+            return blob
         b0, b1 = int(self.jpeg_offsets[j]), int(self.jpeg_offsets[j + 1])
         blob = np.empty(b1 - b0, np.uint8)
         if b1 > b0:
@@ -180,69 +275,89 @@ class _Shard:
         return blob
 
     def maps(self, j: int, metres: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Image ``j``'s (depth, instance): depth float32 metres (``metres``) or uint16 millimetres."""
+        """Image ``j``'s (depth, instance): depth float32 metres (``metres``) or uint16 millimetres; the stored bytes
+        checked against their CRC-32 before decoding (schema >= 7)."""
         h, w = (int(v) for v in self.image_size[j])
         blobs, o = self.datasets(), int(self.map_offsets[j])
         if self.map_lengths is not None:
             stream = np.empty(int(self.map_lengths[j]), np.uint8)
             blobs[S.D_PACKED].read_direct(stream, np.s_[o : o + stream.size])
+            self._check(j, "maps", 1, stream)
             return decode_maps(stream, h, w, metres=metres)
         mm = np.empty(h * w, np.uint16)
         blobs[S.D_DEPTH].read_direct(mm, np.s_[o : o + h * w])
         inst = np.empty(h * w, np.uint8)
         blobs[S.D_INSTANCE].read_direct(inst, np.s_[o : o + h * w])
+        self._check(j, "maps", 1, mm, inst)
         return (S.decode_depth(mm) if metres else mm).reshape(h, w), inst.reshape(h, w)
 
 
 def load_shard_index(f: h5py.File) -> _Shard:
-    """Read a shard's image index and all its person arrays."""
+    """Read a shard's image index and all its person arrays (each checked against its CRC-32, schema >= 7)."""
+    crcs = recorded_crcs(f)
+    read = functools.partial(read_dataset, f, crcs=crcs)
     return _Shard(
         file=f,
         attrs=shard_attrs(f),
-        K=f[S.D_K][()],
-        image_size=f[S.D_SIZE][()],
-        source=list(f[S.D_SOURCE].asstr()[()]),
-        person_offsets=f[S.D_PERSON_OFFSETS][()],
-        jpeg_offsets=f[S.D_JPEG_OFFSETS][()] if S.D_JPEG_OFFSETS in f else None,
-        map_offsets=f[S.D_MAP_OFFSETS][()],
-        map_lengths=f[S.D_PACKED_LENGTHS][()] if S.D_PACKED_LENGTHS in f else None,
-        persons=read_persons(f),
-        unlabelled=read_unlabelled(f),
-        **read_ignore(f),
+        K=read(S.D_K),
+        image_size=read(S.D_SIZE),
+        source=read(S.D_SOURCE),
+        person_offsets=read(S.D_PERSON_OFFSETS),
+        jpeg_offsets=read(S.D_JPEG_OFFSETS) if S.D_JPEG_OFFSETS in f else None,
+        map_offsets=read(S.D_MAP_OFFSETS),
+        map_lengths=read(S.D_PACKED_LENGTHS) if S.D_PACKED_LENGTHS in f else None,
+        persons=read_persons(f, crcs),
+        unlabelled=read_unlabelled(f, crcs),
+        crc=_image_crcs(f, crcs),
+        **read_ignore(f, crcs),
     )
 
 
-def read_unlabelled(f: h5py.File) -> np.ndarray:
+def _image_crcs(f: h5py.File, crcs: dict[str, int] | None) -> np.ndarray | None:
+    """(N, 2) uint32 per-image CRC-32 of the JPEG and the maps (schema >= 7), None for older shards."""
+    if crcs is None:
+        return None
+    n = int(f.attrs["num_images"])
+    if S.D_CRC not in f:
+        raise ShardError(f"{f.filename}: lacks {S.D_CRC}")
+    a = read_dataset(f, S.D_CRC, crcs)
+    if a.shape != (n, 2) or a.dtype != np.uint32:
+        raise ShardError(f"{f.filename}: {S.D_CRC} is {a.shape} {a.dtype}, expected ({n}, 2) uint32")
+    return a
+
+
+def read_unlabelled(f: h5py.File, crcs: dict[str, int] | None = None) -> np.ndarray:
     """(N,) int64 pixels of id 255 per image (schema >= 6); -1 (unknown) for older shards."""
     n = int(f.attrs["num_images"])
     if S.D_UNLABELLED not in f:
         if int(f.attrs["schema_version"]) >= 6:
             raise ShardError(f"{f.filename}: lacks {S.D_UNLABELLED}")
         return np.full(n, -1, np.int64)
-    a = f[S.D_UNLABELLED][()]
+    a = read_dataset(f, S.D_UNLABELLED, crcs)
     if a.shape != (n,) or a.dtype.kind not in "iu":
         raise ShardError(f"{f.filename}: {S.D_UNLABELLED} is {a.shape} {a.dtype}, expected ({n},) int64")
     return a.astype(np.int64, copy=False)
 
 
-def read_ignore(f: h5py.File) -> dict[str, np.ndarray]:
+def read_ignore(f: h5py.File, crcs: dict[str, int] | None = None) -> dict[str, np.ndarray]:
     """A shard's ignore regions (flat boxes + per-image offsets); a shard older than schema 5 has none."""
     n = int(f.attrs["num_images"])
     if S.D_IGNORE_OFFSETS in f:
-        return dict(ignore_offsets=f[S.D_IGNORE_OFFSETS][()], ignore_boxes=f[S.D_IGNORE_BOXES][()])
+        return dict(ignore_offsets=read_dataset(f, S.D_IGNORE_OFFSETS, crcs),
+                    ignore_boxes=read_dataset(f, S.D_IGNORE_BOXES, crcs))
     if int(f.attrs["schema_version"]) >= 5:
         raise ShardError(f"{f.filename}: lacks {S.D_IGNORE_OFFSETS}")
     return dict(ignore_offsets=np.zeros(n + 1, np.int64), ignore_boxes=np.zeros((0, 4), np.float32))
 
 
-def read_persons(f: h5py.File) -> dict[str, np.ndarray]:
+def read_persons(f: h5py.File, crcs: dict[str, int] | None = None) -> dict[str, np.ndarray]:
     """All person arrays of a shard; fields an older schema lacks filled with their documented defaults."""
     out: dict[str, np.ndarray] = {}
-    n = int(f[S.D_PERSON_OFFSETS][-1])
+    n = int(read_dataset(f, S.D_PERSON_OFFSETS, crcs)[-1])
     for k in PERSON_FIELD_NAMES:
         name = f"{S.G_PERSONS}/{k}"
         if name in f:
-            out[k] = f[name][()]
+            out[k] = read_dataset(f, name, crcs)
         elif k in S.LEGACY_PERSON_DEFAULTS and int(f.attrs["schema_version"]) < S.PERSON_FIELD_SINCE[k]:
             out[k] = np.full((n,) + tuple(PERSON_FIELD[k].shape), S.LEGACY_PERSON_DEFAULTS[k], S.PERSON_DTYPES[k])
         else:
@@ -285,10 +400,13 @@ class ShardDataset:
 
     ``max_open`` bounds the open HDF5 handles per process (index data stays cached).
 
-    Cheap checks at construction (see :func:`shard_files`): a folder must be a merged output whose listed shards
-    are all present (``allow_unmerged=True`` reads an unmerged part output), each shard opens and has the size and
-    image count its manifest entry says. A shard that cannot be read raises :class:`ShardError` naming the file.
-    Checksums are checked by ``pmmd-inspect --verify``, not here.
+    Checks at construction (see :func:`shard_files`): a folder must be a merged output whose listed shards are all
+    present (``allow_unmerged=True`` reads an unmerged part output), each shard opens and has the size and image
+    count its manifest entry says; a shard older than schema 7 is hashed (once per process while the file is
+    unchanged) and compared with its sha256 sidecar, else its manifest entry (one with neither is read unchecked).
+    Checks on read (schema >= 7): each dataset of the index against its CRC-32 when first read, each JPEG and each
+    image's maps against theirs at every read. A shard that cannot be read or fails a check raises
+    :class:`ShardError` naming the file (docs/shard-format.md, "Checksums").
     """
 
     def __init__(
@@ -306,14 +424,17 @@ class ShardDataset:
         self.decode_image = decode_image
         self.maps = maps
         self.max_open = max(1, int(max_open))
-        counts = []
+        counts, legacy = [], []
         for p in self.paths:
             with open_shard(p) as f:
                 counts.append(int(f.attrs["num_images"]))
+                if int(f.attrs["schema_version"]) < S.CRC_SINCE:
+                    legacy.append(p)
             e = listing.get(p)
             if e is not None and (e["bytes"] != p.stat().st_size or e["images"] != counts[-1]):
                 raise ShardError(f"{p}: {p.stat().st_size} bytes, {counts[-1]} images; the manifest says "
                                  f"{e['bytes']} bytes, {e['images']} images (truncated or replaced?)")
+        check_sha256(legacy, listing)
         self.counts = np.asarray(counts, np.int64)
         self.starts = np.concatenate([[0], np.cumsum(self.counts)]).astype(np.int64)
         self._reset()

@@ -1,4 +1,4 @@
-"""Shard layout (schema version 6): names, dtypes, codecs and the shard-level spec.
+"""Shard layout (schema version 7): names, dtypes, codecs and the shard-level spec.
 
 See docs/shard-format.md for the full description. Everything a reader or writer needs to agree on lives here.
 """
@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zlib
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -15,13 +17,14 @@ import numpy as np
 from pmmd.record import PERSON_FIELDS
 
 FORMAT = "pmmd-shard"
-SCHEMA_VERSION = 6  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
+SCHEMA_VERSION = 7  # 2: person field joints3d_error, ShardSpec.selfcheck; 3: checksum sidecars, ledger sha256;
 # 4: person fields box_source, pseudo_gt; 5: JPEGs one vlen element each (no 1 MiB-chunk dead tail), maps in the
 # joint rle-planar codec (maps/packed), image-level ignore regions (images/ignore_boxes + ignore_offsets: a
 # schema-4 reader, which would not see them and train on those regions as background, refuses these shards) and
 # the person field reproj_error_box; 6: the person field bbox_body_flipped and images/unlabelled_pixels (what a loader
-# needs to flip without posing, and to leave the maps undecoded when it re-renders them)
-READABLE_SCHEMAS = (3, 4, 5, 6)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS;
+# needs to flip without posing, and to leave the maps undecoded when it re-renders them); 7: CRC-32 of every dataset
+# and root attribute (attribute crc32) and of each image's JPEG and maps (images/crc32), checked by the reader on read
+READABLE_SCHEMAS = (3, 4, 5, 6, 7)  # older versions the reader still reads; fields they lack get LEGACY_PERSON_DEFAULTS;
 # 3 and 4 store the JPEGs as one flat blob and the maps as maps/depth + maps/instance (read as they are), and have
 # no ignore regions; schema 3: every box from the mesh, no pseudo-GT; schema < 5: no box-unit self-check
 LEGACY_PERSON_DEFAULTS = {"box_source": 0, "pseudo_gt": 0, "reproj_error_box": np.nan, "bbox_body_flipped": np.nan}
@@ -53,6 +56,11 @@ D_PACKED, D_PACKED_LENGTHS = "maps/packed", "maps/lengths"  # rle-planar: image 
 D_IGNORE_BOXES, D_IGNORE_OFFSETS = "images/ignore_boxes", "images/ignore_offsets"  # schema >= 5; else no boxes
 D_UNLABELLED = "images/unlabelled_pixels"  # schema >= 6: instance-map pixels of id 255 per image (-1 read: unknown)
 D_REJECTS = "meta/rejects"
+# Schema >= 7: per image (N, 2) uint32, the CRC-32 of its JPEG bytes and of its map bytes as the reader reads them
+# (maps/packed: the stream; maps/depth + maps/instance: the depth's uint16 then the instance's uint8 pixels).
+D_CRC = "images/crc32"
+A_CRC = "crc32"  # schema >= 7, root attribute: JSON {dataset path: CRC-32 of its content, "attrs": of the others}
+CRC_SINCE = 7  # first schema with CRCs; older shards are checked against their sha256 sidecar instead
 
 PACKED_CODEC = "rle-planar"  # depth + instance in one stream (pmmd.shards.mapcodec); set for both or neither
 MAP_CODECS = (PACKED_CODEC, "zstd", "lz4", "none")  # the others: one map per dataset, one chunk per map (schemas 3-4)
@@ -110,6 +118,22 @@ def decode_depth(mm: np.ndarray) -> np.ndarray:
 def canonical_json(obj: Any) -> str:
     """JSON with sorted keys and no whitespace, so equal content gives equal bytes."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def crc32_of(value: Any) -> int:
+    """CRC-32 (zlib) of a dataset's content as the reader gets it: an array's bytes in its stored dtype, C order;
+    a string's UTF-8; a list of strings' canonical JSON."""
+    if isinstance(value, str):
+        return zlib.crc32(value.encode("utf-8"))
+    if isinstance(value, list):
+        return zlib.crc32(canonical_json(value).encode("utf-8"))
+    return zlib.crc32(np.ascontiguousarray(value).data)
+
+
+def attrs_crc32(attrs: Mapping[str, Any]) -> int:
+    """CRC-32 of a shard's root attributes other than :data:`A_CRC` (the canonical JSON of their Python values)."""
+    plain = {k: v.item() if isinstance(v, np.generic) else v for k, v in attrs.items() if k != A_CRC}
+    return crc32_of(canonical_json(plain))
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import zlib
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -93,6 +94,7 @@ class ShardWriter:
         self._person_offsets = [0]
         self._ignore: list[np.ndarray] = []
         self._unlabelled: list[int] = []
+        self._crc: list[tuple[int, int]] = []  # per image: CRC-32 of its JPEG and of its map bytes
         self._persons: dict[str, list[np.ndarray]] = {k: [] for k in PERSON_FIELD_NAMES}
         self._rejects: list[Reject] = []
         self.closed = False
@@ -138,10 +140,15 @@ class ShardWriter:
         self._jpeg.resize((n0 + 1,))
         self._jpeg[n0] = np.frombuffer(jpeg, np.uint8)
         if self._packed:
-            self._append_packed(encode_maps(depth_mm, np.asarray(record["instance"])))
+            stream = encode_maps(depth_mm, np.asarray(record["instance"]))
+            self._append_packed(stream)
+            maps_crc = zlib.crc32(stream)
         else:
-            self._append_maps(depth_mm.ravel(), np.asarray(record["instance"]).ravel())
+            inst = np.ascontiguousarray(record["instance"], np.uint8).ravel()
+            self._append_maps(depth_mm.ravel(), inst)
+            maps_crc = zlib.crc32(inst, zlib.crc32(depth_mm.ravel()))
         self._raise_write_error()
+        self._crc.append((zlib.crc32(jpeg), maps_crc))
         self._K.append(np.asarray(record["K"], np.float64))
         self._size.append(np.asarray(record["image_size"], np.int32))
         self._source.append(src)
@@ -250,23 +257,34 @@ class ShardWriter:
         n = len(self._source)
         if self._depth is None:
             self._create_packed() if self._packed else self._create_maps(1)
-        f.create_dataset(S.D_MAP_OFFSETS, data=np.asarray(self._map_offsets, np.int64).reshape(n))
+        crcs: dict[str, int] = {}
+
+        def put(name: str, data, **kw) -> None:
+            """Create dataset ``name`` and note the CRC-32 of what the reader will read back."""
+            ds = f.create_dataset(name, data=data, **kw)
+            value = ds[()]
+            if h5py.check_string_dtype(ds.dtype):
+                value = ds.asstr()[()]
+                value = value if isinstance(value, str) else list(value)
+            crcs[name] = S.crc32_of(value)
+
+        put(S.D_MAP_OFFSETS, np.asarray(self._map_offsets, np.int64).reshape(n))
         if self._packed:
-            f.create_dataset(S.D_PACKED_LENGTHS, data=np.asarray(self._map_lengths, np.int64).reshape(n))
-        f.create_dataset(S.D_K, data=np.asarray(self._K, np.float64).reshape(n, 3, 3))
-        f.create_dataset(S.D_SIZE, data=np.asarray(self._size, np.int32).reshape(n, 2))
-        f.create_dataset(S.D_SOURCE, data=np.asarray(self._source, dtype=object), dtype=h5py.string_dtype())
-        f.create_dataset(S.D_PERSON_OFFSETS, data=np.asarray(self._person_offsets, np.int64))
-        f.create_dataset(S.D_IGNORE_OFFSETS, data=np.cumsum([0] + [len(b) for b in self._ignore]).astype(np.int64))
-        f.create_dataset(S.D_IGNORE_BOXES, data=np.concatenate([np.zeros((0, 4), np.float32)] + self._ignore))
-        f.create_dataset(S.D_UNLABELLED, data=np.asarray(self._unlabelled, np.int64).reshape(n))
+            put(S.D_PACKED_LENGTHS, np.asarray(self._map_lengths, np.int64).reshape(n))
+        put(S.D_K, np.asarray(self._K, np.float64).reshape(n, 3, 3))
+        put(S.D_SIZE, np.asarray(self._size, np.int32).reshape(n, 2))
+        put(S.D_SOURCE, np.asarray(self._source, dtype=object), dtype=h5py.string_dtype())
+        put(S.D_PERSON_OFFSETS, np.asarray(self._person_offsets, np.int64))
+        put(S.D_IGNORE_OFFSETS, np.cumsum([0] + [len(b) for b in self._ignore]).astype(np.int64))
+        put(S.D_IGNORE_BOXES, np.concatenate([np.zeros((0, 4), np.float32)] + self._ignore))
+        put(S.D_UNLABELLED, np.asarray(self._unlabelled, np.int64).reshape(n))
+        put(S.D_CRC, np.asarray(self._crc, np.uint32).reshape(n, 2))
         for k in PERSON_FIELD_NAMES:
             shape = (0,) + person_shape(k, sp.num_joints2d, sp.num_joints3d)
             parts = self._persons[k]
             data = np.concatenate(parts, axis=0) if parts else np.zeros(shape, S.PERSON_DTYPES[k])
-            f.create_dataset(f"{S.G_PERSONS}/{k}", data=data.astype(S.PERSON_DTYPES[k], copy=False))
-        rejects = S.canonical_json([r.to_dict() for r in self._rejects])
-        f.create_dataset(S.D_REJECTS, data=rejects, dtype=h5py.string_dtype())
+            put(f"{S.G_PERSONS}/{k}", data.astype(S.PERSON_DTYPES[k], copy=False))
+        put(S.D_REJECTS, S.canonical_json([r.to_dict() for r in self._rejects]), dtype=h5py.string_dtype())
         counts = self.counts()
         attrs = dict(
             format=S.FORMAT,
@@ -285,6 +303,8 @@ class ShardWriter:
             unit=S.canonical_json(self._unit),
             counts=S.canonical_json(counts),
         )
+        crcs["attrs"] = S.attrs_crc32(attrs)
+        attrs[S.A_CRC] = S.canonical_json(crcs)
         for k, v in attrs.items():
             f.attrs[k] = v
         f.close()

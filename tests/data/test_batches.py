@@ -166,7 +166,8 @@ def smpl_shards(shards, tmp_path_factory):
     from pmmd.body.files import read_model_file
     from pmmd.shards import merge
     from pmmd.shards.manifest import sha256_file
-    from pmmd.shards.files import write_checksum
+
+    from tests.helpers import shards as H
 
     root = tmp_path_factory.mktemp("smplshards")
     smpl = root / "smpl"
@@ -186,7 +187,7 @@ def smpl_shards(shards, tmp_path_factory):
             spec = json.loads(f.attrs["spec"])
             spec["body_model"] = ident
             f.attrs["spec"] = json.dumps(spec, sort_keys=True)
-        write_checksum(out / p.name, sha256_file(out / p.name))  # as if written so: the new bytes are the reference
+        H.reseal(out / p.name)  # as if written so: the new bytes are the reference
     merge(out, progress=False)
     return out, smpl
 

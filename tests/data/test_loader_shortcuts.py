@@ -119,18 +119,20 @@ def test_a_wrong_unlabelled_count_is_found_by_verify_and_a_wrong_length_refused(
 
     from pmmd.shards import ShardError
     from pmmd.shards import schema as S
-    from pmmd.shards.files import sha256_file, write_checksum
     from pmmd.shards.inspect import verify
+
+    from tests.helpers.shards import reseal
 
     path = _copy_shard(agora_sample, tmp_path)
     with h5py.File(path, "r+") as f:
         f[S.D_UNLABELLED][1] = 5  # the loaders would skip the maps of an image that holds id-255 pixels, or not
-    write_checksum(path, sha256_file(path))
+    reseal(path)  # as if written so: what is checked is the count, not the bytes
     problems, _ = verify(path, progress=False)
     assert any("unlabelled_pixels says 5" in p for p in problems), problems
     with h5py.File(path, "r+") as f:
         del f[S.D_UNLABELLED]
         f.create_dataset(S.D_UNLABELLED, data=np.zeros(1, np.int64))
+    reseal(path)
     with pytest.raises(ShardError, match="unlabelled_pixels"):
         ShardDataset(path)[0]
 

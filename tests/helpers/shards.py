@@ -161,6 +161,45 @@ def written_sources(out: str | os.PathLike) -> list[str]:
     return names
 
 
+
+def reseal(path: str | os.PathLike) -> None:
+    """Record a shard edited in place as if written so: its CRC-32s (schema >= 7: every dataset, each image's JPEG
+    and maps, the root attributes) and its sha256 sidecar from its current bytes. For tests that build a shard
+    variant by editing a written one; a reader then sees the edit as the shard's content, not as damage."""
+    import json
+    import zlib
+
+    import h5py
+
+    from pmmd.shards import schema as S
+    from pmmd.shards.files import sha256_file, write_checksum
+
+    with h5py.File(path, "r+") as f:
+        if int(f.attrs["schema_version"]) >= S.CRC_SINCE:
+            sizes, offsets = f[S.D_SIZE][()], f[S.D_MAP_OFFSETS][()]
+            crc = np.zeros((len(sizes), 2), np.uint32)
+            for j, (h, w) in enumerate(sizes):
+                crc[j, 0] = zlib.crc32(np.asarray(f[S.D_JPEG][j], np.uint8))
+                o = int(offsets[j])
+                if S.D_PACKED in f:
+                    crc[j, 1] = zlib.crc32(f[S.D_PACKED][o:o + int(f[S.D_PACKED_LENGTHS][j])])
+                else:
+                    depth, inst = f[S.D_DEPTH][o:o + h * w], f[S.D_INSTANCE][o:o + h * w]
+                    crc[j, 1] = zlib.crc32(inst, zlib.crc32(depth))
+            if S.D_CRC in f:
+                del f[S.D_CRC]
+            f.create_dataset(S.D_CRC, data=crc)
+            crcs = {}
+            for name in json.loads(f.attrs[S.A_CRC]):
+                if name in f:
+                    ds = f[name]
+                    value = ds.asstr()[()] if h5py.check_string_dtype(ds.dtype) else ds[()]
+                    crcs[name] = S.crc32_of(value if not h5py.check_string_dtype(ds.dtype) or isinstance(value, str)
+                                            else list(value))
+            crcs["attrs"] = S.attrs_crc32(f.attrs)
+            f.attrs[S.A_CRC] = S.canonical_json(crcs)
+    write_checksum(Path(path), sha256_file(path))
+
 def records(n=5, seed=0):
     """``n`` synthetic records of three image sizes and 0-5 persons each (seeded)."""
     rng = np.random.default_rng(seed)

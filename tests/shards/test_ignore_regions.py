@@ -48,6 +48,8 @@ def test_ignore_boxes_round_trip_and_schema_4_shards_read_with_none(tmp_path):
     ds.close()
     with h5py.File(path, "r+") as f:  # a schema-5 shard without them is damaged, not "no regions"
         f.attrs["schema_version"] = 5
+    path.with_name(path.name + S.CHECKSUM_SUFFIX).unlink()
+    write_checksum(path, sha256_file(path))
     with pytest.raises(ValueError, match="ignore_offsets"):
         ShardDataset(tmp_path, allow_unmerged=True)[0]
 

@@ -22,6 +22,7 @@ from pmmd.shards import (OutputFolderError, ShardDataset, ShardError, describe_s
 from pmmd.shards import inspect as I
 from pmmd.shards.__main__ import main as merge_main
 from pmmd.cli.inspect import main as inspect_main
+from pmmd.shards.files import sha256_file, write_checksum
 
 from tests.helpers import shards as H
 
@@ -117,9 +118,65 @@ def test_truncated_or_unreadable_shards_are_errors_naming_the_file(folder):
     with h5py.File(q, "r+") as h:  # break the first JPEG in place: the file still opens
         h["images/jpeg"][0] = np.zeros(h["images/jpeg"][0].size, np.uint8)
     ds = ShardDataset(q)
-    with pytest.raises(ShardError, match=r"shard-00001.h5: image 0 does not read"):
+    with pytest.raises(ShardError, match=r"shard-00001.h5: image 0's JPEG: CRC-32 differs"):
         ds[0]
 
+
+
+def _flip_jpeg_byte(h: h5py.File) -> None:
+    blob = h["images/jpeg"][0].copy()
+    blob[len(blob) // 2] ^= 0x10  # inside the entropy-coded data: the JPEG still decodes, to other pixels
+    h["images/jpeg"][0] = blob
+
+
+@pytest.mark.parametrize("change, what", [
+    (_flip_jpeg_byte, r"image 0's JPEG"),
+    (lambda h: h["persons/transl"].__setitem__((0, 0), h["persons/transl"][0, 0] + np.float32(0.25)),
+     r"persons/transl"),
+    (lambda h: h["images/K"].__setitem__((0, 0, 0), h["images/K"][0, 0, 0] * 1.01), r"images/K"),
+    (lambda h: h.attrs.__setitem__("split", "val"), r"root attributes"),
+])
+def test_dataset_refuses_changed_bytes_of_a_shard_on_read(folder, change, what):
+    """A changed JPEG byte, transl, K or attribute of a finished shard is a ShardError naming the shard and what
+    changed when it is read (CRC-32s recorded by the writer), not a sample that silently differs; --verify names
+    it too."""
+    bad = _shard_with_persons(folder)
+    with h5py.File(bad, "r+") as h:
+        change(h)
+    with pytest.raises(ShardError, match=rf"{bad.name}: {what}: CRC-32 differs from the one recorded"):
+        ShardDataset(bad)[0]  # the file alone: no manifest entry whose byte count could tell
+    problems, _ = I.verify(folder, progress=False)
+    assert any(bad.name in p and "CRC-32 differs" in p for p in problems)
+
+
+def test_older_shards_are_checked_against_their_sidecar_once_per_process(folder, monkeypatch):
+    """A shard of an older schema has no CRC-32s: the dataset hashes it at construction, once per process for an
+    unchanged file, and refuses it when the sha256 differs from its sidecar."""
+    import pmmd.io
+
+    for p in folder.glob("shard-*.h5"):
+        with h5py.File(p, "r+") as h:  # the schema-6 layout of the same shard
+            for name in ("images/crc32",):
+                if name in h:
+                    del h[name]
+            if "crc32" in h.attrs:
+                del h.attrs["crc32"]
+            h.attrs["schema_version"] = 6
+        p.with_name(p.name + ".sha256").unlink()
+        write_checksum(p, sha256_file(p))
+    manifest = json.loads((folder / "manifest.json").read_text())
+    for e in manifest["shards"]:
+        e["bytes"], e["sha256"] = (folder / e["file"]).stat().st_size, sha256_file(folder / e["file"])
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    hashed = []
+    real = pmmd.io.sha256_file
+    monkeypatch.setattr(pmmd.io, "sha256_file", lambda p, *a: hashed.append(Path(p).name) or real(p, *a))
+    n = len(ShardDataset(folder))
+    assert len(ShardDataset(folder)) == n and sorted(hashed) == sorted(p.name for p in folder.glob("shard-*.h5"))
+    bad = _shard_with_persons(folder)
+    _bump_transl(bad)
+    with pytest.raises(ShardError, match=rf"{bad.name}: sha256 differs from the checksum recorded"):
+        ShardDataset(folder)
 
 def test_verify_names_every_bad_file_and_checks_the_ledger_content(folder, capsys):
     t = folder / "shard-00000.h5"

@@ -128,9 +128,9 @@ def test_no_dead_tail_and_both_map_layouts_round_trip(tmp_path, codecs):
         assert np.array_equal(s["depth"], S.decode_depth(S.encode_depth(r["depth"])))
         assert np.array_equal(s["instance"], r["instance"])
     ds.close()
-    # HDF5 metadata only (object headers, chunk indexes, the vlen heap's headers): a few kB per shard. The
-    # schema-3 layout allocated the JPEG blob's last 1 MiB chunk whole.
-    assert _unused_bytes(path) < 32 * 1024, _unused_bytes(path)
+    # HDF5 metadata only (object headers, chunk indexes, the vlen heap's headers, the CRC-32 record of schema 7:
+    # about 1.5 kB): a few kB per shard. The schema-3 layout allocated the JPEG blob's last 1 MiB chunk whole.
+    assert _unused_bytes(path) < 36 * 1024, _unused_bytes(path)
     assert _unused_bytes(SCHEMA3) > 512 * 1024  # the same measure finds the old tail
 
 
