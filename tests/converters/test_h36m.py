@@ -21,7 +21,7 @@ from pmmd.converters.records import box_from_joints2d
 from pmmd.converters.h36m.arguments import add_arguments
 from pmmd.converters.h36m import command as h36m
 from pmmd.converters.h36m import reader as F
-from pmmd.converters.h36m.sample import write_sample
+from pmmd.converters.h36m.sample import SampleSequence, frame_size, write_sample
 from pmmd.converters.video import VideoError, frame_count, read_frames
 from pmmd.record import BOX_SOURCES, PSEUDO_GT
 from pmmd.shards import ShardDataset, read_ledger, read_manifest
@@ -29,6 +29,9 @@ from pmmd.shards import ShardDataset, read_ledger, read_manifest
 # The SPIN / mmhuman3d 17 of the 32 CDF joints, and the SMPL joint each is compared with (datasets/h36m.md).
 SPIN17 = [11, 6, 7, 8, 1, 2, 3, 12, 24, 14, 15, 17, 18, 19, 25, 26, 27]
 SMPL17 = [0, 1, 4, 7, 2, 5, 8, 6, 12, 24, 15, 16, 18, 20, 17, 19, 21]
+# (H, W) of the release's frames, which metadata.xml's intrinsics and D2 are for (datasets/h36m.md); the sample's
+# videos hold them re-encoded smaller.
+RELEASE_HW = {"54138969": (1002, 1000), "55011271": (1000, 1000), "58860488": (1000, 1000), "60457274": (1002, 1000)}
 
 
 @pytest.fixture(scope="module")
@@ -70,10 +73,16 @@ def split_source(source: str) -> tuple[str, str, str, int]:
 
 
 def raw_joints(root: Path, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """(17, 3) D3 joints in metres and (17, 2) D2 joints in release-frame pixels of the frame ``source``."""
     s, seq, cam, f = split_source(source)
     d3 = raw_pose(root, f"{s}/MyPoseFeatures/D3_Positions_mono/{seq}.{cam}.cdf")[f].reshape(32, 3)[SPIN17] / 1000
     d2 = raw_pose(root, f"{s}/MyPoseFeatures/D2_Positions/{seq}.{cam}.cdf")[f].reshape(32, 2)[SPIN17]
     return d3, d2
+
+
+def release_to_stored(rec: dict) -> np.ndarray:
+    """(2,) factors (x, y) from the release frame's pixels to the record's stored pixels."""
+    return rec["image_size"][::-1] / np.array(RELEASE_HW[split_source(rec["source"])[2]][::-1], float)
 
 
 def standin_joints(rec: dict) -> np.ndarray:
@@ -132,7 +141,7 @@ def test_neuralannot_mesh_joints_equal_the_cdf_joints(sample, neural):
     for rec in recs:
         d3, d2 = raw_joints(sample, rec["source"])
         np.testing.assert_allclose(rec["joints3d"][0], d3, atol=1e-6)
-        np.testing.assert_allclose(rec["joints2d"][0, :, :2], d2, atol=1e-4)
+        np.testing.assert_allclose(rec["joints2d"][0, :, :2], d2 * release_to_stored(rec), atol=1e-4)
         j = standin_joints(rec)[0, SMPL17]
         assert np.linalg.norm(j - d3, axis=-1).max() < 1e-3  # metres: the float32 fit's residual
         assert rec["joints3d_error"][0] < 1e-5 and rec["reproj_error"][0] < 1e-3
@@ -166,6 +175,7 @@ def test_joints_only_box_from_the_2d_joints(sample, tmp_path):
     assert m["body_model"] is None and m["options"]["smpl_fits"] == "none"
     for rec in records(tmp_path / "n"):
         d3, d2 = raw_joints(sample, rec["source"])
+        d2 = d2 * release_to_stored(rec)
         assert not rec["has_smpl"][0] and rec["box_source"][0] == BOX_SOURCES.index("joints2d")
         lo, hi = d2.min(0), d2.max(0)
         np.testing.assert_allclose(rec["bbox_body"][0], np.r_[lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo)],
@@ -243,6 +253,44 @@ def test_frame_count_mismatches_and_broken_files(sample, neural):
     assert not any("_ALL" in s for s, _ in why) and len(rows) == 5
     assert all(r["message"] and "\n" not in r["message"] for r in rows)
 
+
+
+def body_pixels(image: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels of the sample's body colour, (200, 90, 60) x a shade in [0.5, 1] (the background's
+    channels each lie in [70, 190])."""
+    r, g, b = (image[..., k].astype(int) for k in range(3))
+    return (b < 64) & (r > 90) & (r > 1.6 * g)
+
+
+def test_a_reencoded_video_is_labelled_for_its_frames_or_rejected(tmp_path):
+    """metadata.xml's intrinsics and D2 are for the release's frames. A video re-encoded at another size of the same
+    aspect ratio (within an encoder's rounding) is labelled for its own frames: K and joints2d scaled, and the mesh
+    drawn from them lies on the body in the frame. One of another aspect ratio (a crop, a pad and a stretch cannot
+    be told apart) is rejected frame by frame as frame_size."""
+    cam = "54138969"
+    size = frame_size(cam, 0.32)  # (322, 320): 1002 x 0.32 = 320.64 rounded up to even, as encoders round
+    seqs = (SampleSequence("S1", 2, 1, frames=6, cameras=(cam,), video_size=size),
+            SampleSequence("S1", 3, 1, frames=6, cameras=(cam,), video_size=(160, 240)))
+    root = write_sample(tmp_path / "raw", sequences=seqs)
+    convert(root, tmp_path / "o", "--split", "train")
+    recs = records(tmp_path / "o")
+    assert [r["source"] for r in recs] == [f"S1/Videos/Directions.{cam}.mp4#{f:06d}" for f in (0, 5)]
+    text = (root / "metadata.xml").read_text()
+    f, c = np.array(re.search(r"<w0>\[(.*?)\]</w0>", text, re.S).group(1).split(), float)[264:268].reshape(2, 2)
+    sx, sy = size[1] / RELEASE_HW[cam][1], size[0] / RELEASE_HW[cam][0]
+    for rec in recs:
+        assert tuple(rec["image_size"]) == size
+        np.testing.assert_allclose(rec["K"], [[f[0] * sx, 0, c[0] * sx], [0, f[1] * sy, c[1] * sy], [0, 0, 1]],
+                                   rtol=1e-12)
+        _, d2 = raw_joints(root, rec["source"])
+        np.testing.assert_allclose(rec["joints2d"][0, :, :2], d2 * [sx, sy], atol=1e-4)
+        body, mesh = body_pixels(rec["image"]), rec["instance"] == 1  # measured: 1.0 and 0.81-0.87 (the rim)
+        assert (body & mesh).sum() > 0.97 * body.sum() and (body & mesh).sum() > 0.7 * mesh.sum(), \
+            "the mesh drawn from the labels is not on the body in the frame"
+    rows = read_ledger(tmp_path / "o" / "rejects.jsonl")
+    assert {(r["source"], r["reason"]) for r in rows} == {(f"S1/Videos/Discussion.{cam}.mp4#{f:06d}", "frame_size")
+                                                           for f in (0, 5)}
+    assert all("decodes to 240x160" in r["message"] and "1000x1002" in r["message"] for r in rows)
 
 def test_video_reader(sample, tmp_path):
     video = sample / "S1/Videos/Walking.54138969.mp4"

@@ -162,7 +162,7 @@ def h36m(tmp_path_factory) -> dict:
     import cdflib
 
     from pmmd.converters.h36m import reader as F
-    from pmmd.converters.h36m.sample import SampleSequence, sequence_name, write_pose_cdf, write_sample
+    from pmmd.converters.h36m.sample import SampleSequence, frame_size, sequence_name, write_pose_cdf, write_sample
 
     spec = SampleSequence("S1", 2, 2, frames=12, cameras=(F.CAMERAS[0],))
     base = tmp_path_factory.mktemp("rule_h36m")
@@ -178,7 +178,9 @@ def h36m(tmp_path_factory) -> dict:
     del doc[str(spec.action)][str(spec.subaction)][str(H36M_NO_FIT_FRAME)]
     fits.write_text(json.dumps(doc))
     d2 = np.array(cdflib.CDF(str(root / "S1" / "MyPoseFeatures" / "D2_Positions" / f"{name}.cdf")).varget("Pose"))[0]
-    out = {"root": root, "d2": d2, "video": f"S1/Videos/{name}.mp4"}
+    # D2 is in the release frame's pixels, the video that frame re-encoded smaller: the stored pixels are D2 x this
+    (h, w), (h0, w0) = frame_size(F.CAMERAS[0]), F.RELEASE_SIZES[F.CAMERAS[0]]
+    out = {"root": root, "d2": d2, "d2_to_stored": np.array([w / w0, h / h0]), "video": f"S1/Videos/{name}.mp4"}
     for fits_kind in ("none", "neuralannot"):
         out[fits_kind] = base / fits_kind
         extra = ["--smpl-fits-dir", str(root / "fits" / fits_kind)] if fits_kind != "none" else []
@@ -190,7 +192,7 @@ def h36m(tmp_path_factory) -> dict:
 def h36m_d2_box(h36m: dict, frame: int) -> np.ndarray:
     spin17 = [11, 6, 7, 8, 1, 2, 3, 12, 24, 14, 15, 17, 18, 19, 25, 26, 27]  # SPIN's 17 of the 32 (datasets/h36m.md)
     assert H36M_JOINT in spin17
-    j2 = h36m["d2"][frame].reshape(32, 2)[spin17]
+    j2 = h36m["d2"][frame].reshape(32, 2)[spin17] * h36m["d2_to_stored"]
     return box_from_joints2d(np.concatenate([j2, np.ones((17, 1))], 1))
 
 

@@ -251,15 +251,22 @@ class ProcessUnit:
     def _frame(self, seq: reader.SequenceFile, cam: reader.Camera, fr: Frame, rgb: np.ndarray, fit_source
                ) -> Iterator[dict[str, Any] | Reject]:
         o = self.opts
+        src = source_name(seq, fr.index)
         h0, w0 = rgb.shape[:2]
+        calibrated = reader.RELEASE_SIZES[seq.camera]
+        scale = reader.calibration_scale((h0, w0), calibrated)
+        if scale is None:
+            yield Reject(src, "frame_size", f"{seq.video} decodes to {w0}x{h0}, which is not the {calibrated[1]}x"
+                                            f"{calibrated[0]} frame metadata.xml's intrinsics and D2_Positions are "
+                                            f"for, scaled uniformly: no label would be exact", num_persons=1)
+            return
         rgb = downscale_to_stored(rgb, o.max_long_side)
         h, w = rgb.shape[:2]
-        sx, sy = w / w0, h / h0
+        sx, sy = scale[0] * w / w0, scale[1] * h / h0  # calibration pixels -> stored pixels
         K = scale_K(cam.K, sx, sy)
         j2 = fr.joints2d.copy()
         j2[:, 0] *= sx
         j2[:, 1] *= sy
-        src = source_name(seq, fr.index)
         common = dict(dataset=DATASET, split=o.split, source=src)
         if fit_source is None:
             record, rejects = build_joints_record(rgb, K, np.array([0]), j2[None], fr.joints3d[None],
@@ -329,6 +336,11 @@ def make_spec(opts: Options, args: argparse.Namespace, units: list, cameras: tup
             "joints2d": "D2_Positions Pose (pixels, distorted as the video), confidence 1",
             "camera": "metadata.xml w0: R = Rx(a0) Ry(a1) Rz(a2), X_cam = R (X_world - C); K from f, c "
                       "(distortion k, p not applied to K: the frames and D2 keep the lens distortion)",
+            "frame_size": "metadata.xml's f, c and D2 are pixels of the release's frames (calibrated_sizes, H x W); "
+                          "a video decoding to H x W with |H W0 - W H0| <= H0 + W0 is that frame resized whole: K "
+                          "and joints2d are scaled by (W / W0, H / H0), then to the stored size; a frame of any "
+                          "other size is rejected (frame_size)",
+            "calibrated_sizes": {c: list(hw) for c, hw in reader.RELEASE_SIZES.items()},
             "smpl": {"neuralannot": "NeuralAnnot world fit moved by metadata.xml's (R, t = -R C) about J0(betas); "
                                     "neutral SMPL", "mosh": "MoSh camera-aligned pose, root R(go) Rx(pi), transl "
                                     "solved from the CDF joints; neutral SMPL",

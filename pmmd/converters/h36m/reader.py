@@ -28,6 +28,10 @@ SPLITS = tuple(SUBJECTS)
 PROTOCOL_CAMERAS = {1: CAMERAS, 2: ("60457274",)}  # P1 all four cameras, P2 the frontal 60457274 (SPIN's h36m.py)
 NUM_SUBJECTS = 11  # w0 holds extrinsics for S1..S11 (S2, S3, S4 unreleased)
 SKIPPED_SEQUENCE = "_ALL"
+# (H, W) of the release's videos, which metadata.xml's intrinsics and D2_Positions are in pixels of (the release
+# states no size; mmhuman3d's h36m converter, ROMP's camera_parameters.py): 1000 x 1000, or 1002 high for two cameras.
+RELEASE_SIZES = {"54138969": (1002, 1000), "55011271": (1000, 1000), "58860488": (1000, 1000),
+                 "60457274": (1002, 1000)}
 # Pixel convention of D2_Positions / the metadata principal point: not stated by the release; pmmd adds nothing
 # (UNVERIFIED, at most half a pixel; datasets/h36m.md).
 PIXEL_OFFSET = 0.0
@@ -135,6 +139,22 @@ def read_metadata(path: str | os.PathLike) -> Metadata:
     if sorted(cams) != sorted(CAMERAS):
         raise H36mFormatError(f"{path}: dbcameras/index2id is {cams}, expected the four cameras {list(CAMERAS)}")
     return Metadata(path, subjects, sequences, names, cams, w0)
+
+
+def calibration_scale(size: tuple[int, int], calibrated: tuple[int, int]) -> tuple[float, float] | None:
+    """(sx, sy) from the calibration's pixels (frames of ``calibrated`` (H0, W0)) to a decoded frame of ``size``
+    (H, W), or None where no scale is provably right.
+
+    A frame whose sides are one common factor of the calibrated ones, each within the pixel an encoder rounds it by
+    (to an even number for most codecs), i.e. ``|H W0 - W H0| <= H0 + W0``, is taken as the calibrated frame resized
+    whole (a uniformly re-encoded video: ffmpeg's ``scale`` filter), for which u' = u W / W0, v' = v H / H0 hold
+    exactly; had the encoder cropped or padded that pixel instead, a label is off by at most one pixel at the far
+    border. Any other size changes the aspect ratio: a crop, a pad and a stretch cannot be told apart, so None."""
+    h, w = (int(v) for v in size)
+    h0, w0 = (int(v) for v in calibrated)
+    if min(h, w, h0, w0) <= 0 or abs(h * w0 - w * h0) > h0 + w0:
+        return None
+    return w / w0, h / h0
 
 
 # ------------------------------------------------------------------------------------------------- projection

@@ -2,10 +2,14 @@
 
 ``write_sample(root)`` writes ``metadata.xml`` (mapping, actionnames, dbcameras/index2id and the 300-number ``w0``:
 per camera and subject three rotation angles and the camera centre in mm, per camera f, c, k, p), per subject
-``Videos/<sequence>.<camera>.mp4`` (MPEG-4 part 2, 50 fps, tiny frames), ``MyPoseFeatures/D3_Positions_mono`` and
+``Videos/<sequence>.<camera>.mp4`` (MPEG-4 part 2, 50 fps), ``MyPoseFeatures/D3_Positions_mono`` and
 ``D2_Positions`` CDF files (variable ``Pose``, float32, (1, N, 96) mm / (1, N, 64) px), an ``_ALL`` file the
 converter must skip, and the two public fits: ``fits/neuralannot/Human36M_subject<k>_SMPL_NeuralAnnot.json`` +
 ``_camera.json`` and ``fits/mosh/<S>/<sequence>_cam<i>_aligned.pkl``.
+
+Sizes: metadata.xml's intrinsics, D2_Positions and the NeuralAnnot cameras are in pixels of the release's frames
+(``reader.RELEASE_SIZES``), as in the release; the videos hold those frames re-encoded at ``scale`` x their size
+(:func:`frame_size`, tiny by default), which the converter must scale its labels for.
 
 Independent path: the body is posed in the *world* (z up, mm) from world parameters; the cameras move its *points*
 (X_cam = R (X_world - C)) to make the CDF joints, the D2 projection (with distortion) and the frames. The converter
@@ -26,16 +30,15 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from pmmd.body import standin_body_model
+from pmmd.geometry import scale_K
 from pmmd.render import render_bodies
 
 from pmmd.converters.h36m.reader import (CAMERAS, MOSH_FILE, MOSH_STEP, NEURALANNOT_CAMERA, NEURALANNOT_SMPL,
-                                         NUM_SUBJECTS, Camera, project_distorted)
+                                         NUM_SUBJECTS, RELEASE_SIZES, Camera, project_distorted)
 
 FPS = 50
-SCALE = 0.16  # the sample's frames are 0.16 x the release's 1000 x 1000 / 1000 x 1002 (benchmarks use 1)
-RELEASE_SIZES = {"54138969": (1002, 1000), "55011271": (1000, 1000), "58860488": (1000, 1000),
-                 "60457274": (1002, 1000)}  # (H, W): mmhuman3d's h36m converter, ROMP's camera_parameters.py
-# Release intrinsics (Arthur151/ROMP romp/lib/dataset/camera_parameters.py) scaled to the sample's size; distortion
+SCALE = 0.16  # the sample's videos are 0.16 x the release's 1000 x 1000 / 1000 x 1002 frames (benchmarks use 1)
+# Release intrinsics (Arthur151/ROMP romp/lib/dataset/camera_parameters.py), for RELEASE_SIZES frames; distortion
 # smaller than the release's so the pinhole-rendered frames stay within a pixel of the distorted D2 projection.
 INTRINSICS = {"54138969": (1145.05, 1143.78, 512.54, 515.45), "55011271": (1149.68, 1147.59, 508.85, 508.06),
               "58860488": (1149.14, 1148.80, 519.82, 501.40), "60457274": (1145.51, 1144.77, 514.97, 501.88)}
@@ -56,6 +59,7 @@ class SampleSequence:
     frames: int = 12  # pose frames
     video_frames: int | None = None  # frames written to the video (None = as many as poses)
     cameras: tuple[str, ...] = CAMERAS
+    video_size: tuple[int, int] | None = None  # (H, W) of the video's frames (None = frame_size at the scale)
     corrupt_video: bool = False
     corrupt_cdf: bool = False
 
@@ -99,20 +103,28 @@ def _rig(subject: str) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
 
 
 def frame_size(camera: str, scale: float = SCALE) -> tuple[int, int]:
-    """(H, W) of the sample's frames of ``camera``: the release's size times ``scale``, rounded up to even."""
+    """(H, W) of the sample's frames of ``camera``: the release's size times ``scale``, rounded up to even (as an
+    encoder does)."""
     return tuple(2 * int(np.ceil(v * scale / 2)) for v in RELEASE_SIZES[camera])
 
 
-def _cameras(subject: str, scale: float = SCALE) -> dict[str, Camera]:
+def frame_K(cam: Camera, camera: str, size: tuple[int, int]) -> np.ndarray:
+    """(3, 3) pinhole intrinsics of ``camera``'s release frame resized whole to ``size`` (H, W)."""
+    h0, w0 = RELEASE_SIZES[camera]
+    return scale_K(cam.K, size[1] / w0, size[0] / h0)
+
+
+def _cameras(subject: str) -> dict[str, Camera]:
+    """The four cameras of ``subject`` as metadata.xml holds them (intrinsics in release-frame pixels)."""
     out = {}
     for c, (_, centre, R) in enumerate(_rig(subject)):
-        fx, fy, cx, cy = (v * scale for v in INTRINSICS[CAMERAS[c]])
+        fx, fy, cx, cy = INTRINSICS[CAMERAS[c]]
         out[CAMERAS[c]] = Camera(R, centre, np.array([fx, fy]), np.array([cx, cy]),
                                  np.array(DISTORTION[:3]), np.array(DISTORTION[3:]))
     return out
 
 
-def write_metadata(path: Path, scale: float = SCALE) -> None:
+def write_metadata(path: Path) -> None:
     """metadata.xml: mapping (header row, then action id, subaction id, one name per subject), actionnames,
     dbcameras/index2id and w0 = [6 x 4 x 11 extrinsics, 9 x 4 intrinsics]."""
     rows = ["<tr><td></td><td></td>" + "".join(f"<td>{s}</td>" for s in SUBJECT_NAMES) + "</tr>"]
@@ -123,7 +135,7 @@ def write_metadata(path: Path, scale: float = SCALE) -> None:
     for s in range(NUM_SUBJECTS):
         for c, (angles, centre, _) in enumerate(_rig(f"S{s + 1}")):
             ext[c, s] = np.concatenate([angles, centre])
-    intr = [np.concatenate([np.array(INTRINSICS[cam]) * scale, DISTORTION]) for cam in CAMERAS]
+    intr = [np.concatenate([np.array(INTRINSICS[cam]), DISTORTION]) for cam in CAMERAS]
     w0 = np.concatenate([ext.ravel(), np.concatenate(intr)])
     text = "\n".join([
         '<?xml version="1.0" encoding="UTF-8"?>', "<metadata>", "<mapping>", *rows, "</mapping>",
@@ -198,7 +210,7 @@ def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict, scal
         out = model(np.repeat(betas[None], n, 0), go, body, trans)
     joints_w, verts_w = out["joints"].double().numpy() * 1000, out["vertices"].double().numpy() * 1000  # mm
     name = sequence_name(spec.action, spec.subaction)
-    cams = _cameras(spec.subject, scale)
+    cams = _cameras(spec.subject)
     neural = fits.setdefault(spec.subject, {})
     seq_fits = neural.setdefault(str(spec.action), {}).setdefault(str(spec.subaction), {})
     for k in range(n):
@@ -218,7 +230,9 @@ def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict, scal
         write_pose_cdf(s / "MyPoseFeatures" / "D2_Positions" / f"{name}.{cam_id}.cdf",
                        project_distorted(j32, cam).reshape(n, 64))
         nv = spec.video_frames or n
-        frames = [_frame(rng, frame_size(cam_id, scale), v_c[min(k, n - 1)], model.faces, cam.K) for k in range(nv)]
+        size = spec.video_size or frame_size(cam_id, scale)
+        K = frame_K(cam, cam_id, size)
+        frames = [_frame(rng, size, v_c[min(k, n - 1)], model.faces, K) for k in range(nv)]
         video = s / "Videos" / f"{name}.{cam_id}.mp4"
         if spec.corrupt_video:
             video.parent.mkdir(parents=True, exist_ok=True)
@@ -239,11 +253,11 @@ def write_sequence(root: Path, spec: SampleSequence, seed: int, fits: dict, scal
 
 def write_sample(root: str | os.PathLike, *, bad_inputs: bool = False, seed: int = 0,
                  sequences: tuple[SampleSequence, ...] = SEQUENCES, scale: float = SCALE) -> Path:
-    """Write the sample under ``root`` (``bad_inputs`` adds S5's broken sequences; ``scale`` sizes the frames
-    relative to the release's); returns root."""
+    """Write the sample under ``root`` (``bad_inputs`` adds S5's broken sequences; ``scale`` sizes the videos'
+    frames relative to the release's); returns root."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    write_metadata(root / "metadata.xml", scale)
+    write_metadata(root / "metadata.xml")
     fits: dict = {}
     specs = tuple(sequences) + (BAD_SEQUENCES if bad_inputs else ())
     for i, spec in enumerate(specs):
@@ -257,7 +271,7 @@ def write_sample(root: str | os.PathLike, *, bad_inputs: bool = False, seed: int
         k = int(subject[1:])
         (folder / NEURALANNOT_SMPL.format(k=k)).write_text(json.dumps(data), encoding="utf-8")
         cams = {str(i + 1): {"R": c.R.tolist(), "t": (c.t * 1000).tolist(), "f": c.f.tolist(), "c": c.c.tolist()}
-                for i, c in enumerate(_cameras(subject, scale).values())}
+                for i, c in enumerate(_cameras(subject).values())}
         (folder / NEURALANNOT_CAMERA.format(k=k)).write_text(json.dumps(cams), encoding="utf-8")
     (root / "README.txt").write_text(
         "pmmd's Human3.6M-format sample: release layout and file kinds (MP4, CDF, XML), bodies from pmmd's stand-in "
