@@ -11,6 +11,10 @@ process's own children.
 
 A process killed so leaves its temporary files; the next run of the same units removes them
 (:func:`pmmd.shards.runner.run_conversion`).
+
+The signal follows the forking *thread*: a server started from a thread that then ends dies with that thread
+(multiprocessing starts a new one for the next pool), and a server that other code started before, without this
+module among its preloads, has no signal: its workers are stopped by their watcher thread alone.
 """
 
 from __future__ import annotations
