@@ -42,7 +42,7 @@ VARIANTS = {
     "without Global Translation Feature": "global_translation_feature",
     "without Local Translation Feature": "local_translation_feature",
 }
-#: the paper's published Table 4 (AGORA val, mm): a reference, never a measurement (../shared/docs/paper-results.md)
+#: the paper's published Table 4 (AGORA val, mm): a reference, never a measurement
 PAPER_TABLE4 = {
     "PMMD": (58.3, 78.7, 853.5, 871.4),
     "without Dense Attention": (87.4, 121.1, 17884.7, 17949.9),
