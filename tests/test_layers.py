@@ -3,8 +3,8 @@
 Layers, lowest first; a module may import modules of its own layer and of the layers below:
 
 0. the top-level modules: ``pmmd`` itself (``__init__``), ``record``, ``threads``, ``cache``, ``runtime``,
-   ``configs``, ``io``, ``lazy`` and ``predictions`` (none imports a package of pmmd; ``predictions`` reads
-   ``record`` and ``io``);
+   ``configs``, ``io``, ``lazy``, ``locks`` and ``predictions`` (none imports a package of pmmd; ``predictions``
+   reads ``record`` and ``io``, ``locks`` reads ``io``);
 1. ``body``, ``geometry``, ``render``;
 2. ``shards``;
 3. ``converters``;
@@ -30,7 +30,7 @@ import ast
 from pathlib import Path
 
 PMMD = Path(__file__).resolve().parents[1] / "pmmd"
-TOP_LEVEL = ("pmmd", "record", "threads", "cache", "runtime", "configs", "io", "lazy", "predictions")
+TOP_LEVEL = ("pmmd", "record", "threads", "cache", "runtime", "configs", "io", "lazy", "locks", "predictions")
 LAYERS = (TOP_LEVEL, ("body", "geometry", "render"), ("shards",), ("converters",), ("augment",), ("data",),
           ("model",), ("evaluate",), ("train",), ("cli",))
 APART = {("model", "augment"), ("evaluate", "converters")}  # (importer, imported) that stay apart
