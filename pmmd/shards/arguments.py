@@ -44,22 +44,30 @@ def argparse_type(fn: Callable[[str], Any]) -> Callable[[str], Any]:
     return wrapped
 
 
-def _workers(text: str) -> int:
-    n = int(text)
-    if n < 1:
-        raise ValueError(f"must be >= 1, got {n}")
-    return n
+def whole_number(lowest: int) -> Callable[[str], int]:
+    """An argparse type (wrapped by :func:`argparse_type`) for a whole number >= ``lowest``; its errors name the
+    rule (``must be >= 1, got 0``, ``expected a whole number, got 'x'``)."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise ValueError(f"expected a whole number, got {text!r}") from None
+        if n < lowest:
+            raise ValueError(f"must be >= {lowest}, got {n}")
+        return n
+    parse.__name__ = f"whole_number_from_{lowest}"
+    return argparse_type(parse)
 
 
 def add_runner_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--workers``, ``--part``, ``--threads``, ``--mp-context`` and ``--renderer`` to a converter's command
     line."""
-    parser.add_argument("--workers", type=argparse_type(_workers), default=1,
+    parser.add_argument("--workers", type=whole_number(1), default=1,
                         help="worker processes (default 1: in-process)")
     parser.add_argument("--part", type=argparse_type(parse_part), default=None, metavar="i/N|auto",
                         help="convert only units with index %% N == i; 'auto': this Slurm array task's part "
                              "(docs/slurm/prepare_array.sbatch)")
-    parser.add_argument("--threads", type=argparse_type(_workers), default=WORKER_THREADS,
+    parser.add_argument("--threads", type=whole_number(1), default=WORKER_THREADS,
                         help="threads of each worker process (default %(default)s: --workers is the parallelism)")
     parser.add_argument("--mp-context", default=DEFAULT_MP_CONTEXT, choices=("spawn", "forkserver", "fork"),
                         help="start method of the worker processes (default %(default)s, with the converter "

@@ -8,7 +8,7 @@ from typing import Any
 
 from pmmd.converters.agora import reader
 from pmmd.converters.arguments import DEFAULT_MAX_LONG_SIDE, add_label_arguments
-from pmmd.shards.arguments import add_runner_arguments, argparse_type
+from pmmd.shards.arguments import add_runner_arguments, whole_number
 from pmmd.shards.schema import DEFAULT_JPEG_QUALITY
 
 HELP = "AGORA (SMPL camera dataframes, SMPL fits, 1280x720 or 3840x2160 PNGs); --sample for the built-in sample"
@@ -18,27 +18,6 @@ DEFAULTS: dict[str, Any] = dict(
     images_per_unit=64, reproj_threshold=2.0, require_valid=True, min_occlusion=0.0, max_occlusion=90.0,
     min_joints_in_image=8, count_joints=25, workers=1,
 )
-
-
-def _images(text: str) -> int:
-    n = _whole(text)
-    if n < 1:
-        raise ValueError(f"must be >= 1, got {n}")
-    return n
-
-
-def _seed(text: str) -> int:
-    n = _whole(text)
-    if n < 0:
-        raise ValueError(f"must be >= 0, got {n}")
-    return n
-
-
-def _whole(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise ValueError(f"expected a whole number, got {text!r}") from None
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -73,10 +52,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--kid-template", help="smpl_kid_template.npy (default: searched in --root and --smpl-dir)")
     ap.add_argument("--sample", action="store_true",
                     help="write the built-in sample (stand-in bodies, NOT SMPL) under --out and convert it")
-    ap.add_argument("--images", type=argparse_type(_images), default=None, metavar="N",
+    ap.add_argument("--images", type=whole_number(1), default=None, metavar="N",
                     help="with --sample: generate N images of scenes drawn from --seed instead of the 8 hand-made "
                          "ones (datasets/agora.md, 'The built-in sample')")
-    ap.add_argument("--seed", type=argparse_type(_seed), default=None, metavar="S",
+    ap.add_argument("--seed", type=whole_number(0), default=None, metavar="S",
                     help="with --sample --images: the seed the scenes are drawn from (default 0); the same N and S "
                          "give the same files")
     ap.add_argument("--no-progress", action="store_true")
