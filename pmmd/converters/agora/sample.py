@@ -188,15 +188,20 @@ def _fit_frame_bodies(people: list[dict], params: list, adult, kid_model) -> tup
     return v, j
 
 
-def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), images_per_dataframe: int = 5,
-                 seed: int = 0) -> Path:
-    """Write the sample dataset under ``folder`` (see the module docstring); returns ``folder``."""
-    root = Path(folder)
+def start_release(root: Path) -> tuple:
+    """Make the release folders of a sample under ``root`` and its kid template; (adult, kid) stand-in models."""
     (root / "images" / SPLIT).mkdir(parents=True, exist_ok=True)
     (root / "camera_dataframe_smpl").mkdir(parents=True, exist_ok=True)
     shutil.copyfile(standin_dir() / KID_TEMPLATE_NAME, root / KID_TEMPLATE_NAME)
     adult = load_body_model(standin_dir(), "neutral", kid_template=None)
-    kid_model = load_body_model(standin_dir(), "neutral", kid_template=root / KID_TEMPLATE_NAME)
+    return adult, load_body_model(standin_dir(), "neutral", kid_template=root / KID_TEMPLATE_NAME)
+
+
+def write_sample(folder: str | os.PathLike, num_images: int = len(SCENES), images_per_dataframe: int = 5,
+                 seed: int = 0) -> Path:
+    """Write the sample dataset under ``folder`` (see the module docstring); returns ``folder``."""
+    root = Path(folder)
+    adult, kid_model = start_release(root)
     rng = np.random.default_rng(seed)
     rows = []
     for img in range(num_images):

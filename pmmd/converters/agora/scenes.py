@@ -29,10 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pmmd.body import load_body_model
-from pmmd.body.standin import KID_TEMPLATE_NAME, standin_dir
 from pmmd.converters.agora import reader
-from pmmd.converters.agora.sample import SCENES, SPLIT, _image_bodies, _rodrigues, _write_dataframe
+from pmmd.converters.agora.sample import SCENES, SPLIT, _image_bodies, _rodrigues, _write_dataframe, start_release
 from pmmd.render.common import RenderResult
 from pmmd.threads import WORKER_THREADS, process_threads
 
@@ -239,11 +237,7 @@ def write_scenes(folder: str | os.PathLike, num_images: int, seed: int,
 def _write_scenes(root: Path, num_images: int, seed: int, images_per_dataframe: int) -> Path:
     for old in (root / "camera_dataframe_smpl", root / "images" / SPLIT, root / "smpl_gt"):
         shutil.rmtree(old, ignore_errors=True)
-    (root / "images" / SPLIT).mkdir(parents=True, exist_ok=True)
-    (root / "camera_dataframe_smpl").mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(standin_dir() / KID_TEMPLATE_NAME, root / KID_TEMPLATE_NAME)
-    adult = load_body_model(standin_dir(), "neutral", kid_template=None)
-    kid_model = load_body_model(standin_dir(), "neutral", kid_template=root / KID_TEMPLATE_NAME)
+    adult, kid_model = start_release(root)
     rng = np.random.default_rng(seed)
     first = int(rng.integers(len(FEATURES)))
     rows: list[dict] = []
