@@ -268,6 +268,14 @@ def _alive(pid: int) -> bool:
     return pid_alive(pid)
 
 
+def _gone(pids: list[int], within: float) -> bool:
+    """Whether every process of ``pids`` has exited within ``within`` seconds (polled)."""
+    t0 = time.monotonic()
+    while any(_alive(w) for w in pids) and time.monotonic() - t0 < within:
+        time.sleep(0.05)
+    return not any(_alive(w) for w in pids)
+
+
 @pytest.mark.slow
 def test_second_converter_refuses_and_workers_of_a_killed_parent_exit(reference, tmp_path, capsys):
     """A live owner's lock refuses a second converter (its temp files untouched); SIGKILL of the owner makes its
@@ -293,10 +301,7 @@ def test_second_converter_refuses_and_workers_of_a_killed_parent_exit(reference,
         workers = [int(t.name.rsplit("-", 1)[1].split(".")[0]) for t in temps]
         os.kill(child.pid, signal.SIGKILL)
         child.wait()
-        t0 = time.monotonic()
-        while any(_alive(w) for w in workers) and time.monotonic() - t0 < 5:
-            time.sleep(0.05)
-        assert not any(_alive(w) for w in workers), "pool workers outlived their killed parent"
+        assert _gone(workers, within=5), "pool workers outlived their killed parent"
         assert not list(out.glob("shard-*.h5"))  # they stopped converting: no unit finished
     finally:
         if child.poll() is None:
@@ -330,10 +335,7 @@ def test_workers_inside_a_c_call_that_keeps_the_gil_exit_with_their_killed_paren
         time.sleep(0.5)  # both workers are inside the call (it starts right after the temporary file)
         os.kill(child.pid, signal.SIGKILL)
         child.wait()
-        t0 = time.monotonic()
-        while any(_alive(w) for w in workers) and time.monotonic() - t0 < 10:
-            time.sleep(0.05)
-        assert not any(_alive(w) for w in workers), "pool workers in a GIL-holding call outlived their killed parent"
+        assert _gone(workers, within=10), "pool workers in a GIL-holding call outlived their killed parent"
     finally:
         if child.poll() is None:
             child.kill()
