@@ -48,29 +48,29 @@ def apply_canvas(cfg: Mapping[str, Any], mcfg: dict[str, Any]) -> None:
     ``canonical_focal`` (:func:`pmmd.geometry.canonical_focal_for`), so the checkpoint predicts at the canvas it was
     trained on with the f0 of its targets. A model config that names another canvas or f0 is refused: the recipe's
     ``canvas`` sets training, validation and inference alike. Step 1: the model's f0 must be its targets'."""
-    from pmmd.geometry.canonical import CANONICAL_FOCAL, CANVAS_SIZE, canonical_focal_for
+    from pmmd.geometry.canonical import CANONICAL_FOCAL, CANVAS_SIZE
 
     if "canonical_focal" not in mcfg:  # another builder's config, without PMMD's canonical camera
         return
     f0 = float(mcfg["canonical_focal"])
-    size = recipe_canvas(dict(cfg))
-    want = float(augment_config(dict(cfg)).get("canonical_focal", CANONICAL_FOCAL))  # checks the augment config
+    aug = augment_config(dict(cfg))  # refuses an augment config whose f0 disagrees with its canvas
+    want = float(aug.get("canonical_focal", CANONICAL_FOCAL))  # the targets' f0: canonical_focal_for(canvas)
+    size = recipe_canvas(dict(cfg), aug)
     if size is None:
         if f0 != want:
             raise ConfigError(f"the model's canonical_focal ({f0:g}) is not its targets' ({want:g}, the augment "
                               f"config's): the translation targets would be read at the wrong focal")
         return
-    derived = canonical_focal_for(size)
     have = tuple(int(v) for v in mcfg.get("predict", {}).get("canvas", CANVAS_SIZE))
     if have not in (tuple(CANVAS_SIZE), size):
         raise ConfigError(f"the model's predict.canvas is {have[0]} x {have[1]} but the recipe trains at "
                           f"{size[0]} x {size[1]}: set the recipe's canvas (it sets training, validation and "
                           f"prediction alike)")
-    if f0 not in (CANONICAL_FOCAL, derived):
+    if f0 not in (CANONICAL_FOCAL, want):
         raise ConfigError(f"the model's canonical_focal is {f0:g}: on a Step-2 canvas it follows the canvas "
-                          f"({derived:g} on {size[0]} x {size[1]}); set the recipe's canvas instead")
+                          f"({want:g} on {size[0]} x {size[1]}); set the recipe's canvas instead")
     mcfg.setdefault("predict", {})["canvas"] = list(size)
-    mcfg["canonical_focal"] = derived
+    mcfg["canonical_focal"] = want
 
 
 #: model builders by name: a recipe's ``model_builder`` names one; nothing a recipe says is ever imported or called.

@@ -280,11 +280,11 @@ def _canvas_of(cfg: dict, aug: dict) -> tuple[int, int] | None:
     return int(size[0]), int(size[1])
 
 
-def recipe_canvas(cfg: dict) -> tuple[int, int] | None:
+def recipe_canvas(cfg: dict, aug: dict | None = None) -> tuple[int, int] | None:
     """The (H, W) canvas a Step-2 recipe trains, validates and (through its model config's ``predict.canvas``, which
     travels in every checkpoint) predicts at: the recipe's ``canvas`` key, else its augment config's Padding3D
-    ``size``; None for Step 1 (person crops)."""
-    return _canvas_of(cfg, _augment(cfg))
+    ``size``; None for Step 1 (person crops). ``aug``: the recipe's augment config when the caller has read it."""
+    return _canvas_of(cfg, _augment(cfg) if aug is None else aug)
 
 
 def augment_config(cfg: dict, evaluation: bool = False) -> dict[str, Any]:
