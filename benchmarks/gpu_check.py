@@ -55,29 +55,27 @@ def sync(device) -> None:
         torch.cuda.synchronize(device)
 
 
-def step2_config(canvas: tuple[int, int]) -> dict:
-    """The shipped Step-2 augmentation on ``canvas``, with the canonical focal a recipe's canvas gives it."""
-    from pmmd.augment import load_config
-    from pmmd.geometry import canonical_focal_for
+def recipe(canvas: tuple[int, int], model: str = "model_pmmd") -> dict:
+    """A Step-2 recipe on ``canvas`` with ``model`` and pmmd's stand-in body model: its augmentation and model
+    configs (:func:`pmmd.train.config.augment_config`, :func:`pmmd.train.build.model_config`) carry the canvas and
+    its canonical focal as a training run's do."""
+    from pmmd.train.config import load_recipe
 
-    cfg = load_config("augment_step2")
-    cfg["ops"] = [{**op, "size": list(canvas)} if op["type"] == "Padding3D" else op for op in cfg["ops"]]
-    return {**cfg, "canonical_focal": canonical_focal_for(canvas)}
+    return load_recipe(None, [f"canvas=[{canvas[0]}, {canvas[1]}]", f"model={model}", "model.body_model.standin=true"])
 
 
 def model_step(shards: Path, device, dry: bool, batch: int, steps: int) -> list[tuple[str, str]]:
     import torch
 
     from pmmd.data import Step2Dataset, collate, to_device
-    from pmmd.geometry import canonical_focal_for
     from pmmd.model import build_model
+    from pmmd.train.build import model_config
+    from pmmd.train.config import augment_config
 
-    canvas = CANVAS[dry]
-    config = {"base": "model_small" if dry else "model_pmmd", "body_model": {"standin": True, "smpl_dir": None},
-              "canonical_focal": canonical_focal_for(canvas), "predict": {"canvas": list(canvas)}}
-    model = build_model(config).to(device).train()
+    cfg = recipe(CANVAS[dry], "model_small" if dry else "model_pmmd")
+    model = build_model(model_config(cfg)).to(device).train()
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-5)
-    ds = Step2Dataset(str(shards), step2_config(canvas), seed=1)
+    ds = Step2Dataset(str(shards), augment_config(cfg), seed=1)
     images, targets = collate([ds[i % len(ds)] for i in range(batch)])
     images, targets = images.to(device), to_device(targets, device)
     amp = torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda")
@@ -112,9 +110,10 @@ def deferred_maps(shards: Path, device, n: int) -> list[tuple[str, str]]:
     import torch
 
     from pmmd.data import Step2Dataset, collate, to_device
+    from pmmd.train.config import augment_config
     from pmmd.train.targets import maps_for
 
-    cfg = step2_config(CANVAS[False])
+    cfg = augment_config(recipe(CANVAS[False]))
     cpu = Step2Dataset(str(shards), cfg, seed=5)
     dev = Step2Dataset(str(shards), dict(cfg, maps="deferred"), seed=5)
     draw = maps_for(torch.nn.Module(), {"agora": dev})
